@@ -1,0 +1,1 @@
+"""Controllers and estimators that plug into nmpcbench (entry points in pyproject.toml)."""

@@ -1,0 +1,19 @@
+"""State estimators usable by any controller by name (``estimator = "ekf"`` in a config).
+
+Each class follows :class:`nmpcbench.interfaces.Estimator` and has a frozen ``Config``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from nmpcbench.model import Plant
+from nmpcbench.registry import create_estimator
+
+
+def make_estimator(name: str, params: dict[str, Any] | None, plant: Plant) -> Any:
+    """Estimator ``name``; ``"auto"`` is ``true`` for plants whose measurement is the noise-free
+    full state (``plant.full_state``) and ``ekf`` otherwise."""
+    if name == "auto":
+        name = "true" if plant.full_state else "ekf"
+    return create_estimator(name, params)

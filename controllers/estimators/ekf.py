@@ -1,0 +1,75 @@
+"""Extended Kalman filter: filterpy's ``ExtendedKalmanFilter`` on the model's CasADi Jacobians.
+
+Discrete noise: the model is ``x+ = F(x, u, w)`` with ``w`` of covariance ``Sw`` (the plant's
+process-noise intensity) scaled inside F by sqrt(dt) (Euler-Maruyama), so the predicted
+covariance is ``A P A' + Gw Sw Gw'`` with ``Gw = dF/dw`` -- for additive noise exactly
+``G Sw G' dt``. Measurement noise covariance ``R = diag(std_v^2)``. Uniform noise of the same
+std has the same covariances (the EKF only sees second moments).
+
+Per step: one CasADi call gives ``F(x, u, 0)``, ``A`` and ``Gw`` (predict), one gives
+``h(x)`` and ``C`` (update); filterpy does the update algebra.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from nmpcbench.interfaces import Problem, check_measurement
+from nmpcbench.model import DiscreteModel
+
+
+class EKF:
+    """Extended Kalman filter on the shared discrete model."""
+
+    summary = "extended Kalman filter (filterpy) fed by the model's CasADi Jacobians"
+    needs_true_state = False
+
+    @dataclass(frozen=True)
+    class Config:
+        """q_scale, r_scale: multiply the plant's Q and R (tuning; 1 = the true noise).
+        q_floor: variance added to every diagonal entry of Q, state units^2 per step; keeps the
+        filter responsive on plants with (near-)zero process noise."""
+
+        q_scale: float = 1.0
+        r_scale: float = 1.0
+        q_floor: float = 0.0
+
+    def __init__(self, config: Config | None = None) -> None:
+        self.config = config or self.Config()
+        self.P: np.ndarray | None = None
+
+    def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
+        plant, c = problem.plant, self.config
+        n, m, nw = model.n, model.m, model.nw
+        x, u = ca.SX.sym("x", n), ca.SX.sym("u", model.s)
+        w0 = ca.DM.zeros(nw)
+        A, _, Gw = model.F_jac(x, u, w0)
+        self._predict = ca.Function("ekf_predict", [x, u], [model.F(x, u, w0), A, Gw])
+        self._measure = ca.Function("ekf_measure", [x], [model.H(x, ca.DM.zeros(m)),
+                                                         model.H_jac(x)])
+        self._Sw = plant.process_noise.cov * c.q_scale
+        self._Qfloor = np.eye(n) * c.q_floor
+        self.kf = ExtendedKalmanFilter(dim_x=n, dim_z=m)
+        self.kf.x = plant.x_hat0.reshape(n, 1).copy()
+        self.kf.P = plant.P0.copy()
+        self.kf.R = model.R * c.r_scale
+        self.n, self.m = n, m
+        self.P = self.kf.P
+
+    def update(self, k: int, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        y = check_measurement(y, self.m, k, "EKF")
+        kf = self.kf
+        if k > 0:  # predict x(k|k-1) from x(k-1|k-1) with the input applied over the step
+            x_pred, A, Gw = self._predict(kf.x, u_prev)
+            A, Gw = np.asarray(A), np.asarray(Gw)
+            kf.x = np.asarray(x_pred)
+            kf.P = A @ kf.P @ A.T + Gw @ self._Sw @ Gw.T + self._Qfloor
+        hx, C = self._measure(kf.x)
+        hx, C = np.asarray(hx), np.asarray(C)
+        kf.update(y.reshape(self.m, 1), HJacobian=lambda _x: C, Hx=lambda _x: hx)
+        self.P = kf.P
+        return kf.x.ravel().copy()

@@ -1,0 +1,126 @@
+"""Discrete PID, one loop per controlled variable, with anti-windup and input bounds.
+
+Loop i drives controlled state i (``plant.reference.indices[i]``) with input i, so the plant must
+have as many inputs as controlled states. Positional form, at step k with e = r - c:
+
+    P = Kp e,   I += Ki e dt   (frozen while the output saturates in the error's direction),
+    D = -Kd dc/dt (derivative on the measurement, default; no kick at set-point changes)
+        or Kd de/dt, first-order filtered with time constant ``tau_d`` (0: unfiltered),
+    u = bias + P + I + D, clipped to the bounds,
+
+with dt in the plant's time unit and ``bias = u0`` (bumpless start from the pre-run input).
+
+What the PID feeds back: the controlled state from an estimator chosen by name (default
+``auto``: the true state where the plant measures the full state without noise, an EKF
+otherwise). On the CSTR the controlled concentration is not measured, so the PID acts on the
+EKF's estimate of C computed from the measured temperature.
+
+Gains default to the paper's Table 4 for the plant's ``problem_id``. ``gain_scale`` multiplies
+each loop's output (e.g. by the inertia, to read the gains as acceleration commands).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from controllers.estimators import make_estimator
+from controllers.paper import paper_parameters
+from nmpcbench.errors import ConfigError
+from nmpcbench.interfaces import Problem, Step
+from nmpcbench.model import DiscreteModel
+
+
+def _per_channel(value: Any, s: int, what: str) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.size == 1:
+        arr = np.full(s, arr.item())
+    if arr.size != s:
+        raise ConfigError(f"pid: {what} needs 1 or {s} values (one per loop), got {arr.size}")
+    return arr
+
+
+class PID:
+    """Discrete multi-loop PID with anti-windup (see module docstring)."""
+
+    summary = "discrete PID per channel, anti-windup, gains from the paper's Table 4"
+
+    @dataclass(frozen=True)
+    class Config:
+        """Gains in input units per controlled-variable unit (Ki per time unit, Kd times time
+        unit); None takes the paper's Table 4 value for the plant."""
+
+        kp: float | tuple[float, ...] | None = None
+        ki: float | tuple[float, ...] | None = None
+        kd: float | tuple[float, ...] | None = None
+        derivative: Literal["measurement", "error"] = "measurement"
+        anti_windup: Literal["clamp", "none"] = "clamp"
+        tau_d: float = 0.0
+        gain_scale: float | tuple[float, ...] = 1.0
+        estimator: str = "auto"
+        estimator_params: dict = field(default_factory=dict)
+
+    def __init__(self, config: Config | None = None) -> None:
+        self.config = config or self.Config()
+        self.needs_true_state = False
+
+    def describe(self) -> dict[str, Any]:
+        out = asdict(self.config)
+        out.update(kp=self.kp.tolist(), ki=self.ki.tolist(), kd=self.kd.tolist())
+        return out
+
+    def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
+        plant, c = problem.plant, self.config
+        s = model.s
+        if len(problem.controlled) != s:
+            raise ConfigError(
+                f"pid: plant {plant.name} has {s} inputs but {len(problem.controlled)} "
+                "controlled states; a multi-loop PID pairs them one to one"
+            )
+        paper = {}
+        if None in (c.kp, c.ki, c.kd):
+            table = paper_parameters(plant.problem_id)
+            paper = {"kp": table["Kp"], "ki": table["Ki"], "kd": table["Kd"]}
+        scale = _per_channel(c.gain_scale, s, "gain_scale")
+        self.kp, self.ki, self.kd = (
+            _per_channel(paper[k] if getattr(c, k) is None else getattr(c, k), s, k) * scale
+            for k in ("kp", "ki", "kd")
+        )
+        if c.tau_d < 0:
+            raise ConfigError(f"pid: tau_d = {c.tau_d} must be >= 0")
+        self.estimator = make_estimator(c.estimator, c.estimator_params, plant)
+        self.estimator.reset(model, problem, rng)
+        self.needs_true_state = self.estimator.needs_true_state
+        self.problem, self.dt = problem, model.dt
+        self.idx = np.asarray(problem.controlled)
+        self.u_min, self.u_max = plant.u_min, plant.u_max
+        self.bias = plant.u0.copy()
+        self.u_prev = plant.u0.copy()
+        self.integral = np.zeros(s)
+        self.d_state = np.zeros(s)
+        self.prev_c: np.ndarray | None = None
+        self.prev_e: np.ndarray | None = None
+
+    def step(self, k: int, y: np.ndarray) -> Step:
+        c, dt = self.config, self.dt
+        x_hat = self.estimator.update(k, y, self.u_prev)
+        cv = x_hat[self.idx]
+        e = self.problem.reference_window(k, 1)[0] - cv
+        if c.derivative == "measurement":
+            raw = -(cv - (cv if self.prev_c is None else self.prev_c)) / dt
+        else:
+            raw = (e - (e if self.prev_e is None else self.prev_e)) / dt
+        self.d_state = raw if c.tau_d == 0 else self.d_state + dt / (c.tau_d + dt) * (
+            raw - self.d_state)
+        integral = self.integral + self.ki * e * dt
+        u_free = self.bias + self.kp * e + integral + self.kd * self.d_state
+        u = np.clip(u_free, self.u_min, self.u_max)
+        if c.anti_windup == "clamp":
+            # conditional integration: keep the old integral where the output saturates and
+            # the error pushes it further into saturation
+            winding = (u != u_free) & (np.sign(e * self.ki) == np.sign(u_free - u))
+            integral = np.where(winding, self.integral, integral)
+        self.integral, self.prev_c, self.prev_e, self.u_prev = integral, cv, e, u
+        return Step(u=u, x_hat=x_hat, info={"saturated": bool(np.any(u != u_free))})

@@ -1,0 +1,153 @@
+"""Command line: ``nmpcbench list | simulate | tune``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+import numpy as np
+
+from nmpcbench import registry
+from nmpcbench.errors import NmpcbenchError
+from nmpcbench.metrics import CONVENTIONS, CRITERIA, evaluate
+from nmpcbench.noise import KINDS
+from nmpcbench.params import parse_assignments, parse_value
+
+
+def _split_sets(items: list[str] | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``--set`` assignments -> (controller params, plant overrides ``plant.KEY``)."""
+    values = parse_assignments(items)
+    plant = {k.removeprefix("plant."): v for k, v in values.items() if k.startswith("plant.")}
+    ctrl = {k: v for k, v in values.items() if not k.startswith("plant.")}
+    return ctrl, plant
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    print("plants:")
+    for name in registry.names("plant"):
+        entry = registry.plant_entry(name)
+        print(f"  {name:14s} {entry.summary}")
+        for case, text in entry.cases.items():
+            print(f"    --case {case:9s} {text}")
+    for kind in ("controller", "estimator"):
+        print(f"{kind}s:")
+        for name in registry.names(kind):
+            cls = getattr(registry, f"{kind}_class")(name)
+            print(f"  {name:14s} {getattr(cls, 'summary', '')}")
+    return 0
+
+
+def _print_metrics(metrics: dict[str, Any], plant, convention: str) -> None:
+    unit, tu = plant.reference.report_unit, plant.time_unit
+    print(f"status: {metrics['status']}    criteria on the controlled variable(s) in {unit}, "
+          f"time in {tu}, convention '{convention}'")
+    print("  " + "  ".join(f"{c:>12s}" for c in CRITERIA))
+    print("  " + "  ".join(f"{metrics[c]:12.5g}" for c in CRITERIA))
+    rm = {k[5:]: v for k, v in metrics.items() if k.startswith("rmse_")}
+    print("estimation RMSE: " + ", ".join(
+        f"{k} {v:.4g} {s.unit}" for (k, v), s in zip(rm.items(), plant.states, strict=True)))
+    print(f"step time: median {metrics['time_median_ms']:.3f} ms, p95 "
+          f"{metrics['time_p95_ms']:.3f} ms, max {metrics['time_max_ms']:.3f} ms")
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from nmpcbench.simulate import simulate
+
+    ctrl_params, plant_over = _split_sets(args.set)
+    if args.estimator:
+        ctrl_params["estimator"] = args.estimator
+    plant = registry.create_plant(args.plant, args.case, args.noise, **plant_over)
+    controller = registry.create_controller(args.controller, ctrl_params)
+    result = simulate(plant, controller, args.seed, duration=args.duration)
+    metrics = evaluate(result, args.convention)
+    print(f"{args.controller} on {plant.name} ({plant.case}, {plant.process_noise.kind} noise), "
+          f"seed {args.seed}, {result.n_steps} steps of {plant.dt} {plant.time_unit}")
+    _print_metrics(metrics, plant, args.convention)
+    if result.status != "ok":
+        print(f"run {result.status}: {result.message}")
+    if args.plot:
+        from nmpcbench.figures import plot_run
+
+        plot_run(result, plant, args.plot, f"{args.controller} on {plant.name} {plant.case}")
+        print(f"figure written to {args.plot}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(metrics, fh, indent=2)
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from nmpcbench.tune import tune
+
+    fixed, plant_over = _split_sets(args.set)
+    space = {}
+    for item in args.range or []:
+        key, _, rng = item.partition("=")
+        lo, _, hi = rng.partition(":")
+        space[key] = (float(parse_value(lo)), float(parse_value(hi)))
+    if not space and args.controller == "pid":
+        space = {"kp": (1e-3, 1e3), "ki": (1e-3, 1e3), "kd": (1e-3, 1e2)}
+    plant = registry.create_plant(args.plant, args.case, args.noise, **plant_over)
+
+    def progress(nfev: int, value: float) -> None:
+        print(f"  {nfev:5d} evaluations, best mean {args.metric} {value:.6g}", flush=True)
+
+    res = tune(plant, args.controller, space, fixed=fixed, seeds=tuple(range(args.seeds)),
+               metric=args.metric, maxiter=args.maxiter, popsize=args.popsize, seed=args.seed,
+               progress=progress)
+    print(f"best {args.metric} (mean over {len(res.seeds)} seeds): {res.value:.6g}")
+    print("parameters: " + " ".join(f"{k}={v:.6g}" for k, v in res.params.items()))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="nmpcbench", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="plants, cases, controllers and estimators").set_defaults(
+        func=cmd_list)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--plant", required=True, help="plant name (see `nmpcbench list`)")
+        p.add_argument("--case", help="plant case (default: the plant's first case)")
+        p.add_argument("--noise", choices=KINDS, default="gaussian")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="controller parameter, or plant.KEY=VALUE for the plant; repeatable")
+
+    p = sub.add_parser("simulate", help="one closed-loop run, prints the criteria")
+    common(p)
+    p.add_argument("--controller", required=True)
+    p.add_argument("--estimator", help="estimator of the controller (e.g. ekf, true)")
+    p.add_argument("--duration", type=float, help="simulated time in the plant's time unit")
+    p.add_argument("--convention", choices=CONVENTIONS, default="sum")
+    p.add_argument("--plot", metavar="FILE.png", help="write the trajectories figure")
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("tune", help="tune controller parameters for minimum ISE (diff. evolution)")
+    p.add_argument("controller")
+    common(p)
+    p.add_argument("--range", action="append", metavar="KEY=LOW:HIGH",
+                   help="search range of a parameter; repeatable (pid default: kp, ki, kd)")
+    p.add_argument("--metric", default="ISE", choices=CRITERIA)
+    p.add_argument("--seeds", type=int, default=3, help="seeds averaged per evaluation")
+    p.add_argument("--maxiter", type=int, default=25)
+    p.add_argument("--popsize", type=int, default=10)
+    p.set_defaults(func=cmd_tune)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    np.set_printoptions(precision=4, suppress=True)
+    try:
+        return args.func(args)
+    except NmpcbenchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""The contracts between the simulator and what plugs into it: Problem, Step, Controller,
+Estimator.
+
+Construction happens in ``reset`` (build CasADi Functions, solvers and buffers there);
+``step``/``update`` only evaluate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from nmpcbench.errors import MeasurementError
+from nmpcbench.model import DiscreteModel, Plant
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """What a controller is told about the task at reset.
+
+    Attributes:
+        plant: the plant (bounds, noise, reference schedule, defaults, stabilizer).
+        model: the discrete model the controller should use (shared, built once).
+        n_steps: number of control steps of the run.
+    """
+
+    plant: Plant
+    model: DiscreteModel
+    n_steps: int
+    _ref_table: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        # reference at every step index, with room for the longest sensible horizon
+        steps = np.arange(self.n_steps + 1 + 512)
+        object.__setattr__(self, "_ref_table", self.plant.reference.at(steps * self.dt))
+
+    @property
+    def dt(self) -> float:
+        return self.model.dt
+
+    @property
+    def controlled(self) -> tuple[int, ...]:
+        """Indices of the controlled states."""
+        return self.plant.reference.indices
+
+    def reference_window(self, k: int, count: int) -> np.ndarray:
+        """Set points at steps ``k, k+1, ..., k+count-1``; shape ``(count, n_controlled)``.
+
+        Beyond the end of the run the last set point is held.
+        """
+        idx = np.minimum(np.arange(k, k + count), self._ref_table.shape[0] - 1)
+        return self._ref_table[idx]
+
+
+@dataclass(frozen=True)
+class Step:
+    """A controller's answer at one step.
+
+    Attributes:
+        u: input to apply now, shape (s,), in the plant's input units.
+        x_hat: the controller's state estimate at this step (NaN where it has none), shape (n,).
+        info: small JSON-friendly diagnostics (solver status, iterations, ...).
+    """
+
+    u: np.ndarray
+    x_hat: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A closed-loop controller, including its estimator.
+
+    ``needs_true_state``: if True the simulator passes the true state x(k) to ``step`` instead
+    of the measurement y(k) (e.g. the paper's quadrotor case 1, or the ``true`` estimator).
+    """
+
+    needs_true_state: bool
+
+    def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
+        ...
+
+    def step(self, k: int, y: np.ndarray) -> Step:
+        ...
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """A recursive state estimator.
+
+    ``update(k, y, u_prev)`` takes the measurement y(k) and the input applied over the previous
+    step (u(k-1); ``u0`` at k = 0) and returns x_hat(k|k). ``P`` is its covariance, or None.
+    """
+
+    needs_true_state: bool
+    P: np.ndarray | None
+
+    def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
+        ...
+
+    def update(self, k: int, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        ...
+
+
+def check_measurement(y: np.ndarray, size: int, k: int, who: str) -> np.ndarray:
+    """``y`` as a float vector of ``size`` entries, or a :class:`MeasurementError`."""
+    y = np.asarray(y, dtype=float).reshape(-1)
+    if y.size != size:
+        raise MeasurementError(
+            f"{who}: measurement at step {k} has {y.size} entries, expected {size}; pass the "
+            "plant's output vector (or the state if the controller needs the true state)"
+        )
+    if not np.all(np.isfinite(y)):
+        raise MeasurementError(
+            f"{who}: measurement at step {k} contains NaN or inf ({y.tolist()}); drop the "
+            "sample or hold the last valid one before calling step"
+        )
+    return y

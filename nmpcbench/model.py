@@ -1,0 +1,373 @@
+"""The plant layer: a symbolic continuous-time plant and its discretization.
+
+A plant module builds a :class:`Plant` once (CasADi Functions for the drift ``f(x, u)`` and the
+measurement ``h(x)``, noise, bounds, defaults and the set-point schedule). ``Plant.discretize``
+turns it into a :class:`DiscreteModel` -- the one discrete model that controllers, estimators
+and the simulator share. Nothing downstream re-derives the model.
+
+Stochastic discretization (the paper's Euler-Maruyama, Kloeden and Platen 1992). The plant's
+noise ``w`` is continuous white noise with intensity ``std_w`` (``E[w(t) w(t+tau)] = std_w^2
+delta(tau)``) entering additively through ``G``: ``dx = f(x, u) dt + G dW``. A discrete step of
+length ``dt`` then adds ``G sqrt(dt) w_k`` with ``w_k`` drawn from the plant's noise model
+(std ``std_w``), so the discrete process-noise covariance is ``G diag(std_w^2) G' dt``.
+
+- ``euler``: ``substeps`` Euler steps of the drift; the noise increment of the step is spread
+  evenly over them (each adds ``G sqrt(dt) w_k / substeps``), which keeps the step's diffusion
+  variance exact and makes ``substeps = 1`` exactly the paper's scheme.
+- ``rk4``: ``substeps`` classical RK4 steps of the drift, then the noise increment is added once.
+  For additive noise this is a strong order-1 scheme with a 4th-order drift.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from nmpcbench.errors import ConfigError
+from nmpcbench.noise import NoiseModel
+from nmpcbench.reference import Reference
+
+METHODS = ("euler", "rk4")
+
+
+@dataclass(frozen=True)
+class Signal:
+    """Name and unit of one state, input or output component."""
+
+    name: str
+    unit: str
+    description: str = ""
+
+
+def _vec(value: Any, n: int, what: str) -> np.ndarray:
+    if np.ndim(value) == 0:  # a bare scalar applies to every component
+        value = np.full(n, value, dtype=float)
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != n:
+        raise ConfigError(f"{what} has {arr.size} entries but needs {n}; give a length-{n} list")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigError(f"{what} = {arr.tolist()} contains NaN or inf; give finite numbers")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Plant:
+    """A continuous-time stochastic plant with its scenario defaults.
+
+    Attributes:
+        name, case: registry name and case of this plant (e.g. ``"quadrotor"``, ``"case2"``).
+        problem_id: key of the paper's tuning tables (``parameters.csv``) for this problem.
+        states, inputs, outputs: names and units of x (n), u (s) and y (m).
+        f: CasADi Function ``(x, u) -> dx/dt`` in state units per time unit.
+        h: CasADi Function ``x -> y`` (noise-free measurement); measurement noise is additive.
+        G: ``(n, nw)`` matrix through which the continuous process noise enters.
+        process_noise: distribution of ``w`` (dimension nw, std = noise intensity).
+        measurement_noise: distribution of the additive measurement noise ``v`` (dimension m).
+        u_min, u_max: hard input bounds. x_min, x_max: the plausible state box (where estimators
+            and ants may search; leaving it marks a simulated run as diverged).
+        dt: default sampling time in ``time_unit``. duration: default simulated time.
+        x0, u0: true initial state and the input applied before t = 0.
+        x_hat0, P0: initial estimate and its covariance, for estimators.
+        reference: the set-point schedule of the controlled states.
+        stabilizer: optional CasADi Function ``(x, u_prev) -> u_st`` that controllers may add to
+            their own output (``u = u_st(x_hat) + u_tr``), e.g. the quadrotor's Appendix A law.
+        full_state: the measurement is the noise-free full state (``h(x) = x``, zero noise).
+        true_method, true_substeps: default integrator of the true plant in the simulator.
+        params: the physical parameters the plant was built with, for records.
+    """
+
+    name: str
+    case: str
+    problem_id: str
+    description: str
+    states: tuple[Signal, ...]
+    inputs: tuple[Signal, ...]
+    outputs: tuple[Signal, ...]
+    f: ca.Function
+    h: ca.Function
+    G: np.ndarray
+    process_noise: NoiseModel
+    measurement_noise: NoiseModel
+    u_min: np.ndarray
+    u_max: np.ndarray
+    x_min: np.ndarray
+    x_max: np.ndarray
+    dt: float
+    duration: float
+    x0: np.ndarray
+    u0: np.ndarray
+    x_hat0: np.ndarray
+    P0: np.ndarray
+    reference: Reference
+    time_unit: str
+    stabilizer: ca.Function | None = None
+    full_state: bool = False
+    true_method: str = "euler"
+    true_substeps: int = 1
+    params: dict = field(default_factory=dict)
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    #: fields a study or the CLI may override (everything else is fixed by the plant module)
+    OVERRIDABLE = (
+        "dt", "duration", "x0", "u0", "x_hat0", "P0", "u_min", "u_max", "x_min", "x_max",
+        "true_method", "true_substeps",
+    )
+
+    def __post_init__(self) -> None:
+        n, s, m = len(self.states), len(self.inputs), len(self.outputs)
+        if self.f.n_in() != 2 or self.f.size1_in(0) != n or self.f.size1_in(1) != s:
+            raise ConfigError(f"plant {self.name}: f must be a Function (x[{n}], u[{s}])")
+        if self.f.size1_out(0) != n:
+            raise ConfigError(f"plant {self.name}: f must return {n} derivatives")
+        if self.h.size1_in(0) != n or self.h.size1_out(0) != m:
+            raise ConfigError(f"plant {self.name}: h must map x[{n}] to y[{m}]")
+        G = np.asarray(self.G, dtype=float).reshape(n, -1)
+        G.setflags(write=False)
+        object.__setattr__(self, "G", G)
+        if self.process_noise.dim != G.shape[1]:
+            raise ConfigError(
+                f"plant {self.name}: process noise has {self.process_noise.dim} components but "
+                f"G has {G.shape[1]} columns"
+            )
+        if self.measurement_noise.dim != m:
+            raise ConfigError(f"plant {self.name}: measurement noise needs {m} components")
+        for key, size in (("u_min", s), ("u_max", s), ("x_min", n), ("x_max", n),
+                          ("x0", n), ("u0", s), ("x_hat0", n)):
+            object.__setattr__(self, key, _vec(getattr(self, key), size, f"{self.name}.{key}"))
+        P0 = np.asarray(self.P0, dtype=float)
+        if P0.ndim == 1:
+            P0 = np.diag(_vec(P0, n, f"{self.name}.P0 (diagonal)"))
+        if P0.shape != (n, n) or not np.allclose(P0, P0.T) or np.any(np.linalg.eigvalsh(P0) < 0):
+            raise ConfigError(f"{self.name}.P0 must be a symmetric PSD {n}x{n} matrix or diagonal")
+        P0 = P0.copy()
+        P0.setflags(write=False)
+        object.__setattr__(self, "P0", P0)
+        for lo, hi in (("u_min", "u_max"), ("x_min", "x_max")):
+            bad = np.flatnonzero(getattr(self, lo) > getattr(self, hi))
+            if bad.size:
+                raise ConfigError(
+                    f"{self.name}: {lo} > {hi} at index {bad.tolist()}; bounds cross, swap them"
+                )
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ConfigError(f"{self.name}: dt = {self.dt} must be a positive number")
+        if not (np.isfinite(self.duration) and self.duration >= self.dt):
+            raise ConfigError(f"{self.name}: duration = {self.duration} must be >= dt = {self.dt}")
+        for key in ("u0",):
+            val = getattr(self, key)
+            if np.any(val < self.u_min) or np.any(val > self.u_max):
+                raise ConfigError(
+                    f"{self.name}: {key} = {val.tolist()} lies outside the input bounds "
+                    f"[{self.u_min.tolist()}, {self.u_max.tolist()}]; move it inside"
+                )
+        for key in ("x0", "x_hat0"):
+            val = getattr(self, key)
+            if np.any(val < self.x_min) or np.any(val > self.x_max):
+                raise ConfigError(
+                    f"{self.name}: {key} = {val.tolist()} lies outside the plausible state box "
+                    f"[{self.x_min.tolist()}, {self.x_max.tolist()}]; move it inside or widen "
+                    "x_min/x_max"
+                )
+        if any(i < 0 or i >= n for i in self.reference.indices):
+            raise ConfigError(f"{self.name}: reference indices must lie in 0..{n - 1}")
+        if self.true_method not in METHODS or int(self.true_substeps) < 1:
+            raise ConfigError(f"{self.name}: true_method in {METHODS}, true_substeps >= 1")
+
+    # sizes ---------------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    @property
+    def s(self) -> int:
+        return len(self.inputs)
+
+    @property
+    def m(self) -> int:
+        return len(self.outputs)
+
+    @property
+    def nw(self) -> int:
+        return self.G.shape[1]
+
+    @property
+    def n_steps(self) -> int:
+        """Number of control steps in ``duration``."""
+        return int(round(self.duration / self.dt))
+
+    # derived objects -----------------------------------------------------------------------
+    def with_overrides(self, **overrides: Any) -> Plant:
+        """A copy with some scenario fields replaced (see ``OVERRIDABLE``); validated."""
+        unknown = sorted(set(overrides) - set(self.OVERRIDABLE))
+        if unknown:
+            raise ConfigError(
+                f"plant {self.name}: cannot override {unknown}; overridable fields are "
+                f"{list(self.OVERRIDABLE)}"
+            )
+        return replace(self, _cache={}, **overrides) if overrides else self
+
+    def with_noise_kind(self, kind: str) -> Plant:
+        """The same plant with Gaussian or uniform noise of the same standard deviations."""
+        return replace(
+            self,
+            process_noise=self.process_noise.with_kind(kind),
+            measurement_noise=self.measurement_noise.with_kind(kind),
+            _cache={},
+        )
+
+    def discretize(
+        self, dt: float | None = None, method: str = "euler", substeps: int = 1
+    ) -> DiscreteModel:
+        """The discrete model ``x+ = F(x, u, w)``, ``y = H(x, v)``; built once per arguments."""
+        dt = self.dt if dt is None else float(dt)
+        if not (np.isfinite(dt) and dt > 0):
+            raise ConfigError(f"discretize: dt = {dt} must be a positive number")
+        if method not in METHODS:
+            raise ConfigError(f"discretize: method {method!r} is unknown; use one of {METHODS}")
+        if int(substeps) != substeps or substeps < 1:
+            raise ConfigError(f"discretize: substeps = {substeps} must be an integer >= 1")
+        key = (dt, method, int(substeps))
+        if key not in self._cache:
+            self._cache[key] = DiscreteModel._build(self, dt, method, int(substeps))
+        return self._cache[key]
+
+    def describe(self) -> dict:
+        """A JSON-friendly summary for run records."""
+        return {
+            "name": self.name, "case": self.case, "problem_id": self.problem_id,
+            "dt": self.dt, "duration": self.duration, "time_unit": self.time_unit,
+            "noise": self.process_noise.kind,
+            "process_noise_std": list(self.process_noise.std),
+            "measurement_noise_std": list(self.measurement_noise.std),
+            "x0": self.x0.tolist(), "u0": self.u0.tolist(), "x_hat0": self.x_hat0.tolist(),
+            "u_min": self.u_min.tolist(), "u_max": self.u_max.tolist(),
+            "params": {k: v for k, v in self.params.items() if np.isscalar(v) or
+                       isinstance(v, str)},
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class DiscreteModel:
+    """The discrete-time model shared by the simulator, controllers and estimators.
+
+    CasADi Functions (column vectors; batched forms take one sample per column):
+        F: ``(x[n], u[s], w[nw]) -> x_next[n]``.
+        H: ``(x[n], v[m]) -> y[m]`` with ``y = h(x) + v``.
+        F_jac: ``(x, u, w) -> (A = dF/dx, B = dF/du, Gw = dF/dw)``.
+        H_jac: ``x -> C = dh/dx``.
+        F_map(N), H_map(N): ``F``/``H`` over N samples in one call (``Function.map``).
+    """
+
+    plant: Plant
+    dt: float
+    method: str
+    substeps: int
+    F: ca.Function
+    H: ca.Function
+    F_jac: ca.Function
+    H_jac: ca.Function
+    _maps: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @staticmethod
+    def _build(plant: Plant, dt: float, method: str, substeps: int) -> DiscreteModel:
+        n, s, m, nw = plant.n, plant.s, plant.m, plant.nw
+        x, u = ca.SX.sym("x", n), ca.SX.sym("u", s)
+        w, v = ca.SX.sym("w", nw), ca.SX.sym("v", m)
+        h_sub = dt / substeps
+        noise = ca.DM(plant.G) @ w * np.sqrt(dt) if nw else ca.SX.zeros(n)
+        xk = x
+        for _ in range(substeps):
+            if method == "euler":
+                xk = xk + h_sub * plant.f(xk, u) + noise / substeps
+            else:
+                k1 = plant.f(xk, u)
+                k2 = plant.f(xk + h_sub / 2 * k1, u)
+                k3 = plant.f(xk + h_sub / 2 * k2, u)
+                k4 = plant.f(xk + h_sub * k3, u)
+                xk = xk + h_sub / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if method == "rk4":
+            xk = xk + noise
+        F = ca.Function("F", [x, u, w], [xk], ["x", "u", "w"], ["x_next"])
+        y = plant.h(x) + v
+        H = ca.Function("H", [x, v], [y], ["x", "v"], ["y"])
+        F_jac = ca.Function(
+            "F_jac", [x, u, w], [ca.jacobian(xk, x), ca.jacobian(xk, u), ca.jacobian(xk, w)],
+            ["x", "u", "w"], ["A", "B", "Gw"],
+        )
+        H_jac = ca.Function("H_jac", [x], [ca.jacobian(plant.h(x), x)], ["x"], ["C"])
+        return DiscreteModel(plant, dt, method, substeps, F, H, F_jac, H_jac)
+
+    # sizes -------------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return self.plant.n
+
+    @property
+    def s(self) -> int:
+        return self.plant.s
+
+    @property
+    def m(self) -> int:
+        return self.plant.m
+
+    @property
+    def nw(self) -> int:
+        return self.plant.nw
+
+    @property
+    def Q(self) -> np.ndarray:
+        """Discrete process-noise covariance ``G diag(std_w^2) G' dt`` (state units^2)."""
+        G = self.plant.G
+        return G @ self.plant.process_noise.cov @ G.T * self.dt
+
+    @property
+    def R(self) -> np.ndarray:
+        """Measurement-noise covariance ``diag(std_v^2)`` (output units^2)."""
+        return self.plant.measurement_noise.cov
+
+    # batched forms -------------------------------------------------------------------------
+    def F_map(self, N: int) -> ca.Function:
+        """``F`` over N samples: ``(x[n,N], u[s,N] or [s,1], w[nw,N]) -> x_next[n,N]``."""
+        key = ("F", int(N))
+        if key not in self._maps:
+            self._maps[key] = self.F.map(int(N))
+        return self._maps[key]
+
+    def H_map(self, N: int) -> ca.Function:
+        """``H`` over N samples: ``(x[n,N], v[m,N]) -> y[m,N]``."""
+        key = ("H", int(N))
+        if key not in self._maps:
+            self._maps[key] = self.H.map(int(N))
+        return self._maps[key]
+
+    # numpy conveniences (one call each; not for inner loops over samples) -----------------
+    def step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+        """One step ``F(x, u, w)`` on 1-D numpy arrays (``w = 0`` if omitted)."""
+        w = np.zeros(self.nw) if w is None else w
+        return np.asarray(self.F(x, u, w)).reshape(-1)
+
+    def measure(self, x: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
+        """``H(x, v)`` on 1-D numpy arrays (``v = 0`` if omitted)."""
+        v = np.zeros(self.m) if v is None else v
+        return np.asarray(self.H(x, v)).reshape(-1)
+
+    def step_batch(self, X: np.ndarray, U: np.ndarray, W: np.ndarray | None = None) -> np.ndarray:
+        """``F`` over rows: ``X (N, n)``, ``U (N, s)`` or ``(s,)``, ``W (N, nw)`` -> ``(N, n)``."""
+        X = np.atleast_2d(X)
+        N = X.shape[0]
+        U = np.broadcast_to(np.atleast_2d(U), (N, self.s))
+        W = np.zeros((N, self.nw)) if W is None else W
+        return np.asarray(self.F_map(N)(X.T, U.T, np.atleast_2d(W).T)).T
+
+    def measure_batch(self, X: np.ndarray, V: np.ndarray | None = None) -> np.ndarray:
+        """``H`` over rows: ``X (N, n)`` -> ``(N, m)``."""
+        X = np.atleast_2d(X)
+        V = np.zeros((X.shape[0], self.m)) if V is None else V
+        return np.asarray(self.H_map(X.shape[0])(X.T, np.atleast_2d(V).T)).T
+
+
+def plant_field_names() -> tuple[str, ...]:
+    return tuple(f.name for f in fields(Plant) if not f.name.startswith("_"))

@@ -1,0 +1,127 @@
+"""Build frozen parameter dataclasses from plain dicts (TOML, CLI ``--set``), with clear errors.
+
+Plants and controllers declare their parameters as frozen dataclasses; this module turns a
+user's mapping into one, checking names and types, so that every config path (Python, TOML,
+CLI) fails the same way: naming the key, the expected type and the valid alternatives.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+from nmpcbench.errors import ConfigError
+
+T = TypeVar("T")
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: a TOML literal (``3``, ``0.1``, ``true``, ``[1, 2]``) or a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_assignments(items: list[str] | None, where: str = "--set") -> dict[str, Any]:
+    """``["a=1", "b.c=x"]`` -> ``{"a": 1, "b.c": "x"}``."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"{where} {item!r}: write KEY=VALUE, e.g. {where} kp=2.5")
+        out[key.strip()] = parse_value(value.strip())
+    return out
+
+
+def _suggest(name: str, options: list[str]) -> str:
+    close = difflib.get_close_matches(name, options, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _coerce(value: Any, hint: Any, key: str, where: str) -> Any:
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if hint is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(value, arg, key, where)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if errors else f"{where}: {key} has a bad value")
+    if origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(f"{where}: {key} = {value!r} must be one of {list(args)}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            value = [value]
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(v, args[0], key, where) for v in value)
+        if len(args) != len(value):
+            raise ConfigError(f"{where}: {key} needs {len(args)} entries, got {len(value)}")
+        return tuple(_coerce(v, a, key, where) for v, a in zip(value, args, strict=True))
+    if origin in (dict, Mapping) or hint is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where}: {key} must be a table/dict, got {value!r}")
+        return dict(value)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}: {key} = {value!r} must be a number")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not (isinstance(value, int) or
+                                           (isinstance(value, float) and value.is_integer())):
+            raise ConfigError(f"{where}: {key} = {value!r} must be an integer")
+        return int(value)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: {key} = {value!r} must be true or false")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: {key} = {value!r} must be a string")
+        return value
+    return value
+
+
+def build(cls: type[T], params: Mapping[str, Any] | None, where: str) -> T:
+    """Instantiate dataclass ``cls`` from ``params``; unknown keys and bad types raise.
+
+    Args:
+        cls: a dataclass type with defaults for every optional field.
+        params: user values, e.g. from a TOML table or ``--set``.
+        where: the place the values came from, used in messages (``"controller pid"``).
+    """
+    params = dict(params or {})
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls) if f.init and not f.name.startswith("_")]
+    unknown = [k for k in params if k not in names]
+    if unknown:
+        k = unknown[0]
+        raise ConfigError(
+            f"{where}: unknown parameter {k!r}{_suggest(k, names)}; valid parameters are "
+            f"{sorted(names)}"
+        )
+    values = {k: _coerce(v, hints[k], k, where) for k, v in params.items()}
+    try:
+        return cls(**values)
+    except TypeError as exc:  # a missing required field
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def describe(obj: Any) -> dict[str, Any]:
+    """Dataclass -> plain dict (for records)."""
+    return dataclasses.asdict(obj)

@@ -1,0 +1,175 @@
+"""The closed loop: true plant + measurement + controller, with timing of every step.
+
+Randomness: the run's ``seed`` alone fixes the plant's process and measurement noise (drawn up
+front from ``SeedSequence(seed, spawn_key=(0, i))``), and the controller gets its own stream
+``SeedSequence(seed, spawn_key=(1,))``. With the same seed every controller faces the same noise
+realization (paired comparisons, common random numbers), and a run is reproducible bit for bit
+on one machine and evaluation path.
+
+Divergence: if the true state becomes non-finite or leaves the plant's plausible box, the run
+stops, is marked ``diverged`` with the step, and the remaining samples are NaN. It never raises.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from nmpcbench.errors import ConfigError, NmpcbenchError
+from nmpcbench.interfaces import Controller, Problem
+from nmpcbench.model import DiscreteModel, Plant
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    """One closed-loop run. K = number of steps; times in the plant's time unit.
+
+    Attributes:
+        t: (K+1,) sampling instants of the true state.
+        x: (K+1, n) true states; x[k+1] results from u[k].
+        x_hat: (K, n) controller's estimate at step k (NaN where it gave none).
+        y: (K, m) measurements handed to the controller at step k.
+        u: (K, s) applied inputs (after the simulator enforced the bounds).
+        r: (K+1, n_controlled) set points at t.
+        step_time: (K,) wall time of each ``controller.step`` call, seconds.
+        status: ``"ok"`` or ``"diverged"``.
+        diverged_at: index of the first bad state sample, or None.
+        n_clipped: steps at which the controller's input violated the bounds and was clipped.
+        info: per-step ``Step.info`` dicts.
+        meta: plant, controller and seed description.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    x_hat: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    r: np.ndarray
+    step_time: np.ndarray
+    status: str
+    diverged_at: int | None
+    n_clipped: int
+    info: tuple[dict, ...]
+    meta: dict = field(default_factory=dict)
+    message: str = ""
+
+    @property
+    def n_steps(self) -> int:
+        return self.u.shape[0]
+
+
+def noise_realization(plant: Plant, seed: int, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The plant's process noise W (n_steps, nw) and measurement noise V (n_steps, m) for
+    ``seed``; independent of any controller."""
+    # separate streams keep every prefix equal: a longer run extends a shorter one's noise
+    w_rng, v_rng = (np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(0, i)))
+                    for i in (0, 1))
+    return plant.process_noise.sample(w_rng, n_steps), plant.measurement_noise.sample(v_rng,
+                                                                                     n_steps)
+
+
+def controller_rng(seed: int) -> np.random.Generator:
+    """The controller's own random stream for ``seed`` (independent of the plant noise)."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(1,)))
+
+
+def make_problem(
+    plant: Plant, *, duration: float | None = None, model: DiscreteModel | None = None
+) -> Problem:
+    """The problem a controller sees: the plant, the (shared) controller model, the steps."""
+    duration = plant.duration if duration is None else float(duration)
+    if not (np.isfinite(duration) and duration >= plant.dt):
+        raise ConfigError(f"duration = {duration} must be at least one sampling time {plant.dt}")
+    model = plant.discretize() if model is None else model
+    return Problem(plant, model, int(round(duration / model.dt)))
+
+
+def simulate(
+    plant: Plant,
+    controller: Controller,
+    seed: int = 0,
+    *,
+    duration: float | None = None,
+    model: DiscreteModel | None = None,
+    true_model: DiscreteModel | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunResult:
+    """Run ``controller`` in closed loop with ``plant``.
+
+    Args:
+        plant: the plant (its defaults give x0, u0, bounds, reference, duration).
+        controller: any object following the :class:`Controller` protocol.
+        seed: fixes the plant noise and the controller's random stream.
+        duration: simulated time in the plant's time unit (default ``plant.duration``).
+        model: the controller's discrete model (default ``plant.discretize()``).
+        true_model: the true plant's discretization (default: the plant's ``true_method``
+            and ``true_substeps`` at the same dt; identical to ``model`` unless those differ).
+        progress: called as ``progress(k, K)`` after each step.
+    """
+    problem = make_problem(plant, duration=duration, model=model)
+    model = problem.model
+    if true_model is None:
+        true_model = plant.discretize(model.dt, plant.true_method, plant.true_substeps)
+    K, n, s, m = problem.n_steps, plant.n, plant.s, plant.m
+    W, V = noise_realization(plant, seed, K)
+
+    controller.reset(model, problem, controller_rng(seed))
+    t = np.arange(K + 1) * model.dt
+    x = np.full((K + 1, n), np.nan)
+    x_hat = np.full((K, n), np.nan)
+    y = np.full((K, m), np.nan)
+    u = np.full((K, s), np.nan)
+    step_time = np.full(K, np.nan)
+    infos: list[dict] = []
+    x[0] = plant.x0
+    status, diverged_at, n_clipped, message = "ok", None, 0, ""
+    F, H = true_model.F, model.H
+    for k in range(K):
+        y[k] = np.asarray(H(x[k], V[k])).ravel()
+        obs = x[k].copy() if controller.needs_true_state else y[k].copy()
+        t0 = time.perf_counter()
+        st = controller.step(k, obs)
+        step_time[k] = time.perf_counter() - t0
+        uk = np.asarray(st.u, dtype=float).reshape(-1)
+        if uk.size != s or not np.all(np.isfinite(uk)):
+            raise NmpcbenchError(
+                f"{type(controller).__name__}.step returned u = {uk.tolist()} at step {k}; a "
+                f"controller must return {s} finite inputs (fall back to the last input on "
+                "solver failure)"
+            )
+        clipped = np.clip(uk, plant.u_min, plant.u_max)
+        n_clipped += int(np.any(clipped != uk))
+        u[k] = clipped
+        if st.x_hat is not None:
+            x_hat[k] = np.asarray(st.x_hat, dtype=float).reshape(-1)
+        infos.append(st.info)
+        x[k + 1] = np.asarray(F(x[k], u[k], W[k])).ravel()
+        if not (np.all(np.isfinite(x[k + 1])) and np.all(x[k + 1] >= plant.x_min)
+                and np.all(x[k + 1] <= plant.x_max)):
+            status, diverged_at = "diverged", k + 1
+            message = (f"state left the plausible box at t = {t[k + 1]:g} {plant.time_unit}: "
+                       f"x = {x[k + 1].tolist()}")
+            break
+        if progress is not None:
+            progress(k + 1, K)
+    meta: dict[str, Any] = {
+        "plant": plant.describe(), "seed": int(seed), "controller": type(controller).__name__,
+        "true_model": {"method": true_model.method, "substeps": true_model.substeps},
+        "model": {"method": model.method, "substeps": model.substeps},
+        "controlled": list(plant.reference.indices),
+        "report_scale": list(plant.reference.report_scale),
+        "report_unit": plant.reference.report_unit,
+        "state_names": [sig.name for sig in plant.states], "time_unit": plant.time_unit,
+    }
+    describe = getattr(controller, "describe", None)
+    if callable(describe):
+        meta["controller_config"] = describe()
+    return RunResult(
+        t=t, x=x, x_hat=x_hat, y=y, u=u, r=plant.reference.at(t), step_time=step_time,
+        status=status, diverged_at=diverged_at, n_clipped=n_clipped, info=tuple(infos),
+        meta=meta, message=message,
+    )

@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+
+from nmpcbench.registry import create_plant
+
+
+@pytest.fixture(scope="session")
+def cstr():
+    return create_plant("cstr", "6.5min")
+
+
+@pytest.fixture(scope="session")
+def cart():
+    return create_plant("cart_spring", "6s")
+
+
+@pytest.fixture(scope="session")
+def quad1():
+    return create_plant("quadrotor", "case1")
+
+
+@pytest.fixture(scope="session")
+def quad2():
+    return create_plant("quadrotor", "case2")
+
+
+class ConstantController:
+    """Applies a fixed input; records what it was handed."""
+
+    def __init__(self, u, needs_true_state=False):
+        self.u = np.asarray(u, dtype=float)
+        self.needs_true_state = needs_true_state
+        self.seen = []
+
+    def reset(self, model, problem, rng):
+        self.seen = []
+        self.draws = rng.standard_normal(3)
+
+    def step(self, k, y):
+        from nmpcbench.interfaces import Step
+
+        self.seen.append(np.array(y))
+        return Step(u=self.u, x_hat=np.full(self.u.size and len(y), np.nan), info={})
