@@ -1,5 +1,9 @@
-"""The paper's tuning tables (Table 2: CACC, Table 4: PID), read from ``data/parameters.csv``
-(a verbatim copy of ``shared/paper/parameters.csv``), keyed by ``Plant.problem_id``."""
+"""Tuning tables shipped with the controllers, keyed by ``Plant.problem_id``.
+
+- ``data/parameters.csv``: the paper's Table 2 (CACC) and Table 4 (PID), a verbatim copy of
+  ``shared/paper/parameters.csv``.
+- ``data/pid_tuned.csv``: our PID gains, tuned for minimum ISE (how: see the file's header).
+"""
 
 from __future__ import annotations
 
@@ -11,21 +15,38 @@ from nmpcbench.errors import ConfigError
 
 
 @cache
-def _rows() -> dict[str, dict[str, float]]:
-    text = files("controllers").joinpath("data/parameters.csv").read_text()
+def _table(filename: str) -> dict[str, dict[str, float | str]]:
+    text = files("controllers").joinpath("data", filename).read_text()
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
-    return {
-        row["problem"]: {k: float(v) for k, v in row.items() if k != "problem" and v != ""}
-        for row in csv.DictReader(lines)
-    }
+    out: dict[str, dict[str, float | str]] = {}
+    for row in csv.DictReader(lines):
+        vals: dict[str, float | str] = {}
+        for k, v in row.items():
+            if k == "problem" or v in ("", None):
+                continue
+            try:
+                vals[k] = float(v)
+            except ValueError:
+                vals[k] = v
+        out[row["problem"]] = vals
+    return out
 
 
-def paper_parameters(problem_id: str) -> dict[str, float]:
-    """Table 2 and Table 4 values for ``problem_id`` (e.g. ``"cstr"``, ``"quadrotor_case1"``)."""
-    rows = _rows()
+def _lookup(filename: str, problem_id: str) -> dict[str, float | str]:
+    rows = _table(filename)
     if problem_id not in rows:
         raise ConfigError(
-            f"the paper gives no tuning for problem {problem_id!r} (it has {sorted(rows)}); "
-            "set the controller's parameters explicitly"
+            f"{filename} has no row for problem {problem_id!r} (it has {sorted(rows)}); set the "
+            "controller's parameters explicitly"
         )
     return dict(rows[problem_id])
+
+
+def paper_parameters(problem_id: str) -> dict[str, float | str]:
+    """Table 2 and Table 4 values for ``problem_id`` (e.g. ``"cstr"``, ``"quadrotor_case1"``)."""
+    return _lookup("parameters.csv", problem_id)
+
+
+def tuned_pid_gains(problem_id: str) -> dict[str, float | str]:
+    """Our ISE-tuned PID gains (Kp, Ki, Kd) for ``problem_id``."""
+    return _lookup("pid_tuned.csv", problem_id)

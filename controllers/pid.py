@@ -15,8 +15,14 @@ What the PID feeds back: the controlled state from an estimator chosen by name (
 otherwise). On the CSTR the controlled concentration is not measured, so the PID acts on the
 EKF's estimate of C computed from the measured temperature.
 
-Gains default to the paper's Table 4 for the plant's ``problem_id``. ``gain_scale`` multiplies
-each loop's output (e.g. by the inertia, to read the gains as acceleration commands).
+Gains: ``gains = "tuned"`` (default) takes our gains tuned for minimum ISE, like the paper tuned
+its own (``controllers/data/pid_tuned.csv`` says how); ``gains = "paper"`` takes Table 4 as
+printed. Explicit ``kp``/``ki``/``kd`` override either. Table 4 is not the default because, as a
+discrete PID at the paper's sampling times, its cart gains are unstable and its quadrotor gains
+(in N m per rad) saturate the moments and destabilize the rate loop; on the CSTR Table 4 works
+and scores far better than the paper's PID row, so the paper's PID setup differed in ways it does
+not state. ``gain_scale`` multiplies each loop's output (e.g. by the inertia, to read gains as
+angular-acceleration commands: Table 4's quadrotor gains then track well).
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from typing import Any, Literal
 import numpy as np
 
 from controllers.estimators import make_estimator
-from controllers.paper import paper_parameters
+from controllers.paper import paper_parameters, tuned_pid_gains
 from nmpcbench.errors import ConfigError
 from nmpcbench.interfaces import Problem, Step
 from nmpcbench.model import DiscreteModel
@@ -45,16 +51,17 @@ def _per_channel(value: Any, s: int, what: str) -> np.ndarray:
 class PID:
     """Discrete multi-loop PID with anti-windup (see module docstring)."""
 
-    summary = "discrete PID per channel, anti-windup, gains from the paper's Table 4"
+    summary = "discrete PID per channel, anti-windup; ISE-tuned gains or the paper's Table 4"
 
     @dataclass(frozen=True)
     class Config:
         """Gains in input units per controlled-variable unit (Ki per time unit, Kd times time
-        unit); None takes the paper's Table 4 value for the plant."""
+        unit); None takes the value of the ``gains`` table for the plant."""
 
         kp: float | tuple[float, ...] | None = None
         ki: float | tuple[float, ...] | None = None
         kd: float | tuple[float, ...] | None = None
+        gains: Literal["tuned", "paper"] = "tuned"
         derivative: Literal["measurement", "error"] = "measurement"
         anti_windup: Literal["clamp", "none"] = "clamp"
         tau_d: float = 0.0
@@ -79,13 +86,14 @@ class PID:
                 f"pid: plant {plant.name} has {s} inputs but {len(problem.controlled)} "
                 "controlled states; a multi-loop PID pairs them one to one"
             )
-        paper = {}
+        table = {}
         if None in (c.kp, c.ki, c.kd):
-            table = paper_parameters(plant.problem_id)
-            paper = {"kp": table["Kp"], "ki": table["Ki"], "kd": table["Kd"]}
+            lookup = tuned_pid_gains if c.gains == "tuned" else paper_parameters
+            row = lookup(plant.problem_id)
+            table = {"kp": row["Kp"], "ki": row["Ki"], "kd": row["Kd"]}
         scale = _per_channel(c.gain_scale, s, "gain_scale")
         self.kp, self.ki, self.kd = (
-            _per_channel(paper[k] if getattr(c, k) is None else getattr(c, k), s, k) * scale
+            _per_channel(table[k] if getattr(c, k) is None else getattr(c, k), s, k) * scale
             for k in ("kp", "ki", "kd")
         )
         if c.tau_d < 0:

@@ -8,10 +8,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from nmpcbench.model import Plant  # noqa: E402
+from nmpcbench.model import Plant
 
 
 def plot_run(result, plant: Plant, path: str | Path | Sequence[str | Path], title: str = ""):

@@ -20,7 +20,7 @@ length ``dt`` then adds ``G sqrt(dt) w_k`` with ``w_k`` drawn from the plant's n
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -368,6 +368,3 @@ class DiscreteModel:
         V = np.zeros((X.shape[0], self.m)) if V is None else V
         return np.asarray(self.H_map(X.shape[0])(X.T, np.atleast_2d(V).T)).T
 
-
-def plant_field_names() -> tuple[str, ...]:
-    return tuple(f.name for f in fields(Plant) if not f.name.startswith("_"))

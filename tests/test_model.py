@@ -130,7 +130,8 @@ def test_quadrotor_gyro_option_and_stabilizer(quad2):
     om = quadrotor.omega_r(u, p)
     for plant, pitch_gyro in ((paper, x[3]), (std, x[1])):
         u_st = np.asarray(plant.stabilizer(x, u)).ravel()
-        dx2 = (p.Iyy - p.Izz) / p.Ixx * x[3] * x[5] + u_st[0] / p.Ixx + p.I_rotor / p.Ixx * om * x[3]
+        dx2 = ((p.Iyy - p.Izz) / p.Ixx * x[3] * x[5] + u_st[0] / p.Ixx
+               + p.I_rotor / p.Ixx * om * x[3])
         dx4 = ((p.Izz - p.Ixx) / p.Iyy * x[1] * x[5] + u_st[1] / p.Iyy
                - p.I_rotor / p.Iyy * om * pitch_gyro)
         dx6 = (p.Ixx - p.Iyy) / p.Izz * x[1] * x[3] + u_st[2] / p.Izz

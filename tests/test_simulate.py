@@ -34,7 +34,7 @@ def test_controller_stream_is_independent_of_plant_stream(cstr):
     simulate(cstr, c1, seed=1)
     simulate(cstr, c2, seed=1)
     assert np.array_equal(c1.draws, c2.draws)
-    W, V = noise_realization(cstr, 1, 3)
+    _, V = noise_realization(cstr, 1, 3)
     assert not np.allclose(c1.draws, V[:, 0] / 0.5)
 
 

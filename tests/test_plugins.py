@@ -1,0 +1,36 @@
+"""The README's 'Adding a plant' and 'Adding a controller' examples work as written."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from nmpcbench import registry
+from nmpcbench.metrics import evaluate
+from nmpcbench.simulate import simulate
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _python_blocks():
+    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_readme_plugin_examples_run():
+    plant_code, ctrl_code = _python_blocks()[:2]
+    ns: dict = {}
+    exec(plant_code, ns)
+    exec(ctrl_code, ns)
+    registry.register_plant(ns["ENTRY"])
+    registry.register_controller("hold", ns["Hold"])
+    try:
+        plant = registry.create_plant("tank")
+        run = simulate(plant, registry.create_controller("hold", {"scale": 1.0}), seed=0)
+        assert run.status == "ok" and np.isfinite(evaluate(run)["ISE"])
+        pid = simulate(plant, registry.create_controller("pid", {"kp": 2.0, "ki": 1.0,
+                                                                 "kd": 0.0}), seed=0)
+        assert abs(pid.x[-1, 0] - 1.0) < 0.2  # the PID works on a plugged-in plant
+        assert "tank" in registry.names("plant")
+    finally:
+        registry._extra["plant"].pop("tank", None)
+        registry._extra["controller"].pop("hold", None)
