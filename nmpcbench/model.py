@@ -77,6 +77,9 @@ class Plant:
             their own output (``u = u_st(x_hat) + u_tr``), e.g. the quadrotor's Appendix A law.
         full_state: the measurement is the noise-free full state (``h(x) = x``, zero noise).
         true_method, true_substeps: default integrator of the true plant in the simulator.
+        success_band: allowed |error| per controlled state (state units) at the end of every
+            set-point plateau for a run to count as a success (:mod:`nmpcbench.outcome`).
+        failure_modes: plant-specific :class:`~nmpcbench.outcome.FailureMode` s (e.g. quench).
         params: the physical parameters the plant was built with, for records.
     """
 
@@ -108,13 +111,15 @@ class Plant:
     full_state: bool = False
     true_method: str = "euler"
     true_substeps: int = 1
+    success_band: tuple[float, ...] = ()
+    failure_modes: tuple = ()
     params: dict = field(default_factory=dict)
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     #: fields a study or the CLI may override (everything else is fixed by the plant module)
     OVERRIDABLE = (
         "dt", "duration", "x0", "u0", "x_hat0", "P0", "u_min", "u_max", "x_min", "x_max",
-        "true_method", "true_substeps",
+        "true_method", "true_substeps", "success_band",
     )
 
     def __post_init__(self) -> None:
@@ -173,6 +178,12 @@ class Plant:
                 )
         if any(i < 0 or i >= n for i in self.reference.indices):
             raise ConfigError(f"{self.name}: reference indices must lie in 0..{n - 1}")
+        nc = len(self.reference.indices)
+        band = tuple(float(b) for b in np.broadcast_to(
+            np.asarray(self.success_band if len(self.success_band) else np.inf, float), (nc,)))
+        if any(b <= 0 for b in band):
+            raise ConfigError(f"{self.name}: success_band {band} must be positive")
+        object.__setattr__(self, "success_band", band)
         if self.true_method not in METHODS or int(self.true_substeps) < 1:
             raise ConfigError(f"{self.name}: true_method in {METHODS}, true_substeps >= 1")
 

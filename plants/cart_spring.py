@@ -14,6 +14,7 @@ Choices where the paper is silent (documented, overridable):
 - Initial estimate x_hat(0) = (1, 1) with std (1 m, 1 m/s): the position is not measured; with
   the paper's weak spring it is only weakly observable from the velocity (sigma_v = 0.8 m/s), and
   an initial estimate at the box's centre (0, 0) made an EKF-fed PID diverge in 2 of 5 seeds.
+- Success: |x1| <= 0.1 m over the last quarter of the run.
 - Cases ``6s`` and ``16s`` differ only in duration (Table 5 rows 7-9 and 10-12).
 """
 
@@ -67,7 +68,7 @@ def make(case: str = "6s", noise: str = "gaussian", **params) -> Plant:
         dt=0.4, duration=6.0 if case == "6s" else 16.0, x0=[2.0, 1.7], u0=[-1.6],
         x_hat0=[1.0, 1.0], P0=[1.0, 1.0],
         reference=Reference.constant((0,), 0.0, report_unit="m"), time_unit="s",
-        params=asdict(p),
+        params=asdict(p), success_band=(0.1,),
     )
 
 

@@ -23,6 +23,10 @@ Choices where the paper is silent (documented, overridable):
 - Process noise w enters the C equation (eq. 20) only, intensity sigma_w = 1e-6 (mol/l)/sqrt(min).
 - Initial estimate: C_hat(0) = 0.08 mol/l, T_hat(0) = 449 K with std (0.03 mol/l, 1 K): the
   paper does not give it; C is unmeasured, so the estimator starts with a wrong C.
+- Success (:mod:`nmpcbench.outcome`): |C - C_ref| <= 0.005 mol/l (5 % of the set point) over
+  the last quarter of every plateau. Failure modes: ``quench`` (mean tail C > 0.5 mol/l: the
+  reaction died, T near the coolant temperature) and ``hot_branch`` (mean tail C < 0.075 mol/l:
+  stuck near the hot initial state, C(0) = 0.06).
 - True plant: Euler-Maruyama at dt = 0.05 min as in the paper. Explicit Euler becomes unstable
   when the reaction rate exceeds 2/dt = 40 /min (T above ~465 K, i.e. on ignition/runaway); such
   a run leaves the plausible box and is recorded as diverged. Use ``true_substeps`` (e.g. 10) to
@@ -38,6 +42,7 @@ import numpy as np
 
 from nmpcbench.model import Plant, Signal
 from nmpcbench.noise import NoiseModel
+from nmpcbench.outcome import FailureMode
 from nmpcbench.params import build
 from nmpcbench.reference import Reference
 from nmpcbench.registry import PlantEntry
@@ -100,7 +105,12 @@ def make(case: str = "6.5min", noise: str = "gaussian", **params) -> Plant:
         u_min=[80.0], u_max=[120.0], x_min=[0.0, 350.0], x_max=[1.0, 550.0],
         dt=0.05, duration=duration, x0=[0.06, 449.0], u0=[102.411],
         x_hat0=[0.08, 449.0], P0=[0.03**2, 1.0**2],
-        reference=ref, time_unit="min", params=asdict(p),
+        reference=ref, time_unit="min", params=asdict(p), success_band=(0.005,),
+        failure_modes=(
+            FailureMode("quench", "reaction extinguished (C > 0.5 mol/l)", lambda x: x[0] > 0.5),
+            FailureMode("hot_branch", "stuck on the hot branch (C < 0.075 mol/l)",
+                        lambda x: x[0] < 0.075),
+        ),
     )
 
 

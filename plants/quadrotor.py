@@ -42,7 +42,8 @@ Cases:
 The paper gives no process noise for this plant: the noise enters the three rate equations with
 intensity ``sigma_w = 0`` by default (set it to make the plant stochastic). Initial state and
 input are zero; the initial estimate is zero with std 0.1 (rad, rad/s). The plausible state box
-is +-pi rad for the angles and +-10 rad/s for the rates.
+is +-pi rad for the angles and +-10 rad/s for the rates. Success: every angle within 2 deg of
+its set point over the last quarter of the run.
 """
 
 from __future__ import annotations
@@ -184,7 +185,7 @@ def make(case: str = "case1", noise: str = "gaussian", **params) -> Plant:
         x_min=-box, x_max=box, dt=0.1, duration=10.0, x0=np.zeros(6), u0=np.zeros(3),
         x_hat0=np.zeros(6), P0=[0.1**2] * 6, reference=ref, time_unit="s",
         stabilizer=stabilizer if case == "case2" else None, full_state=full,
-        params=asdict(p),
+        params=asdict(p), success_band=(np.radians(2.0),) * 3,
     )
 
 
