@@ -1,0 +1,237 @@
+"""The batched rollout-and-cost engine shared by sampling controllers and particle methods.
+
+One :class:`Rollout` is built per (model, horizon Tp, batch size N, options). It evaluates, in
+ONE CasADi call, for every sample j = 1..N of a batch: the predicted trajectory from an initial
+state x0_j under a control sequence U_j (optionally with process-noise samples W_j), the
+expected measurements, the applied inputs and the per-sample cost terms. Inside, a one-sample
+Function (the horizon unrolled in SX) is mapped over the batch (``Function.map``, serial: on
+two cores ``thread`` maps were slower), so the generated code is a loop, not N copies.
+
+Prediction, for i = 0..Tp-1 (``u_prev`` = the decision applied before the horizon,
+``ua_prev`` = the input actually applied before it)::
+
+    ua(i) = clip(u_st(x(i), ua(i-1)) + U(i))      if a stabilizer is given, else clip(U(i))
+    x(i+1) = F(x(i), ua(i), W(i))                  (W = 0 without noise samples)
+
+where clipping to the plant's input bounds is on by default (the simulator clips the applied
+input too, so predictions match what the plant will receive).
+
+Cost terms per sample (weights are diagonal, given as vectors, default 1 or 0 as stated):
+
+    innovation = sum_m q_meas (y - h(x(0)))^2                 (paper eq. 14 numerator)
+    prior      = sum_n q_prior (x(0) - x_prior)^2             (arrival cost; q_prior = 0)
+    tracking   = sum_{i=1..Tp} sum_c q_track (r(i) - x_c(i))^2  (eq. 15 / eq. 5 first sum)
+    effort     = sum_{i=0..Tp-1} sum_s r_effort (u(i) - u_ref)^2      (eq. 16; u_ref = 0)
+    rate       = sum_{i=0..Tp-1} sum_s r_rate (u(i) - u(i-1))^2, u(-1) = u_prev (eq. 17 / eq. 5)
+    J          = innovation + prior + tracking + effort + rate
+
+``x_c`` are the tracked states (default: the plant's controlled states) and ``r(i)`` the
+reference at the i-th predicted instant. ``u`` in effort and rate is the decision sequence U
+(``penalize="decision"``, default) or the applied one (``"applied"``); they coincide without
+stabilizer and clipping.
+
+Layout: numpy arrays batch first, C-order (the codegen module says why)::
+
+    inputs   x0 (N, n) or (n,) with shared_x0   U (N, Tp, s)   W (N, Tp, nw) with noise
+             u_prev, ua_prev (s,)   y (m,)   r (Tp, nc)   x_prior (n,)
+             q_meas (m,)  q_prior (n,)  q_track (nc,)  r_effort (s,)  u_ref (s,)  r_rate (s,)
+    outputs  X (N, Tp, n) = x(1..Tp)   Y (N, Tp, m) = h(x(1..Tp))   Y0 (N, m) = h(x(0))
+             UA (N, Tp, s) applied inputs   terms (N, 5) in the order of TERMS   J (N,)
+
+Two ways to call it:
+
+- ``rollout(x0=..., U=..., ...)``: an ordinary call on numpy arrays, returns a dict of the
+  outputs (allocates; ~80 us of call overhead; fine outside inner loops).
+- ``b = rollout.bind()``: a :class:`RolloutBuffers` with preallocated arrays named as above;
+  write inputs in place (``b.U[...] = ...``), call ``b()``, read ``b.terms``. Weights default to
+  the values above; set them once after ``bind``. With the compiled path this costs ~5 us for a
+  20-sample, 10-step CSTR rollout.
+
+Use by other methods (issue 6):
+
+- MPPI: ``Rollout(model, Tp, K, shared_x0=True)``; each step write x_hat into ``b.x0``, the K
+  perturbed sequences into ``b.U``, ``u_prev``, the reference window into ``b.r``; set
+  ``q_track`` = diag(Q), ``r_rate`` = diag(R), ``r_effort`` = 0 once; weights
+  ``exp(-(b.J - b.J.min()) / lambda)``.
+- PF-MPC: the control particle filter is the same call (particles over control sequences);
+  the state particle filter is ``Rollout(model, 1, Np, noise=True)`` with ``U`` filled with the
+  applied input: ``b.X[:, 0]`` are the propagated particles and ``b.Y[:, 0]`` their expected
+  measurements (or ``innovation`` with ``q_meas = 1 / sigma_v^2`` for Gaussian log-weights).
+- CACC: ``Rollout(model, Tp, N)`` with per-ant x0; the five terms, normalized per term by the
+  worst ant, are its eqs. 13-17.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+from nmpcbench.codegen import Buffered
+from nmpcbench.errors import ConfigError
+from nmpcbench.model import DiscreteModel
+
+TERMS = ("innovation", "prior", "tracking", "effort", "rate")
+INPUTS = ("x0", "U", "W", "u_prev", "ua_prev", "y", "r", "x_prior",
+          "q_meas", "q_prior", "q_track", "r_effort", "u_ref", "r_rate")
+OUTPUTS = ("X", "Y", "Y0", "UA", "terms", "J")
+_WEIGHT_DEFAULTS = {"q_meas": 1.0, "q_prior": 0.0, "q_track": 1.0, "r_effort": 1.0,
+                    "u_ref": 0.0, "r_rate": 1.0}
+
+
+class Rollout:
+    """Batched rollout-and-cost Function (see the module docstring for the maths and layout).
+
+    Args:
+        model: the shared discrete model.
+        horizon: number of predicted steps Tp (>= 1).
+        batch: number of samples N per call (>= 1).
+        tracked: indices of the states in the tracking term (default: the plant's controlled
+            states).
+        shared_x0: one initial state for the whole batch (MPPI, control-only CACC).
+        noise: take process-noise samples W (otherwise the prediction is noise-free).
+        stabilizer: optional CasADi Function ``(x, u_prev) -> u_st`` added to every predicted
+            decision (``u = u_st + U``).
+        clip_inputs: clip the applied inputs to the plant's bounds inside the prediction.
+        penalize: ``"decision"`` or ``"applied"`` inputs in the effort and rate terms.
+        path: evaluation path of :meth:`bind` (``"auto"``, ``"compiled"``, ``"interpreted"``).
+    """
+
+    def __init__(
+        self,
+        model: DiscreteModel,
+        horizon: int,
+        batch: int,
+        *,
+        tracked: Sequence[int] | None = None,
+        shared_x0: bool = False,
+        noise: bool = False,
+        stabilizer: ca.Function | None = None,
+        clip_inputs: bool = True,
+        penalize: str = "decision",
+        path: str = "auto",
+    ) -> None:
+        if int(horizon) != horizon or horizon < 1:
+            raise ConfigError(f"Rollout: horizon = {horizon} must be an integer >= 1")
+        if int(batch) != batch or batch < 1:
+            raise ConfigError(f"Rollout: batch = {batch} must be an integer >= 1")
+        if penalize not in ("decision", "applied"):
+            raise ConfigError(f"Rollout: penalize = {penalize!r}; use 'decision' or 'applied'")
+        plant = model.plant
+        self.model, self.Tp, self.N = model, int(horizon), int(batch)
+        self.tracked = tuple(plant.reference.indices if tracked is None else tracked)
+        if any(i < 0 or i >= model.n for i in self.tracked):
+            raise ConfigError(f"Rollout: tracked {self.tracked} must index states 0..{model.n-1}")
+        if stabilizer is not None and (stabilizer.size1_in(0) != model.n
+                                       or stabilizer.size1_out(0) != model.s):
+            raise ConfigError(f"Rollout: the stabilizer must map (x[{model.n}], u_prev"
+                              f"[{model.s}]) to u_st[{model.s}]")
+        self.shared_x0, self.noise, self.path_requested = bool(shared_x0), bool(noise), path
+        self.sizes = {
+            "x0": (model.n,) if shared_x0 else (self.N, model.n),
+            "U": (self.N, self.Tp, model.s), "W": (self.N, self.Tp, model.nw),
+            "u_prev": (model.s,), "ua_prev": (model.s,), "y": (model.m,),
+            "r": (self.Tp, len(self.tracked)), "x_prior": (model.n,), "q_meas": (model.m,),
+            "q_prior": (model.n,), "q_track": (len(self.tracked),), "r_effort": (model.s,),
+            "u_ref": (model.s,), "r_rate": (model.s,),
+            "X": (self.N, self.Tp, model.n), "Y": (self.N, self.Tp, model.m),
+            "Y0": (self.N, model.m), "UA": (self.N, self.Tp, model.s),
+            "terms": (self.N, len(TERMS)), "J": (self.N,),
+        }
+        self.input_names = tuple(k for k in INPUTS if k != "W" or self.noise)
+        one = self._one_sample(stabilizer, clip_inputs, penalize)
+        per_sample = {"U", "W"} | (set() if shared_x0 else {"x0"})
+        shared = [i for i, k in enumerate(self.input_names) if k not in per_sample]
+        self.function: ca.Function = one.map(f"rollout_{self.N}x{self.Tp}", "serial", self.N,
+                                             shared, [])
+
+    def _one_sample(self, stabilizer, clip_inputs: bool, penalize: str) -> ca.Function:
+        """The rollout of one sample with the horizon unrolled (SX)."""
+        md, Tp = self.model, self.Tp
+        s, m, nw, nc = md.s, md.m, md.nw, len(self.tracked)
+        sym = {k: ca.SX.sym(k, int(np.prod(self.sizes[k][-2:] if k in ("U", "W", "r") else
+                                           self.sizes[k][-1:]))) for k in self.input_names}
+        u_lo, u_hi = ca.DM(md.plant.u_min), ca.DM(md.plant.u_max)
+        x, ua_last, u_last = sym["x0"], sym["ua_prev"], sym["u_prev"]
+        X, Y, UA = [], [], []
+        tracking = effort = rate = 0
+        for i in range(Tp):
+            u = sym["U"][i * s:(i + 1) * s]
+            ua = u if stabilizer is None else stabilizer(x, ua_last) + u
+            if clip_inputs:
+                ua = ca.fmin(ca.fmax(ua, u_lo), u_hi)
+            w = sym["W"][i * nw:(i + 1) * nw] if self.noise else ca.DM.zeros(nw)
+            x = md.F(x, ua, w)
+            up = u if penalize == "decision" else ua
+            effort += ca.dot(sym["r_effort"], (up - sym["u_ref"]) ** 2)
+            rate += ca.dot(sym["r_rate"], (up - u_last) ** 2)
+            r_i = sym["r"][i * nc:(i + 1) * nc]
+            tracking += ca.dot(sym["q_track"], (r_i - x[list(self.tracked)]) ** 2)
+            X.append(x)
+            Y.append(md.H(x, ca.DM.zeros(m)))
+            UA.append(ua)
+            ua_last, u_last = ua, up
+        y0 = md.H(sym["x0"], ca.DM.zeros(m))
+        innovation = ca.dot(sym["q_meas"], (sym["y"] - y0) ** 2)
+        prior = ca.dot(sym["q_prior"], (sym["x0"] - sym["x_prior"]) ** 2)
+        terms = ca.vertcat(innovation, prior, tracking, effort, rate)
+        outs = [ca.vertcat(*X), ca.vertcat(*Y), y0, ca.vertcat(*UA), terms, ca.sum1(terms)]
+        return ca.Function("rollout1", [sym[k] for k in self.input_names], outs,
+                           list(self.input_names), list(OUTPUTS))
+
+    # ordinary call ---------------------------------------------------------------------------
+    def __call__(self, **inputs: np.ndarray) -> dict[str, np.ndarray]:
+        """Evaluate on numpy arrays (shapes as in the module docstring; weights optional).
+
+        Missing ``u_prev``/``ua_prev``/``y``/``r``/``x_prior``/``W`` are zero.
+        """
+        unknown = sorted(set(inputs) - set(self.input_names))
+        if unknown:
+            raise ConfigError(f"Rollout: unknown inputs {unknown}; valid: {self.input_names}")
+        args = []
+        for k in self.input_names:
+            if k in ("x0", "U") and k not in inputs:
+                raise ConfigError(f"Rollout: input {k!r} is required, shape {self.sizes[k]}")
+            default = _WEIGHT_DEFAULTS.get(k, 0.0)
+            val = np.broadcast_to(np.asarray(inputs.get(k, default), float), self.sizes[k])
+            args.append(_to_casadi(val, k, self.sizes[k]))
+        res = self.function(*args)
+        return {k: np.asarray(v).T.reshape(self.sizes[k]) for k, v in zip(OUTPUTS, res,
+                                                                           strict=True)}
+
+    # fast path ---------------------------------------------------------------------------------
+    def bind(self, path: str | None = None) -> RolloutBuffers:
+        """Preallocated buffers and the (compiled or interpreted) Function bound to them."""
+        return RolloutBuffers(self, self.path_requested if path is None else path)
+
+
+def _to_casadi(val: np.ndarray, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A batch-first numpy array as the CasADi (rows, cols) matrix it stands for."""
+    if len(shape) == 1:
+        return np.ascontiguousarray(val).reshape(-1, 1)
+    return np.ascontiguousarray(val).reshape(shape[0], -1).T
+
+
+class RolloutBuffers:
+    """A bound :class:`Rollout`: named numpy views on preallocated buffers, ``b()`` evaluates.
+
+    Attributes are the inputs and outputs of the module docstring, with their shapes; write
+    inputs in place (``b.U[...] = U`` or ``np.copyto(b.U, U)``), never rebind them.
+    ``path`` says which evaluation path is used (``"compiled"`` or ``"interpreted"``).
+    """
+
+    def __init__(self, rollout: Rollout, path: str) -> None:
+        self.rollout = rollout
+        self._b = Buffered(rollout.function, path)
+        self.path, self.path_reason = self._b.path, self._b.reason
+        for arr, name in zip(self._b.inputs, rollout.input_names, strict=True):
+            view = arr.reshape(rollout.sizes[name])
+            view[...] = _WEIGHT_DEFAULTS.get(name, 0.0)
+            setattr(self, name, view)
+        for arr, name in zip(self._b.outputs, OUTPUTS, strict=True):
+            setattr(self, name, arr.reshape(rollout.sizes[name]))
+        self._eval = self._b._eval
+
+    def __call__(self) -> None:
+        self._eval()
