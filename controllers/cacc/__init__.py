@@ -1,0 +1,68 @@
+"""Continuous ant colony controller (CACC), the paper's section "Continuous ant colony
+controller", vectorized: every ant of an iteration is evaluated in one batched CasADi call.
+
+Algorithm of one time step k (``CACC.step``), with the paper's equation numbers:
+
+1. Colony at time k. At k = 0 the ants are drawn in the augmented box (the plausible state box
+   and the input bounds; "Initialization"). At k >= 1 the final colony of step k-1 is
+   propagated by f_a (eqs. 7, 9, 10): each ant's state through the model F with the applied
+   input u(k-1) (eq. 10: "initially u(k-1) = u_hat(k-1)") and a process-noise sample; its
+   control sequence as a random walk with std sigma_v.
+2. Inner loop, l = 1..l_max. Iteration 1 evaluates the propagated colony ("the position of
+   ants is propagated using the initial position of them"); iterations 2..l_max first move
+   every ant by sampling the Gaussian pheromone centred on the best point found so far in this
+   step, width from eq. 18, then evaluate. Evaluating = one call of the shared rollout engine
+   (``nmpcbench.rollout``): expected measurement h(x_j(k)) (eq. 12), predicted states over the
+   horizon (eq. 11) and the raw terms of eqs. 14-17; each term is divided by its worst value
+   over the ants of the iteration (the best point so far takes part, so it stays comparable)
+   and weighted (eq. 13).
+3. Output (eq. 19): the mean of the N_t best ants of the last iteration gives x_hat(k) and the
+   control sequence; u(k) is its first element (plus the stabilizer, below), clipped.
+
+Interpretations where the paper is ambiguous (named options in ``Config``):
+- "Propagated using the initial position" (Fig. 1): the colony is propagated once per time
+  step, and that propagated colony is the first iteration's ants; later iterations sample
+  around the best point. The search space of the inner loop is the augmented state at time k.
+- Control propagation, eq. 7 read element-wise: the new sequence's element i is the old
+  element i plus v, with the old element 0 set to u_hat(k-1) (eq. 10) -- i.e. each ant keeps
+  its plan, delayed one step by the time relabelling, plus noise (``control_propagation="eq7"``).
+  Alternatives: ``"walk"`` (eq. 10 as a chain u(k+i) = u(k+i-1) + v from u_hat(k-1)) and
+  ``"shift"`` (warm start: the plan shifted one step).
+- Best point across time steps: eq. 18 and the movement rule are within a time step; the
+  paper-faithful variant finds the best point anew each step (the propagated ants compete),
+  ``carry_best`` carries the previous best point (propagated like an ant, replacing the worst).
+- x_d over the horizon: the set-point schedule at the predicted instants k+1..k+T_p
+  (``preview=True``); ``preview=False`` holds the current set point. Only the controlled states
+  have a set point, so eq. 15 sums over them.
+- Bounds: sampled ants are reflected into the box by default (``bounds``: clip, resample).
+- Eq. 18 guard: ants with J_j = J_min (the best ant, ties) are left out of the weighted variance;
+  if all costs are equal, the unweighted mean square deviation from the best point is used.
+- All-zero terms (e.g. effort when every ant has u = 0) are left unnormalized (contribute 0).
+- N_t is not in the paper: default round(N / 5) (4 ants on the CSTR). Its effect is measured
+  in ``benchmarks/study_cacc.py`` (the N_t column of the sensitivity table).
+- Control-only mode (quadrotor case 1): the simulator passes the true state; the augmented
+  state is the controls alone, w_EE is unused, every ant starts its prediction at x(k).
+- Stabilizer (quadrotor case 2, Appendix A): the ants' controls are the tracking part u_tr;
+  the applied input is ``u = clip(u_st(x_hat(k), u(k-1)) + u_tr(k))`` and the same law is
+  applied at every predicted step inside the rollout. Effort and smoothness penalize u_tr;
+  u_tr is searched in the plant's input bounds.
+- Process noise in the predictions (eqs. 9, 11): sampled per ant and iteration from the
+  plant's noise model in the paper variant (negligible at the paper's noise levels).
+
+Variants (``Config.variant``): ``"paper"`` (the above, literal) and ``"robust"``: controls
+start as a random walk from u0 instead of uniform, the previous plan is shifted (warm start),
+the best point is carried over, states start around the plant's initial estimate (N(x_hat0,
+P0)) and an arrival-cost term ``w_prior (x - F(x_hat(k-1), u(k-1)))' P0^-1 (...)`` (normalized
+like the others) ties each ant's state to the prediction of the previous estimate. Prediction
+noise is off in the robust variant.
+
+Evaluation path: the rollout is gcc-compiled when a compiler is present (``eval_path="auto"``,
+the default; ``describe()["eval_path_used"]`` records it) and interpreted otherwise; the two
+may differ in rounding, and the colony amplifies such differences, so a run is reproducible
+bit for bit given the seed on one machine and path.
+"""
+
+from controllers.cacc.config import VARIANTS, Config
+from controllers.cacc.controller import CACC
+
+__all__ = ["CACC", "VARIANTS", "Config"]

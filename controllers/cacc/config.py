@@ -1,0 +1,173 @@
+"""CACC parameters: the user's Config, the two named variants, Table 2 defaults.
+
+Every field left at ``None`` is filled in :func:`resolve`: the Table 2 values of the paper for
+the plant's ``problem_id`` (``controllers.paper.paper_parameters``), then the preset of the
+chosen ``variant`` for the algorithmic options. Explicit values always win, so a sensitivity
+study (the paper's Fig. 5: w_TE, w_CE, w_CS, T_p, sigma_v, N_t) is a config change only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Literal
+
+from controllers.paper import paper_parameters
+from nmpcbench.errors import ConfigError
+from nmpcbench.model import Plant
+
+#: the algorithmic options of each variant (see the package docstring for their meaning)
+VARIANTS: dict[str, dict[str, object]] = {
+    # the paper read literally: uniform initial colony (states and controls), controls
+    # propagated by eq. 7 element by element from u(k-1) = u_hat(k-1), the best point found
+    # anew at every time step, process noise in every prediction (eqs. 9 and 11)
+    "paper": {"state_init": "uniform", "control_init": "uniform",
+              "control_propagation": "eq7", "carry_best": False, "prediction_noise": True,
+              "output": "top_mean", "w_prior": 0.0, "coupling": "joint",
+              "sigma_floor": 0.0},
+    # documented robust variant: controls start as a random walk from u(-1) (eq. 10 at
+    # k = 0), the previous plan is shifted one step (warm start), the best point is carried
+    # over (elitism), the states start around the plant's initial estimate, and an arrival
+    # cost keeps each ant's state near the prediction of the previous estimate; the state
+    # part is ranked by the estimation terms alone, then the controls from that estimate
+    # (sigma_floor > 0, a roughening of the pheromone, was tried and made the CSTR worse)
+    "robust": {"state_init": "prior", "control_init": "walk",
+               "control_propagation": "shift", "carry_best": True, "prediction_noise": False,
+               "output": "top_mean", "w_prior": 1.0, "coupling": "sequential",
+               "sigma_floor": 0.0},
+}
+TABLE2 = ("w_EE", "w_TE", "w_CE", "w_CS", "T_p", "sigma_v", "N", "l_max")
+
+
+@dataclass(frozen=True)
+class Config:
+    """CACC configuration. ``None`` = Table 2 value (weights, T_p, sigma_v, N, l_max) or the
+    variant's preset (algorithmic options).
+
+    Attributes:
+        variant: ``"paper"`` (faithful, reproducible) or ``"robust"`` (see VARIANTS).
+        w_EE, w_TE, w_CE, w_CS: weights of estimation, tracking, effort, smoothness (eq. 13).
+        T_p: prediction horizon, steps. sigma_v: std of the control random walk (eq. 7), in
+            input units. N: ants. l_max: inner iterations per time step.
+        N_t: top ants averaged in eq. 19 (not in the paper; default round(N / 5), >= 1).
+        mode: ``"joint"`` (estimate x and u), ``"control_only"`` (the state is given: the
+            simulator passes x, the augmented state is the controls alone, w_EE unused) or
+            ``"auto"`` (control_only when ``plant.full_state``).
+        stabilizer: add ``plant.stabilizer(x_hat, u_prev)`` to the ants' controls (``"auto"``:
+            when the plant has one; ``"on"`` requires it; ``"off"`` never).
+        bounds: how sampled ants are kept in the box: ``"reflect"`` (mirror at the bound),
+            ``"clip"`` (onto the bound) or ``"resample"`` (out-of-box components redrawn
+            uniformly in the box).
+        preview: the tracking reference over the horizon is the future schedule x_d(k+i)
+            (True) or the current set point held (False).
+        state_init: initial states of the ants: ``"uniform"`` in the plausible box (paper) or
+            ``"prior"`` (Gaussian around the plant's x_hat0 with covariance P0, kept in box).
+        control_init: initial control sequences: ``"uniform"`` in the input bounds (paper) or
+            ``"walk"`` (eq. 10 from u(-1) = u0).
+        control_propagation: from one time step to the next: ``"eq7"`` (element i of the new
+            sequence = element i of the old plus v, element 0 re-anchored at u_hat(k-1)),
+            ``"walk"`` (eq. 10 as a chain from u_hat(k-1)) or ``"shift"`` (the old plan shifted
+            one step, last element repeated, plus v).
+        carry_best: the best point of the previous step replaces the worst ant before
+            propagation (elitism).
+        prediction_noise: sample process noise in each ant's prediction (eqs. 9, 11).
+        output: ``"top_mean"`` (eq. 19) or ``"best"`` (the best point found in the step).
+        w_prior: weight of the arrival-cost term ``(x - F(x_hat(k-1), u(k-1)))' P0^-1 (...)``
+            (normalized like the others; 0 = off, the paper).
+        coupling: ``"joint"`` (eq. 13: one cost ranks the whole augmented state, the paper) or
+            ``"sequential"`` (first the state block is searched with the estimation terms
+            alone, then the control block with the tracking, effort and smoothness terms,
+            every ant predicting from that estimate).
+        sigma_floor: lower bound of the pheromone width (eq. 18): ``sigma_floor * sqrt(P0_dd)``
+            on each state dimension and ``sigma_v`` on the controls when > 0 (0 = none, the
+            paper; without it the colony collapses within a few steps at the paper's tiny
+            process noise and the estimate then runs open loop).
+        eval_path: ``"auto"`` (gcc-compiled when available, default), ``"compiled"``,
+            ``"interpreted"``.
+    """
+
+    variant: Literal["paper", "robust"] = "paper"
+    w_EE: float | None = None
+    w_TE: float | None = None
+    w_CE: float | None = None
+    w_CS: float | None = None
+    T_p: int | None = None
+    sigma_v: float | None = None
+    N: int | None = None
+    l_max: int | None = None
+    N_t: int | None = None
+    mode: Literal["auto", "joint", "control_only"] = "auto"
+    stabilizer: Literal["auto", "on", "off"] = "auto"
+    bounds: Literal["reflect", "clip", "resample"] = "reflect"
+    preview: bool = True
+    state_init: Literal["uniform", "prior"] | None = None
+    control_init: Literal["uniform", "walk"] | None = None
+    control_propagation: Literal["eq7", "walk", "shift"] | None = None
+    carry_best: bool | None = None
+    prediction_noise: bool | None = None
+    output: Literal["top_mean", "best"] | None = None
+    w_prior: float | None = None
+    coupling: Literal["joint", "sequential"] | None = None
+    sigma_floor: float | None = None
+    eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+
+
+@dataclass(frozen=True)
+class Settings:
+    """A Config with every value resolved for one plant (recorded in run metadata)."""
+
+    variant: str
+    w_EE: float
+    w_TE: float
+    w_CE: float
+    w_CS: float
+    T_p: int
+    sigma_v: float
+    N: int
+    l_max: int
+    N_t: int
+    mode: str
+    stabilizer: bool
+    bounds: str
+    preview: bool
+    state_init: str
+    control_init: str
+    control_propagation: str
+    carry_best: bool
+    prediction_noise: bool
+    output: str
+    w_prior: float
+    coupling: str
+    sigma_floor: float
+    eval_path: str
+
+
+def resolve(config: Config, plant: Plant) -> Settings:
+    """Fill the ``None`` fields of ``config`` for ``plant`` and check the values."""
+    values = {f.name: getattr(config, f.name) for f in fields(config)}
+    missing = [k for k in TABLE2 if values[k] is None]
+    if missing:
+        row = paper_parameters(plant.problem_id)
+        for k in missing:
+            values[k] = row[k]
+    for k, v in VARIANTS[config.variant].items():
+        if values[k] is None:
+            values[k] = v
+    for k in ("T_p", "N", "l_max"):
+        if float(values[k]) != int(values[k]) or int(values[k]) < 1:
+            raise ConfigError(f"cacc: {k} = {values[k]} must be an integer >= 1")
+        values[k] = int(values[k])
+    if values["N_t"] is None:
+        values["N_t"] = max(1, round(values["N"] / 5))
+    if not 1 <= values["N_t"] <= values["N"]:
+        raise ConfigError(f"cacc: N_t = {values['N_t']} must lie in 1..N = {values['N']}")
+    for k in ("w_EE", "w_TE", "w_CE", "w_CS", "w_prior", "sigma_v", "sigma_floor"):
+        values[k] = float(values[k])
+        if values[k] < 0:
+            raise ConfigError(f"cacc: {k} = {values[k]} must be >= 0")
+    mode = values["mode"]
+    values["mode"] = ("control_only" if plant.full_state else "joint") if mode == "auto" else mode
+    if values["stabilizer"] == "on" and plant.stabilizer is None:
+        raise ConfigError(f"cacc: stabilizer = 'on' but plant {plant.name} ({plant.case}) has "
+                          "no stabilizer; use 'auto' or 'off'")
+    values["stabilizer"] = values["stabilizer"] != "off" and plant.stabilizer is not None
+    return Settings(**values)
