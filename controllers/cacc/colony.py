@@ -59,9 +59,9 @@ def normalized_costs(
     Returns:
         J (N,) of the ants and J of the best point so far (inf if there is none).
     """
-    finite = np.isfinite(terms)
     bad = None
-    if not finite.all():
+    if not np.isfinite(terms.sum()):  # one reduction in the common, all-finite case
+        finite = np.isfinite(terms)
         bad = ~finite.all(axis=1)
         terms = np.where(finite, terms, 0.0)
     worst = terms.max(axis=0)
@@ -83,15 +83,19 @@ def pheromone_width(
     get an infinite weight; they sit at (or tie with) the best point and are left out. If every
     ant ties, the unweighted mean square deviation from the best point is used instead.
     """
-    dev2 = np.square(chi - best)
+    dev2 = chi - best
+    np.square(dev2, out=dev2)
     if not np.isfinite(J_best):
         return np.sqrt(dev2.mean(axis=0))
     gap = J - J_best
-    valid = gap > 1e-12 * max(1.0, abs(J_best))
-    if not valid.any():
+    gap[gap <= 1e-12 * max(1.0, abs(J_best))] = np.inf  # weight 1/inf = 0: left out
+    w = 1.0 / gap
+    total = w.sum()
+    if total == 0.0:
         return np.sqrt(dev2.mean(axis=0))
-    w = np.divide(1.0, gap, out=np.zeros_like(gap), where=valid)
-    return np.sqrt(w @ dev2 / w.sum())
+    out = w @ dev2
+    out /= total
+    return np.sqrt(out, out=out)
 
 
 def top_mean(chi: np.ndarray, J: np.ndarray, n_top: int) -> np.ndarray:

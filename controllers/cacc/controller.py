@@ -62,6 +62,7 @@ class CACC:
         if self.sequential:  # expected measurements of the state block (eq. 12)
             self.meas = Buffered(model.H_map(N), st.eval_path)
             self.q_prior = q_prior
+            self._est_terms = np.zeros((N, 2))
         floor_x = st.sigma_floor * np.sqrt(np.diag(plant.P0))[:self.nx]
         floor_u = np.full(Tp * model.s, st.sigma_v if st.sigma_floor > 0 else 0.0)
         self.sigma_floor = np.concatenate([floor_x, floor_u])
@@ -190,9 +191,10 @@ class CACC:
         x = chi[:, :self.nx]
         self.meas.inputs[0][...] = x
         self.meas()
-        innovation = np.square(self.ro.y - self.meas.outputs[0]).sum(axis=1)
-        prior = np.square(x - self.ro.x_prior) @ self.q_prior
-        return np.column_stack([innovation, prior])
+        out = self._est_terms
+        out[:, 0] = np.square(self.ro.y - self.meas.outputs[0]).sum(axis=1)
+        out[:, 1] = np.square(x - self.ro.x_prior) @ self.q_prior
+        return out
 
     def _initialize(self, rng: np.random.Generator) -> None:
         """k = 0: ants in the augmented box (uniform) or around the initial estimate."""

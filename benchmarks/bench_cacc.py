@@ -1,0 +1,113 @@
+"""Step time of CACC (median, p95 per control step) and its scaling in N and T_p.
+
+Usage: ``python benchmarks/bench_cacc.py [--out results.json] [--quick]``
+
+Measured with ``simulate`` (each ``controller.step`` is timed by the simulator), on the
+Table 2 parameters of each problem, for both variants, plus the scaling of the CSTR step with
+the number of ants N in {10, 20, 40, 80, 160} and the horizon T_p in {5, 10, 20}, and the cost
+of one batched rollout call through the three evaluation paths. Timings on a shared machine
+are inflated by its load: every configuration is repeated over several seeds and the median is
+reported. Targets (issue 3): CSTR and cart <= 0.5 ms, quadrotor case 1 <= 2 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nmpcbench.registry import create_controller, create_plant
+from nmpcbench.rollout import Rollout
+from nmpcbench.simulate import simulate
+
+CASES = [("cstr", "6.5min"), ("cart_spring", "16s"), ("quadrotor", "case1"),
+         ("quadrotor", "case2")]
+
+
+def step_times(plant, params: dict, seeds: range, duration: float | None = None) -> np.ndarray:
+    times = []
+    for seed in seeds:
+        run = simulate(plant, create_controller("cacc", params), seed, duration=duration)
+        times.append(run.step_time[np.isfinite(run.step_time)][1:])  # k = 0 builds nothing
+    return np.concatenate(times) * 1e3
+
+
+def summary(ms: np.ndarray) -> dict:
+    return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
+            "n_steps": int(ms.size)}
+
+
+def rollout_calls(repeat: int) -> dict:
+    """One 20-ant, 10-step CSTR rollout with its cost: plain call, buffer, compiled buffer."""
+    model = create_plant("cstr", "6.5min").discretize()
+    ro = Rollout(model, 10, 20, path="interpreted")
+    rng = np.random.default_rng(0)
+    x0 = np.c_[rng.uniform(0.05, 0.15, 20), rng.uniform(440, 450, 20)]
+    U = rng.uniform(95, 105, (20, 10, 1))
+    out = {}
+
+    def clock(fn) -> float:
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        return (time.perf_counter() - t0) / repeat * 1e6
+
+    out["plain_call_us"] = clock(lambda: ro(x0=x0, U=U, u_prev=[100.0], y=[449.0]))
+    for path in ("interpreted", "compiled"):
+        b = ro.bind(path)
+        b.x0[...], b.U[...] = x0, U
+        out[f"buffer_{b.path}_us"] = clock(b)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_cacc.json"))
+    ap.add_argument("--quick", action="store_true", help="fewer seeds and steps (smoke test)")
+    args = ap.parse_args()
+    seeds = range(2 if args.quick else 5)
+    res: dict = {"machine": platform.processor() or platform.machine(),
+                 "python": platform.python_version(), "targets_ms": {
+                     "cstr": 0.5, "cart_spring": 0.5, "quadrotor_case1": 2.0}}
+    res["rollout_call"] = rollout_calls(200 if args.quick else 5000)
+    res["table2"] = {}
+    print("CACC step time at the Table 2 parameters (ms per control step)")
+    print(f"{'problem':18s} {'variant':8s} {'median':>8s} {'p95':>8s} {'path':>12s}")
+    for name, case in CASES:
+        plant = create_plant(name, case)
+        for variant in ("paper", "robust"):
+            ms = step_times(plant, {"variant": variant}, seeds,
+                            duration=plant.duration / (4 if args.quick else 1))
+            ctrl = create_controller("cacc", {"variant": variant})
+            simulate(plant, ctrl, 0, duration=plant.dt)
+            row = summary(ms) | {"eval_path": ctrl.eval_path}
+            res["table2"][f"{plant.problem_id}/{variant}"] = row
+            print(f"{plant.problem_id:18s} {variant:8s} {row['median_ms']:8.3f} "
+                  f"{row['p95_ms']:8.3f} {ctrl.eval_path:>12s}")
+    plant = create_plant("cstr", "6.5min")
+    res["scaling"] = []
+    print("\nCSTR scaling (paper variant, l_max = 10): median / p95 ms per step")
+    print(f"{'N':>5s} " + " ".join(f"{'Tp=' + str(t):>15s}" for t in (5, 10, 20)))
+    for N in (10, 20, 40, 80, 160):
+        cells = []
+        for Tp in (5, 10, 20):
+            ms = step_times(plant, {"N": N, "T_p": Tp}, range(2 if args.quick else 3),
+                            duration=1.0 if args.quick else 2.0)
+            row = summary(ms) | {"N": N, "T_p": Tp}
+            res["scaling"].append(row)
+            cells.append(f"{row['median_ms']:7.3f}/{row['p95_ms']:7.3f}")
+        print(f"{N:5d} " + " ".join(f"{c:>15s}" for c in cells))
+    print("\nOne 20 x 10 CSTR rollout call (us): " + ", ".join(
+        f"{k} {v:.1f}" for k, v in res["rollout_call"].items()))
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(res, indent=2))
+    print(f"written to {args.out}")
+
+
+if __name__ == "__main__":
+    main()
