@@ -142,6 +142,7 @@ class Rollout:
         self.input_names = tuple(k for k in INPUTS if k != "W" or self.noise)
         one = self._one_sample(stabilizer, clip_inputs, penalize)
         per_sample = {"U", "W"} | (set() if shared_x0 else {"x0"})
+        self.per_sample = frozenset(per_sample)
         shared = [i for i, k in enumerate(self.input_names) if k not in per_sample]
         self.function: ca.Function = one.map(f"rollout_{self.N}x{self.Tp}", "serial", self.N,
                                              shared, [])
@@ -195,7 +196,7 @@ class Rollout:
                 raise ConfigError(f"Rollout: input {k!r} is required, shape {self.sizes[k]}")
             default = _WEIGHT_DEFAULTS.get(k, 0.0)
             val = np.broadcast_to(np.asarray(inputs.get(k, default), float), self.sizes[k])
-            args.append(_to_casadi(val, k, self.sizes[k]))
+            args.append(_to_casadi(val, k in self.per_sample))
         res = self.function(*args)
         return {k: np.asarray(v).T.reshape(self.sizes[k]) for k, v in zip(OUTPUTS, res,
                                                                            strict=True)}
@@ -206,11 +207,10 @@ class Rollout:
         return RolloutBuffers(self, self.path_requested if path is None else path)
 
 
-def _to_casadi(val: np.ndarray, name: str, shape: tuple[int, ...]) -> np.ndarray:
+def _to_casadi(val: np.ndarray, per_sample: bool) -> np.ndarray:
     """A batch-first numpy array as the CasADi (rows, cols) matrix it stands for."""
-    if len(shape) == 1:
-        return np.ascontiguousarray(val).reshape(-1, 1)
-    return np.ascontiguousarray(val).reshape(shape[0], -1).T
+    val = np.ascontiguousarray(val)
+    return val.reshape(val.shape[0], -1).T if per_sample else val.reshape(-1, 1)
 
 
 class RolloutBuffers:

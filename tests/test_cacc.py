@@ -1,0 +1,138 @@
+"""CACC: configuration, determinism, modes, bounds and closed-loop behaviour.
+
+Closed-loop thresholds were measured over seeds 0-3 (and 50 seeds in
+``benchmarks/study_cacc.py``); each test's docstring gives the numbers.
+"""
+
+import numpy as np
+import pytest
+
+from nmpcbench.cli import main
+from nmpcbench.errors import ConfigError
+from nmpcbench.metrics import rmse
+from nmpcbench.outcome import classify
+from nmpcbench.registry import create_controller, create_plant
+from nmpcbench.simulate import simulate
+
+
+def _open_loop_rmse(plant, run):
+    """RMSE of the noise-free prediction from the initial estimate under the applied inputs."""
+    model = plant.discretize()
+    x, X = plant.x_hat0.copy(), [plant.x_hat0.copy()]
+    for k in range(run.n_steps - 1):
+        x = model.step(x, run.u[k])
+        X.append(x)
+    return rmse(run.x[: run.n_steps], np.array(X))
+
+
+def _tail_error(plant, run, tail=0.25):
+    idx = list(plant.reference.indices)
+    sel = run.t >= run.t[-1] * (1 - tail)
+    err = np.abs(run.x[sel][:, idx] - run.r[sel]) * np.asarray(plant.reference.report_scale)
+    return err.mean(axis=0)
+
+
+def test_table2_defaults_variants_and_overrides(cstr, quad1, quad2):
+    ctrl = create_controller("cacc")
+    simulate(cstr, ctrl, 0, duration=cstr.dt)
+    d = ctrl.describe()
+    assert (d["w_EE"], d["w_TE"], d["w_CE"], d["w_CS"]) == (10, 5, 1, 0.1)
+    assert (d["T_p"], d["sigma_v"], d["N"], d["l_max"], d["N_t"]) == (10, 0.01, 20, 10, 4)
+    assert d["variant"] == "paper" and d["coupling"] == "joint" and d["mode"] == "joint"
+    assert d["eval_path_used"] in ("compiled", "interpreted")
+    # the paper's Fig. 5 sensitivity directions are config changes
+    ctrl = create_controller("cacc", {"w_TE": 1, "w_CE": 2, "w_CS": 1, "T_p": 5,
+                                      "sigma_v": 0.02, "N_t": 2, "variant": "robust"})
+    simulate(cstr, ctrl, 0, duration=cstr.dt)
+    d = ctrl.describe()
+    assert (d["w_TE"], d["w_CE"], d["w_CS"], d["T_p"], d["sigma_v"], d["N_t"]) == (
+        1, 2, 1, 5, 0.02, 2)
+    assert d["coupling"] == "sequential" and d["carry_best"] is True
+    ctrl = create_controller("cacc")
+    simulate(quad1, ctrl, 0, duration=quad1.dt)
+    assert ctrl.describe()["mode"] == "control_only" and ctrl.needs_true_state
+    assert (ctrl.describe()["N"], ctrl.describe()["l_max"]) == (30, 20)
+    ctrl = create_controller("cacc")
+    simulate(quad2, ctrl, 0, duration=quad2.dt)
+    assert ctrl.describe()["stabilizer"] is True and ctrl.describe()["T_p"] == 5
+
+
+def test_config_errors(cstr):
+    with pytest.raises(ConfigError, match="N_t"):
+        simulate(cstr, create_controller("cacc", {"N_t": 30}), 0, duration=cstr.dt)
+    with pytest.raises(ConfigError, match="no stabilizer"):
+        simulate(cstr, create_controller("cacc", {"stabilizer": "on"}), 0, duration=cstr.dt)
+    with pytest.raises(ConfigError, match="unknown parameter"):
+        create_controller("cacc", {"n_ants": 3})
+
+
+@pytest.mark.parametrize("variant", ["paper", "robust"])
+def test_deterministic_given_the_seed(cstr, variant):
+    runs = [simulate(cstr, create_controller("cacc", {"variant": variant}), s, duration=1.0)
+            for s in (5, 5, 6)]
+    assert np.array_equal(runs[0].u, runs[1].u) and np.array_equal(runs[0].x_hat,
+                                                                   runs[1].x_hat)
+    assert not np.array_equal(runs[0].u, runs[2].u)
+
+
+@pytest.mark.parametrize(("name", "case", "variant"), [
+    ("cstr", "15min", "paper"), ("cstr", "15min", "robust"), ("cart_spring", "6s", "paper"),
+    ("quadrotor", "case1", "paper"), ("quadrotor", "case2", "paper")])
+def test_inputs_within_bounds(name, case, variant):
+    plant = create_plant(name, case, "uniform")
+    run = simulate(plant, create_controller("cacc", {"variant": variant}), 1, duration=1.0)
+    finite = np.all(np.isfinite(run.u), axis=1)
+    assert run.n_clipped == 0  # the controller clips itself; the simulator never had to
+    assert np.all(run.u[finite] >= plant.u_min) and np.all(run.u[finite] <= plant.u_max)
+
+
+def test_stabilizer_is_added_to_the_colony_control(quad2):
+    ctrl = create_controller("cacc")
+    run = simulate(quad2, ctrl, 0, duration=0.3)
+    u_prev = run.u[-2]
+    u_st = np.asarray(quad2.stabilizer(run.x_hat[-1], u_prev)).ravel()
+    assert np.allclose(run.u[-1], np.clip(u_st + ctrl.u_plan[0], quad2.u_min, quad2.u_max))
+
+
+def test_control_only_mode_uses_the_true_state(quad1):
+    run = simulate(quad1, create_controller("cacc"), 0, duration=1.0)
+    assert np.array_equal(run.x_hat, run.x[:-1])
+
+
+def test_cstr_robust_tracks_and_estimates(cstr):
+    """Robust variant, CSTR 6.5 min: measured success 50/50 seeds (study_cacc.py), RMSE of C
+    0.0019-0.0050 mol/l on seeds 0-3 (mean 0.0027) vs 0.0049 for the open-loop prediction from
+    x_hat0. Thresholds: every seed a success; mean RMSE of C below 0.8 x the open-loop one."""
+    ours, open_loop = [], []
+    for seed in range(4):
+        run = simulate(cstr, create_controller("cacc", {"variant": "robust"}), seed)
+        assert classify(run, cstr) == "success", seed
+        ours.append(rmse(run.x[:-1], run.x_hat)[0])
+        open_loop.append(_open_loop_rmse(cstr, run)[0])
+    assert np.mean(ours) < 0.8 * np.mean(open_loop)
+
+
+def test_quadrotor_case1_settles_near_the_set_point(quad1):
+    """Default (paper) variant, control only: the mean |error| over the last quarter was
+    (1.9-13.6, 2.2-6.6, 1.7-2.9) deg on seeds 0-3 (roll, pitch, yaw; set points 40, 20, -30
+    deg from 0), i.e. it gets there but wobbles by a few degrees (it misses the plant's 2 deg
+    success band). Threshold: the mean over seeds below 8 deg on every angle."""
+    tails = [_tail_error(quad1, simulate(quad1, create_controller("cacc"), s))
+             for s in range(4)]
+    assert np.all(np.mean(tails, axis=0) < 8.0)
+
+
+def test_cli_runs_cacc_unchanged(capsys):
+    assert main(["simulate", "--plant", "cstr", "--controller", "cacc", "--case", "15min",
+                 "--noise", "uniform", "--duration", "1"]) == 0
+    assert "cacc on cstr (15min, uniform noise)" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_cstr_robust_success_rate_over_seeds():
+    """Robust variant on the CSTR 15 min staircase, Gaussian noise: measured 50 seeds in
+    study_cacc.py (see the closing note); threshold: at least 90 % of 20 seeds succeed."""
+    plant = create_plant("cstr", "15min")
+    ok = sum(classify(simulate(plant, create_controller("cacc", {"variant": "robust"}), s),
+                      plant) == "success" for s in range(20))
+    assert ok >= 18
