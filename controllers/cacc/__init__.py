@@ -49,12 +49,24 @@ Interpretations where the paper is ambiguous (named options in ``Config``):
 - Process noise in the predictions (eqs. 9, 11): sampled per ant and iteration from the
   plant's noise model in the paper variant (negligible at the paper's noise levels).
 
-Variants (``Config.variant``): ``"paper"`` (the above, literal) and ``"robust"``: controls
-start as a random walk from u0 instead of uniform, the previous plan is shifted (warm start),
-the best point is carried over, states start around the plant's initial estimate (N(x_hat0,
-P0)) and an arrival-cost term ``w_prior (x - F(x_hat(k-1), u(k-1)))' P0^-1 (...)`` (normalized
-like the others) ties each ant's state to the prediction of the previous estimate. Prediction
-noise is off in the robust variant.
+Variants (``Config.variant``): ``"paper"`` (the above, literal; the default, so the paper's
+algorithm stays reproducible) and ``"robust"``, which changes six named options:
+- ``control_init="walk"``: controls start as a random walk from u0 (eq. 10 at k = 0) instead of
+  uniform in the bounds (read literally, the first applied control is close to a random draw);
+- ``control_propagation="shift"``: the previous plan shifted one step (warm start);
+- ``carry_best=True``: the previous best point is carried over as ant 0;
+- ``state_init="prior"``: states start around the plant's initial estimate, N(x_hat0, P0);
+- ``w_prior=1``: an arrival-cost term ``(x - F(x_hat(k-1), u(k-1)))' P0^-1 (...)`` (normalized
+  like the others) ties each ant's state to the prediction of the previous estimate;
+- ``coupling="sequential"``: the state block is searched first with the estimation terms alone
+  (innovation, arrival cost), x_hat(k) is its eq. 19 mean, then the control block is searched
+  with tracking, effort and smoothness, every ant predicting from x_hat(k). With the joint cost
+  of eq. 13 the tracking term pulls the ants' *states* towards the set point (an ant whose
+  state already sits at the set point predicts little tracking error): on the cart and spring
+  the position estimate collapsed to 0 within four steps while the cart stayed near 1.6 m.
+Prediction noise is off in the robust variant. Tried and not adopted: a floor on the
+pheromone width (``sigma_floor``, roughening): it made the CSTR estimate follow the
+measurement noise (CSTR success on 10 seeds: 6.5 min 10 -> 8, 15 min 10 -> 1).
 
 Evaluation path: the rollout is gcc-compiled when a compiler is present (``eval_path="auto"``,
 the default; ``describe()["eval_path_used"]`` records it) and interpreted otherwise; the two
