@@ -1,0 +1,174 @@
+"""Gradient NMPC on the shared discrete model, with an estimator chosen by name.
+
+One control step (``NMPC.step``):
+
+1. estimate: ``x_hat(k) = estimator.update(k, y(k), u(k-1))``;
+2. fix the initial stage ``z_0 = (x_hat(k), u(k-1))`` and the reference window r(k+1..k+N);
+3. solve the OCP of :mod:`controllers.nmpc.ocp` (eq. 5) from the warm start (the previous
+   solution and multipliers shifted by one stage);
+4. accept the solution, or fall back: apply the next input of the last accepted plan
+   (``fallback = "plan"``, i.e. the previous plan shifted), or hold the last input
+   (``"hold"``, also once the plan is used up); ``Step.info`` records the solver status,
+   iterations and whether the fallback was used;
+5. apply the first planned input u(k).
+
+Defaults where the paper is silent: the horizon is Table 2's T_p of the problem (10 steps where
+the table has no row); weights ``q = 1``, ``r = 1`` in the normalized units of
+:mod:`controllers.nmpc.ocp` (an error of one success band costs as much as an input move across
+the whole input range); no effort term (``effort = 0``; the paper's J_CE pulls u towards 0,
+which for the CSTR's coolant flow of ~100 l/min would bias the set point, so here the effort
+term pulls towards ``u0`` unless ``effort_ref = "zero"``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from controllers.estimators import make_estimator
+from controllers.nmpc.ocp import OcpSpec, build_ocp
+from controllers.nmpc.solvers import make_solver
+from controllers.paper import paper_parameters
+from nmpcbench.errors import ConfigError
+from nmpcbench.interfaces import Problem, Step
+from nmpcbench.model import DiscreteModel
+
+
+def _per(value: Any, size: int, what: str) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.size == 1:
+        arr = np.full(size, arr.item())
+    if arr.size != size or np.any(~np.isfinite(arr)) or np.any(arr < 0):
+        raise ConfigError(f"nmpc: {what} needs 1 or {size} finite values >= 0, got "
+                          f"{arr.tolist()}")
+    return arr
+
+
+class NMPC:
+    """Multiple-shooting NMPC (IPOPT, SQP or RTI) with an EKF/UKF/PF/true estimator."""
+
+    summary = "gradient NMPC (CasADi multiple shooting; ipopt | sqp | rti) + ekf/ukf/pf/true"
+
+    @dataclass(frozen=True)
+    class Config:
+        """Weights are unit-free (see :mod:`controllers.nmpc.ocp`); ``horizon`` in steps
+        (None: Table 2's T_p); ``du_max`` in input units per step."""
+
+        horizon: int | None = None
+        q: float | tuple[float, ...] = 1.0
+        r: float | tuple[float, ...] = 1.0
+        effort: float | tuple[float, ...] = 0.0
+        effort_ref: Literal["u0", "zero"] = "u0"
+        box_weight: float = 1e4
+        du_max: float | tuple[float, ...] | None = None
+        stabilizer: bool = False
+        solver: Literal["ipopt", "sqp", "rti"] = "ipopt"
+        qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "qrqp"
+        max_iter: int = 100
+        tol: float = 1e-6
+        warm_start: Literal["shift", "none"] = "shift"
+        fallback: Literal["plan", "hold"] = "plan"
+        solver_options: dict = field(default_factory=dict)
+        estimator: str = "auto"
+        estimator_params: dict = field(default_factory=dict)
+
+    def __init__(self, config: Config | None = None) -> None:
+        self.config = config or self.Config()
+        self.needs_true_state = False
+        self.ocp = None
+
+    # construction ---------------------------------------------------------------------------
+    def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
+        c, plant = self.config, problem.plant
+        s, nc = model.s, len(problem.controlled)
+        horizon = c.horizon
+        if horizon is None:
+            try:
+                horizon = int(paper_parameters(plant.problem_id)["T_p"])
+            except (ConfigError, KeyError):
+                horizon = 10
+        if c.max_iter < 1 or not c.tol > 0:
+            raise ConfigError(f"nmpc: max_iter = {c.max_iter} must be >= 1 and tol > 0")
+        spec = OcpSpec(
+            horizon=horizon, q=_per(c.q, nc, "q"), r=_per(c.r, s, "r"),
+            s_effort=_per(c.effort, s, "effort"),
+            u_ref=plant.u0.copy() if c.effort_ref == "u0" else np.zeros(s),
+            box_weight=float(c.box_weight),
+            du_max=None if c.du_max is None else _per(c.du_max, s, "du_max"),
+            input_map="stabilized" if c.stabilizer else "rate",
+        )
+        if spec.du_max is not None and np.any(spec.du_max <= 0):
+            raise ConfigError("nmpc: du_max must be > 0")
+        self.ocp = ocp = build_ocp(model, problem, spec)
+        self.solver, self._accepted = make_solver(
+            ocp, c.solver, c.qp_solver, c.max_iter, c.tol, c.warm_start == "shift",
+            c.solver_options)
+        self.estimator = make_estimator(c.estimator, c.estimator_params, plant)
+        self.estimator.reset(model, problem, rng)
+        self.needs_true_state = self.estimator.needs_true_state
+        self.problem, self.N = problem, ocp.N
+        self.u_min, self.u_max = plant.u_min, plant.u_max
+        self.u_prev = plant.u0.copy()
+        # initial guess: hold x_hat0 and u0 over the horizon
+        z = ocp.scale_z(plant.x_hat0, plant.u0)
+        guess = np.zeros(ocp.n_var)
+        for i in range(ocp.N + 1):
+            guess[i * (ocp.nz + ocp.nw): i * (ocp.nz + ocp.nw) + ocp.nz] = z
+        self._cold = guess
+        self._x0 = guess.copy()
+        self._lam_x = np.zeros(ocp.n_var)
+        self._lam_g = np.zeros(ocp.nlp["g"].numel())
+        self._lbx, self._ubx = ocp.lbx.copy(), ocp.ubx.copy()
+        self._zeros_g = np.zeros(ocp.nlp["g"].numel())
+        self._plan = np.tile(plant.u0, (ocp.N, 1))
+        self._plan_pos = ocp.N  # no accepted plan yet: the fallback holds the input
+        self.n_fallbacks = 0
+
+    def describe(self) -> dict[str, Any]:
+        out = asdict(self.config)
+        if self.ocp is not None:
+            out.update(horizon_used=self.ocp.N, Q=self.ocp.Q.tolist(), R=self.ocp.R.tolist(),
+                       S=self.ocp.S.tolist(), n_var=self.ocp.n_var)
+        return out
+
+    # one control step ----------------------------------------------------------------------
+    def step(self, k: int, y: np.ndarray) -> Step:
+        ocp, warm = self.ocp, self.config.warm_start == "shift"
+        x_hat = self.estimator.update(k, y, self.u_prev)  # 1. estimate
+        z0 = ocp.scale_z(x_hat, self.u_prev)  # 2. initial stage and reference
+        self._lbx[ocp.z0_idx] = z0
+        self._ubx[ocp.z0_idx] = z0
+        ref = self.problem.reference_window(k + 1, self.N).ravel()
+        x0 = self._x0 if warm else self._cold
+        x0[ocp.z0_idx] = z0
+        lam_x, lam_g = (self._lam_x, self._lam_g) if warm else (0 * self._lam_x, self._zeros_g)
+        try:  # 3. solve
+            sol = self.solver(x0=x0, p=ref, lbx=self._lbx, ubx=self._ubx, lbg=self._zeros_g,
+                              ubg=self._zeros_g, lam_x0=lam_x, lam_g0=lam_g)
+            stats = self.solver.stats()
+            w = np.asarray(sol["x"]).ravel()
+            ok = self._accepted(stats) and bool(np.all(np.isfinite(w)))
+            status = str(stats.get("return_status", "unknown"))
+            iters = int(stats.get("iter_count", -1))
+        except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN in the model)
+            ok, status, iters, w = False, f"exception: {str(exc).splitlines()[0][:80]}", -1, None
+        if ok:  # 4. accept and warm start the next step by shifting
+            self._plan = ocp.u_offset + ocp.u_scale * w[ocp.u_idx]
+            self._plan_pos = 0
+            self._x0 = w[ocp.shift_idx] * ocp.shift_keep
+            self._lam_x = np.asarray(sol["lam_x"]).ravel()[ocp.shift_idx] * ocp.shift_keep
+            self._lam_g = np.asarray(sol["lam_g"]).ravel()[ocp.shift_g_idx]
+        else:  # ... or fall back
+            self.n_fallbacks += 1
+            self._plan_pos += 1
+            self._x0 = self._x0[ocp.shift_idx] * ocp.shift_keep
+            self._lam_x = self._lam_x[ocp.shift_idx] * ocp.shift_keep
+            self._lam_g = self._lam_g[ocp.shift_g_idx]
+        use_plan = self._plan_pos < self.N and (ok or self.config.fallback == "plan")
+        u = self._plan[self._plan_pos] if use_plan else self.u_prev
+        u = np.clip(u, self.u_min, self.u_max)  # 5. apply (IPOPT may overshoot by ~1e-9)
+        self.u_prev = u
+        return Step(u=u, x_hat=x_hat, info={"status": status, "success": ok, "iter": iters,
+                                            "fallback": not ok})

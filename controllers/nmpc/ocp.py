@@ -1,0 +1,198 @@
+"""Construction of the NMPC optimal-control problem (multiple shooting), built once per reset.
+
+Cost (paper eq. 5, plus an optional effort term and the soft state box):
+
+    J = sum_{i=1..N} sum_c q_c ((r_c(k+i) - x_c(k+i)) / e_c)^2        tracking, eq. 5 first sum
+      + sum_{i=0..N-1} sum_j r_j ((u_j(k+i) - u_j(k+i-1)) / du_j)^2    input rate, eq. 5 second sum
+      + sum_{i=0..N-1} sum_j s_j ((u_j(k+i) - u_ref_j) / du_j)^2       effort (default s = 0)
+      + rho sum_{i=1..N} |max(0, x~(k+i) - 1)|^2 + |max(0, -1 - x~(k+i))|^2   soft state box
+
+Normalization (so that weights are unit-free numbers): ``e_c`` is the plant's success band of
+controlled state c (the plausible box's half-width where the plant gives none), ``du_j`` the
+width of the input range ``u_max - u_min``; ``x~`` is the state scaled so that the plant's
+plausible box is [-1, 1]. The physical weights are ``Q = q / e^2``, ``R = r / du^2``
+(reported by ``NMPC.describe``).
+
+Decision variables, in stage order (the OCP layout HPIPM needs, also fine for every other
+solver), all scaled to O(1) (states by the plausible box, inputs by the input bounds):
+
+    [z_0, w_0, z_1, w_1, ..., z_{N-1}, w_{N-1}, z_N],   z_i = (x(k+i), u(k+i-1)),
+
+with stage input map ``u_i = mu(z_i, w_i)`` and dynamics ``z_{i+1} = (F(x_i, u_i, 0), u_i)``:
+
+- ``input_map = "rate"`` (default): ``w_i = u_i - u_{i-1}`` (the input rate is the decision
+  variable; the rate cost is then stage-separable, which HPIPM requires);
+- ``input_map = "stabilized"``: ``w_i`` is the tracking term added to a stabilizing feedback,
+  ``u_i = u_st(x_i, u_{i-1}) + w_i`` (the plant's ``stabilizer``, e.g. quadrotor Appendix A).
+
+Hard bounds: ``u_min <= u_i <= u_max`` are simple bounds on the u-part of z_{i+1}; an optional
+``|u_i - u_{i-1}| <= du_max``. ``z_0`` is fixed by equal bounds to (x_hat(k), u(k-1)). The
+state box is soft (an exterior quadratic penalty, no slack variables: the problem keeps its
+size and stage structure; violations are of order gradient / rho).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from nmpcbench.errors import ConfigError
+from nmpcbench.interfaces import Problem
+from nmpcbench.model import DiscreteModel
+
+
+@dataclass(frozen=True, eq=False)
+class OcpSpec:
+    """What the OCP builder needs, in physical units (filled in by the controller)."""
+
+    horizon: int
+    q: np.ndarray  # (nc,) unit-free tracking weights
+    r: np.ndarray  # (s,) unit-free input-rate weights
+    s_effort: np.ndarray  # (s,) unit-free effort weights
+    u_ref: np.ndarray  # (s,) input the effort term pulls towards, input units
+    box_weight: float  # rho of the soft state box
+    du_max: np.ndarray | None  # (s,) rate bound per step, input units, or None
+    input_map: str  # "rate" or "stabilized"
+
+
+@dataclass(frozen=True, eq=False)
+class Ocp:
+    """The built NLP and everything needed to evaluate it fast at each step.
+
+    Attributes:
+        nlp: CasADi NLP dict (x: scaled decision vector, p: reference window, f, g).
+        nz, nw, N: sizes of the augmented state z, the stage control w and the horizon.
+        lbx, ubx: scaled simple bounds (z_0 entries are overwritten at every step).
+        z0_idx: indices of z_0 in the decision vector.
+        u_idx: (N, s) indices of the planned inputs u_0..u_{N-1} (u-parts of z_1..z_N).
+        shift_idx, shift_keep: warm start by shifting: ``x0 = sol[shift_idx] * shift_keep``.
+        shift_g_idx: the same for the constraint multipliers (one block per stage).
+        z_scale, z_offset: physical z = z_offset + z_scale * scaled z.
+        u_scale, u_offset: the same for u alone.
+        structure: HPIPM's ``N, nx, nu, ng``.
+        Q, R, S: physical weights (for records).
+    """
+
+    nlp: dict
+    nz: int
+    nw: int
+    N: int
+    lbx: np.ndarray
+    ubx: np.ndarray
+    z0_idx: np.ndarray
+    u_idx: np.ndarray
+    shift_idx: np.ndarray
+    shift_keep: np.ndarray
+    shift_g_idx: np.ndarray
+    z_scale: np.ndarray
+    z_offset: np.ndarray
+    u_scale: np.ndarray
+    u_offset: np.ndarray
+    structure: dict
+    Q: np.ndarray
+    R: np.ndarray
+    S: np.ndarray
+
+    @property
+    def n_var(self) -> int:
+        return self.lbx.size
+
+    def scale_z(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Scaled z from a physical state and input."""
+        return (np.concatenate([x, u]) - self.z_offset) / self.z_scale
+
+
+def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
+    """The multiple-shooting NLP of the module docstring for ``model`` and ``problem``."""
+    plant = problem.plant
+    n, s, N = model.n, model.s, int(spec.horizon)
+    if N < 1:
+        raise ConfigError(f"nmpc: horizon = {N} must be >= 1 step")
+    idx = np.asarray(problem.controlled)
+    nc = idx.size
+    nz, nw = n + s, s
+
+    x_off = (plant.x_max + plant.x_min) / 2
+    x_sc = (plant.x_max - plant.x_min) / 2
+    u_off = (plant.u_max + plant.u_min) / 2
+    u_sc = (plant.u_max - plant.u_min) / 2
+    if np.any(u_sc <= 0):
+        raise ConfigError("nmpc: every input needs u_max > u_min (a fixed input cannot be "
+                          "optimized); widen the bounds")
+    z_off, z_sc = np.concatenate([x_off, u_off]), np.concatenate([x_sc, u_sc])
+
+    band = np.asarray(plant.success_band, float)
+    e_c = np.where(np.isfinite(band), band, x_sc[idx])
+    du_c = 2 * u_sc
+    Q, R, S = spec.q / e_c**2, spec.r / du_c**2, spec.s_effort / du_c**2
+
+    if spec.input_map == "stabilized" and plant.stabilizer is None:
+        raise ConfigError(f"nmpc: plant {plant.name} ({plant.case}) has no stabilizer; set "
+                          "stabilizer = false")
+
+    # one stage as a CasADi Function (scaled in, scaled out), mapped over the horizon below
+    zs, ws_ = ca.SX.sym("z", nz), ca.SX.sym("w", nw)
+    z = z_off + z_sc * zs
+    x, u_prev = z[:n], z[n:]
+    w = u_sc * 2 * ws_ if spec.input_map == "rate" else u_sc * ws_
+    if spec.input_map == "rate":
+        u = u_prev + w
+    else:
+        u = plant.stabilizer(x, u_prev) + w
+    x_next = model.F(x, u, ca.DM.zeros(model.nw))
+    z_next = (ca.vertcat(x_next, u) - z_off) / z_sc
+    du = (u - u_prev) / du_c
+    eff = (u - spec.u_ref) / du_c
+    stage_l = ca.sumsqr(np.sqrt(spec.r) * du) + ca.sumsqr(np.sqrt(spec.s_effort) * eff)
+    stage = ca.Function("nmpc_stage", [zs, ws_], [z_next, stage_l])
+
+    # tracking + soft box on z_1..z_N (scaled states), reference as a parameter
+    ref = ca.SX.sym("ref", nc)
+    xt = zs[:n]
+    track = ca.sumsqr(np.sqrt(Q) * (ref - (x_off[idx] + x_sc[idx] * xt[idx.tolist()])))
+    box = ca.sumsqr(ca.fmax(0, xt - 1)) + ca.sumsqr(ca.fmax(0, -1 - xt))
+    stage_x = ca.Function("nmpc_track", [zs, ref], [track + spec.box_weight * box])
+
+    V = ca.SX.sym("V", N * (nz + nw) + nz)
+    stride = nz + nw
+    Z = [V[i * stride: i * stride + nz] for i in range(N + 1)]
+    W = [V[i * stride + nz: (i + 1) * stride] for i in range(N)]
+    P = ca.SX.sym("ref_window", nc, N)  # reference at k+1..k+N
+    J, g = 0, []
+    for i in range(N):
+        zn, li = stage(Z[i], W[i])
+        g.append(Z[i + 1] - zn)  # gap constraint z_{i+1} - phi(z_i, w_i) = 0 (HPIPM's +I)
+        J += li + stage_x(Z[i + 1], P[:, i])
+    nlp = {"x": V, "p": ca.vec(P), "f": J, "g": ca.vertcat(*g)}
+
+    lbx, ubx = np.full(V.numel(), -np.inf), np.full(V.numel(), np.inf)
+    u_idx = np.empty((N, s), dtype=int)
+    for i in range(1, N + 1):
+        sl = i * stride + n + np.arange(s)
+        lbx[sl], ubx[sl] = -1.0, 1.0  # u_min <= u_{i-1} <= u_max (scaled)
+        u_idx[i - 1] = sl
+    if spec.du_max is not None:
+        if spec.input_map != "rate":
+            raise ConfigError("nmpc: du_max needs input_map 'rate' (no stabilizer)")
+        for i in range(N):
+            sl = i * stride + nz + np.arange(s)
+            lbx[sl], ubx[sl] = -spec.du_max / du_c, spec.du_max / du_c
+
+    # shift by one stage: z_i <- z_{i+1}, w_i <- w_{i+1}; the last w repeats (stabilized) or
+    # is zero (rate: hold the input), z_N repeats
+    j = np.arange(V.numel())
+    shift_idx = np.where(j < (N - 1) * stride + nz, j + stride, j)
+    keep = np.ones(V.numel())
+    if spec.input_map == "rate":
+        keep[(N - 1) * stride + nz: N * stride] = 0.0
+    ng = N * nz
+    jg = np.arange(ng)
+    shift_g = np.where(jg < ng - nz, jg + nz, jg)
+    structure = {"N": N, "nx": [nz] * (N + 1), "nu": [nw] * N + [0], "ng": [0] * (N + 1)}
+    return Ocp(
+        nlp=nlp, nz=nz, nw=nw, N=N, lbx=lbx, ubx=ubx, z0_idx=np.arange(nz), u_idx=u_idx,
+        shift_idx=shift_idx, shift_keep=keep, shift_g_idx=shift_g, z_scale=z_sc,
+        z_offset=z_off, u_scale=u_sc, u_offset=u_off, structure=structure, Q=Q, R=R, S=S,
+    )
