@@ -1,0 +1,147 @@
+"""Linear baselines from python-control: LQR on the plant linearized at its operating point;
+with an estimator (``estimator = "ekf"``, the default where the state is not measured) it is
+the LQG controller.
+
+Design, at reset, for every distinct set point of the reference schedule:
+
+1. operating point (x_ss, u_ss): the steady state with the controlled states at the set point,
+   ``min |x_c - r|^2 + eps |u - u0|^2  s.t.  f(x, u) = 0,  u_min <= u <= u_max`` (IPOPT;
+   eps = 1e-8 picks the input nearest u0 where several steady states qualify);
+2. linearization: the CasADi Jacobians of the continuous drift, ``A = df/dx``, ``B = df/du``
+   -> ``control.ss(A, B, I, 0)`` -> ``control.c2d(sys, dt, method)`` (zero-order hold by
+   default; ``linearization = "model"`` takes the Jacobians of the shared discrete model
+   instead, i.e. the exact linearization of what the simulator integrates);
+3. gain: ``K = control.dlqr(Ad, Bd, Q, R)``, with Bryson-style normalized weights like the
+   NMPC: ``Q_cc = q / e_c^2`` on the controlled states (e_c the success band), ``q_other /
+   h_i^2`` on the others (h_i the plausible box's half-width), ``R = r / (u_max - u_min)^2``.
+
+Control law: ``u = clip(u_ss - K (x_hat - x_ss), u_min, u_max)`` with the operating point of
+the current set point. No integral action: the controller's model is the plant's, so there is
+no steady-state offset to remove unless a study introduces mismatch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import casadi as ca
+import control
+import numpy as np
+
+from controllers.estimators import make_estimator
+from nmpcbench.errors import NmpcbenchError
+from nmpcbench.interfaces import Problem, Step
+from nmpcbench.model import DiscreteModel, Plant
+
+
+def operating_point(plant: Plant, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Steady state (x_ss, u_ss) with the controlled states at ``r`` (plant units)."""
+    n, s = plant.n, plant.s
+    idx = list(plant.reference.indices)
+    x, u = ca.SX.sym("x", n), ca.SX.sym("u", s)
+    xs = (plant.x_max - plant.x_min) / 2
+    us = np.maximum((plant.u_max - plant.u_min) / 2, 1e-12)
+    err = (x[idx] - r) / xs[idx]
+    nlp = {"x": ca.vertcat(x, u), "f": ca.sumsqr(err) + 1e-8 * ca.sumsqr((u - plant.u0) / us),
+           "g": plant.f(x, u) / np.concatenate([xs])}
+    solver = ca.nlpsol("lqr_op", "ipopt", nlp, {"ipopt": {"print_level": 0, "sb": "yes",
+                                                          "tol": 1e-12}, "print_time": False})
+    x_guess = plant.x0.copy()
+    x_guess[idx] = r
+    sol = solver(x0=np.concatenate([x_guess, plant.u0]), lbg=0, ubg=0,
+                 lbx=np.concatenate([plant.x_min, plant.u_min]),
+                 ubx=np.concatenate([plant.x_max, plant.u_max]))
+    z = np.asarray(sol["x"]).ravel()
+    if not solver.stats()["success"] or np.max(np.abs(z[idx] - r)) > 1e-6 * (1 + np.abs(r)).max():
+        raise NmpcbenchError(
+            f"lqr: no steady state of {plant.name} reaches the set point {r.tolist()} within "
+            f"the input bounds ({solver.stats()['return_status']}); change the set point or "
+            "widen u_min/u_max"
+        )
+    return z[:n], z[n:]
+
+
+class LQR:
+    """Discrete LQR (python-control) about the operating point of each set point."""
+
+    summary = "LQR/LQG on the linearized plant (python-control c2d + dlqr), EKF by default"
+
+    @dataclass(frozen=True)
+    class Config:
+        """Weights are unit-free (see module docstring)."""
+
+        q: float | tuple[float, ...] = 1.0
+        q_other: float = 1e-3
+        r: float | tuple[float, ...] = 1.0
+        linearization: Literal["c2d", "model"] = "c2d"
+        c2d_method: Literal["zoh", "foh", "tustin", "euler", "backward_diff"] = "zoh"
+        estimator: str = "auto"
+        estimator_params: dict = field(default_factory=dict)
+
+    def __init__(self, config: Config | None = None) -> None:
+        self.config = config or self.Config()
+        self.needs_true_state = False
+        self.designs: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _weights(self, plant: Plant) -> tuple[np.ndarray, np.ndarray]:
+        c, s = self.config, plant.s
+        idx = list(plant.reference.indices)
+        half = (plant.x_max - plant.x_min) / 2
+        band = np.asarray(plant.success_band, float)
+        e = np.where(np.isfinite(band), band, half[idx])
+        q = np.broadcast_to(np.asarray(c.q, float), (len(idx),))
+        r = np.broadcast_to(np.asarray(c.r, float), (s,))
+        qd = c.q_other / half**2
+        qd[idx] = q / e**2
+        return np.diag(qd), np.diag(r / (plant.u_max - plant.u_min) ** 2)
+
+    def design(self, model: DiscreteModel, r: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(x_ss, u_ss, K) for set point ``r``."""
+        plant, c = model.plant, self.config
+        x_ss, u_ss = operating_point(plant, r)
+        if c.linearization == "c2d":
+            x, u = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s)
+            jac = ca.Function("lqr_jac", [x, u], [ca.jacobian(plant.f(x, u), x),
+                                                  ca.jacobian(plant.f(x, u), u)])
+            A, B = (np.asarray(M) for M in jac(x_ss, u_ss))
+            sysd = control.c2d(control.ss(A, B, np.eye(plant.n), np.zeros((plant.n, plant.s))),
+                               model.dt, method=c.c2d_method)
+            Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
+        else:
+            Ad, Bd, _ = (np.asarray(M) for M in model.F_jac(x_ss, u_ss, np.zeros(model.nw)))
+        Q, R = self._weights(plant)
+        try:
+            K, _, _ = control.dlqr(Ad, Bd, Q, R)
+        except Exception as exc:  # python-control raises ValueError/LinAlgError variants
+            raise NmpcbenchError(
+                f"lqr: no stabilizing LQR gain for {plant.name} at x_ss = {x_ss.tolist()} "
+                f"({exc}); the linearization may be unstabilizable there"
+            ) from None
+        return x_ss, u_ss, np.asarray(K)
+
+    def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
+        plant = problem.plant
+        self.designs = {}
+        for row in plant.reference.values:
+            if tuple(row) not in self.designs:
+                self.designs[tuple(row)] = self.design(model, np.asarray(row))
+        self.estimator = make_estimator(self.config.estimator, self.config.estimator_params,
+                                        plant)
+        self.estimator.reset(model, problem, rng)
+        self.needs_true_state = self.estimator.needs_true_state
+        self.problem, self.u_prev = problem, plant.u0.copy()
+        self.u_min, self.u_max = plant.u_min, plant.u_max
+
+    def describe(self) -> dict[str, Any]:
+        out = asdict(self.config)
+        out["designs"] = [{"r": list(r), "x_ss": d[0].tolist(), "u_ss": d[1].tolist(),
+                           "K": d[2].tolist()} for r, d in self.designs.items()]
+        return out
+
+    def step(self, k: int, y: np.ndarray) -> Step:
+        x_hat = self.estimator.update(k, y, self.u_prev)
+        x_ss, u_ss, K = self.designs[tuple(self.problem.reference_window(k, 1)[0])]
+        u = np.clip(u_ss - K @ (x_hat - x_ss), self.u_min, self.u_max)
+        self.u_prev = u
+        return Step(u=u, x_hat=x_hat, info={})
