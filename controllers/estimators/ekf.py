@@ -6,8 +6,9 @@ covariance is ``A P A' + Gw Sw Gw'`` with ``Gw = dF/dw`` -- for additive noise e
 ``G Sw G' dt``. Measurement noise covariance ``R = diag(std_v^2)``. Uniform noise of the same
 std has the same covariances (the EKF only sees second moments).
 
-Per step: one CasADi call gives ``F(x, u, 0)``, ``A`` and ``Gw`` (predict), one gives
-``h(x)`` and ``C`` (update); filterpy does the update algebra.
+Per step: one CasADi call gives the prediction ``x(k|k-1) = F(x, u, 0)``, its covariance
+``A P A' + Gw Sw Gw' + Q_floor``, ``h(x(k|k-1))`` and ``C`` (built once in ``reset``);
+filterpy does the update algebra.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import casadi as ca
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
+from controllers.fastcall import BufferedFunction
 from nmpcbench.interfaces import Problem, check_measurement
 from nmpcbench.model import DiscreteModel
 
@@ -46,13 +48,17 @@ class EKF:
         plant, c = problem.plant, self.config
         n, m, nw = model.n, model.m, model.nw
         x, u = ca.SX.sym("x", n), ca.SX.sym("u", model.s)
-        w0 = ca.DM.zeros(nw)
+        P = ca.SX.sym("P", n, n)
+        w0, v0 = ca.DM.zeros(nw), ca.DM.zeros(m)
         A, _, Gw = model.F_jac(x, u, w0)
-        self._predict = ca.Function("ekf_predict", [x, u], [model.F(x, u, w0), A, Gw])
-        self._measure = ca.Function("ekf_measure", [x], [model.H(x, ca.DM.zeros(m)),
-                                                         model.H_jac(x)])
-        self._Sw = plant.process_noise.cov * c.q_scale
-        self._Qfloor = np.eye(n) * c.q_floor
+        Sw = plant.process_noise.cov * c.q_scale
+        x_pred = model.F(x, u, w0)
+        P_pred = A @ P @ A.T + Gw @ Sw @ Gw.T + np.eye(n) * c.q_floor
+        self._predict_measure = BufferedFunction(ca.Function(
+            "ekf_predict_measure", [x, P, u],
+            [x_pred, P_pred, model.H(x_pred, v0), model.H_jac(x_pred)]))
+        self._measure = BufferedFunction(
+            ca.Function("ekf_measure", [x], [model.H(x, v0), model.H_jac(x)]))
         self.kf = ExtendedKalmanFilter(dim_x=n, dim_z=m)
         self.kf.x = plant.x_hat0.reshape(n, 1).copy()
         self.kf.P = plant.P0.copy()
@@ -63,13 +69,12 @@ class EKF:
     def update(self, k: int, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         y = check_measurement(y, self.m, k, "EKF")
         kf = self.kf
-        if k > 0:  # predict x(k|k-1) from x(k-1|k-1) with the input applied over the step
-            x_pred, A, Gw = self._predict(kf.x, u_prev)
-            A, Gw = np.asarray(A), np.asarray(Gw)
-            kf.x = np.asarray(x_pred)
-            kf.P = A @ kf.P @ A.T + Gw @ self._Sw @ Gw.T + self._Qfloor
-        hx, C = self._measure(kf.x)
-        hx, C = np.asarray(hx), np.asarray(C)
+        if k > 0:  # predict x(k|k-1), P(k|k-1) with the input applied over the step
+            x_pred, P_pred, hx, C = self._predict_measure(kf.x, kf.P, u_prev)
+            kf.x, kf.P = x_pred.reshape(self.n, 1).copy(), P_pred.copy()
+        else:
+            hx, C = self._measure(kf.x)
+        hx, C = hx.reshape(self.m, 1).copy(), C.reshape(self.m, self.n).copy()
         kf.update(y.reshape(self.m, 1), HJacobian=lambda _x: C, Hx=lambda _x: hx)
         self.P = kf.P
         return kf.x.ravel().copy()

@@ -38,6 +38,7 @@ from filterpy.monte_carlo import (
     systematic_resample,
 )
 
+from controllers.fastcall import BufferedFunction
 from nmpcbench.errors import ConfigError
 from nmpcbench.interfaces import Problem, check_measurement
 from nmpcbench.model import DiscreteModel
@@ -95,9 +96,11 @@ class PF:
         x, u, w = ca.SX.sym("x", n), ca.SX.sym("u", model.s), ca.SX.sym("w", model.nw)
         x_next = model.F(x, u, w)
         v0 = ca.DM.zeros(m)
-        self._propagate = ca.Function("pf_propagate", [x, u, w],
-                                      [x_next, model.H(x_next, v0)]).map(N)
-        self._measure = ca.Function("pf_measure", [x], [model.H(x, v0)]).map(N)
+        step = ca.Function("pf_propagate", [x, u, w], [x_next, model.H(x_next, v0)])
+        # (X[n, N], u[s] shared, W[nw, N]) -> (X+[n, N], Y[m, N]): one buffered call
+        self._propagate = BufferedFunction(step.map("pf_propagate_N", "serial", N, [1], []))
+        self._measure = BufferedFunction(
+            ca.Function("pf_measure", [x], [model.H(x, v0)]).map(N))
         L = np.linalg.cholesky(plant.P0 + 1e-12 * np.eye(n))
         self.X = plant.x_hat0[:, None] + L @ rng.standard_normal((n, N))  # (n, N) particles
         self.logw = np.full(N, -np.log(N))
@@ -127,11 +130,12 @@ class PF:
         y = check_measurement(y, self.m, k, "PF")
         if k > 0:  # 1. propagate all particles and predict their measurements in one call
             W = self._noise.sample(self.rng, self.N).T
-            X, Y = self._propagate(self.X, np.asarray(u_prev, float), W)
-            self.X = np.asarray(X)
+            X, Y = self._propagate(self.X, u_prev, W)
+            self.X = X.copy()
         else:
-            Y = self._measure(self.X)
-        logw = self.logw + self._loglik(y[:, None] - np.asarray(Y))  # 2. weight
+            (Y,) = self._measure(self.X)
+        Y = Y.reshape(self.m, self.N)
+        logw = self.logw + self._loglik(y[:, None] - Y)  # 2. weight
         w = np.exp(logw - np.max(logw))
         w /= w.sum()
         x_hat = self.X @ w  # 3. estimate

@@ -28,6 +28,7 @@ from typing import Any, Literal
 import numpy as np
 
 from controllers.estimators import make_estimator
+from controllers.fastcall import BufferedFunction
 from controllers.nmpc.ocp import OcpSpec, build_ocp
 from controllers.nmpc.solvers import make_solver
 from controllers.paper import paper_parameters
@@ -105,6 +106,8 @@ class NMPC:
         self.solver, self._accepted = make_solver(
             ocp, c.solver, c.qp_solver, c.max_iter, c.tol, c.warm_start == "shift",
             c.solver_options)
+        # (x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0) -> (x, f, g, lam_x, lam_g, lam_p)
+        self._solve = BufferedFunction(self.solver)
         self.estimator = make_estimator(c.estimator, c.estimator_params, plant)
         self.estimator.reset(model, problem, rng)
         self.needs_true_state = self.estimator.needs_true_state
@@ -145,10 +148,9 @@ class NMPC:
         x0[ocp.z0_idx] = z0
         lam_x, lam_g = (self._lam_x, self._lam_g) if warm else (0 * self._lam_x, self._zeros_g)
         try:  # 3. solve
-            sol = self.solver(x0=x0, p=ref, lbx=self._lbx, ubx=self._ubx, lbg=self._zeros_g,
-                              ubg=self._zeros_g, lam_x0=lam_x, lam_g0=lam_g)
-            stats = self.solver.stats()
-            w = np.asarray(sol["x"]).ravel()
+            w, _, _, sol_lam_x, sol_lam_g, _ = self._solve(
+                x0, ref, self._lbx, self._ubx, self._zeros_g, self._zeros_g, lam_x, lam_g)
+            stats = self._solve.stats()
             ok = self._accepted(stats) and bool(np.all(np.isfinite(w)))
             status = str(stats.get("return_status", "unknown"))
             iters = int(stats.get("iter_count", -1))
@@ -158,8 +160,8 @@ class NMPC:
             self._plan = ocp.u_offset + ocp.u_scale * w[ocp.u_idx]
             self._plan_pos = 0
             self._x0 = w[ocp.shift_idx] * ocp.shift_keep
-            self._lam_x = np.asarray(sol["lam_x"]).ravel()[ocp.shift_idx] * ocp.shift_keep
-            self._lam_g = np.asarray(sol["lam_g"]).ravel()[ocp.shift_g_idx]
+            self._lam_x = sol_lam_x[ocp.shift_idx] * ocp.shift_keep
+            self._lam_g = sol_lam_g[ocp.shift_g_idx]
         else:  # ... or fall back
             self.n_fallbacks += 1
             self._plan_pos += 1
