@@ -63,6 +63,7 @@ class NMPC:
         effort: float | tuple[float, ...] = 0.0
         effort_ref: Literal["u0", "zero"] = "u0"
         box_weight: float = 1e4
+        bound_margin: float = 1e-6
         du_max: float | tuple[float, ...] | None = None
         stabilizer: bool = False
         solver: Literal["ipopt", "sqp", "rti"] = "ipopt"
@@ -90,13 +91,15 @@ class NMPC:
                 horizon = int(paper_parameters(plant.problem_id)["T_p"])
             except (ConfigError, KeyError):
                 horizon = 10
+        if not 0 <= c.bound_margin < 0.5:
+            raise ConfigError(f"nmpc: bound_margin = {c.bound_margin} must be in [0, 0.5)")
         if c.max_iter < 1 or not c.tol > 0:
             raise ConfigError(f"nmpc: max_iter = {c.max_iter} must be >= 1 and tol > 0")
         spec = OcpSpec(
             horizon=horizon, q=_per(c.q, nc, "q"), r=_per(c.r, s, "r"),
             s_effort=_per(c.effort, s, "effort"),
             u_ref=plant.u0.copy() if c.effort_ref == "u0" else np.zeros(s),
-            box_weight=float(c.box_weight),
+            box_weight=float(c.box_weight), bound_margin=float(c.bound_margin),
             du_max=None if c.du_max is None else _per(c.du_max, s, "du_max"),
             input_map="stabilized" if c.stabilizer else "rate",
         )

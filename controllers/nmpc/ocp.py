@@ -25,7 +25,10 @@ with stage input map ``u_i = mu(z_i, w_i)`` and dynamics ``z_{i+1} = (F(x_i, u_i
 - ``input_map = "stabilized"``: ``w_i`` is the tracking term added to a stabilizing feedback,
   ``u_i = u_st(x_i, u_{i-1}) + w_i`` (the plant's ``stabilizer``, e.g. quadrotor Appendix A).
 
-Hard bounds: ``u_min <= u_i <= u_max`` are simple bounds on the u-part of z_{i+1}; an optional
+Hard bounds: ``u_min <= u_i <= u_max`` are simple bounds on the u-part of z_{i+1} (pulled
+inside by ``bound_margin`` times the input range, 1e-6 by default: the quadrotor's rotor speed
+``sqrt(s_i)`` has an infinite derivative where a rotor stops, which is exactly at corners of its
+input box, and an active-set SQP lands on those corners); an optional
 ``|u_i - u_{i-1}| <= du_max``. ``z_0`` is fixed by equal bounds to (x_hat(k), u(k-1)). The
 state box is soft (an exterior quadratic penalty, no slack variables: the problem keeps its
 size and stage structure; violations are of order gradient / rho).
@@ -53,6 +56,7 @@ class OcpSpec:
     s_effort: np.ndarray  # (s,) unit-free effort weights
     u_ref: np.ndarray  # (s,) input the effort term pulls towards, input units
     box_weight: float  # rho of the soft state box
+    bound_margin: float  # fraction of the input range kept free inside each input bound
     du_max: np.ndarray | None  # (s,) rate bound per step, input units, or None
     input_map: str  # "rate" or "stabilized"
 
@@ -171,7 +175,8 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     u_idx = np.empty((N, s), dtype=int)
     for i in range(1, N + 1):
         sl = i * stride + n + np.arange(s)
-        lbx[sl], ubx[sl] = -1.0, 1.0  # u_min <= u_{i-1} <= u_max (scaled)
+        lim = 1.0 - 2 * spec.bound_margin  # u_min <= u_{i-1} <= u_max (scaled), see margin
+        lbx[sl], ubx[sl] = -lim, lim
         u_idx[i - 1] = sl
     if spec.du_max is not None:
         if spec.input_map != "rate":
