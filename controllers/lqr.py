@@ -10,7 +10,10 @@ Design, at reset, for every distinct set point of the reference schedule:
 2. linearization: the CasADi Jacobians of the continuous drift, ``A = df/dx``, ``B = df/du``
    -> ``control.ss(A, B, I, 0)`` -> ``control.c2d(sys, dt, method)`` (zero-order hold by
    default; ``linearization = "model"`` takes the Jacobians of the shared discrete model
-   instead, i.e. the exact linearization of what the simulator integrates);
+   instead, i.e. the exact linearization of what the simulator integrates). The two can give
+   very different gains: on the CSTR the Euler model has relative degree 2 from qc to C while
+   the ZOH model has a tiny direct path that the near-cheap LQR (Q on C >> R) exploits
+   (K_C = 193 vs -1058); both track, c2d is the default as the issue asks;
 3. gain: ``K = control.dlqr(Ad, Bd, Q, R)``, with Bryson-style normalized weights like the
    NMPC: ``Q_cc = q / e_c^2`` on the controlled states (e_c the success band), ``q_other /
    h_i^2`` on the others (h_i the plausible box's half-width), ``R = r / (u_max - u_min)^2``.

@@ -14,7 +14,11 @@ One update (``PF.update``):
    ``resample_threshold * N``, with one of filterpy.monte_carlo's resamplers, then roughen
    (Gordon et al.'s jitter: normal noise of std ``roughening * (max - min) * N^(-1/n)`` per
    state), which keeps the cloud alive on plants with (near-)zero process noise (the CSTR's
-   sigma_w = 1e-6, the quadrotor's 0).
+   sigma_w = 1e-6, the quadrotor's 0). Default K = 0.5 (Gordon et al. suggest 0.2): measured
+   over 8 seeds of open-loop runs, K = 0.2 let the cloud collapse away from the truth under
+   uniform noise on the CSTR (only 50-87 % of samples within 3 predicted std), K = 1 was
+   consistent everywhere but doubled the RMSE, K = 0.5 is consistent on every case but one
+   CSTR uniform-noise seed (67 %) and has the lowest RMSE.
 
 Choices: the initial cloud is drawn from N(x_hat0, P0). If no particle is consistent with a
 measurement (possible with the uniform likelihood), that step is weighted with the Gaussian
@@ -72,7 +76,7 @@ class PF:
         n_particles: int = 500
         resample_threshold: float = 0.5
         resampler: Literal["systematic", "stratified", "residual", "multinomial"] = "systematic"
-        roughening: float = 0.2
+        roughening: float = 0.5
         likelihood: Literal["plant", "gaussian"] = "plant"
 
     def __init__(self, config: Config | None = None) -> None:

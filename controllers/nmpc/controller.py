@@ -65,7 +65,6 @@ class NMPC:
         box_weight: float = 1e4
         bound_margin: float = 1e-6
         du_max: float | tuple[float, ...] | None = None
-        stabilizer: bool = False
         solver: Literal["ipopt", "sqp", "rti"] = "ipopt"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "qrqp"
         max_iter: int = 100
@@ -101,7 +100,6 @@ class NMPC:
             u_ref=plant.u0.copy() if c.effort_ref == "u0" else np.zeros(s),
             box_weight=float(c.box_weight), bound_margin=float(c.bound_margin),
             du_max=None if c.du_max is None else _per(c.du_max, s, "du_max"),
-            input_map="stabilized" if c.stabilizer else "rate",
         )
         if spec.du_max is not None and np.any(spec.du_max <= 0):
             raise ConfigError("nmpc: du_max must be > 0")

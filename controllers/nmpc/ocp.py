@@ -18,12 +18,15 @@ solver), all scaled to O(1) (states by the plausible box, inputs by the input bo
 
     [z_0, w_0, z_1, w_1, ..., z_{N-1}, w_{N-1}, z_N],   z_i = (x(k+i), u(k+i-1)),
 
-with stage input map ``u_i = mu(z_i, w_i)`` and dynamics ``z_{i+1} = (F(x_i, u_i, 0), u_i)``:
+with the input rate as the stage decision ``w_i = u_i - u_{i-1}`` and dynamics
+``z_{i+1} = (F(x_i, u_{i-1} + w_i, 0), u_{i-1} + w_i)``: the rate cost is then
+stage-separable, which HPIPM requires.
 
-- ``input_map = "rate"`` (default): ``w_i = u_i - u_{i-1}`` (the input rate is the decision
-  variable; the rate cost is then stage-separable, which HPIPM requires);
-- ``input_map = "stabilized"``: ``w_i`` is the tracking term added to a stabilizing feedback,
-  ``u_i = u_st(x_i, u_{i-1}) + w_i`` (the plant's ``stabilizer``, e.g. quadrotor Appendix A).
+No stabilizer (the plant's ``u_st``, quadrotor Appendix A): with the cost and the bounds on
+the total input, writing ``u_i = u_st(x_i, u_{i-1}) + w_i`` is a change of decision variables
+that leaves the optimal plan unchanged; tried here, it only added nonlinearity, and away from
+feasibility it evaluated the model at inputs outside the bounds (NaN derivatives at stopped
+rotors), so IPOPT and SQP failed more often and tracked worse.
 
 Hard bounds: ``u_min <= u_i <= u_max`` are simple bounds on the u-part of z_{i+1} (pulled
 inside by ``bound_margin`` times the input range, 1e-6 by default: the quadrotor's rotor speed
@@ -58,7 +61,6 @@ class OcpSpec:
     box_weight: float  # rho of the soft state box
     bound_margin: float  # fraction of the input range kept free inside each input bound
     du_max: np.ndarray | None  # (s,) rate bound per step, input units, or None
-    input_map: str  # "rate" or "stabilized"
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,19 +134,11 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     du_c = 2 * u_sc
     Q, R, S = spec.q / e_c**2, spec.r / du_c**2, spec.s_effort / du_c**2
 
-    if spec.input_map == "stabilized" and plant.stabilizer is None:
-        raise ConfigError(f"nmpc: plant {plant.name} ({plant.case}) has no stabilizer; set "
-                          "stabilizer = false")
-
     # one stage as a CasADi Function (scaled in, scaled out), mapped over the horizon below
     zs, ws_ = ca.SX.sym("z", nz), ca.SX.sym("w", nw)
     z = z_off + z_sc * zs
     x, u_prev = z[:n], z[n:]
-    w = u_sc * 2 * ws_ if spec.input_map == "rate" else u_sc * ws_
-    if spec.input_map == "rate":
-        u = u_prev + w
-    else:
-        u = plant.stabilizer(x, u_prev) + w
+    u = u_prev + 2 * u_sc * ws_  # w scaled by the input range
     x_next = model.F(x, u, ca.DM.zeros(model.nw))
     z_next = (ca.vertcat(x_next, u) - z_off) / z_sc
     du = (u - u_prev) / du_c
@@ -179,19 +173,16 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
         lbx[sl], ubx[sl] = -lim, lim
         u_idx[i - 1] = sl
     if spec.du_max is not None:
-        if spec.input_map != "rate":
-            raise ConfigError("nmpc: du_max needs input_map 'rate' (no stabilizer)")
         for i in range(N):
             sl = i * stride + nz + np.arange(s)
             lbx[sl], ubx[sl] = -spec.du_max / du_c, spec.du_max / du_c
 
-    # shift by one stage: z_i <- z_{i+1}, w_i <- w_{i+1}; the last w repeats (stabilized) or
-    # is zero (rate: hold the input), z_N repeats
+    # shift by one stage: z_i <- z_{i+1}, w_i <- w_{i+1}; the last w is zero (hold the
+    # input), z_N repeats
     j = np.arange(V.numel())
     shift_idx = np.where(j < (N - 1) * stride + nz, j + stride, j)
     keep = np.ones(V.numel())
-    if spec.input_map == "rate":
-        keep[(N - 1) * stride + nz: N * stride] = 0.0
+    keep[(N - 1) * stride + nz: N * stride] = 0.0
     ng = N * nz
     jg = np.arange(ng)
     shift_g = np.where(jg < ng - nz, jg + nz, jg)

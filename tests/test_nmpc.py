@@ -1,0 +1,167 @@
+"""NMPC: tracking with every solver and estimator, bounds, warm start, forced failures, config.
+
+Tracking bands: max |C - C_ref| over the last 20 % of the CSTR runs, seeds 0-3, every solver
+and estimator, measured <= 6e-6 mol/l (Gaussian and uniform noise); asserted < 1e-4 (the
+success band is 5e-3). Quadrotor case 1 (true state, deterministic) 3e-7 deg; asserted 0.01.
+Cart and spring (16 s, PF): 3 of 4 seeds inside the 0.1 m success band; with the true state
+all are. Quadrotor case 2 (EKF): the tail error is 1.6-3.0 deg over seeds 0-3 (measurement
+noise 5.7 deg std, no process noise); asserted < 6 deg and never diverging.
+"""
+
+import numpy as np
+import pytest
+
+from nmpcbench.cli import main
+from nmpcbench.errors import ConfigError
+from nmpcbench.outcome import classify
+from nmpcbench.registry import create_controller, create_plant
+from nmpcbench.simulate import controller_rng, make_problem, simulate
+
+
+def tail_error(run, plant):
+    K = run.n_steps
+    e = np.abs(run.r - run.x[:, list(plant.reference.indices)]) * plant.reference.report_scale
+    return float(np.max(e[int(0.8 * (K + 1)):]))
+
+
+def check_run(run, plant, band):
+    assert run.status == "ok"
+    assert run.n_clipped == 0
+    assert np.all(run.u >= plant.u_min) and np.all(run.u <= plant.u_max)
+    assert tail_error(run, plant) < band
+
+
+@pytest.mark.parametrize("params", [
+    {"solver": "ipopt"}, {"solver": "sqp"}, {"solver": "rti"},
+    {"solver": "sqp", "qp_solver": "hpipm"}, {"solver": "rti", "qp_solver": "osqp"},
+])
+def test_cstr_tracks_with_every_solver(cstr, params):
+    for seed in range(2):
+        run = simulate(cstr, create_controller("nmpc", params), seed)
+        check_run(run, cstr, 1e-4)
+        assert classify(run, cstr) == "success"
+        assert not any(i["fallback"] for i in run.info)
+
+
+@pytest.mark.parametrize("noise", ["gaussian", "uniform"])
+@pytest.mark.parametrize("est", ["ekf", "ukf", "pf"])
+def test_cstr_15min_tracks_with_every_estimator(noise, est):
+    plant = create_plant("cstr", "15min", noise)
+    run = simulate(plant, create_controller("nmpc", {"solver": "sqp", "estimator": est}), 0)
+    check_run(run, plant, 1e-4)
+    assert classify(run, plant) == "success"
+
+
+def test_quadrotor_case1_full_state(quad1):
+    run = simulate(quad1, create_controller("nmpc", {"solver": "sqp", "estimator": "true"}), 0)
+    check_run(run, quad1, 0.01)
+
+
+@pytest.mark.parametrize("params", [{"estimator": "ekf"}, {"estimator": "ukf"}])
+def test_quadrotor_case2_estimated_rates(quad2, params):
+    run = simulate(quad2, create_controller("nmpc", {"solver": "sqp", **params}), 1)
+    check_run(run, quad2, 6.0)
+
+
+def test_cart_spring_pf_and_true_state():
+    plant = create_plant("cart_spring", "16s")
+    true = simulate(plant, create_controller("nmpc", {"solver": "sqp", "estimator": "true"}), 0)
+    assert classify(true, plant) == "success"
+    ok = [classify(simulate(plant, create_controller("nmpc", {"solver": "sqp",
+                                                              "estimator": "pf"}), s), plant)
+          == "success" for s in range(4)]
+    assert sum(ok) >= 2
+
+
+def test_warm_start_cuts_ipopt_iterations(cstr):
+    iters = {}
+    for warm in ("shift", "none"):
+        run = simulate(cstr, create_controller("nmpc", {"warm_start": warm}), 0, duration=2.0)
+        iters[warm] = np.median([i["iter"] for i in run.info[1:]])
+    # measured: median 2 iterations warm, 7 cold
+    assert iters["shift"] <= iters["none"] - 3
+
+
+def test_sqp_and_ipopt_reach_the_same_optimum(cstr):
+    runs = [simulate(cstr, create_controller("nmpc", {"solver": s, "tol": 1e-9}), 0,
+                     duration=1.0) for s in ("ipopt", "sqp")]
+    np.testing.assert_allclose(runs[0].u, runs[1].u, rtol=1e-5)
+
+
+def test_forced_solver_failure_is_recorded_and_survived(cstr):
+    # one IPOPT iteration from a cold start cannot converge: every solve fails
+    ctrl = create_controller("nmpc", {"max_iter": 1, "warm_start": "none"})
+    run = simulate(cstr, ctrl, 0, duration=1.0)
+    assert run.status == "ok" and len(run.info) == run.n_steps
+    assert all(i["fallback"] and not i["success"] for i in run.info)
+    assert {i["status"] for i in run.info} == {"Maximum_Iterations_Exceeded"}
+    np.testing.assert_allclose(run.u, np.tile(cstr.u0, (run.n_steps, 1)))  # held the input
+
+
+def test_fallback_applies_the_previous_plan_shifted(cstr):
+    problem = make_problem(cstr)
+    ctrl = create_controller("nmpc", {"solver": "sqp"})
+    ctrl.reset(problem.model, problem, controller_rng(0))
+    y = np.array([449.0])
+    ctrl.step(0, y)
+    plan = ctrl._plan.copy()
+    accept = ctrl._accepted
+    ctrl._accepted = lambda stats: False  # the solver "fails" from now on
+    got = [ctrl.step(k, y) for k in range(1, 4)]
+    np.testing.assert_allclose([s.u for s in got], plan[1:4])
+    assert all(s.info["fallback"] for s in got)
+    hold = create_controller("nmpc", {"solver": "sqp", "fallback": "hold"})
+    hold.reset(problem.model, problem, controller_rng(0))
+    u0 = hold.step(0, y).u
+    hold._accepted = lambda stats: False
+    np.testing.assert_allclose(hold.step(1, y).u, u0)
+    ctrl._accepted = accept
+    assert not ctrl.step(4, y).info["fallback"]  # recovers when the solver does
+
+
+def test_solver_exception_falls_back(cstr):
+    problem = make_problem(cstr)
+    ctrl = create_controller("nmpc", {"solver": "sqp"})
+    ctrl.reset(problem.model, problem, controller_rng(0))
+
+    def boom(*args):
+        raise RuntimeError("NaN detected in the model")
+
+    ctrl._solve = boom
+    st = ctrl.step(0, np.array([449.0]))
+    assert st.info["fallback"] and st.info["status"].startswith("exception")
+    np.testing.assert_allclose(st.u, cstr.u0)
+
+
+def test_nmpc_is_deterministic_with_pf(cstr):
+    a = simulate(cstr, create_controller("nmpc", {"solver": "sqp", "estimator": "pf"}), 4,
+                 duration=1.0)
+    b = simulate(cstr, create_controller("nmpc", {"solver": "sqp", "estimator": "pf"}), 4,
+                 duration=1.0)
+    np.testing.assert_array_equal(a.u, b.u)
+
+
+def test_config_errors(cstr):
+    with pytest.raises(ConfigError, match="solver"):
+        create_controller("nmpc", {"solver": "snopt"})
+    with pytest.raises(ConfigError, match="unknown parameter"):
+        create_controller("nmpc", {"horizn": 5})
+    with pytest.raises(ConfigError, match="horizon"):
+        simulate(cstr, create_controller("nmpc", {"horizon": 0}), 0, duration=0.1)
+    with pytest.raises(ConfigError, match="q needs"):
+        simulate(cstr, create_controller("nmpc", {"q": [1.0, 2.0]}), 0, duration=0.1)
+
+
+def test_describe_reports_physical_weights(cstr):
+    ctrl = create_controller("nmpc")
+    run = simulate(cstr, ctrl, 0, duration=0.1)
+    cfg = run.meta["controller_config"]
+    assert cfg["horizon_used"] == 10  # Table 2's T_p for the CSTR
+    assert cfg["Q"] == pytest.approx([1 / 0.005**2]) and cfg["R"] == pytest.approx([1 / 40**2])
+
+
+def test_cli_nmpc_with_pf_and_sqp(capsys):
+    code = main(["simulate", "--plant", "cstr", "--controller", "nmpc", "--estimator", "pf",
+                 "--set", "solver=sqp", "--duration", "1"])
+    assert code == 0
+    assert "ISE" in capsys.readouterr().out
