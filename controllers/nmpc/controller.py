@@ -147,11 +147,15 @@ class NMPC:
         ref = self.problem.reference_window(k + 1, self.N).ravel()
         x0 = self._x0 if warm else self._cold
         x0[ocp.z0_idx] = z0
+        ocp.make_consistent(x0)
         lam_x, lam_g = (self._lam_x, self._lam_g) if warm else (0 * self._lam_x, self._zeros_g)
         try:  # 3. solve
             w, _, _, sol_lam_x, sol_lam_g, _ = self._solve(
                 x0, ref, self._lbx, self._ubx, self._zeros_g, self._zeros_g, lam_x, lam_g)
-            stats = self._solve.stats()
+            try:
+                stats = self._solve.stats()
+            except RuntimeError:  # CasADi could not name the return status
+                stats = {"return_status": "unknown (no stats)"}
             ok = self._accepted(stats) and bool(np.all(np.isfinite(w)))
             status = str(stats.get("return_status", "unknown"))
             iters = int(stats.get("iter_count", -1))

@@ -73,6 +73,7 @@ class Ocp:
         lbx, ubx: scaled simple bounds (z_0 entries are overwritten at every step).
         z0_idx: indices of z_0 in the decision vector.
         u_idx: (N, s) indices of the planned inputs u_0..u_{N-1} (u-parts of z_1..z_N).
+        up_idx: (N + 1, s) indices of the u-parts of z_0..z_N; w_idx: (N, s) of w_0..w_{N-1}.
         shift_idx, shift_keep: warm start by shifting: ``x0 = sol[shift_idx] * shift_keep``.
         shift_g_idx: the same for the constraint multipliers (one block per stage).
         z_scale, z_offset: physical z = z_offset + z_scale * scaled z.
@@ -89,6 +90,8 @@ class Ocp:
     ubx: np.ndarray
     z0_idx: np.ndarray
     u_idx: np.ndarray
+    up_idx: np.ndarray
+    w_idx: np.ndarray
     shift_idx: np.ndarray
     shift_keep: np.ndarray
     shift_g_idx: np.ndarray
@@ -104,6 +107,14 @@ class Ocp:
     @property
     def n_var(self) -> int:
         return self.lbx.size
+
+    def make_consistent(self, v: np.ndarray) -> None:
+        """Set the rates of guess ``v`` (in place) to the differences of its inputs, so that
+        ``u_i = u_{i-1} + w_i`` holds exactly. These input gaps are linear, so every SQP/IPOPT
+        iterate from such a guess keeps them: the model is then only evaluated at inputs
+        within the bounds (outside them the quadrotor's rotor speeds have NaN derivatives)."""
+        up = v[self.up_idx]
+        v[self.w_idx] = (up[1:] - up[:-1]) / 2  # w is scaled by 2 u_scale, z's u by u_scale
 
     def scale_z(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Scaled z from a physical state and input."""
@@ -167,6 +178,8 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
 
     lbx, ubx = np.full(V.numel(), -np.inf), np.full(V.numel(), np.inf)
     u_idx = np.empty((N, s), dtype=int)
+    up_idx = np.array([i * stride + n + np.arange(s) for i in range(N + 1)])
+    w_idx = np.array([i * stride + nz + np.arange(s) for i in range(N)])
     for i in range(1, N + 1):
         sl = i * stride + n + np.arange(s)
         lim = 1.0 - 2 * spec.bound_margin  # u_min <= u_{i-1} <= u_max (scaled), see margin
@@ -189,6 +202,7 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     structure = {"N": N, "nx": [nz] * (N + 1), "nu": [nw] * N + [0], "ng": [0] * (N + 1)}
     return Ocp(
         nlp=nlp, nz=nz, nw=nw, N=N, lbx=lbx, ubx=ubx, z0_idx=np.arange(nz), u_idx=u_idx,
+        up_idx=up_idx, w_idx=w_idx,
         shift_idx=shift_idx, shift_keep=keep, shift_g_idx=shift_g, z_scale=z_sc,
         z_offset=z_off, u_scale=u_sc, u_offset=u_off, structure=structure, Q=Q, R=R, S=S,
     )

@@ -3,8 +3,11 @@
 - ``ipopt``: interior point (exact Hessian from the SX graph). Warm-started from the shifted
   previous solution *with* its multipliers, a small initial barrier (``mu_init``) and
   ``warm_start_init_point``; that cuts the iterations per closed-loop solve roughly in half.
-- ``sqp``: CasADi's ``sqpmethod`` (exact Hessian, regularized where indefinite, filter line
-  search) with a QP solver: ``qrqp`` (active set, default), ``osqp``, ``qpoases`` or ``hpipm``
+- ``sqp``: CasADi's ``sqpmethod`` (exact Hessian, no convexification: ``regularize`` slowed
+  the CSTR from 4 to >100 iterations and the ``eigen-*`` strategies failed inside CasADi 3.8
+  on this layout; so osqp, which needs a convex QP, fails on the quadrotor, whose gyroscopic
+  terms make the Lagrangian's Hessian indefinite; qrqp and hpipm cope), with a QP solver:
+  ``qrqp`` (active set, default), ``osqp``, ``qpoases`` or ``hpipm``
   (Riccati-based interior point; needs the stage layout of :mod:`controllers.nmpc.ocp`, which is
   passed to it as ``N, nx, nu, ng``).
 - ``rti``: the real-time iteration: one SQP step per control step from the shifted previous
@@ -67,7 +70,8 @@ def make_solver(
         "qpsol": qp_solver, "qpsol_options": _qp_options(qp_solver, ocp),
         "max_iter": 1 if solver == "rti" else int(max_iter), "tol_pr": tol, "tol_du": tol,
         "print_header": False, "print_iteration": False, "print_status": False,
-        "print_time": False, "error_on_fail": False, "convexify_strategy": "none",
+        "print_time": False, "error_on_fail": False,
+        "convexify_strategy": "none",
         **extra,
     }
     if solver == "rti":
