@@ -1,0 +1,163 @@
+"""PF-MPC after Stahl and Hauth (2011): two particle filters, one for the state, one for the
+future control sequence.
+
+State filter: an estimator chosen by name (default ``pf``, the batched particle filter).
+
+Control filter, one step (``PFMPC.step``), all particles as one batch:
+
+1. time update: every control particle (a sequence of T_p inputs) is shifted by one step (last
+   input repeated) and diffused as the random walk ``u(k) = u(k-1) + v(k-1)`` that the paper's
+   eq. 7 takes from Stahl and Hauth: ``U(i) += sum_{l <= i} v(l)``, ``v ~ N(0, sigma_v^2)``,
+   then clipped to the input bounds (at k = 0 the particles are that random walk from ``u0``);
+2. "measurement" update with the reference as the measurement: each particle is rolled out by
+   the shared engine (:mod:`nmpcbench.rollout`) and weighted by
+   ``w_i <- w_i exp(-J_i / (2 tau))``, ``J_i`` = tracking + input-rate cost with the unit-free
+   weights of :mod:`controllers.weights` (the same normalization as NMPC and MPPI: the
+   reference acts as a measurement whose noise std is one success band);
+3. estimate: the weighted mean sequence; apply its first input;
+4. resample (systematic) when the effective sample size drops below ``resample_threshold * N``.
+
+Choices the source leaves open (documented, overridable):
+- Initial states of the control rollouts (``x0``): ``"particles"`` (default when the state
+  estimator exposes particles): control particle i is rolled out from a state particle drawn
+  from the state filter's weighted cloud, so the weights estimate the *expected* cost over the
+  state uncertainty; ``"mean"``: all from ``x_hat``.
+- ``sigma_v`` is a fraction of each input's range per step (default 0.02); ``tau = 1``;
+  ``particles = 200`` (the same sample budget as MPPI's K and CACC's N x l_max on the CSTR);
+  horizon: the paper's Table 2 T_p of the problem (10 where it has none).
+- Weights carry over between steps (sequential importance sampling); the shift changes what a
+  particle means, so carrying them is a choice: ``carry_weights = False`` restarts from equal
+  weights every step.
+
+Cost per step: the state filter's update (one mapped call over its particles) plus one rollout
+call over the control particles and a few numpy calls (diffusion, weights, resampling).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from filterpy.monte_carlo import systematic_resample
+
+from controllers.estimators import make_estimator
+from controllers.mppi import default_horizon
+from controllers.sampling import effective_sample_size
+from controllers.weights import per_component, physical_weights
+from nmpcbench.errors import ConfigError
+from nmpcbench.interfaces import Problem, Step
+from nmpcbench.model import DiscreteModel
+from nmpcbench.rollout import Rollout
+
+
+def _systematic(rng: np.random.Generator, w: np.ndarray) -> np.ndarray:
+    """filterpy's systematic resampling, driven by our Generator (it uses numpy's global one)."""
+    state = np.random.get_state()  # noqa: NPY002
+    np.random.seed(int(rng.integers(2**32)))  # noqa: NPY002
+    try:
+        return systematic_resample(w)
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
+class PFMPC:
+    """Particle-filter MPC (Stahl and Hauth 2011) on the shared batched rollout."""
+
+    summary = "PF-MPC (Stahl and Hauth 2011): particle filters over the state and the controls"
+
+    @dataclass(frozen=True)
+    class Config:
+        """particles: control particles; horizon in steps (None: Table 2's T_p); sigma_v: the
+        random-walk std as a fraction of each input's range per step; q, r unit-free
+        (controllers.weights); tau: likelihood temperature (1 = reference noise of one
+        success band)."""
+
+        particles: int = 200
+        horizon: int | None = None
+        sigma_v: float | tuple[float, ...] = 0.02
+        q: float | tuple[float, ...] = 1.0
+        r: float | tuple[float, ...] = 1.0
+        tau: float = 1.0
+        resample_threshold: float = 0.5
+        carry_weights: bool = True
+        x0: Literal["particles", "mean"] = "particles"
+        estimator: str = "pf"
+        estimator_params: dict = field(default_factory=dict)
+        eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+
+    def __init__(self, config: Config | None = None) -> None:
+        self.config = config or self.Config()
+        self.needs_true_state = False
+        self.eval_path = "not built"
+
+    def describe(self) -> dict[str, Any]:
+        out = asdict(self.config)
+        out.update(horizon_used=getattr(self, "Tp", None), eval_path_used=self.eval_path,
+                   x0_used=getattr(self, "x0_mode", None))
+        return out
+
+    def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
+        c, plant = self.config, problem.plant
+        if c.particles < 2 or c.tau <= 0 or not 0 <= c.resample_threshold <= 1:
+            raise ConfigError("pfmpc: need particles >= 2, tau > 0, 0 <= resample_threshold "
+                              "<= 1")
+        self.Tp = c.horizon or default_horizon(plant.problem_id)
+        self.N, self.rng, self.problem, self.plant = c.particles, rng, problem, plant
+        self.sigma_v = (per_component(c.sigma_v, model.s, "pfmpc: sigma_v")
+                        * (plant.u_max - plant.u_min))
+        Q, R, _ = physical_weights(plant, c.q, c.r, 0.0, "pfmpc")
+        self.estimator = make_estimator(c.estimator, c.estimator_params, plant)
+        self.estimator.reset(model, problem, rng)
+        self.needs_true_state = self.estimator.needs_true_state
+        has_cloud = hasattr(self.estimator, "X") and hasattr(self.estimator, "logw")
+        self.x0_mode = "particles" if c.x0 == "particles" and has_cloud else "mean"
+        self.rollout = Rollout(model, self.Tp, self.N, shared_x0=self.x0_mode == "mean",
+                               path=c.eval_path)
+        ro = self.ro = self.rollout.bind()
+        self.eval_path = ro.path
+        ro.q_track[...], ro.r_rate[...], ro.r_effort[...] = Q, R, 0.0
+        self.U = np.empty((self.N, self.Tp, model.s))  # control particles
+        self.logw = np.full(self.N, -np.log(self.N))
+        self.u_applied = plant.u0.copy()
+
+    def _diffuse(self, start: np.ndarray) -> None:
+        """Random-walk time update of every particle (eqs. 7 and 10) and clipping."""
+        v = self.rng.standard_normal(self.U.shape) * self.sigma_v
+        np.clip(start + np.cumsum(v, axis=1), self.plant.u_min, self.plant.u_max, out=self.U)
+
+    def _state_particles(self) -> np.ndarray:
+        """N state particles drawn from the state filter's weighted cloud, (N, n)."""
+        est = self.estimator
+        w = np.exp(est.logw - est.logw.max())
+        idx = self.rng.choice(w.size, size=self.N, p=w / w.sum())
+        return est.X[:, idx].T
+
+    def step(self, k: int, y: np.ndarray) -> Step:
+        c, ro = self.config, self.ro
+        x_hat = self.estimator.update(k, y, self.u_applied)              # state filter
+        if k == 0:                                                       # 1. time update
+            self._diffuse(np.broadcast_to(self.plant.u0, self.U.shape))
+        else:
+            self._diffuse(np.concatenate([self.U[:, 1:], self.U[:, -1:]], axis=1))
+        if not c.carry_weights:
+            self.logw[:] = -np.log(self.N)
+        ro.x0[...] = x_hat if self.x0_mode == "mean" else self._state_particles()
+        ro.U[...] = self.U                                               # 2. weight update
+        ro.u_prev[...] = self.u_applied
+        ro.ua_prev[...] = self.u_applied
+        ro.r[...] = self.problem.reference_window(k + 1, self.Tp)
+        ro()
+        logw = self.logw - ro.J / (2 * c.tau)
+        w = np.exp(logw - logw.max())
+        w /= w.sum()
+        plan = np.tensordot(w, self.U, axes=1)                           # 3. estimate
+        self.u_applied = np.clip(plan[0], self.plant.u_min, self.plant.u_max)
+        ess = effective_sample_size(w)
+        if ess < c.resample_threshold * self.N:                          # 4. resample
+            self.U = self.U[_systematic(self.rng, w)]
+            self.logw[:] = -np.log(self.N)
+        else:
+            self.logw = np.log(np.maximum(w, 1e-300))
+        return Step(u=self.u_applied.copy(), x_hat=x_hat,
+                    info={"ess": ess, "J_min": float(ro.J.min())})
