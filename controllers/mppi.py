@@ -20,7 +20,10 @@ Choices (documented, overridable): ``sigma`` is given as a fraction of each inpu
 magnitude (an absolute ``lambda`` is available as ``temperature_abs``); the MPPI control-cost
 term ``lambda u' Sigma^-1 eps`` is omitted (as in most practical MPPI implementations, the
 input-rate cost plays its part); the horizon defaults to the paper's Table 2 T_p of the problem
-(10 where it has none); the nominal sequence starts at ``u0``.
+(10 where it has none); the nominal sequence starts at ``u0``. Options beyond the plain
+algorithm: ``correlation`` (AR(1)-correlated perturbations along the horizon, smoother samples
+that search fewer effective dimensions) and ``iterations`` (several sample-weight-update passes
+per step); both off by default.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+from scipy.signal import lfilter
 
 from controllers.estimators import make_estimator
 from controllers.paper import paper_parameters
@@ -68,8 +72,8 @@ class MPPI:
         r: float | tuple[float, ...] = 1.0
         effort: float | tuple[float, ...] = 0.0
         include_nominal: bool = True
-        correlation: float = 0.0
-        iterations: int = 1
+        correlation: float = 0.0  # AR(1) coefficient of the perturbations along the horizon
+        iterations: int = 1  # sample-weight-update passes per control step
         stabilizer: bool = False
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
@@ -87,6 +91,8 @@ class MPPI:
 
     def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
         c, plant = self.config, problem.plant
+        if not 0 <= c.correlation < 1 or c.iterations < 1:
+            raise ConfigError("mppi: need 0 <= correlation < 1 and iterations >= 1")
         if c.samples < 2:
             raise ConfigError(f"mppi: samples = {c.samples} must be >= 2")
         if c.temperature <= 0 or (c.temperature_abs is not None and c.temperature_abs <= 0):
@@ -131,10 +137,9 @@ class MPPI:
         ro.r[...] = self.problem.reference_window(k + 1, self.Tp)
         for _ in range(c.iterations):
             eps = self.rng.standard_normal((self.K, self.Tp, nominal.shape[1]))
-            if c.correlation > 0:  # AR(1) along the horizon, same marginal std
-                b = c.correlation
-                for i in range(1, self.Tp):
-                    eps[:, i] = b * eps[:, i - 1] + np.sqrt(1 - b * b) * eps[:, i]
+            if c.correlation > 0:  # AR(1) along the horizon with unit marginal std:
+                b, g = c.correlation, np.sqrt(1 - c.correlation**2)  # e(i) = b e(i-1) + g z(i)
+                eps, _ = lfilter([g], [1, -b], eps, axis=1, zi=(1 - g) * eps[:, :1])
             eps *= self.sigma
             if c.include_nominal:
                 eps[0] = 0.0
