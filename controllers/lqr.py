@@ -33,6 +33,7 @@ import control
 import numpy as np
 
 from controllers.estimators import make_estimator
+from controllers.weights import physical_weights
 from nmpcbench.errors import NmpcbenchError
 from nmpcbench.interfaces import Problem, Step
 from nmpcbench.model import DiscreteModel, Plant
@@ -88,16 +89,13 @@ class LQR:
         self.designs: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def _weights(self, plant: Plant) -> tuple[np.ndarray, np.ndarray]:
-        c, s = self.config, plant.s
+        c = self.config
         idx = list(plant.reference.indices)
         half = (plant.x_max - plant.x_min) / 2
-        band = np.asarray(plant.success_band, float)
-        e = np.where(np.isfinite(band), band, half[idx])
-        q = np.broadcast_to(np.asarray(c.q, float), (len(idx),))
-        r = np.broadcast_to(np.asarray(c.r, float), (s,))
+        Q_c, R, _ = physical_weights(plant, c.q, c.r, 0.0, "lqr")
         qd = c.q_other / half**2
-        qd[idx] = q / e**2
-        return np.diag(qd), np.diag(r / (plant.u_max - plant.u_min) ** 2)
+        qd[idx] = Q_c
+        return np.diag(qd), np.diag(R)
 
     def design(self, model: DiscreteModel, r: np.ndarray) -> tuple[np.ndarray, ...]:
         """(x_ss, u_ss, K) for set point ``r``."""

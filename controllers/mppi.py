@@ -35,21 +35,13 @@ import numpy as np
 from scipy.signal import lfilter
 
 from controllers.estimators import make_estimator
-from controllers.paper import paper_parameters
+from controllers.paper import table2_horizon
 from controllers.sampling import effective_sample_size, shift, softmin_weights
 from controllers.weights import per_component, physical_weights
-from nmpcbench.errors import ConfigError, NmpcbenchError
+from nmpcbench.errors import ConfigError
 from nmpcbench.interfaces import Problem, Step
 from nmpcbench.model import DiscreteModel
 from nmpcbench.rollout import Rollout
-
-
-def default_horizon(problem_id: str, fallback: int = 10) -> int:
-    """The paper's Table 2 T_p for the problem, else ``fallback``."""
-    try:
-        return int(paper_parameters(problem_id)["T_p"])
-    except NmpcbenchError:
-        return fallback
 
 
 class MPPI:
@@ -100,7 +92,7 @@ class MPPI:
         if c.stabilizer and plant.stabilizer is None:
             raise ConfigError(f"mppi: plant {plant.name} ({plant.case}) has no stabilizer; "
                               "set stabilizer = false")
-        self.Tp = c.horizon or default_horizon(plant.problem_id)
+        self.Tp = table2_horizon(plant.problem_id) if c.horizon is None else c.horizon
         if self.Tp < 1:
             raise ConfigError(f"mppi: horizon = {self.Tp} must be >= 1")
         self.K, self.rng, self.problem, self.plant = c.samples, rng, problem, plant

@@ -50,3 +50,9 @@ def paper_parameters(problem_id: str) -> dict[str, float | str]:
 def tuned_pid_gains(problem_id: str) -> dict[str, float | str]:
     """Our ISE-tuned PID gains (Kp, Ki, Kd) for ``problem_id``."""
     return _lookup("pid_tuned.csv", problem_id)
+
+
+def table2_horizon(problem_id: str, fallback: int = 10) -> int:
+    """The paper's Table 2 prediction horizon T_p (steps) for the problem, else ``fallback``."""
+    rows = _table("parameters.csv")
+    return int(rows[problem_id]["T_p"]) if problem_id in rows else int(fallback)

@@ -39,26 +39,16 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from filterpy.monte_carlo import systematic_resample
 
 from controllers.estimators import make_estimator
-from controllers.mppi import default_horizon
+from controllers.estimators.pf import RESAMPLERS, resample
+from controllers.paper import table2_horizon
 from controllers.sampling import effective_sample_size
 from controllers.weights import per_component, physical_weights
 from nmpcbench.errors import ConfigError
 from nmpcbench.interfaces import Problem, Step
 from nmpcbench.model import DiscreteModel
 from nmpcbench.rollout import Rollout
-
-
-def _systematic(rng: np.random.Generator, w: np.ndarray) -> np.ndarray:
-    """filterpy's systematic resampling, driven by our Generator (it uses numpy's global one)."""
-    state = np.random.get_state()  # noqa: NPY002
-    np.random.seed(int(rng.integers(2**32)))  # noqa: NPY002
-    try:
-        return systematic_resample(w)
-    finally:
-        np.random.set_state(state)  # noqa: NPY002
 
 
 class PFMPC:
@@ -102,7 +92,7 @@ class PFMPC:
         if c.particles < 2 or c.tau <= 0 or not 0 <= c.resample_threshold <= 1:
             raise ConfigError("pfmpc: need particles >= 2, tau > 0, 0 <= resample_threshold "
                               "<= 1")
-        self.Tp = c.horizon or default_horizon(plant.problem_id)
+        self.Tp = table2_horizon(plant.problem_id) if c.horizon is None else c.horizon
         self.N, self.rng, self.problem, self.plant = c.particles, rng, problem, plant
         self.sigma_v = (per_component(c.sigma_v, model.s, "pfmpc: sigma_v")
                         * (plant.u_max - plant.u_min))
@@ -155,7 +145,7 @@ class PFMPC:
         self.u_applied = np.clip(plan[0], self.plant.u_min, self.plant.u_max)
         ess = effective_sample_size(w)
         if ess < c.resample_threshold * self.N:                          # 4. resample
-            self.U = self.U[_systematic(self.rng, w)]
+            self.U = self.U[resample(self.rng, RESAMPLERS["systematic"], w)]
             self.logw[:] = -np.log(self.N)
         else:
             self.logw = np.log(np.maximum(w, 1e-300))

@@ -34,18 +34,10 @@ import numpy as np
 
 from controllers.estimators import make_estimator
 from controllers.paper import paper_parameters, tuned_pid_gains
+from controllers.weights import per_component
 from nmpcbench.errors import ConfigError
 from nmpcbench.interfaces import Problem, Step
 from nmpcbench.model import DiscreteModel
-
-
-def _per_channel(value: Any, s: int, what: str) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
-    if arr.size == 1:
-        arr = np.full(s, arr.item())
-    if arr.size != s:
-        raise ConfigError(f"pid: {what} needs 1 or {s} values (one per loop), got {arr.size}")
-    return arr
 
 
 class PID:
@@ -91,9 +83,10 @@ class PID:
             lookup = tuned_pid_gains if c.gains == "tuned" else paper_parameters
             row = lookup(plant.problem_id)
             table = {"kp": row["Kp"], "ki": row["Ki"], "kd": row["Kd"]}
-        scale = _per_channel(c.gain_scale, s, "gain_scale")
+        scale = per_component(c.gain_scale, s, "pid: gain_scale", nonnegative=False)
         self.kp, self.ki, self.kd = (
-            _per_channel(table[k] if getattr(c, k) is None else getattr(c, k), s, k) * scale
+            per_component(table[k] if getattr(c, k) is None else getattr(c, k), s, f"pid: {k}",
+                          nonnegative=False) * scale
             for k in ("kp", "ki", "kd")
         )
         if c.tau_d < 0:

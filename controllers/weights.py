@@ -21,13 +21,14 @@ from nmpcbench.errors import ConfigError
 from nmpcbench.model import Plant
 
 
-def per_component(value: Any, size: int, what: str) -> np.ndarray:
-    """A scalar or ``size`` finite non-negative numbers as a float vector."""
+def per_component(value: Any, size: int, what: str, nonnegative: bool = True) -> np.ndarray:
+    """A scalar or ``size`` finite (by default non-negative) numbers as a float vector."""
     arr = np.atleast_1d(np.asarray(value, dtype=float))
     if arr.size == 1:
         arr = np.full(size, arr.item())
-    if arr.size != size or np.any(~np.isfinite(arr)) or np.any(arr < 0):
-        raise ConfigError(f"{what} needs 1 or {size} finite values >= 0, got {arr.tolist()}")
+    if arr.size != size or np.any(~np.isfinite(arr)) or (nonnegative and np.any(arr < 0)):
+        sign = " >= 0" if nonnegative else ""
+        raise ConfigError(f"{what} needs 1 or {size} finite values{sign}, got {arr.tolist()}")
     return arr
 
 

@@ -131,37 +131,60 @@ def _build_library(fn: ca.Function, compiler: str, flags: tuple[str, ...]) -> Pa
     return lib
 
 
+def densified(fn: ca.Function) -> ca.Function:
+    """``fn`` with dense inputs and outputs (so buffers can hold every entry)."""
+    if all(fn.sparsity_in(i).is_dense() for i in range(fn.n_in())) and all(
+            fn.sparsity_out(i).is_dense() for i in range(fn.n_out())):
+        return fn
+    args = [ca.MX.sym(fn.name_in(i), *fn.size_in(i)) for i in range(fn.n_in())]
+    outs = fn.call(args)
+    return ca.Function(fn.name() + "_dense", args, [ca.densify(o) for o in outs],
+                       fn.name_in(), fn.name_out())
+
+
 class Buffered:
     """A Function bound to preallocated numpy arrays: ``b()`` evaluates in place.
 
     ``b.inputs[i]`` / ``b.outputs[i]`` are C-order arrays of shape ``(cols, rows)`` of the
     Function's i-th input/output (see the module docstring for the layout). Write inputs in
     place (``b.inputs[0][...] = x`` or ``np.copyto``), never rebind them: the Function holds
-    their addresses. Every input and output must be dense.
+    their addresses. Sparse inputs and outputs are densified first.
+
+    ``b.call(*args)`` is the convenience form: it copies ``args`` (CasADi shapes ``(rows,
+    cols)`` or vectors) into the inputs, evaluates, and returns the outputs as views in CasADi
+    shapes (vectors flat); they are overwritten by the next call, so copy what you keep.
 
     Args:
         fn: the Function to bind.
-        path: evaluation path for :func:`compile_function`.
+        path: evaluation path for :func:`compile_function` (``"interpreted"`` for Functions
+            that cannot be code-generated, e.g. NLP solvers).
     """
 
     def __init__(self, fn: ca.Function, path: str = "auto") -> None:
+        fn = densified(fn)
         compiled = compile_function(fn, path)
         self.fn, self.path, self.reason = compiled.fn, compiled.path, compiled.reason
-        self.inputs = [self._alloc(fn.sparsity_in(i), f"input {fn.name_in(i)}")
-                       for i in range(fn.n_in())]
-        self.outputs = [self._alloc(fn.sparsity_out(i), f"output {fn.name_out(i)}")
+        self.inputs = [np.zeros((fn.size2_in(i), fn.size1_in(i))) for i in range(fn.n_in())]
+        self.outputs = [np.zeros((fn.size2_out(i), fn.size1_out(i)))
                         for i in range(fn.n_out())]
         self._buf, self._eval = self.fn.buffer()
         for i, arr in enumerate(self.inputs):
             self._buf.set_arg(i, memoryview(arr))
         for i, arr in enumerate(self.outputs):
             self._buf.set_res(i, memoryview(arr))
-
-    @staticmethod
-    def _alloc(sp: ca.Sparsity, what: str) -> np.ndarray:
-        if not sp.is_dense():
-            raise ConfigError(f"Buffered: {what} is sparse; give a Function with dense I/O")
-        return np.zeros((sp.size2(), sp.size1()))
+        # the same memory in CasADi's (rows, cols) shape: a transposed view; vectors flat
+        self._in_views = [a.T if a.shape[0] > 1 else a.reshape(-1) for a in self.inputs]
+        self._out_views = [a.T if a.shape[0] > 1 else a.reshape(-1) for a in self.outputs]
 
     def __call__(self) -> None:
         self._eval()
+
+    def call(self, *args: np.ndarray) -> list[np.ndarray]:
+        for view, a in zip(self._in_views, args, strict=True):
+            view[...] = np.reshape(a, view.shape)
+        self._eval()
+        return self._out_views
+
+    def stats(self) -> dict:
+        """The Function's statistics after the last call (solvers: status, iterations)."""
+        return self._buf.stats()

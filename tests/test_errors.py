@@ -86,7 +86,7 @@ def test_nan_measurement_names_the_fix(cstr):
 
 
 def test_pid_needs_one_input_per_controlled_state(cstr):
-    with pytest.raises(ConfigError, match="per loop"):
+    with pytest.raises(ConfigError, match="kp needs 1 or 1"):
         ctrl = create_controller("pid", {"kp": [1.0, 2.0]})
         ctrl.reset(cstr.discretize(), make_problem(cstr), np.random.default_rng(0))
 

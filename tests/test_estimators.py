@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from estimation_helpers import run_estimator, within_3sigma
 
-from controllers.fastcall import BufferedFunction
+from nmpcbench.codegen import Buffered
 from nmpcbench.errors import ConfigError
 from nmpcbench.registry import create_estimator, create_plant
 from nmpcbench.simulate import controller_rng, make_problem
@@ -77,7 +77,7 @@ def test_pf_propagation_is_one_batched_call_equal_to_the_model(cstr):
     rng = np.random.default_rng(5)
     X = pf.X.copy()
     W = rng.standard_normal((cstr.nw, 64))
-    Xn, Y = pf._propagate(X, cstr.u0, W)
+    Xn, Y = pf._propagate.call(X, cstr.u0, W)
     expect = problem.model.step_batch(X.T, cstr.u0, W.T)
     np.testing.assert_allclose(Xn, expect.T, rtol=1e-12)
     np.testing.assert_allclose(Y, problem.model.measure_batch(expect).T, rtol=1e-12)
@@ -107,7 +107,7 @@ def test_pf_rejects_noise_free_measurements(quad1):
 def test_buffered_function_matches_a_plain_call(quad2):
     model = quad2.discretize()
     f = model.F_jac
-    bf = BufferedFunction(f)
+    bf = Buffered(f)
     x, u, w = np.linspace(0.1, 0.6, 6), np.array([0.1, -0.2, 0.05]), np.zeros(3)
-    for got, ref in zip(bf(x, u, w), f(x, u, w), strict=True):
+    for got, ref in zip(bf.call(x, u, w), f(x, u, w), strict=True):
         np.testing.assert_allclose(got, np.asarray(ref).reshape(got.shape), rtol=1e-14)

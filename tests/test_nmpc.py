@@ -127,7 +127,7 @@ def test_solver_exception_falls_back(cstr):
     def boom(*args):
         raise RuntimeError("NaN detected in the model")
 
-    ctrl._solve = boom
+    ctrl._solve.call = boom
     st = ctrl.step(0, np.array([449.0]))
     assert st.info["fallback"] and st.info["status"].startswith("exception")
     np.testing.assert_allclose(st.u, cstr.u0)

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from controllers.fastcall import BufferedFunction
+from nmpcbench.codegen import Buffered
 from nmpcbench.interfaces import Problem, check_measurement
 from nmpcbench.model import DiscreteModel
 
@@ -54,10 +54,10 @@ class EKF:
         Sw = plant.process_noise.cov * c.q_scale
         x_pred = model.F(x, u, w0)
         P_pred = A @ P @ A.T + Gw @ Sw @ Gw.T + np.eye(n) * c.q_floor
-        self._predict_measure = BufferedFunction(ca.Function(
+        self._predict_measure = Buffered(ca.Function(
             "ekf_predict_measure", [x, P, u],
             [x_pred, P_pred, model.H(x_pred, v0), model.H_jac(x_pred)]))
-        self._measure = BufferedFunction(
+        self._measure = Buffered(
             ca.Function("ekf_measure", [x], [model.H(x, v0), model.H_jac(x)]))
         self.kf = ExtendedKalmanFilter(dim_x=n, dim_z=m)
         self.kf.x = plant.x_hat0.reshape(n, 1).copy()
@@ -70,10 +70,10 @@ class EKF:
         y = check_measurement(y, self.m, k, "EKF")
         kf = self.kf
         if k > 0:  # predict x(k|k-1), P(k|k-1) with the input applied over the step
-            x_pred, P_pred, hx, C = self._predict_measure(kf.x, kf.P, u_prev)
+            x_pred, P_pred, hx, C = self._predict_measure.call(kf.x, kf.P, u_prev)
             kf.x, kf.P = x_pred.reshape(self.n, 1).copy(), P_pred.copy()
         else:
-            hx, C = self._measure(kf.x)
+            hx, C = self._measure.call(kf.x)
         hx, C = hx.reshape(self.m, 1).copy(), C.reshape(self.m, self.n).copy()
         kf.update(y.reshape(self.m, 1), HJacobian=lambda _x: C, Hx=lambda _x: hx)
         self.P = kf.P

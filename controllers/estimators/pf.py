@@ -42,7 +42,7 @@ from filterpy.monte_carlo import (
     systematic_resample,
 )
 
-from controllers.fastcall import BufferedFunction
+from nmpcbench.codegen import Buffered
 from nmpcbench.errors import ConfigError
 from nmpcbench.interfaces import Problem, check_measurement
 from nmpcbench.model import DiscreteModel
@@ -51,7 +51,7 @@ RESAMPLERS = {"systematic": systematic_resample, "stratified": stratified_resamp
               "residual": residual_resample, "multinomial": multinomial_resample}
 
 
-def _resample(rng: np.random.Generator, resampler, weights: np.ndarray) -> np.ndarray:
+def resample(rng: np.random.Generator, resampler, weights: np.ndarray) -> np.ndarray:
     """filterpy's ``resampler(weights)`` with numpy's global RNG seeded from ``rng``."""
     # filterpy draws from the legacy global generator: seed it from ours, restore it after
     state = np.random.get_state()  # noqa: NPY002
@@ -102,8 +102,8 @@ class PF:
         v0 = ca.DM.zeros(m)
         step = ca.Function("pf_propagate", [x, u, w], [x_next, model.H(x_next, v0)])
         # (X[n, N], u[s] shared, W[nw, N]) -> (X+[n, N], Y[m, N]): one buffered call
-        self._propagate = BufferedFunction(step.map("pf_propagate_N", "serial", N, [1], []))
-        self._measure = BufferedFunction(
+        self._propagate = Buffered(step.map("pf_propagate_N", "serial", N, [1], []))
+        self._measure = Buffered(
             ca.Function("pf_measure", [x], [model.H(x, v0)]).map(N))
         L = np.linalg.cholesky(plant.P0 + 1e-12 * np.eye(n))
         self.X = plant.x_hat0[:, None] + L @ rng.standard_normal((n, N))  # (n, N) particles
@@ -134,10 +134,10 @@ class PF:
         y = check_measurement(y, self.m, k, "PF")
         if k > 0:  # 1. propagate all particles and predict their measurements in one call
             W = self._noise.sample(self.rng, self.N).T
-            X, Y = self._propagate(self.X, u_prev, W)
+            X, Y = self._propagate.call(self.X, u_prev, W)
             self.X = X.copy()
         else:
-            (Y,) = self._measure(self.X)
+            (Y,) = self._measure.call(self.X)
         Y = Y.reshape(self.m, self.N)
         logw = self.logw + self._loglik(y[:, None] - Y)  # 2. weight
         w = np.exp(logw - np.max(logw))
@@ -147,7 +147,7 @@ class PF:
         self.P = (d * w) @ d.T
         self.ess = 1.0 / float(np.sum(w**2))
         if self.ess < self.config.resample_threshold * self.N:  # 4. resample and roughen
-            idx = _resample(self.rng, self._resampler, w)
+            idx = resample(self.rng, self._resampler, w)
             self.X = self.X[:, idx]
             if self._rough > 0:
                 spread = np.ptp(self.X, axis=1)

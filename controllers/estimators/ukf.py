@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from controllers.fastcall import BufferedFunction
+from nmpcbench.codegen import Buffered
 from nmpcbench.interfaces import Problem, check_measurement
 from nmpcbench.model import DiscreteModel
 
@@ -29,7 +29,7 @@ class _BatchedUKF(UnscentedKalmanFilter):
 
     def compute_process_sigmas(self, dt, fx=None, **fx_args):
         sigmas = self.points_fn.sigma_points(self.x, self.P)
-        self.sigmas_f = self._F_batch(sigmas.T, self._u, self._w0)[0].T.copy()
+        self.sigmas_f = self._F_batch.call(sigmas.T, self._u, self._w0)[0].T.copy()
 
 
 def _unused_fx(x, dt):  # pragma: no cover - replaced by the batched compute_process_sigmas
@@ -66,14 +66,14 @@ class UKF:
         n_pts = points.num_sigmas()
         kf = _BatchedUKF(dim_x=n, dim_z=m, dt=model.dt, hx=None, fx=_unused_fx, points=points)
         # (x[n, pts], u[s] shared, w[nw, pts]) -> x_next[n, pts], one buffered call
-        kf._F_batch = BufferedFunction(model.F.map("ukf_F", "serial", n_pts, [1], []))
+        kf._F_batch = Buffered(model.F.map("ukf_F", "serial", n_pts, [1], []))
         kf._w0 = np.zeros((model.nw, n_pts))
         kf._u = plant.u0
         kf.x = plant.x_hat0.astype(float).copy()
         kf.P = plant.P0.copy()
         kf.Q = model.Q * c.q_scale + np.eye(n) * c.q_floor
         kf.R = model.R * c.r_scale
-        self._H_batch = BufferedFunction(model.H_map(n_pts))
+        self._H_batch = Buffered(model.H_map(n_pts))
         self._v0 = np.zeros((m, n_pts))
         self.kf, self.m = kf, m
         self.P = kf.P
@@ -86,7 +86,7 @@ class UKF:
             kf.predict()
         else:
             kf.sigmas_f = kf.points_fn.sigma_points(kf.x, kf.P)
-        rows = iter(self._H_batch(kf.sigmas_f.T, self._v0)[0].T.copy())
+        rows = iter(self._H_batch.call(kf.sigmas_f.T, self._v0)[0].T.copy())
         kf.update(y, hx=lambda _sigma: next(rows))
         kf.P = 0.5 * (kf.P + kf.P.T)  # keep the covariance symmetric for the Cholesky
         self.P = kf.P

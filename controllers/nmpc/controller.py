@@ -28,23 +28,14 @@ from typing import Any, Literal
 import numpy as np
 
 from controllers.estimators import make_estimator
-from controllers.fastcall import BufferedFunction
 from controllers.nmpc.ocp import OcpSpec, build_ocp
 from controllers.nmpc.solvers import make_solver
-from controllers.paper import paper_parameters
+from controllers.paper import table2_horizon
+from controllers.weights import per_component
+from nmpcbench.codegen import Buffered
 from nmpcbench.errors import ConfigError
 from nmpcbench.interfaces import Problem, Step
 from nmpcbench.model import DiscreteModel
-
-
-def _per(value: Any, size: int, what: str) -> np.ndarray:
-    arr = np.atleast_1d(np.asarray(value, dtype=float))
-    if arr.size == 1:
-        arr = np.full(size, arr.item())
-    if arr.size != size or np.any(~np.isfinite(arr)) or np.any(arr < 0):
-        raise ConfigError(f"nmpc: {what} needs 1 or {size} finite values >= 0, got "
-                          f"{arr.tolist()}")
-    return arr
 
 
 class NMPC:
@@ -84,22 +75,18 @@ class NMPC:
     def reset(self, model: DiscreteModel, problem: Problem, rng: np.random.Generator) -> None:
         c, plant = self.config, problem.plant
         s, nc = model.s, len(problem.controlled)
-        horizon = c.horizon
-        if horizon is None:
-            try:
-                horizon = int(paper_parameters(plant.problem_id)["T_p"])
-            except (ConfigError, KeyError):
-                horizon = 10
+        horizon = table2_horizon(plant.problem_id) if c.horizon is None else c.horizon
         if not 0 <= c.bound_margin < 0.5:
             raise ConfigError(f"nmpc: bound_margin = {c.bound_margin} must be in [0, 0.5)")
         if c.max_iter < 1 or not c.tol > 0:
             raise ConfigError(f"nmpc: max_iter = {c.max_iter} must be >= 1 and tol > 0")
         spec = OcpSpec(
-            horizon=horizon, q=_per(c.q, nc, "q"), r=_per(c.r, s, "r"),
-            s_effort=_per(c.effort, s, "effort"),
+            horizon=horizon, q=per_component(c.q, nc, "nmpc: q"),
+            r=per_component(c.r, s, "nmpc: r"),
+            s_effort=per_component(c.effort, s, "nmpc: effort"),
             u_ref=plant.u0.copy() if c.effort_ref == "u0" else np.zeros(s),
             box_weight=float(c.box_weight), bound_margin=float(c.bound_margin),
-            du_max=None if c.du_max is None else _per(c.du_max, s, "du_max"),
+            du_max=None if c.du_max is None else per_component(c.du_max, s, "nmpc: du_max"),
         )
         if spec.du_max is not None and np.any(spec.du_max <= 0):
             raise ConfigError("nmpc: du_max must be > 0")
@@ -108,7 +95,7 @@ class NMPC:
             ocp, c.solver, c.qp_solver, c.max_iter, c.tol, c.warm_start == "shift",
             c.solver_options)
         # (x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0) -> (x, f, g, lam_x, lam_g, lam_p)
-        self._solve = BufferedFunction(self.solver)
+        self._solve = Buffered(self.solver, "interpreted")
         self.estimator = make_estimator(c.estimator, c.estimator_params, plant)
         self.estimator.reset(model, problem, rng)
         self.needs_true_state = self.estimator.needs_true_state
@@ -150,7 +137,7 @@ class NMPC:
         ocp.make_consistent(x0)
         lam_x, lam_g = (self._lam_x, self._lam_g) if warm else (0 * self._lam_x, self._zeros_g)
         try:  # 3. solve
-            w, _, _, sol_lam_x, sol_lam_g, _ = self._solve(
+            w, _, _, sol_lam_x, sol_lam_g, _ = self._solve.call(
                 x0, ref, self._lbx, self._ubx, self._zeros_g, self._zeros_g, lam_x, lam_g)
             try:
                 stats = self._solve.stats()

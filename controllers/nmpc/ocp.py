@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from controllers.weights import error_scale
 from nmpcbench.errors import ConfigError
 from nmpcbench.interfaces import Problem
 from nmpcbench.model import DiscreteModel
@@ -140,8 +141,7 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
                           "optimized); widen the bounds")
     z_off, z_sc = np.concatenate([x_off, u_off]), np.concatenate([x_sc, u_sc])
 
-    band = np.asarray(plant.success_band, float)
-    e_c = np.where(np.isfinite(band), band, x_sc[idx])
+    e_c = error_scale(plant)  # the normalization of controllers.weights
     du_c = 2 * u_sc
     Q, R, S = spec.q / e_c**2, spec.r / du_c**2, spec.s_effort / du_c**2
 
