@@ -1,4 +1,4 @@
-"""Command line: ``nmpcbench list | simulate | tune``."""
+"""Command line: ``nmpcbench run | table | plot | check | baseline | list | simulate | tune``."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from nmpcbench.errors import NmpcbenchError
 from nmpcbench.metrics import CONVENTIONS, CRITERIA, evaluate
 from nmpcbench.noise import KINDS
 from nmpcbench.params import parse_assignments, parse_value
+from nmpcbench.report import FORMATS
 
 
 def _split_sets(items: list[str] | None) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -102,9 +103,139 @@ def cmd_tune(args: argparse.Namespace) -> int:
     return 0
 
 
+def _write_tables(out, summary) -> None:
+    from nmpcbench.report import render
+    from nmpcbench.summary import write_summary
+
+    write_summary(out, summary)
+    for fmt in FORMATS:
+        (out / f"table.{fmt}").write_text(render(summary, fmt))
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from nmpcbench.config import load_study
+    from nmpcbench.study import run_study
+    from nmpcbench.summary import summarize_dir
+
+    study = load_study(args.study, runs=args.runs, seed=args.seed)
+    out = Path(args.out or Path("results") / study.name)
+    n = sum(len(v.controllers) for v in study.variants) * study.runs
+    print(f"study {study.name!r}: {len(study.variants)} comparisons, {n} runs -> {out}",
+          file=sys.stderr)
+    res = run_study(study, out, workers=args.workers, scheduler=args.scheduler,
+                    progress=not args.quiet)
+    outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.outcomes.items())) or "-"
+    print(f"{res.executed} runs in {res.wall_s:.1f} s on {res.executor} ({res.resumed} already "
+          f"recorded{f', {res.stale} stale re-run' if res.stale else ''}); outcomes: {outcomes}",
+          file=sys.stderr)
+    study, records, summary = summarize_dir(out)
+    _write_tables(out, summary)
+    if not args.no_plots:
+        from nmpcbench.study_figures import plot_study
+
+        figs = plot_study(out, study, records)
+        print(f"{len(figs)} figure files in {out / 'figures'}", file=sys.stderr)
+    from nmpcbench.report import render
+
+    print(render(summary, "md"))
+    print(f"tables: {out}/table.{{md,tex,csv}}, summary: {out}/summary.json", file=sys.stderr)
+    return 0
+
+
+def cmd_table(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from nmpcbench.report import render
+    from nmpcbench.summary import summarize_dir
+
+    _, _, summary = summarize_dir(args.dir)
+    _write_tables(Path(args.dir), summary)
+    print(render(summary, args.format), end="" if args.format == "csv" else "\n")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from nmpcbench.study_figures import plot_study
+    from nmpcbench.summary import summarize_dir
+
+    study, records, _ = summarize_dir(args.dir)
+    figs = plot_study(args.dir, study, records, args.kind)
+    for f in figs:
+        print(f)
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from nmpcbench import baseline
+    from nmpcbench.summary import summarize_dir
+
+    _, _, summary = summarize_dir(args.dir)
+    fails, n = baseline.check(summary, baseline.load(args.baseline))
+    for f in fails:
+        print(f"FAIL {f}")
+    if fails:
+        print(f"{len(fails)} of {n} statistics outside their tolerance ({args.baseline})")
+        return 1
+    print(f"all {n} statistics within their tolerance ({args.baseline})")
+    return 0
+
+
+def cmd_baseline(args: argparse.Namespace) -> int:
+    from nmpcbench import baseline
+    from nmpcbench.summary import summarize_dir
+
+    summaries = [summarize_dir(d)[2] for d in args.dirs]
+    repeat = summarize_dir(args.repeat)[2] if args.repeat else None
+    study = summarize_dir(args.dirs[0])[0]
+    text = baseline.record(summaries, k=args.k, repeat=repeat, study_file=study.path,
+                           command="nmpcbench " + " ".join(sys.argv[1:]))
+    with open(args.out, "w") as fh:
+        fh.write(text)
+    print(f"baseline written to {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="nmpcbench", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("run", help="run a study (Monte Carlo, in parallel), print its table")
+    p.add_argument("study", help="study file (TOML), e.g. studies/quick.toml")
+    p.add_argument("--out", help="results folder (default results/<study name>); resumes")
+    p.add_argument("--workers", type=int, help="local processes (default: all cores)")
+    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--runs", type=int, help="Monte Carlo runs per cell (overrides the file)")
+    p.add_argument("--seed", type=int, help="base seed (overrides the file)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("table", help="the comparison table of a results folder")
+    p.add_argument("dir")
+    p.add_argument("--format", choices=FORMATS, default="md")
+    p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("plot", help="figures of a results folder (PNG and PDF)")
+    p.add_argument("dir")
+    p.add_argument("--kind", action="append", choices=("trajectories", "sensitivity",
+                                                       "rmse_runs", "compute_time"),
+                   help="only these figures (repeatable; default: the study's list)")
+    p.set_defaults(func=cmd_plot)
+
+    p = sub.add_parser("check", help="compare a results folder with a baseline (exit 1 if off)")
+    p.add_argument("dir")
+    p.add_argument("--baseline", required=True, metavar="FILE")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("baseline", help="record a baseline from results folders of one study "
+                       "run with different seeds (tolerances from their spread)")
+    p.add_argument("dirs", nargs="+", help="the recorded folder first, then >= 2 other seeds")
+    p.add_argument("--out", required=True, metavar="FILE")
+    p.add_argument("--repeat", metavar="DIR", help="a re-run of the first folder's seeds")
+    p.add_argument("--k", type=float, default=4.0, help="tolerance = k x spread (default 4)")
+    p.set_defaults(func=cmd_baseline)
+
     sub.add_parser("list", help="plants, cases, controllers and estimators").set_defaults(
         func=cmd_list)
 

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from nmpcbench.model import Plant
+from nmpcbench.model import Plant, measured_states
 
 
 def plot_run(result, plant: Plant, path: str | Path | Sequence[str | Path], title: str = ""):
@@ -23,7 +23,7 @@ def plot_run(result, plant: Plant, path: str | Path | Sequence[str | Path], titl
     fig, axes = plt.subplots(rows, 1, figsize=(7, 1.7 * rows + 0.6), sharex=True)
     axes = np.atleast_1d(axes)
     t, K = result.t, result.n_steps
-    y_of_state = _measured_states(plant)
+    y_of_state = measured_states(plant)
     for i, sig in enumerate(plant.states):
         ax = axes[i]
         ax.plot(t, result.x[:, i], "k-", lw=1.2, label="true")
@@ -52,17 +52,3 @@ def plot_run(result, plant: Plant, path: str | Path | Sequence[str | Path], titl
         Path(p).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(p, dpi=130)
     plt.close(fig)
-
-
-def _measured_states(plant: Plant) -> dict[int, int]:
-    """State index -> output index for outputs that are exactly one state (h linear, unit)."""
-    import casadi as ca
-
-    C = np.asarray(ca.Function("C", [x := ca.SX.sym("x", plant.n)],
-                               [ca.jacobian(plant.h(x), x)])(plant.x0))
-    out = {}
-    for j in range(plant.m):
-        nz = np.flatnonzero(np.abs(C[j]) > 0)
-        if nz.size == 1 and np.isclose(C[j, nz[0]], 1.0):
-            out[int(nz[0])] = j
-    return out

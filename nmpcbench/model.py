@@ -379,3 +379,14 @@ class DiscreteModel:
         V = np.zeros((X.shape[0], self.m)) if V is None else V
         return np.asarray(self.H_map(X.shape[0])(X.T, np.atleast_2d(V).T)).T
 
+
+def measured_states(plant: Plant) -> dict[int, int]:
+    """State index -> output index for outputs that are exactly one state (h linear, unit)."""
+    C = np.asarray(ca.Function("C", [x := ca.SX.sym("x", plant.n)],
+                               [ca.jacobian(plant.h(x), x)])(plant.x0))
+    out = {}
+    for j in range(plant.m):
+        nz = np.flatnonzero(np.abs(C[j]) > 0)
+        if nz.size == 1 and np.isclose(C[j, nz[0]], 1.0):
+            out[int(nz[0])] = j
+    return out

@@ -1,0 +1,79 @@
+"""Run records on disk: one JSON (metrics, outcome, metadata) and one NPZ (trajectories) per run.
+
+Layout of a results folder::
+
+    DIR/study.json                                   the validated study (self-contained)
+    DIR/runs/<variant>/<controller>/seed_000007.npz  t, x, x_hat, y, u, r, step_time
+    DIR/runs/<variant>/<controller>/seed_000007.json the record; written last
+
+Both files are written to a temporary name and renamed into place (``os.replace``), the NPZ
+first: a JSON record exists only once its run is complete, so an interrupted study resumes
+from the JSON files it finds and never reads half a record.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nmpcbench.simulate import RunResult
+
+ARRAYS = ("t", "x", "x_hat", "y", "u", "r", "step_time")
+FORMAT = 1
+
+
+def _atomic_write(path: Path, write) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def record_paths(out: Path, key: str) -> tuple[Path, Path]:
+    """(JSON, NPZ) paths of the record ``key`` (``variant/controller/seed_N``) under ``out``."""
+    base = Path(out) / "runs" / key
+    return base.with_suffix(".json"), base.with_suffix(".npz")
+
+
+def write_record(out: Path, record: dict[str, Any], arrays: dict[str, np.ndarray] | None) -> Path:
+    """Write one run's record atomically (trajectories first, the JSON last)."""
+    js, npz = record_paths(out, record["key"])
+    if arrays is not None:
+        _atomic_write(npz, lambda fh: np.savez_compressed(fh, **arrays))
+        record = {**record, "trajectories": npz.name}
+    text = json.dumps(record, indent=1, sort_keys=True).encode()
+    _atomic_write(js, lambda fh: fh.write(text))
+    return js
+
+
+def read_record(path: Path) -> dict[str, Any] | None:
+    """The record at ``path``, or None if it is missing or unreadable (then it is re-run)."""
+    try:
+        rec = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if rec.get("format") == FORMAT else None
+
+
+def load_run(out: Path, record: dict[str, Any]) -> RunResult:
+    """The trajectories of a record as a :class:`RunResult` (for figures)."""
+    _, npz = record_paths(out, record["key"])
+    with np.load(npz) as data:
+        arr = {k: data[k] for k in ARRAYS}
+    return RunResult(**arr, status=record["status"], diverged_at=record.get("diverged_at"),
+                     n_clipped=int(record["metrics"].get("n_clipped", 0)), info=(),
+                     meta=record.get("meta", {}), message=record.get("message", ""))
+
+
+def run_arrays(run: RunResult) -> dict[str, np.ndarray]:
+    return {k: np.asarray(getattr(run, k)) for k in ARRAYS}

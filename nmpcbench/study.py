@@ -1,0 +1,283 @@
+"""Expand a study into independent runs and execute them: serially, in local processes, or on
+a Dask cluster. Every finished run's record is written at once (:mod:`nmpcbench.records`), so an
+interrupted study resumes where it stopped.
+
+Runs: variant x controller x seed, with run i of every controller on every variant using seed
+``study.seed + i``. The plant's noise comes from the seed alone (common random numbers, see
+:mod:`nmpcbench.simulate`), so run i of two controllers is a paired comparison.
+
+Determinism: a run depends only on its :class:`RunSpec`; the executor changes where it runs, not
+what it computes, so serial, process and Dask execution give the same numbers on one machine
+(bit for bit on one CasADi evaluation path). A run that diverges keeps its record (status
+``diverged``); a run whose controller raised (a solver exception, a bug) is recorded with status
+``error`` and its traceback; both are counted in the tables. A :class:`ConfigError` raised in a
+run (a bad parameter only the controller's ``reset`` can see) stops the study: it would fail
+every run alike.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import os
+import time
+import traceback
+from collections import Counter
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nmpcbench import registry
+from nmpcbench.config import Study, slug
+from nmpcbench.errors import ConfigError
+from nmpcbench.metrics import evaluate
+from nmpcbench.model import Plant, measured_states
+from nmpcbench.outcome import classify
+from nmpcbench.progress import Progress
+from nmpcbench.records import FORMAT, read_record, record_paths, run_arrays, write_record
+from nmpcbench.simulate import simulate
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run depends on (JSON strings keep it hashable and canonical)."""
+
+    variant: str
+    controller: str
+    seed: int
+    index: int
+    plant: str  # JSON {"name", "case", "noise", "overrides"}
+    controller_name: str
+    params: str  # JSON of the controller's parameters
+    band: tuple[float, ...] | None
+    tail: float
+    convention: str
+    imports: tuple[str, ...] = ()
+
+    @property
+    def key(self) -> str:
+        """Record path below ``runs/``: ``variant/controller/seed_000007``."""
+        return f"{slug(self.variant)}/{slug(self.controller)}/seed_{self.seed:06d}"
+
+    @property
+    def hash(self) -> str:
+        """Digest of what determines the run's numbers (a changed study re-runs the cell)."""
+        d = asdict(self)
+        d.pop("index")
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def expand(study: Study) -> list[RunSpec]:
+    """All runs of ``study``, ordered seed-major (run 0 of every cell first), so that a partial
+    study holds balanced cells and the progress bar's estimate is representative."""
+    specs = []
+    for i in range(study.runs):
+        for v in study.variants:
+            plant = json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
+                                "overrides": v.overrides}, sort_keys=True)
+            for label in v.controllers:
+                c = study.controller(label)
+                params = {**c.params, **v.controller_params.get(label, {})}
+                specs.append(RunSpec(
+                    variant=v.label, controller=label, seed=study.seed + i, index=i,
+                    plant=plant, controller_name=c.name,
+                    params=json.dumps(params, sort_keys=True), band=v.band, tail=study.tail,
+                    convention=study.convention, imports=study.imports,
+                ))
+    return specs
+
+
+@cache
+def _plant(plant_json: str) -> Plant:
+    """The plant of a variant, built once per process (its discretization is cached on it)."""
+    p = json.loads(plant_json)
+    return registry.create_plant(p["name"], p["case"], p["noise"], **p["overrides"])
+
+
+def plant_of(spec: RunSpec) -> Plant:
+    return _plant(spec.plant)
+
+
+def _info_counts(infos: Iterable[dict]) -> dict[str, dict[str, int]]:
+    """Per info key with str/bool values: how often each value occurred (solver status...)."""
+    counts: dict[str, Counter] = {}
+    for info in infos:
+        for k, val in info.items():
+            if isinstance(val, str | bool):
+                counts.setdefault(k, Counter())[str(val)] += 1
+    return {k: dict(c) for k, c in counts.items()}
+
+
+def execute(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
+    """Run one closed loop; return its record and trajectories (None for an ``error`` run)."""
+    for mod in spec.imports:
+        importlib.import_module(mod)
+    plant = plant_of(spec)
+    controller = registry.create_controller(spec.controller_name, json.loads(spec.params))
+    record: dict[str, Any] = {
+        "format": FORMAT, "key": spec.key, "spec_hash": spec.hash, "variant": spec.variant,
+        "controller": spec.controller, "controller_name": spec.controller_name,
+        "params": json.loads(spec.params), "seed": spec.seed, "index": spec.index,
+        "unmeasured": unmeasured_states(plant),
+        "state_names": [s.name for s in plant.states],
+        "state_units": [s.unit for s in plant.states],
+        "report_unit": plant.reference.report_unit, "time_unit": plant.time_unit,
+    }
+    t0 = time.perf_counter()
+    try:
+        run = simulate(plant, controller, spec.seed)
+    except ConfigError:
+        raise
+    except Exception as exc:  # a controller or solver crash is a result, not an abort
+        record.update(status="error", outcome="error", metrics={}, info_counts={},
+                      message=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(),
+                      wall_time_s=time.perf_counter() - t0, meta={"plant": plant.describe()})
+        return record, None
+    wall = time.perf_counter() - t0
+    step_ms = run.step_time[np.isfinite(run.step_time)] * 1e3
+    record.update(
+        step_time_ms=[float(f"{v:.4g}") for v in step_ms],  # for pooled quantiles
+        status=run.status, diverged_at=run.diverged_at, message=run.message,
+        outcome=classify(run, plant, spec.band, spec.tail),
+        metrics=evaluate(run, spec.convention), info_counts=_info_counts(run.info),
+        wall_time_s=wall, meta=run.meta,
+    )
+    return record, run_arrays(run)
+
+
+def unmeasured_states(plant: Plant) -> list[int]:
+    """Indices of the states no output measures directly (their estimate is the filter's
+    work); none when the full state is measured."""
+    if plant.full_state:
+        return []
+    seen = measured_states(plant)
+    return [i for i in range(plant.n) if i not in seen]
+
+
+# ----------------------------------------------------------------------------- executors
+def _serial(specs: list[RunSpec]) -> Iterator[tuple[dict, Any]]:
+    for spec in specs:
+        yield execute(spec)
+
+
+def _processes(specs: list[RunSpec], workers: int) -> Iterator[tuple[dict, Any]]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: workers start clean (no forked CasADi or thread state), on every OS alike
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        futures = [pool.submit(execute, s) for s in specs]
+        for fut in as_completed(futures):
+            yield fut.result()
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _dask(specs: list[RunSpec], address: str) -> Iterator[tuple[dict, Any]]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ConfigError("--scheduler needs dask.distributed; install the extra: pip "
+                          "install 'nmpcbench[dask]'") from None
+    with Client(address, set_as_default=False) as client:
+        futures = client.map(execute, specs, pure=False)
+        try:
+            for fut in as_completed(futures):
+                yield fut.result()
+        finally:
+            client.cancel(futures)
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """What :func:`run_study` did. Times in seconds."""
+
+    total: int
+    resumed: int
+    executed: int
+    stale: int
+    outcomes: dict[str, int]
+    wall_s: float
+    executor: str
+
+
+def run_study(
+    study: Study,
+    out: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+) -> StudyRun:
+    """Execute every run of ``study`` not yet recorded in ``out`` and write its record.
+
+    Args:
+        study: a validated study (:func:`nmpcbench.config.load_study`).
+        out: results folder; existing records with the same run spec are kept (resume).
+        workers: local processes (default: all cores; 1 runs serially in this process).
+        scheduler: address of a Dask scheduler (``tcp://host:8786``); overrides ``workers``.
+        progress: show a progress bar on stderr.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "study.json").write_text(json.dumps(study.to_json(), indent=1))
+    specs = expand(study)
+    todo, stale = [], 0
+    for spec in specs:
+        rec = read_record(record_paths(out, spec.key)[0])
+        if rec is not None and rec.get("spec_hash") == spec.hash:
+            continue
+        stale += rec is not None
+        todo.append(spec)
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise ConfigError(f"--workers {workers}: give 1 or more")
+    if scheduler:
+        runner, executor = _dask(todo, scheduler), f"dask {scheduler}"
+    elif workers == 1 or len(todo) <= 1:
+        runner, executor = _serial(todo), "serial"
+    else:
+        workers = min(workers, len(todo))
+        runner, executor = _processes(todo, workers), f"{workers} processes"
+    bar = Progress(len(todo), enabled=progress)
+    outcomes: Counter = Counter()
+    t0 = time.perf_counter()
+    try:
+        for record, arrays in runner:
+            write_record(out, record, arrays)
+            outcomes[record["outcome"]] += 1
+            bar.update(failed=record["outcome"] != "success")
+    except ConfigError as exc:
+        raise ConfigError(f"{study.path}: a run stopped the study: {exc} (a plugin registered "
+                          "at run time must also be importable in worker processes: list its "
+                          "module in [study] imports)") from None
+    finally:
+        bar.close()
+        if hasattr(runner, "close"):
+            runner.close()
+    return StudyRun(len(specs), len(specs) - len(todo), len(todo), stale, dict(outcomes),
+                    time.perf_counter() - t0, executor)
+
+
+def load_records(out: str | Path, study: Study) -> list[dict[str, Any]]:
+    """The records of ``study``'s runs found in ``out`` (those matching the current spec)."""
+    found = []
+    for spec in expand(study):
+        rec = read_record(record_paths(Path(out), spec.key)[0])
+        if rec is not None and rec.get("spec_hash") == spec.hash:
+            found.append(rec)
+    return found
+
+
+def load_study_dir(out: str | Path) -> Study:
+    """The study a results folder was produced by (its ``study.json``)."""
+    path = Path(out) / "study.json"
+    if not path.exists():
+        raise ConfigError(f"{out}: no study.json here; give the --out folder of `nmpcbench run`")
+    return Study.from_json(json.loads(path.read_text()))

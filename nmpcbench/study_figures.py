@@ -1,0 +1,201 @@
+"""Figures of a study's results folder, written as PNG and PDF under ``DIR/figures/``.
+
+- ``trajectories``: per comparison and controller, the closed loop of the first seed (true,
+  estimated and measured states, inputs, set points), like the paper's Figs. 3, 4, 8, 9, 11, 12;
+- ``sensitivity``: per swept parameter, the controlled variables and inputs for each value and
+  the mean ISE against the value, like Fig. 5;
+- ``rmse_runs``: the running mean of the estimation RMSE over the runs (in seed order) against
+  the number of runs, like Fig. 6;
+- ``compute_time``: the distribution of the compute time per step of each controller.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import matplotlib.ticker
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from nmpcbench.config import Study, slug
+from nmpcbench.figures import plot_run
+from nmpcbench.records import load_run
+from nmpcbench.study import RunSpec, expand, plant_of
+
+
+def _save(fig, base: Path) -> list[Path]:
+    base.parent.mkdir(parents=True, exist_ok=True)
+    paths = [base.with_suffix(".png"), base.with_suffix(".pdf")]
+    for p in paths:
+        fig.savefig(p, dpi=130)
+    plt.close(fig)
+    return paths
+
+
+def _cells(records: Sequence[dict]) -> dict[tuple[str, str], list[dict]]:
+    cells: dict[tuple[str, str], list[dict]] = {}
+    for r in sorted(records, key=lambda r: r["seed"]):
+        cells.setdefault((r["variant"], r["controller"]), []).append(r)
+    return cells
+
+
+def _first_specs(study: Study) -> dict[tuple[str, str], RunSpec]:
+    out: dict[tuple[str, str], RunSpec] = {}
+    for s in expand(study):
+        out.setdefault((s.variant, s.controller), s)
+    return out
+
+
+def trajectories(out: Path, study: Study, records: Sequence[dict]) -> list[Path]:
+    """One figure per comparison and controller: the run of its first recorded seed."""
+    specs, written = _first_specs(study), []
+    for (variant, ctrl), recs in _cells(records).items():
+        rec = next((r for r in recs if r.get("trajectories")), None)
+        if rec is None:
+            continue
+        plant = plant_of(specs[(variant, ctrl)])
+        fig_dir = out / "figures" / "trajectories" / slug(variant)
+        base = fig_dir / f"{slug(ctrl)}_seed{rec['seed']}"
+        paths = [base.with_suffix(".png"), base.with_suffix(".pdf")]
+        plot_run(load_run(out, rec), plant, paths, f"{ctrl} on {variant}, seed {rec['seed']} "
+                 f"({rec['outcome']})")
+        written += paths
+    return written
+
+
+def sensitivity(out: Path, study: Study, records: Sequence[dict]) -> list[Path]:
+    """Per comparison and swept parameter: controlled variables, inputs (first seed), and
+    mean ISE +- std over the runs against the value."""
+    cells, specs, written = _cells(records), _first_specs(study), []
+    for v in study.variants:
+        groups: dict[tuple[str, str], list] = {}
+        for lab in v.controllers:
+            c = study.controller(lab)
+            if c.sweep_key is not None:
+                groups.setdefault((c.base_label, c.sweep_key), []).append(c)
+        for (base, key), members in groups.items():
+            plant = plant_of(specs[(v.label, members[0].label)])
+            idx = list(plant.reference.indices)
+            nc, s = len(idx), plant.s
+            fig, axes = plt.subplots(nc + s + 1, 1, figsize=(7, 1.9 * (nc + s + 1) + 0.6))
+            ise = []
+            for j, c in enumerate(members):
+                recs = [r for r in cells.get((v.label, c.label), []) if r.get("trajectories")]
+                vals = [r["metrics"].get("ISE", np.nan) for r in cells.get((v.label, c.label),
+                                                                             [])]
+                vals = np.asarray([x for x in vals if x is not None], float)
+                vals = vals[np.isfinite(vals)]
+                ise.append((c.sweep_value, vals.mean() if vals.size else np.nan,
+                            vals.std() if vals.size else np.nan))
+                if not recs:
+                    continue
+                run = load_run(out, recs[0])
+                col = plt.cm.viridis(j / max(len(members) - 1, 1))
+                for i, xi in enumerate(idx):
+                    axes[i].plot(run.t, run.x[:, xi], color=col, lw=1.1,
+                                 label=f"{key} = {c.sweep_value}")
+                for i in range(s):
+                    axes[nc + i].step(run.t[:-1], run.u[:, i], where="post", color=col, lw=1.0)
+            t = np.arange(plant.n_steps + 1) * plant.dt
+            for i, xi in enumerate(idx):
+                axes[i].step(t, plant.reference.at(t)[:, i], "k:", where="post", lw=1.0,
+                             label="set point")
+                sig = plant.states[xi]
+                axes[i].set_ylabel(f"{sig.name} [{sig.unit}]")
+            axes[0].legend(fontsize=7, ncol=3)
+            for i in range(s):
+                sig = plant.inputs[i]
+                axes[nc + i].set_ylabel(f"{sig.name} [{sig.unit}]")
+            axes[nc + s - 1].set_xlabel(f"t [{plant.time_unit}]")
+            ax = axes[-1]
+            xs = np.arange(len(ise))
+            ax.errorbar(xs, [m for _, m, _ in ise], yerr=[e for _, _, e in ise], fmt="o-")
+            ax.set_xticks(xs, [str(val) for val, _, _ in ise])
+            ax.set_xlabel(key)
+            ax.set_ylabel(f"ISE ({study.convention})")
+            fig.suptitle(f"{base} on {v.label}: sensitivity to {key}", fontsize=9)
+            fig.tight_layout()
+            written += _save(fig, out / "figures" / f"sensitivity_{slug(v.label)}_"
+                             f"{slug(base)}_{slug(key)}")
+    return written
+
+
+def rmse_runs(out: Path, study: Study, records: Sequence[dict]) -> list[Path]:
+    """Per comparison: running mean of the estimation RMSE of each unmeasured state against
+    the number of runs, one line per controller (only cells with several runs)."""
+    cells, written = _cells(records), []
+    for v in study.variants:
+        recs0 = next((cells[(v.label, c)] for c in v.controllers if (v.label, c) in cells), [])
+        if not recs0 or len(recs0) < 2 or not recs0[0].get("unmeasured"):
+            continue
+        states = recs0[0]["unmeasured"]
+        names, units = recs0[0]["state_names"], recs0[0]["state_units"]
+        fig, axes = plt.subplots(len(states), 1, figsize=(6.5, 2.4 * len(states) + 0.6),
+                                 squeeze=False)
+        for lab in v.controllers:
+            recs = cells.get((v.label, lab), [])
+            for ax, i in zip(axes[:, 0], states, strict=True):
+                vals = np.asarray([r["metrics"].get(f"rmse_{names[i]}", np.nan)
+                                   for r in recs], float)
+                vals = np.where(np.isfinite(vals), vals, np.nan)
+                if np.all(np.isnan(vals)) or np.nanmax(vals) == 0:
+                    continue  # an oracle's zero error says nothing here
+                count = np.cumsum(np.isfinite(vals))
+                running = np.nancumsum(vals) / np.maximum(count, 1)
+                ax.plot(np.arange(1, vals.size + 1), running, lw=1.2, label=lab)
+        for ax, i in zip(axes[:, 0], states, strict=True):
+            ax.set_ylabel(f"RMSE {names[i]} [{units[i]}]")
+            ax.legend(fontsize=7)
+        axes[-1, 0].set_xlabel("number of runs")
+        fig.suptitle(f"{v.label}: running mean of the estimation RMSE", fontsize=9)
+        fig.tight_layout()
+        written += _save(fig, out / "figures" / f"rmse_runs_{slug(v.label)}")
+    return written
+
+
+def compute_time(out: Path, study: Study, records: Sequence[dict]) -> list[Path]:
+    """Box plots of the compute time per step (ms, log scale), per comparison."""
+    cells = _cells(records)
+    variants = [v for v in study.variants if any((v.label, c) in cells for c in v.controllers)]
+    if not variants:
+        return []
+    fig, axes = plt.subplots(len(variants), 1, figsize=(7, 1.2 + 0.45 * max(
+        len(v.controllers) for v in variants) * len(variants)), squeeze=False)
+    for ax, v in zip(axes[:, 0], variants, strict=True):
+        data, labels = [], []
+        for lab in v.controllers:
+            ms = np.concatenate([np.asarray(r.get("step_time_ms", []), float)
+                                 for r in cells.get((v.label, lab), [])] or [np.zeros(0)])
+            if ms.size:
+                data.append(np.maximum(ms, 1e-4))
+                labels.append(lab)
+        if data:
+            ax.boxplot(data, vert=False, whis=(5, 95), showfliers=False)
+            ax.set_yticks(range(1, len(labels) + 1), labels, fontsize=7)
+        ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.invert_yaxis()  # the study's first controller on top
+        ax.set_title(v.label, fontsize=8)
+    axes[-1, 0].set_xlabel("compute time per control step [ms] (box: quartiles, whiskers: "
+                           "5-95 %)")
+    fig.tight_layout()
+    return _save(fig, out / "figures" / "compute_time")
+
+
+KINDS: dict[str, Any] = {"trajectories": trajectories, "sensitivity": sensitivity,
+                         "rmse_runs": rmse_runs, "compute_time": compute_time}
+
+
+def plot_study(out: str | Path, study: Study, records: Sequence[dict],
+               kinds: Sequence[str] | None = None) -> list[Path]:
+    """Write the figures ``kinds`` (default: the study's ``figures``); return their paths."""
+    out = Path(out)
+    written: list[Path] = []
+    for kind in kinds or study.figures:
+        written += KINDS[kind](out, study, records)
+    return written
