@@ -131,17 +131,21 @@ def record(
     lines = [
         f"# nmpcbench baseline of study {first['study']!r} ({study_file}), recorded with",
         f"#   {command}" if command else "#   nmpcbench baseline DIR DIR... --out FILE",
-        "# value: the statistic over the runs of the first folder (the seeds CI re-runs).",
-        f"# tol = max({k:g} x spread, floor). spread: the standard deviation of the statistic "
-        f"across {len(summaries)}",
-        f"#   runs of the study with base seeds {seeds} ({runs} runs each), i.e. how far the "
-        "statistic moves",
-        "#   when every run sees other noise - the worst a changed evaluation path (other "
-        "machine, compiled",
-        f"#   vs interpreted CasADi) can do. floor: {REL_FLOOR:g} x |value|; for success_rate "
-        f"1.5/{runs} (one run",
-        "#   may change its outcome). Statistics are means over the runs with finite values.",
+        f"# after `nmpcbench run {study_file} --seed S --out DIR` for each folder's seed.",
+        "#",
+        "# value: the statistic (mean over the runs with finite values, or the success rate) of",
+        f"#   the first folder, base seed {seeds[0]}: the seeds CI re-runs.",
+        f"# tol = max({k:g} x spread, floor).",
+        f"#   spread: standard deviation of the statistic across {len(summaries)} runs of the "
+        f"study with base",
+        f"#   seeds {seeds}, {runs} runs each: how far the statistic moves when",
+        "#   every run sees other noise, the most a changed evaluation path (another machine,",
+        "#   compiled instead of interpreted CasADi) can move it.",
+        f"#   floor: {REL_FLOOR:g} x |value| (cells without noise have no spread); for "
+        f"success_rate 1.5/{runs}",
+        "#   (one run may change its outcome).",
         f"# Same machine, same seeds: {rep_note}.",
+        "",
         f"study = {_toml(first['study'])}",
         f"runs = {runs}",
         f"seed = {first['seed']}",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from typing import Any
 
@@ -175,6 +176,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     fails, n = baseline.check(summary, baseline.load(args.baseline))
     for f in fails:
         print(f"FAIL {f}")
+    if fails and n == 0:
+        print(f"the results are not those of the baseline's study and seeds ({args.baseline})")
+        return 1
     if fails:
         print(f"{len(fails)} of {n} statistics outside their tolerance ({args.baseline})")
         return 1
@@ -278,6 +282,9 @@ def main(argv: list[str] | None = None) -> int:
     except NmpcbenchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `nmpcbench table DIR | head`
+        sys.stdout = open(os.devnull, "w")  # silence the flush at exit
+        return 0
 
 
 if __name__ == "__main__":

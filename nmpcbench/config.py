@@ -345,7 +345,13 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
             raise w.error(f"controller[{i}].name", f"controller {name!r} is not registered"
                           f"{_suggest(name, sorted(known))}",
                           f"use one of {sorted(known)} or install the package that provides it")
+    estimators = set(registry.names("estimator")) | {"auto"}
     for c in controllers:  # the controller's Config validates its parameters
+        est = c.params.get("estimator")
+        if isinstance(est, str) and est not in estimators:
+            raise w.error(f"controller {c.label!r}.estimator", f"unknown estimator {est!r}"
+                          f"{_suggest(est, sorted(estimators))}",
+                          f"use one of {sorted(estimators)}")
         try:
             registry.create_controller(c.name, c.params)
         except ConfigError as exc:

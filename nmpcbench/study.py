@@ -188,7 +188,7 @@ def _dask(specs: list[RunSpec], address: str) -> Iterator[tuple[dict, Any]]:
     with Client(address, set_as_default=False) as client:
         futures = client.map(execute, specs, pure=False)
         try:
-            for fut in as_completed(futures):
+            for fut in as_completed(futures, loop=client.loop):
                 yield fut.result()
         finally:
             client.cancel(futures)

@@ -30,11 +30,21 @@ from nmpcbench.study import RunSpec, expand, plant_of
 
 def _save(fig, base: Path) -> list[Path]:
     base.parent.mkdir(parents=True, exist_ok=True)
-    paths = [base.with_suffix(".png"), base.with_suffix(".pdf")]
+    paths = _paths(base)
     for p in paths:
         fig.savefig(p, dpi=130)
     plt.close(fig)
     return paths
+
+
+# matplotlib >= 3.10 spells vert=False as orientation="horizontal" (and deprecates vert)
+_HORIZONTAL = ({"orientation": "horizontal"} if tuple(
+    int(p) for p in matplotlib.__version__.split(".")[:2]) >= (3, 10) else {"vert": False})
+
+
+def _paths(base: Path) -> list[Path]:
+    # not with_suffix: labels such as "w_TE=0.5" contain dots
+    return [base.parent / f"{base.name}.png", base.parent / f"{base.name}.pdf"]
 
 
 def _cells(records: Sequence[dict]) -> dict[tuple[str, str], list[dict]]:
@@ -61,7 +71,7 @@ def trajectories(out: Path, study: Study, records: Sequence[dict]) -> list[Path]
         plant = plant_of(specs[(variant, ctrl)])
         fig_dir = out / "figures" / "trajectories" / slug(variant)
         base = fig_dir / f"{slug(ctrl)}_seed{rec['seed']}"
-        paths = [base.with_suffix(".png"), base.with_suffix(".pdf")]
+        paths = _paths(base)
         plot_run(load_run(out, rec), plant, paths, f"{ctrl} on {variant}, seed {rec['seed']} "
                  f"({rec['outcome']})")
         written += paths
@@ -175,7 +185,7 @@ def compute_time(out: Path, study: Study, records: Sequence[dict]) -> list[Path]
                 data.append(np.maximum(ms, 1e-4))
                 labels.append(lab)
         if data:
-            ax.boxplot(data, vert=False, whis=(5, 95), showfliers=False)
+            ax.boxplot(data, whis=(5, 95), showfliers=False, **_HORIZONTAL)
             ax.set_yticks(range(1, len(labels) + 1), labels, fontsize=7)
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())

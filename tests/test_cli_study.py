@@ -1,0 +1,68 @@
+"""`nmpcbench run | table | plot | check` on a small study."""
+
+import csv
+import io
+import textwrap
+
+from nmpcbench.cli import main
+
+STUDY = """
+[study]
+name = "tiny"
+runs = 3
+reference = "PID"
+imports = ["study_helpers"]
+
+[[variant]]
+label = "CSTR 1.5 min"
+plant = "cstr"
+duration = 1.5
+
+[[controller]]
+label = "PID"
+name = "pid"
+
+[[controller]]
+label = "dither"
+name = "dither"
+params = { amplitude = 1.0, kp = 50.0 }
+sweep = { amplitude = [0.5, 2.0] }
+"""
+
+
+def test_run_table_plot(tmp_path, capsys):
+    path = tmp_path / "tiny.toml"
+    path.write_text(textwrap.dedent(STUDY))
+    out = tmp_path / "res"
+    assert main(["run", str(path), "--out", str(out), "--workers", "1", "--runs", "2",
+                 "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert "## CSTR 1.5 min" in cap.out and "dither amplitude=2.0" in cap.out
+    assert "6 runs in" in cap.err and "figure files" in cap.err
+    for name in ("summary.json", "table.md", "table.tex", "table.csv", "study.json"):
+        assert (out / name).stat().st_size > 0
+    figs = {p.name for p in (out / "figures").rglob("*.png")}
+    assert {"compute_time.png", "rmse_runs_cstr-1.5-min.png"} <= figs
+    assert any(n.startswith("sensitivity_cstr-1.5-min_dither_amplitude") for n in figs)
+    assert any(n.startswith("pid_seed0") for n in figs)
+    # resume: nothing left to run
+    assert main(["run", str(path), "--out", str(out), "--runs", "2", "--quiet",
+                 "--no-plots"]) == 0
+    assert "0 runs in" in capsys.readouterr().err
+    assert main(["table", str(out), "--format", "csv"]) == 0
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert [r["controller"] for r in rows] == ["PID", "dither amplitude=0.5",
+                                                "dither amplitude=2.0"]
+    assert main(["table", str(out), "--format", "tex"]) == 0
+    assert r"\begin{tabular}" in capsys.readouterr().out
+    assert main(["plot", str(out), "--kind", "compute_time"]) == 0
+    assert capsys.readouterr().out.strip().endswith("compute_time.pdf")
+
+
+def test_cli_errors_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[study]\nrnus = 3\n[[variant]]\nplant = "cstr"\n[[controller]]\nname = "pid"\n')
+    assert main(["run", str(bad)]) == 2
+    assert "bad.toml: study.rnus: unknown key" in capsys.readouterr().err
+    assert main(["table", str(tmp_path)]) == 2
+    assert "no study.json" in capsys.readouterr().err

@@ -1,0 +1,135 @@
+"""Study files: validation errors name the file, the key and the fix; every shipped study loads."""
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from nmpcbench.config import load_study, missing_controllers
+from nmpcbench.errors import ConfigError
+from nmpcbench.study import expand
+
+STUDIES = sorted((Path(__file__).resolve().parents[1] / "studies").glob("*.toml"))
+
+GOOD = """
+[study]
+runs = 3
+seed = 10
+reference = "PID"
+paper_values = "table.csv"
+
+[[variant]]
+label = "CSTR"
+plant = "cstr"
+case = "6.5min"
+duration = 1.0
+[variant.paper]
+problem = "cstr"
+horizon = 6.5
+rows = { PID = "PID" }
+
+[[variant]]
+plant = "cart_spring"
+controllers = ["PID"]
+
+[[controller]]
+label = "PID"
+name = "pid"
+estimator = "ekf"
+
+[[controller]]
+label = "slow PID"
+name = "pid"
+params = { gain_scale = 0.5 }
+sweep = { tau_d = [0.0, 0.1] }
+"""
+
+TABLE = "problem,horizon,controller,ISE,IAE,ITSE,ITAE\ncstr,6.5,PID,1,2,3,4\ncstr,6.5,X,5,6,7,8\n"
+
+
+def write(tmp_path, text, name="s.toml"):
+    (tmp_path / "table.csv").write_text(TABLE)
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def test_good_study_loads_and_expands(tmp_path):
+    study = load_study(write(tmp_path, GOOD))
+    assert study.name == "s" and study.runs == 3
+    assert [v.label for v in study.variants] == ["CSTR", "cart_spring"]
+    labels = [c.label for c in study.controllers]
+    assert labels == ["PID", "slow PID tau_d=0.0", "slow PID tau_d=0.1"]
+    assert study.controller("PID").params == {"estimator": "ekf"}
+    assert study.variants[0].overrides == {"duration": 1.0}
+    assert study.variants[0].paper.ours == {"PID": "PID"}
+    assert set(study.variants[0].paper.rows) == {"PID", "X"}
+    specs = expand(study)
+    assert len(specs) == 3 * (3 + 1)
+    # seed-major and paired: every cell uses seeds 10, 11, 12
+    assert [s.seed for s in specs[:4]] == [10] * 4
+    assert sorted({s.seed for s in specs if s.controller == "PID"}) == [10, 11, 12]
+    assert len({s.key for s in specs}) == len(specs)
+
+
+def test_runs_and_seed_overrides(tmp_path):
+    study = load_study(write(tmp_path, GOOD), runs=7, seed=3)
+    assert study.runs == 7 and study.seed == 3
+
+
+@pytest.mark.parametrize("old,new,match", [
+    ("runs = 3", "rnus = 3", r"s.toml: study.rnus: unknown key \(did you mean 'runs'\?\)"),
+    ("runs = 3", 'runs = "three"', r"study.runs: 'three' is not an integer"),
+    ('plant = "cart_spring"', 'plant = "cart"', r"variant\[1\].*unknown plant 'cart'"),
+    ('plant = "cart_spring"', "", r"variant\[1\].plant: missing"),
+    ('name = "pid"\nestimator', 'name = "pdi"\nestimator',
+     r"controller\[0\].name: controller 'pdi' is not registered \(did you mean 'pid'\?\)"),
+    ("gain_scale = 0.5", "gain_scal = 0.5", r"'slow PID tau_d=0.0'.*unknown parameter "
+     r"'gain_scal'.*did you mean 'gain_scale'"),
+    ('estimator = "ekf"', 'estimator = "kalman"', r"unknown estimator 'kalman'"),
+    ('reference = "PID"', 'reference = "NMPC"', r"study.reference: no controller labelled"),
+    ('controllers = ["PID"]', 'controllers = ["PDI"]', r"variant\[1\].controllers: no "
+     r"controller labelled 'PDI' \(did you mean 'PID'\?\)"),
+    ("horizon = 6.5", "horizon = 7", r"variant\[0\].paper: table.csv has no rows for problem "
+     r"'cstr', horizon 7"),
+    ('rows = { PID = "PID" }', 'rows = { PID = "Pid" }', r"has no controller 'Pid'"),
+    ('case = "6.5min"', 'case = "6min"', r"no case '6min'"),
+    ("duration = 1.0", "duration = 0.01", r"duration"),
+    ('[[controller]]\nlabel = "slow PID"', '[[controller]]\nlabel = "PID"\nname = "pid"\n'
+     '[[controller]]\nlabel = "slow PID"', r"label 'PID' is used twice"),
+    ("[study]", "[studdy]\n[study]", r"studdy: unknown top-level key"),
+    ("duration = 1.0", "overrides = { x0 = [0.1] }", r"x0 has 1 entries but needs 2"),
+    ('paper_values = "table.csv"', 'paper_values = "nope.csv"', r"cannot read .*nope.csv"),
+    ("runs = 3", "runs = 3\nfigures = [\"movie\"]", r"unknown figure 'movie'"),
+])
+def test_errors_name_file_key_and_fix(tmp_path, old, new, match):
+    assert old in GOOD
+    with pytest.raises(ConfigError, match=match):
+        load_study(write(tmp_path, GOOD.replace(old, new, 1)))
+
+
+def test_toml_syntax_error(tmp_path):
+    with pytest.raises(ConfigError, match=r"s.toml: not valid TOML"):
+        load_study(write(tmp_path, GOOD + "\n[[controller]\n"))
+
+
+def test_per_variant_controller_params_are_validated(tmp_path):
+    text = GOOD.replace('controllers = ["PID"]',
+                        'controllers = ["PID"]\ncontroller_params = { PID = { kpp = 1 } }')
+    with pytest.raises(ConfigError, match=r"controller_params.PID.*unknown parameter 'kpp'"):
+        load_study(write(tmp_path, text))
+    ok = load_study(write(tmp_path, GOOD.replace(
+        'controllers = ["PID"]', 'controllers = ["PID"]\ncontroller_params = { PID = '
+        '{ estimator = "true" } }')))
+    specs = [s for s in expand(ok) if s.variant == "cart_spring"]
+    assert all('"estimator": "true"' in s.params for s in specs)
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=[p.name for p in STUDIES])
+def test_shipped_studies_load(path):
+    missing = missing_controllers(path)
+    if missing:
+        pytest.skip(f"{path.name} names controllers not registered yet: {missing}")
+    study = load_study(path)
+    assert study.variants and study.controllers
+    assert expand(study)
