@@ -133,3 +133,21 @@ def test_shipped_studies_load(path):
     study = load_study(path)
     assert study.variants and study.controllers
     assert expand(study)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", STUDIES, ids=[p.name for p in STUDIES])
+def test_shipped_studies_run(path, tmp_path):
+    """Every shipped study runs end to end (one run per cell) and gives its table."""
+    from nmpcbench.report import render
+    from nmpcbench.study import load_records, run_study
+    from nmpcbench.summary import summarize
+
+    missing = missing_controllers(path)
+    if missing:
+        pytest.skip(f"{path.name} names controllers not registered yet: {missing}")
+    study = load_study(path, runs=1)
+    run_study(study, tmp_path, workers=2, progress=False)
+    records = load_records(tmp_path, study)
+    assert len(records) == len(expand(study))
+    assert "## " in render(summarize(study, records), "md")
