@@ -47,10 +47,8 @@ Every error is a :class:`~nmpcbench.errors.ConfigError` naming the file, the key
 from __future__ import annotations
 
 import csv
-import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +57,9 @@ from nmpcbench.errors import ConfigError
 from nmpcbench.metrics import CONVENTIONS, CRITERIA
 from nmpcbench.noise import KINDS
 from nmpcbench.params import _suggest
+from nmpcbench.spec import ControllerSpec, PaperRows, Study, Variant, slug
+
+__all__ = ["ControllerSpec", "PaperRows", "Study", "Variant", "load_study", "slug"]
 
 FIGURES = ("trajectories", "rmse_runs", "sensitivity", "compute_time")
 
@@ -71,89 +72,6 @@ _VARIANT_KEYS = {"label": str, "plant": str, "case": str, "noise": str, "duratio
 _CONTROLLER_KEYS = {"label": str, "name": str, "estimator": str, "params": dict, "sweep": dict}
 _PAPER_KEYS = {"problem": str, "horizon": float, "rows": dict}
 _TOP_KEYS = ("study", "variant", "controller")
-
-
-@dataclass(frozen=True)
-class ControllerSpec:
-    """A controller of the study: registry ``name``, its ``params`` (validated by its Config),
-    and for sweeps the swept parameter ``sweep_key`` and its value."""
-
-    label: str
-    name: str
-    params: dict[str, Any]
-    sweep_key: str | None = None
-    sweep_value: Any = None
-    base_label: str = ""
-
-
-@dataclass(frozen=True)
-class PaperRows:
-    """The paper's values for one comparison: controller name -> {criterion: value}, and which
-    of our controller labels each corresponds to."""
-
-    source: str
-    rows: dict[str, dict[str, float]]
-    ours: dict[str, str]  # our label -> paper controller name
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One comparison: a plant variant and the controllers run on it."""
-
-    label: str
-    plant: str
-    case: str | None
-    noise: str
-    overrides: dict[str, Any]
-    band: tuple[float, ...] | None
-    controllers: tuple[str, ...]
-    controller_params: dict[str, dict[str, Any]]
-    paper: PaperRows | None
-
-
-@dataclass(frozen=True)
-class Study:
-    """A validated study (see the module docstring for the file format)."""
-
-    name: str
-    path: str
-    description: str
-    runs: int
-    seed: int
-    convention: str
-    reference: str | None
-    tail: float
-    imports: tuple[str, ...]
-    figures: tuple[str, ...]
-    bootstrap: int
-    confidence: float
-    variants: tuple[Variant, ...]
-    controllers: tuple[ControllerSpec, ...]
-
-    def controller(self, label: str) -> ControllerSpec:
-        return next(c for c in self.controllers if c.label == label)
-
-    def to_json(self) -> dict[str, Any]:
-        """A JSON-friendly copy, written beside the results so that a folder is self-contained."""
-        return asdict(self)
-
-    @staticmethod
-    def from_json(data: Mapping[str, Any]) -> Study:
-        d = dict(data)
-        d["variants"] = tuple(
-            Variant(**{**v, "band": None if v["band"] is None else tuple(v["band"]),
-                       "controllers": tuple(v["controllers"]),
-                       "paper": None if v["paper"] is None else PaperRows(**v["paper"])})
-            for v in d["variants"])
-        d["controllers"] = tuple(ControllerSpec(**c) for c in d["controllers"])
-        for key in ("imports", "figures"):
-            d[key] = tuple(d.get(key, ()))
-        return Study(**d)
-
-
-def slug(label: str) -> str:
-    """A file-name-safe form of a label (``"NMPC+EKF"`` -> ``"nmpc-ekf"``)."""
-    return re.sub(r"[^a-z0-9.=]+", "-", label.lower()).strip("-") or "x"
 
 
 # ----------------------------------------------------------------------------- validation
@@ -379,10 +297,12 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
                           ) from None
         band = v.get("band")
         if band is not None:
-            band = tuple(float(b) for b in (band if isinstance(band, list) else [band]))
-            if len(band) not in (1, len(plant.reference.indices)) or min(band) <= 0:
+            band = band if isinstance(band, list) else [band]
+            if not all(_is(b, float) for b in band) or len(band) not in (
+                    1, len(plant.reference.indices)) or min(band) <= 0:
                 raise w.error(f"{where}.band", f"{list(band)}", "give one positive value or "
                               f"one per controlled state ({len(plant.reference.indices)})")
+            band = tuple(float(b) for b in band)
         names = tuple(v.get("controllers", [c.base_label for c in controllers]))
         chosen = []
         base_labels = {c.base_label for c in controllers}
@@ -418,13 +338,16 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
         if vlabels.count(lab) > 1 or [slug(x) for x in vlabels].count(slug(lab)) > 1:
             raise w.error("variant.label", f"label {lab!r} is used twice (or maps to the same "
                           "folder name as another)", "give each [[variant]] its own label")
+    base_seed = int(seed if seed is not None else s.get("seed", 0))
+    if base_seed < 0:
+        raise w.error("study.seed", f"{base_seed} is negative", "give a seed >= 0")
     reference = s.get("reference")
     if reference is not None and reference not in labels:
         raise w.error("study.reference", f"no controller labelled {reference!r}"
                       f"{_suggest(reference, labels)}", f"use one of {labels}")
     return Study(
         name=s.get("name", path.stem), path=str(path), description=s.get("description", ""),
-        runs=n_runs, seed=int(seed if seed is not None else s.get("seed", 0)),
+        runs=n_runs, seed=base_seed,
         convention=convention, reference=reference, tail=tail, imports=imports,
         figures=figures, bootstrap=bootstrap, confidence=confidence,
         variants=tuple(variants), controllers=tuple(controllers),

@@ -1,0 +1,95 @@
+"""The validated, frozen form of a study (built by :func:`nmpcbench.config.load_study`).
+
+A results folder keeps a JSON copy (``study.json``, :meth:`Study.to_json`) so that tables and
+figures can be made from the folder alone.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """A controller of the study: registry ``name``, its ``params`` (validated by its Config),
+    and for sweeps the swept parameter ``sweep_key`` and its value."""
+
+    label: str
+    name: str
+    params: dict[str, Any]
+    sweep_key: str | None = None
+    sweep_value: Any = None
+    base_label: str = ""
+
+
+@dataclass(frozen=True)
+class PaperRows:
+    """The paper's values for one comparison: controller name -> {criterion: value}, and which
+    of our controller labels each corresponds to."""
+
+    source: str
+    rows: dict[str, dict[str, float]]
+    ours: dict[str, str]  # our label -> paper controller name
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One comparison: a plant variant and the controllers run on it."""
+
+    label: str
+    plant: str
+    case: str | None
+    noise: str
+    overrides: dict[str, Any]
+    band: tuple[float, ...] | None
+    controllers: tuple[str, ...]
+    controller_params: dict[str, dict[str, Any]]
+    paper: PaperRows | None
+
+
+@dataclass(frozen=True)
+class Study:
+    """A validated study (see the module docstring for the file format)."""
+
+    name: str
+    path: str
+    description: str
+    runs: int
+    seed: int
+    convention: str
+    reference: str | None
+    tail: float
+    imports: tuple[str, ...]
+    figures: tuple[str, ...]
+    bootstrap: int
+    confidence: float
+    variants: tuple[Variant, ...]
+    controllers: tuple[ControllerSpec, ...]
+
+    def controller(self, label: str) -> ControllerSpec:
+        return next(c for c in self.controllers if c.label == label)
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-friendly copy, written beside the results so that a folder is self-contained."""
+        return asdict(self)
+
+    @staticmethod
+    def from_json(data: Mapping[str, Any]) -> Study:
+        d = dict(data)
+        d["variants"] = tuple(
+            Variant(**{**v, "band": None if v["band"] is None else tuple(v["band"]),
+                       "controllers": tuple(v["controllers"]),
+                       "paper": None if v["paper"] is None else PaperRows(**v["paper"])})
+            for v in d["variants"])
+        d["controllers"] = tuple(ControllerSpec(**c) for c in d["controllers"])
+        for key in ("imports", "figures"):
+            d[key] = tuple(d.get(key, ()))
+        return Study(**d)
+
+
+def slug(label: str) -> str:
+    """A file-name-safe form of a label (``"NMPC+EKF"`` -> ``"nmpc-ekf"``)."""
+    return re.sub(r"[^a-z0-9.=]+", "-", label.lower()).strip("-") or "x"
