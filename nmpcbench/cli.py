@@ -282,6 +282,10 @@ def main(argv: list[str] | None = None) -> int:
     except NmpcbenchError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("\ninterrupted: every finished run is recorded; run the same command again to "
+              "resume", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # `nmpcbench table DIR | head`
         sys.stdout = open(os.devnull, "w")  # silence the flush at exit
         return 0

@@ -167,7 +167,7 @@ def csv_table(summary: dict[str, Any]) -> str:
     for k in CRITERIA:
         fields += [f"{k}_mean", f"{k}_std", f"{k}_median", f"{k}_paper", f"{k}_diff",
                    f"{k}_diff_lo", f"{k}_diff_hi", f"{k}_diff_significant"]
-    fields += ["rmse", "time_median_ms", "time_p95_ms", "unit", "time_unit"]
+    fields += ["rmse", "time_median_ms", "time_p95_ms", "run_wall_s", "unit", "time_unit"]
     buf = io.StringIO()
     wr = csv.DictWriter(buf, fields, lineterminator="\n")
     wr.writeheader()
@@ -180,7 +180,8 @@ def csv_table(summary: dict[str, Any]) -> str:
                    "success_rate": r["success_rate"],
                    "outcomes": ";".join(f"{k}={v}" for k, v in r["outcomes"].items()),
                    "rmse": ";".join(f"{nm}={s['mean']:.6g}" for nm, s in r["rmse"].items()),
-                   "time_median_ms": r["time_median_ms"], "time_p95_ms": r["time_p95_ms"]}
+                   "time_median_ms": r["time_median_ms"], "time_p95_ms": r["time_p95_ms"],
+                   "run_wall_s": r["wall_time_s"]}
             for k in CRITERIA:
                 m = r["metrics"][k]
                 row.update({f"{k}_mean": m["mean"], f"{k}_std": m["std"],
