@@ -175,7 +175,7 @@ def compute_time(out: Path, study: Study, records: Sequence[dict]) -> list[Path]
     if not variants:
         return []
     fig, axes = plt.subplots(len(variants), 1, figsize=(7, 1.2 + 0.45 * max(
-        len(v.controllers) for v in variants) * len(variants)), squeeze=False)
+        len(v.controllers) for v in variants) * len(variants)), squeeze=False, sharex=True)
     for ax, v in zip(axes[:, 0], variants, strict=True):
         data, labels = [], []
         for lab in v.controllers:
@@ -188,6 +188,8 @@ def compute_time(out: Path, study: Study, records: Sequence[dict]) -> list[Path]
             ax.boxplot(data, whis=(5, 95), showfliers=False, **_HORIZONTAL)
             ax.set_yticks(range(1, len(labels) + 1), labels, fontsize=7)
         ax.set_xscale("log")
+        ax.xaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.invert_yaxis()  # the study's first controller on top
         ax.set_title(v.label, fontsize=8)
