@@ -159,6 +159,10 @@ def rmse_runs(out: Path, study: Study, records: Sequence[dict]) -> list[Path]:
                 running = np.nancumsum(vals) / np.maximum(count, 1)
                 ax.plot(np.arange(1, vals.size + 1), running, lw=1.2, label=lab)
         for ax, i in zip(axes[:, 0], states, strict=True):
+            ys = np.concatenate([ln.get_ydata() for ln in ax.get_lines()] or [np.zeros(0)])
+            ys = ys[np.isfinite(ys) & (ys > 0)]
+            if ys.size and ys.max() > 20 * ys.min():  # controllers far apart: log scale
+                ax.set_yscale("log")
             ax.set_ylabel(f"RMSE {names[i]} [{units[i]}]")
             ax.legend(fontsize=7)
         axes[-1, 0].set_xlabel("number of runs")
