@@ -2,7 +2,8 @@
 CSV.
 
 Per comparison, one row per controller: runs (finite of total), success rate and failure
-counts by kind, mean +- std of ISE, IAE, ITSE and ITAE, the estimation RMSE of the states no
+counts by kind (and, below the table, per-step info such as solver status or fallbacks where it
+varied), mean +- std of ISE, IAE, ITSE and ITAE, the estimation RMSE of the states no
 output measures directly, and the median and 95th percentile of the compute time per step.
 Below a controller that the study maps to a row of the paper, that row's values; rows of the
 paper with no counterpart here follow at the end. A second block gives each controller's
@@ -92,6 +93,17 @@ def _rows(comp: dict[str, Any]) -> tuple[list[str], list[list[str]], list[int]]:
     return head, body, paper_idx
 
 
+def _info_notes(comp: dict[str, Any]) -> list[str]:
+    """Step-info keys that took more than one value (solver failures, fallbacks, ...)."""
+    notes = []
+    for r in comp["controllers"]:
+        parts = [f"{key} " + ", ".join(f"{v} {n}" for v, n in counts.items())
+                 for key, counts in r.get("info_counts", {}).items() if len(counts) > 1]
+        if parts:
+            notes.append(f"{r['controller']}: " + "; ".join(parts))
+    return notes
+
+
 def _diff_rows(summary: dict[str, Any], comp: dict[str, Any]) -> tuple[list[str], list]:
     level = f"{summary['confidence']:.0%}"
     head = ["controller − " + str(comp["reference"]), "pairs"] + [
@@ -111,6 +123,9 @@ def markdown(summary: dict[str, Any]) -> str:
         head, body, _ = _rows(comp)
         out += [f"## {comp['label']}", "", _md_table(head, body), "",
                 f"*{caption(summary, comp)}*", ""]
+        notes = _info_notes(comp)
+        if notes:
+            out += ["Per-step info (counts over all steps of all runs): " + "; ".join(notes), ""]
         if comp["reference"]:
             dh, db = _diff_rows(summary, comp)
             if db:

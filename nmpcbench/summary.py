@@ -8,6 +8,8 @@ Per (comparison, controller):
 - compute time per control step: median and 95th percentile over every step of every run, ms;
 - the success rate (the share of *all* runs classified ``success``) and the count of each
   failure kind (``diverged``, ``error``, ``off_target``, plant modes such as ``quench``);
+- ``info_counts``: the controllers' per-step ``Step.info`` values (solver status, fallback,
+  saturation ...) counted over every step of every run;
 - ``diff``: the paired difference to the reference controller, ``controller - reference`` over
   the seeds where both have finite values (run i of both saw the same noise), its mean and a
   percentile-bootstrap confidence interval of that mean; ``significant`` when the interval
@@ -91,6 +93,7 @@ def summarize(study: Study, records: Sequence[dict[str, Any]]) -> dict[str, Any]
                 "time_median_ms": float(np.median(steps)) if steps.size else np.nan,
                 "time_p95_ms": float(np.percentile(steps, 95)) if steps.size else np.nan,
                 "wall_time_s": _stats([r.get("wall_time_s") for r in recs])["mean"],
+                "info_counts": _sum_counts(r.get("info_counts", {}) for r in recs),
                 "paper": None, "paper_name": None, "diff": None,
                 "sweep": _sweep(study, lab),
             }
@@ -124,6 +127,15 @@ def summarize(study: Study, records: Sequence[dict[str, Any]]) -> dict[str, Any]
     return {"study": study.name, "description": study.description, "runs": study.runs,
             "seed": study.seed, "convention": study.convention, "reference": study.reference,
             "confidence": study.confidence, "tail": study.tail, "comparisons": comparisons}
+
+
+def _sum_counts(dicts) -> dict[str, dict[str, int]]:
+    """Per-step info counts (solver status, fallbacks, ...) summed over runs."""
+    total: dict[str, Counter] = {}
+    for d in dicts:
+        for key, counts in d.items():
+            total.setdefault(key, Counter()).update(counts)
+    return {k: dict(c.most_common()) for k, c in sorted(total.items())}
 
 
 def _sweep(study: Study, label: str) -> dict[str, Any] | None:

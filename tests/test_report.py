@@ -97,6 +97,10 @@ def test_markdown_table(results):
     assert "Convention 'integral'" in md and "mol/l" in md and "RMSE C [mol/l]" in md
     assert "ΔISE [95% CI]" in md and "±" in md
     assert "4/4" in md and "100 %" in md
+    # per-step info that varied (the PID saturates in its first steps), summed over the runs
+    assert "Per-step info" in md and "saturated False" in md
+    pid = summary["comparisons"][0]["controllers"][0]
+    assert sum(pid["info_counts"]["saturated"].values()) == 4 * 40  # 4 runs x 40 steps
 
 
 def test_latex_and_csv_tables(results):
