@@ -2,7 +2,8 @@
 number of particles, and the closed-loop criteria of NMPC with each estimator beside the paper's
 Table 5. Prints tables and writes JSON.
 
-    python benchmarks/bench_nmpc.py [--repeats 3] [--seeds 5] [--out benchmarks/bench_nmpc.json]
+    python benchmarks/bench_nmpc.py [--repeats 3] [--seeds 5]
+                                    [--out benchmarks/results/bench_nmpc.json]
                                     [--only timing|estimators|criteria]
 
 Timing: wall time of ``controller.step`` in closed loop (median and 95th percentile over all
@@ -119,7 +120,8 @@ def bench_estimators(repeats: int) -> list[dict]:
 
 
 def _table5() -> dict[tuple[str, str], list[dict]]:
-    lines = [ln for ln in (HERE / "table5.csv").read_text().splitlines()
+    text = (HERE.parent / "studies" / "paper" / "table5.csv").read_text()
+    lines = [ln for ln in text.splitlines()
              if ln.strip() and not ln.startswith("#")]
     out: dict[tuple[str, str], list[dict]] = {}
     for row in csv.DictReader(lines):
@@ -168,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--criteria-solver", default="sqp",
                     help="NMPC solver for the criteria (all converge to the same optimum)")
     ap.add_argument("--only", choices=["timing", "estimators", "criteria"])
-    ap.add_argument("--out", default=str(HERE / "bench_nmpc.json"))
+    ap.add_argument("--out", default=str(HERE / "results" / "bench_nmpc.json"))
     args = ap.parse_args(argv)
     result = {"machine": platform.platform(), "python": sys.version.split()[0],
               "repeats": args.repeats, "seeds": args.seeds}
@@ -181,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "criteria"):
         print("\nClosed-loop criteria (mean ± std over seeds) beside the paper's Table 5:")
         result["criteria"] = bench_criteria(args.seeds, args.criteria_solver)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1))
     print(f"\nwritten {args.out}")
     return 0

@@ -1,7 +1,8 @@
 """PF-MPC after Stahl and Hauth (2011): two particle filters, one for the state, one for the
 future control sequence.
 
-State filter: an estimator chosen by name (default ``pf``, the batched particle filter).
+State filter: an estimator chosen by name (default ``auto``: the batched particle filter ``pf``,
+or the true state where the plant measures it without noise, quadrotor case 1).
 
 Control filter, one step (``PFMPC.step``), all particles as one batch:
 
@@ -72,7 +73,7 @@ class PFMPC:
         resample_threshold: float = 0.5
         carry_weights: bool = True
         x0: Literal["particles", "mean"] = "particles"
-        estimator: str = "pf"
+        estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
         eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
 
@@ -97,7 +98,7 @@ class PFMPC:
         self.sigma_v = (per_component(c.sigma_v, model.s, "pfmpc: sigma_v")
                         * (plant.u_max - plant.u_min))
         Q, R, _ = physical_weights(plant, c.q, c.r, 0.0, "pfmpc")
-        self.estimator = make_estimator(c.estimator, c.estimator_params, plant)
+        self.estimator = make_estimator(c.estimator, c.estimator_params, plant, auto="pf")
         self.estimator.reset(model, problem, rng)
         self.needs_true_state = self.estimator.needs_true_state
         has_cloud = hasattr(self.estimator, "X") and hasattr(self.estimator, "logw")

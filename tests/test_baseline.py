@@ -16,7 +16,7 @@ BASELINE = ROOT / "studies" / "baselines" / "quick.toml"
 def perturbed_quick(tmp_path, params: str) -> Path:
     text = QUICK.read_text().replace(
         'paper_values = "paper/table5.csv"', f'paper_values = "{ROOT}/studies/paper/table5.csv"')
-    old = 'label = "PID + EKF"\nname = "pid"\nestimator = "ekf"\n'
+    old = 'label = "PID"\nname = "pid"\nestimator = "ekf"\n'
     assert old in text
     path = tmp_path / "quick.toml"
     path.write_text(text.replace(old, old + f"params = {{ {params} }}\n"))
@@ -33,7 +33,7 @@ def test_check_fails_when_a_controller_changes(tmp_path, capsys):
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("FAIL")]
     assert lines, "the perturbed controller passed the check"
     # every failure names the changed controller; the unchanged ones still match the baseline
-    assert all(" / PID + EKF / " in ln for ln in lines)
+    assert all(" / PID / " in ln for ln in lines)
     assert any("CSTR 6.5 min" in ln for ln in lines)
     assert any("cart and spring 16 s" in ln for ln in lines)
     assert all("tolerances)" in ln for ln in lines)

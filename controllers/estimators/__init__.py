@@ -11,9 +11,10 @@ from nmpcbench.model import Plant
 from nmpcbench.registry import create_estimator
 
 
-def make_estimator(name: str, params: dict[str, Any] | None, plant: Plant) -> Any:
+def make_estimator(name: str, params: dict[str, Any] | None, plant: Plant,
+                   auto: str = "ekf") -> Any:
     """Estimator ``name``; ``"auto"`` is ``true`` for plants whose measurement is the noise-free
-    full state (``plant.full_state``) and ``ekf`` otherwise."""
+    full state (``plant.full_state``) and ``auto`` (the caller's preferred filter) otherwise."""
     if name == "auto":
-        name = "true" if plant.full_state else "ekf"
+        name = "true" if plant.full_state else auto
     return create_estimator(name, params)
