@@ -28,7 +28,7 @@ angular-acceleration commands: Table 4's quadrotor gains then track well).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -44,6 +44,8 @@ class PID:
     """Discrete multi-loop PID with anti-windup (see module docstring)."""
 
     summary = "discrete PID per channel, anti-windup; ISE-tuned gains or the paper's Table 4"
+    #: default search box of ``nmpcbench tune pid`` (log-scaled; gains in the plant's units)
+    tune_space: ClassVar[dict] = {"kp": (1e-3, 1e3), "ki": (1e-3, 1e3), "kd": (1e-3, 1e2)}
 
     @dataclass(frozen=True)
     class Config:

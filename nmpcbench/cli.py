@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from nmpcbench import registry
-from nmpcbench.errors import NmpcbenchError
+from nmpcbench.errors import ConfigError, NmpcbenchError
 from nmpcbench.metrics import CONVENTIONS, CRITERIA, evaluate
 from nmpcbench.noise import KINDS
 from nmpcbench.params import parse_assignments, parse_value
@@ -89,8 +89,11 @@ def cmd_tune(args: argparse.Namespace) -> int:
         key, _, rng = item.partition("=")
         lo, _, hi = rng.partition(":")
         space[key] = (float(parse_value(lo)), float(parse_value(hi)))
-    if not space and args.controller == "pid":
-        space = {"kp": (1e-3, 1e3), "ki": (1e-3, 1e3), "kd": (1e-3, 1e2)}
+    if not space:  # the controller's own default search box, if it declares one
+        space = dict(getattr(registry.controller_class(args.controller), "tune_space", {}))
+    if not space:
+        raise ConfigError(f"tune: controller {args.controller!r} declares no default search "
+                          "ranges; give them with --range KEY=LOW:HIGH")
     plant = registry.create_plant(args.plant, args.case, args.noise, **plant_over)
 
     def progress(nfev: int, value: float) -> None:
@@ -265,7 +268,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("controller")
     common(p)
     p.add_argument("--range", action="append", metavar="KEY=LOW:HIGH",
-                   help="search range of a parameter; repeatable (pid default: kp, ki, kd)")
+                   help="search range of a parameter; repeatable (default: the controller's "
+                        "tune_space)")
     p.add_argument("--metric", default="ISE", choices=CRITERIA)
     p.add_argument("--seeds", type=int, default=3, help="seeds averaged per evaluation")
     p.add_argument("--maxiter", type=int, default=25)

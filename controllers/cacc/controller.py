@@ -50,8 +50,10 @@ class CACC:
         self.weights = np.array([st.w_EE, st.w_prior, st.w_TE, st.w_CE, st.w_CS])
         if not self.estimate:
             self.weights[:2] = 0.0
+        # zero-intensity noise (the quadrotor's default) would only cost draws
+        noisy = model.nw > 0 and any(sd > 0 for sd in plant.process_noise.std)
         self.rollout = Rollout(model, Tp, N, shared_x0=not (self.estimate and not self.sequential),
-                               noise=st.prediction_noise and model.nw > 0, stabilizer=self.stab,
+                               noise=st.prediction_noise and noisy, stabilizer=self.stab,
                                path=st.eval_path)
         self.ro = self.rollout.bind()
         self.eval_path = self.ro.path

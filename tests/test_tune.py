@@ -1,0 +1,36 @@
+"""Tuning by differential evolution: the objective is the closed loop's mean criterion."""
+
+import numpy as np
+import pytest
+
+from nmpcbench.cli import main
+from nmpcbench.metrics import evaluate
+from nmpcbench.registry import create_controller, create_plant
+from nmpcbench.simulate import simulate
+from nmpcbench.tune import tune
+
+
+def test_tuned_value_is_the_mean_criterion_of_the_returned_parameters():
+    plant = create_plant("cart_spring", "6s")
+    res = tune(plant, "pid", {"kp": (0.05, 5.0), "kd": (0.05, 5.0)},
+               fixed={"ki": 0.5, "estimator": "true"}, seeds=(0, 1), maxiter=4, popsize=4)
+    again = np.mean([evaluate(simulate(plant, create_controller(
+        "pid", {"ki": 0.5, "estimator": "true", **res.params}), s))["ISE"] for s in (0, 1)])
+    assert res.value == pytest.approx(again, rel=1e-12)
+    # no worse than the centre of the (log) box, which DE's first population surrounds
+    centre = np.mean([evaluate(simulate(plant, create_controller(
+        "pid", {"kp": 0.5, "ki": 0.5, "kd": 0.5, "estimator": "true"}), s))["ISE"]
+        for s in (0, 1)])
+    assert np.isfinite(centre) and res.value < centre
+
+
+def test_cli_tune_uses_the_controller_search_box(capsys):
+    assert main(["tune", "pid", "--plant", "cart_spring", "--case", "6s", "--maxiter", "2",
+                 "--popsize", "3", "--seeds", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "best ISE" in out and "kp=" in out and "kd=" in out
+
+
+def test_cli_tune_without_ranges_for_a_controller_without_a_box(capsys):
+    assert main(["tune", "mppi", "--plant", "cstr"]) == 2
+    assert "--range" in capsys.readouterr().err
