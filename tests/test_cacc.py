@@ -113,13 +113,14 @@ def test_cstr_robust_tracks_and_estimates(cstr):
 
 
 def test_quadrotor_case1_settles_near_the_set_point(quad1):
-    """Default (paper) variant, control only: the mean |error| over the last quarter was
-    (1.9-13.6, 2.2-6.6, 1.7-2.9) deg on seeds 0-3 (roll, pitch, yaw; set points 40, 20, -30
-    deg from 0), i.e. it gets there but wobbles by a few degrees (it misses the plant's 2 deg
-    success band). Threshold: the mean over seeds below 8 deg on every angle."""
+    """Default (paper) variant, control only: the mean |error| over the last quarter, measured
+    on seeds 0-19, was 6.9, 6.5, 3.3 deg on average (roll, pitch, yaw; set points 40, 20, -30
+    deg from 0; per-seed std about 3 deg, worst seed 12.6 deg), i.e. it gets there but wobbles
+    by a few degrees and misses the plant's 2 deg success band. Threshold: the mean over 8
+    seeds below 10 deg on every angle (about 3 standard errors above the 20-seed mean)."""
     tails = [_tail_error(quad1, simulate(quad1, create_controller("cacc"), s))
-             for s in range(4)]
-    assert np.all(np.mean(tails, axis=0) < 8.0)
+             for s in range(8)]
+    assert np.all(np.mean(tails, axis=0) < 10.0)
 
 
 def test_cli_runs_cacc_unchanged(capsys):
