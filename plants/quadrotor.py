@@ -113,12 +113,20 @@ def moments_from_speeds(W: np.ndarray, p: QuadrotorParams) -> np.ndarray:
     return _mixer(p) @ np.square(np.asarray(W, dtype=float))
 
 
+#: floor on the squared rotor speeds inside eq. 32, (rad/s)^2. At a corner of the input box a
+#: rotor stops (s_i = 0) and rounding can make s_i slightly negative; sqrt(max(s_i, 0)) then
+#: has the derivative inf * 0 = NaN there, which broke gradient solvers. With the floor the
+#: derivative is 0 below it and finite above; it changes Omega_r by at most 1e-3 rad/s against
+#: rotor speeds of ~260 rad/s.
+S_MIN = 1e-6
+
+
 def omega_r(u, p: QuadrotorParams):
     """Eq. 32 from the moments u (symbolic or numeric)."""
     s = squared_speeds(u, p)
     fmax, sqrt = (ca.fmax, ca.sqrt) if isinstance(s, ca.SX | ca.MX | ca.DM) else (
         np.maximum, np.sqrt)
-    W = [sqrt(fmax(s[i], 0)) for i in range(4)]
+    W = [sqrt(fmax(s[i], S_MIN)) for i in range(4)]
     return -W[0] + W[1] - W[2] + W[3]
 
 
