@@ -76,7 +76,7 @@ TERMS = ("innovation", "prior", "tracking", "effort", "rate")
 INPUTS = ("x0", "U", "W", "u_prev", "ua_prev", "y", "r", "x_prior",
           "q_meas", "q_prior", "q_track", "r_effort", "u_ref", "r_rate")
 OUTPUTS = ("X", "Y", "Y0", "UA", "terms", "J")
-_WEIGHT_DEFAULTS = {"q_meas": 1.0, "q_prior": 0.0, "q_track": 1.0, "r_effort": 1.0,
+WEIGHT_DEFAULTS = {"q_meas": 1.0, "q_prior": 0.0, "q_track": 1.0, "r_effort": 1.0,
                     "u_ref": 0.0, "r_rate": 1.0}
 
 
@@ -144,6 +144,9 @@ class Rollout:
         per_sample = {"U", "W"} | (set() if shared_x0 else {"x0"})
         self.per_sample = frozenset(per_sample)
         shared = [i for i, k in enumerate(self.input_names) if k not in per_sample]
+        #: the one-sample Function (inputs ``input_names``, outputs OUTPUTS) and its map over
+        #: the batch; both public so that fused loops (CACC) can call them inside their graphs
+        self.one_sample: ca.Function = one
         self.function: ca.Function = one.map(f"rollout_{self.N}x{self.Tp}", "serial", self.N,
                                              shared, [])
 
@@ -173,9 +176,8 @@ class Rollout:
             Y.append(md.H(x, ca.DM.zeros(m)))
             UA.append(ua)
             ua_last, u_last = ua, up
-        y0 = md.H(sym["x0"], ca.DM.zeros(m))
-        innovation = ca.dot(sym["q_meas"], (sym["y"] - y0) ** 2)
-        prior = ca.dot(sym["q_prior"], (sym["x0"] - sym["x_prior"]) ** 2)
+        y0, innovation, prior = estimation_terms(md)(sym["x0"], sym["y"], sym["x_prior"],
+                                                     sym["q_meas"], sym["q_prior"])
         terms = ca.vertcat(innovation, prior, tracking, effort, rate)
         outs = [ca.vertcat(*X), ca.vertcat(*Y), y0, ca.vertcat(*UA), terms, ca.sum1(terms)]
         return ca.Function("rollout1", [sym[k] for k in self.input_names], outs,
@@ -194,7 +196,7 @@ class Rollout:
         for k in self.input_names:
             if k in ("x0", "U") and k not in inputs:
                 raise ConfigError(f"Rollout: input {k!r} is required, shape {self.sizes[k]}")
-            default = _WEIGHT_DEFAULTS.get(k, 0.0)
+            default = WEIGHT_DEFAULTS.get(k, 0.0)
             val = np.broadcast_to(np.asarray(inputs.get(k, default), float), self.sizes[k])
             args.append(_to_casadi(val, k in self.per_sample))
         res = self.function(*args)
@@ -205,6 +207,25 @@ class Rollout:
     def bind(self, path: str | None = None) -> RolloutBuffers:
         """Preallocated buffers and the (compiled or interpreted) Function bound to them."""
         return RolloutBuffers(self, self.path_requested if path is None else path)
+
+
+def estimation_terms(model: DiscreteModel) -> ca.Function:
+    """The estimation part of the cost terms of one sample, as a Function (SX).
+
+    ``(x0[n], y[m], x_prior[n], q_meas[m], q_prior[n]) -> (y0 = h(x0), innovation, prior)``
+    with ``innovation = sum q_meas (y - h(x0))^2`` (paper eq. 14 numerator) and
+    ``prior = sum q_prior (x0 - x_prior)^2`` (arrival cost), exactly as in the rollout's terms.
+    Map it (``.map(N)``) to score a batch of states without predicting (CACC's state block).
+    """
+    n, m = model.n, model.m
+    x0, y, x_prior = ca.SX.sym("x0", n), ca.SX.sym("y", m), ca.SX.sym("x_prior", n)
+    q_meas, q_prior = ca.SX.sym("q_meas", m), ca.SX.sym("q_prior", n)
+    y0 = model.H(x0, ca.DM.zeros(m))
+    innovation = ca.dot(q_meas, (y - y0) ** 2)
+    prior = ca.dot(q_prior, (x0 - x_prior) ** 2)
+    return ca.Function("estimation_terms", [x0, y, x_prior, q_meas, q_prior],
+                       [y0, innovation, prior], ["x0", "y", "x_prior", "q_meas", "q_prior"],
+                       ["y0", "innovation", "prior"])
 
 
 def _to_casadi(val: np.ndarray, per_sample: bool) -> np.ndarray:
@@ -227,7 +248,7 @@ class RolloutBuffers:
         self.path, self.path_reason = self._b.path, self._b.reason
         for arr, name in zip(self._b.inputs, rollout.input_names, strict=True):
             view = arr.reshape(rollout.sizes[name])
-            view[...] = _WEIGHT_DEFAULTS.get(name, 0.0)
+            view[...] = WEIGHT_DEFAULTS.get(name, 0.0)
             setattr(self, name, view)
         for arr, name in zip(self._b.outputs, OUTPUTS, strict=True):
             setattr(self, name, arr.reshape(rollout.sizes[name]))

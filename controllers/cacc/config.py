@@ -35,6 +35,7 @@ VARIANTS: dict[str, dict[str, object]] = {
                "output": "top_mean", "w_prior": 1.0, "coupling": "sequential",
                "sigma_floor": 0.0},
 }
+INNER_LOOPS = ("numpy", "fused")
 TABLE2 = ("w_EE", "w_TE", "w_CE", "w_CS", "T_p", "sigma_v", "N", "l_max")
 
 
@@ -83,6 +84,10 @@ class Config:
             process noise and the estimate then runs open loop).
         eval_path: ``"auto"`` (gcc-compiled when available, default), ``"compiled"``,
             ``"interpreted"``.
+        inner_loop: ``"numpy"`` (the reference: a Python loop over the iterations, numpy on
+            whole arrays around one rollout call each) or ``"fused"`` (all iterations of a
+            time step in one compiled CasADi Function, ``controllers.cacc.fused``; same random
+            numbers, same results up to rounding).
     """
 
     variant: Literal["paper", "robust"] = "paper"
@@ -109,6 +114,7 @@ class Config:
     coupling: Literal["joint", "sequential"] | None = None
     sigma_floor: float | None = None
     eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+    inner_loop: Literal["numpy", "fused"] = "numpy"
 
 
 @dataclass(frozen=True)
@@ -139,6 +145,7 @@ class Settings:
     coupling: str
     sigma_floor: float
     eval_path: str
+    inner_loop: str
 
 
 def resolve(config: Config, plant: Plant) -> Settings:
@@ -164,6 +171,9 @@ def resolve(config: Config, plant: Plant) -> Settings:
         values[k] = float(values[k])
         if values[k] < 0:
             raise ConfigError(f"cacc: {k} = {values[k]} must be >= 0")
+    if values["inner_loop"] not in INNER_LOOPS:
+        raise ConfigError(f"cacc: inner_loop = {values['inner_loop']!r}; use one of "
+                          f"{INNER_LOOPS}")
     mode = values["mode"]
     values["mode"] = ("control_only" if plant.full_state else "joint") if mode == "auto" else mode
     if values["stabilizer"] == "on" and plant.stabilizer is None:

@@ -10,6 +10,7 @@ import numpy as np
 
 from controllers.cacc.colony import Box, normalized_costs, pheromone_width, top_mean
 from controllers.cacc.config import Config, Settings, resolve
+from controllers.cacc.fused import FusedLoop
 from nmpcbench.codegen import Buffered
 from nmpcbench.interfaces import Problem, Step, check_measurement
 from nmpcbench.model import DiscreteModel
@@ -55,27 +56,36 @@ class CACC:
         self.rollout = Rollout(model, Tp, N, shared_x0=not (self.estimate and not self.sequential),
                                noise=st.prediction_noise and noisy, stabilizer=self.stab,
                                path=st.eval_path)
-        self.ro = self.rollout.bind()
-        self.eval_path = self.ro.path
-        q_prior = 1.0 / np.maximum(np.diag(plant.P0), 1e-300)  # arrival cost scale P0^-1
-        self.ro.q_prior[...] = q_prior
-        if self.estimate:  # batched F for the colony's propagation (eq. 9) + the estimate
-            self.prop = Buffered(model.F_map(N + 1), st.eval_path)
-        if self.sequential:  # expected measurements of the state block (eq. 12)
-            self.meas = Buffered(model.H_map(N), st.eval_path)
-            self.q_prior = q_prior
-            self._est_terms = np.zeros((N, 2))
         floor_x = st.sigma_floor * np.sqrt(np.diag(plant.P0))[:self.nx]
         floor_u = np.full(Tp * model.s, st.sigma_v if st.sigma_floor > 0 else 0.0)
         self.sigma_floor = np.concatenate([floor_x, floor_u])
         self.box = Box(np.concatenate([plant.x_min[:self.nx], np.tile(plant.u_min, Tp)]),
                        np.concatenate([plant.x_max[:self.nx], np.tile(plant.u_max, Tp)]),
                        st.bounds)
+        self.fused = st.inner_loop == "fused"
+        if self.fused:  # the whole inner loop in one Function; the colony lives in its buffer
+            floored = self.sigma_floor if np.any(self.sigma_floor > 0) else None
+            self.loop = FusedLoop(self.rollout, self.box, st, self.nx, self.sequential, floored,
+                                  st.eval_path)
+            self.loop.weights[...] = self.weights
+            self.ro = self.loop
+            self.chi = self.loop.chi
+        else:
+            self.ro = self.rollout.bind()
+            self.chi = np.zeros((N, self.D))
+        self.eval_path = self.ro.path
+        q_prior = 1.0 / np.maximum(np.diag(plant.P0), 1e-300)  # arrival cost scale P0^-1
+        self.ro.q_prior[...] = q_prior
+        if self.estimate:  # batched F for the colony's propagation (eq. 9) + the estimate
+            self.prop = Buffered(model.F_map(N + 1), st.eval_path)
+        if self.sequential and not self.fused:  # expected measurements of the state block
+            self.meas = Buffered(model.H_map(N), st.eval_path)
+            self.q_prior = q_prior
+            self._est_terms = np.zeros((N, 2))
         self.u_applied = plant.u0.copy()  # u(k-1) as applied
         # the decision before t = 0: u0 minus what the stabilizer would add at the estimate
         self.u_dec = plant.u0 - (self._u_st(plant.x_hat0) if self.stab is not None else 0.0)
         self.x_hat = plant.x_hat0.copy()
-        self.chi = np.zeros((N, self.D))
         self.carried: np.ndarray | None = None
 
     def _u_st(self, x_hat: np.ndarray) -> np.ndarray:
@@ -83,14 +93,19 @@ class CACC:
 
     # one time step ---------------------------------------------------------------------------
     def step(self, k: int, y: np.ndarray) -> Step:
-        st, ro, rng, nx = self.settings, self.ro, self.rng, self.nx
+        st, ro, rng = self.settings, self.ro, self.rng
         y = check_measurement(y, self.model.m if self.estimate else self.model.n, k, "cacc")
         N, L, Tp = st.N, st.l_max, st.T_p
-        # the step's random numbers, drawn up front
-        Z = rng.standard_normal((L, N, self.D))
-        u01 = rng.random((L, N, self.D)) if st.bounds == "resample" else None
+        # the step's random numbers, drawn up front (the fused loop's buffers: same stream)
+        lp = self.loop if self.fused else None
+        Z = rng.standard_normal(out=lp.Z) if lp else rng.standard_normal((L, N, self.D))
+        u01 = None
+        if st.bounds == "resample":
+            u01 = rng.random(out=lp.u01) if lp else rng.random((L, N, self.D))
         W_pred = (self.plant.process_noise.sample(rng, (L, N, Tp)) if self.rollout.noise
                   else None)
+        if lp and W_pred is not None:
+            lp.W[...] = W_pred
 
         # 1. initial colony (k = 0) or propagation of the previous one (eqs. 7, 9, 10)
         if k == 0:
@@ -105,6 +120,38 @@ class CACC:
         carried = st.carry_best and k > 0
 
         # 2. inner loop (eqs. 11-18) on the whole augmented state, or state then controls
+        if lp:
+            x_hat, u_plan, J_best = self._fused_loop(y)
+        else:
+            x_hat, u_plan, J_best = self._numpy_loop(y, Z, u01, W_pred, carried)
+        self.x_hat = x_hat
+
+        # 3. the control to apply: first element of the estimated sequence (eq. 19)
+        self.u_plan = u_plan.reshape(Tp, -1).copy()
+        self.u_dec = self.u_plan[0].copy()
+        u = self.u_dec + (self._u_st(self.x_hat) if self.stab is not None else 0.0)
+        self.u_applied = np.clip(u, self.plant.u_min, self.plant.u_max)
+        return Step(u=self.u_applied.copy(), x_hat=self.x_hat.copy(),
+                    info={"J_min_last": J_best})
+
+    def _fused_loop(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """The inner loop as one call of the fused Function (``controllers.cacc.fused``)."""
+        lp, nx = self.loop, self.nx
+        if not self.estimate:
+            lp.x0[...] = y
+        lp()
+        np.copyto(self.chi, lp.chi_out)
+        self.carried = lp.best.copy()
+        x_hat = lp.chi_hat[:nx].copy() if self.estimate else y.copy()
+        return x_hat, lp.chi_hat[nx:].copy(), float(lp.J_min[0])
+
+    def _numpy_loop(self, y: np.ndarray, Z: np.ndarray, u01: np.ndarray | None,
+                    W_pred: np.ndarray | None, carried: bool
+                    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """The inner loop in Python and numpy (the reference): x_hat, the control plan (flat)
+        and the minimum J of the last iteration."""
+        ro, nx, N = self.ro, self.nx, self.settings.N
+
         def rollout_terms(chi: np.ndarray, it: int) -> np.ndarray:
             if ro.x0.ndim == 2:
                 ro.x0[...] = chi[:, :nx]
@@ -118,32 +165,21 @@ class CACC:
             xs = slice(0, nx)
             J_x, best_x = self._search(xs, self._estimation_terms, self.weights[:2], Z, u01,
                                        carried)
-            self.x_hat = self._output(xs, J_x, best_x)
+            x_hat = self._output(xs, J_x, best_x)
             us = slice(nx, self.D)
-            ro.x0[...] = self.x_hat
+            ro.x0[...] = x_hat
             J, best_u = self._search(us, lambda c, it: rollout_terms(c, it)[:, 2:],
                                      self.weights[2:], Z, u01, carried)
             self.carried = np.concatenate([best_x, best_u])
-            u_plan = self._output(us, J, best_u)
-            J_best = float(np.min(J))
-        else:
-            if not self.estimate:
-                ro.x0[...] = y
-            full = slice(0, self.D)
-            J, best = self._search(full, rollout_terms, self.weights, Z, u01, carried)
-            chi_hat = self._output(full, J, best)
-            self.carried = best
-            self.x_hat = chi_hat[:nx].copy() if self.estimate else y.copy()
-            u_plan = chi_hat[nx:]
-            J_best = float(np.min(J))
-
-        # 3. the control to apply: first element of the estimated sequence (eq. 19)
-        self.u_plan = u_plan.reshape(Tp, -1).copy()
-        self.u_dec = self.u_plan[0].copy()
-        u = self.u_dec + (self._u_st(self.x_hat) if self.stab is not None else 0.0)
-        self.u_applied = np.clip(u, self.plant.u_min, self.plant.u_max)
-        return Step(u=self.u_applied.copy(), x_hat=self.x_hat.copy(),
-                    info={"J_min_last": J_best})
+            return x_hat, self._output(us, J, best_u), float(np.min(J))
+        if not self.estimate:
+            ro.x0[...] = y
+        full = slice(0, self.D)
+        J, best = self._search(full, rollout_terms, self.weights, Z, u01, carried)
+        chi_hat = self._output(full, J, best)
+        self.carried = best
+        x_hat = chi_hat[:nx].copy() if self.estimate else y.copy()
+        return x_hat, chi_hat[nx:], float(np.min(J))
 
     def _search(
         self,

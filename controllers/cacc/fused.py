@@ -1,0 +1,227 @@
+"""The fused inner loop of CACC: all l_max iterations of one time step in ONE compiled call.
+
+``inner_loop="fused"`` replaces the Python loop of ``CACC._search`` (about 35 numpy calls per
+iteration around the batched rollout) by one CasADi Function per (model, settings), evaluated
+through :class:`nmpcbench.codegen.Buffered` (gcc-compiled and cached, or interpreted). It
+consumes the step's random numbers -- the normals Z (eq. 18 sampling), the uniforms of
+``bounds="resample"`` and the prediction-noise samples -- written by the controller into its
+input buffers in the order the numpy path draws them, so both paths follow the same random
+stream and differ by rounding only.
+
+Structure of the Function (MX; the colony is (D, N), one ant per column):
+
+- one Function per iteration kind and block, generated once and *called* l_max times (the
+  iterations are unrolled as calls, so the C code does not grow with l_max):
+  ``first`` (evaluate the propagated colony, rank, eq. 18 width) and ``later`` (sample the
+  pheromone around the best point, keep the ants in the box, then the same);
+- evaluating = the rollout engine's mapped Function (:class:`nmpcbench.rollout.Rollout`), or,
+  for the state block of ``coupling="sequential"``, :func:`nmpcbench.rollout.estimation_terms`
+  mapped over the ants -- the cost code is not duplicated;
+- ranking, width and output mirror :mod:`controllers.cacc.colony` (see
+  :mod:`controllers.cacc.fused_graph`).
+
+With ``carry_best`` the carried point is ant 0 of the propagated colony; the numpy path makes it
+the incumbent before ranking the first iteration, which selects the same ant as the argmin of
+that iteration (it takes part in the normalization either way, and ties go to the lower index),
+so the fused Function needs no flag for it.
+
+Inputs (numpy views on the buffers, batch first): ``chi`` (N, D) the propagated colony, ``Z``
+(l_max, N, D), ``u01`` (l_max, N, D) with resample, ``W`` (l_max, N, T_p, nw) with prediction
+noise, the rollout's shared inputs (``u_prev``, ``ua_prev``, ``y``, ``r``, ``x_prior``, the
+weights ``q_*``, ``r_*``, ``u_ref``; ``x0`` in control-only mode) and ``weights`` (5,) of eq. 13.
+Outputs: ``chi_out`` (N, D) the final colony, ``best`` (D,) the best point of the step,
+``chi_hat`` (D,) the eq. 19 output (or the best point) and ``J_min`` (1,) the minimum J of the
+last iteration.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import casadi as ca
+import numpy as np
+
+from controllers.cacc import fused_graph as fg
+from controllers.cacc.colony import Box
+from controllers.cacc.config import Settings
+from nmpcbench.codegen import Buffered
+from nmpcbench.rollout import OUTPUTS, WEIGHT_DEFAULTS, Rollout, estimation_terms
+
+Evaluate = Callable[[ca.MX, ca.MX | None, dict[str, ca.MX]], ca.MX]
+_TERMS_OUT = OUTPUTS.index("terms")
+_EST_PARAMS = ("y", "x_prior", "q_meas", "q_prior")
+
+
+class FusedLoop:
+    """The fused inner loop of one CACC configuration, bound to numpy buffers.
+
+    Args:
+        rollout: the controller's rollout engine (batch N, horizon T_p).
+        box: the augmented-state box and bounds method.
+        st: resolved settings.
+        nx: number of state dimensions in the augmented state (0 in control-only mode).
+        sequential: ``coupling="sequential"`` with a state block.
+        floor: eq. 18 floor per dimension (D,), or None.
+        path: evaluation path for :class:`Buffered`.
+    """
+
+    def __init__(self, rollout: Rollout, box: Box, st: Settings, nx: int, sequential: bool,
+                 floor: np.ndarray | None, path: str) -> None:
+        self.rollout, self.box, self.st, self.nx = rollout, box, st, nx
+        self.sequential, self.floor = sequential, floor
+        self.N, self.L, self.D = st.N, st.l_max, nx + rollout.Tp * rollout.model.s
+        self.resample, self.noise = st.bounds == "resample", rollout.noise
+        self.shared = [k for k in rollout.input_names if k not in rollout.per_sample]
+        fn, in_shapes, out_shapes = self._build()
+        self.function = fn
+        self._b = Buffered(fn, path)
+        self.path, self.path_reason = self._b.path, self._b.reason
+        for arr, name in zip(self._b.inputs, fn.name_in(), strict=True):
+            arr[...] = WEIGHT_DEFAULTS.get(name, 0.0)  # the rollout's default weights
+            setattr(self, name, arr.reshape(in_shapes[name]))
+        for arr, name in zip(self._b.outputs, fn.name_out(), strict=True):
+            setattr(self, name, arr.reshape(out_shapes[name]))
+        self._eval = self._b._eval
+
+    def __call__(self) -> None:
+        self._eval()
+
+    # graph -------------------------------------------------------------------------------------
+    def _build(self) -> tuple[ca.Function, dict, dict]:
+        ro, N, L, D, nx = self.rollout, self.N, self.L, self.D, self.nx
+        nW = ro.Tp * ro.model.nw
+        top = [k for k in self.shared if not (self.sequential and k == "x0")]
+        sym = {"chi": ca.MX.sym("chi", D, N), "Z": ca.MX.sym("Z", D, L * N)}
+        if self.resample:
+            sym["u01"] = ca.MX.sym("u01", D, L * N)
+        if self.noise:
+            sym["W"] = ca.MX.sym("W", nW, L * N)
+        for k in top:
+            sym[k] = ca.MX.sym(k, int(np.prod(ro.sizes[k])))
+        sym["weights"] = ca.MX.sym("weights", 5)
+        P = {k: sym[k] for k in top}
+        W = sym.get("W")
+        u01 = sym.get("u01")
+        chi, Z, w = sym["chi"], sym["Z"], sym["weights"]
+
+        if self.sequential:
+            xr, ur = slice(0, nx), slice(nx, D)
+            est = {k: P[k] for k in _EST_PARAMS}
+            px, Jx, bx = self._search("cacc_x", xr, self._estimation, est, None, chi, Z, u01,
+                                      w[0:2])
+            x_hat = self._output(px, Jx, bx)
+            pu, Ju, bu = self._search("cacc_u", ur, self._rollout(2, control_only=True),
+                                      dict(P, x0=x_hat), W, chi, Z, u01, w[2:5])
+            outs = [ca.vertcat(px, pu), ca.vertcat(bx, bu),
+                    ca.vertcat(x_hat, self._output(pu, Ju, bu)), ca.mmin(Ju)]
+        else:
+            full = slice(0, D)
+            p, J, b = self._search("cacc", full, self._rollout(0, control_only=nx == 0), P, W,
+                                   chi, Z, u01, w)
+            outs = [p, b, self._output(p, J, b), ca.mmin(J)]
+        names_in = list(sym)
+        fn = ca.Function(f"cacc_fused_{N}x{ro.Tp}x{L}", [sym[k] for k in names_in], outs,
+                         names_in, ["chi_out", "best", "chi_hat", "J_min"])
+        in_shapes = {"chi": (N, D), "Z": (L, N, D), "u01": (L, N, D),
+                     "W": (L, N, ro.Tp, ro.model.nw), "weights": (5,)}
+        in_shapes |= {k: ro.sizes[k] for k in top}
+        out_shapes = {"chi_out": (N, D), "best": (D,), "chi_hat": (D,), "J_min": (1,)}
+        return fn, in_shapes, out_shapes
+
+    def _rollout(self, first_term: int, control_only: bool) -> Evaluate:
+        """Cost terms ``first_term:`` of the rollout; the block is the whole augmented state
+        (x0 = its state rows) or the controls alone (x0 = the shared ``x0`` parameter)."""
+        ro, nx = self.rollout, self.nx
+
+        def evaluate(part: ca.MX, W: ca.MX | None, P: dict[str, ca.MX]) -> ca.MX:
+            args = dict(P)
+            if control_only:
+                args["U"] = part
+            else:
+                args["x0"], args["U"] = part[:nx, :], part[nx:, :]
+            if W is not None:
+                args["W"] = W
+            res = ro.function.call(args)
+            return res[OUTPUTS[_TERMS_OUT]][first_term:, :]
+
+        return evaluate
+
+    def _estimation(self, part: ca.MX, W: ca.MX | None, P: dict[str, ca.MX]) -> ca.MX:
+        """Innovation (eq. 14) and arrival-cost terms of the state block, (2, N)."""
+        est = estimation_terms(self.rollout.model).map(self.N)
+        _, innovation, prior = est(part, *(P[k] for k in _EST_PARAMS))
+        return ca.vertcat(innovation, prior)
+
+    def _output(self, part: ca.MX, J: ca.MX, best: ca.MX) -> ca.MX:
+        """Eq. 19 (or the best point, ``output="best"``)."""
+        return best if self.st.output == "best" else fg.top_mean(part, J, self.st.N_t)
+
+    def _search(self, name: str, rows: slice, evaluate: Evaluate, P: dict[str, ca.MX],
+                W: ca.MX | None, chi: ca.MX, Z: ca.MX, u01: ca.MX | None,
+                weights: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
+        """The l_max iterations on the block ``rows``: final ants (d, N), their J (1, N) and
+        the best point (d, 1)."""
+        N, L = self.N, self.L
+        first, later = self._iteration_functions(name, rows, evaluate, P, W is not None,
+                                                 int(weights.numel()))
+        params = [*P.values(), weights]
+
+        def cols(M: ca.MX, it: int) -> ca.MX:
+            return M[:, it * N:(it + 1) * N]
+
+        def noise(it: int) -> list[ca.MX]:
+            return [cols(W, it)] if W is not None else []
+
+        part, J, best, best_terms, sigma = first(chi[rows, :], *noise(0), *params)
+        for it in range(1, L):
+            u = [cols(u01[rows, :], it)] if u01 is not None else []
+            part, J, best, best_terms, sigma = later(best, best_terms, sigma,
+                                                     cols(Z[rows, :], it), *u, *noise(it),
+                                                     *params)
+        return part, J, best
+
+    def _iteration_functions(self, name: str, rows: slice, evaluate: Evaluate,
+                             P_outer: dict[str, ca.MX], noise: bool,
+                             n_terms: int) -> tuple[ca.Function, ca.Function]:
+        """The first iteration (evaluate the given ants) and a later one (sample first).
+
+        Both return ``(part, J, best, best_terms, sigma)``."""
+        N = self.N
+        d = rows.stop - rows.start
+        P = {k: ca.MX.sym(k, v.size1(), v.size2()) for k, v in P_outer.items()}
+        w = ca.MX.sym("weights", n_terms)
+        W = ca.MX.sym("W", self.rollout.Tp * self.rollout.model.nw, N) if noise else None
+        extra = ([W] if noise else []) + [*P.values(), w]
+        floor = None if self.floor is None else ca.DM(self.floor[rows])
+        names = ["part_out", "J", "best_out", "best_terms_out", "sigma_out"]
+
+        def rank(part: ca.MX, best_prev: ca.MX | None, terms_prev: ca.MX | None) -> list:
+            terms = evaluate(part, W, P)
+            J, J_best = fg.normalized_costs(terms, terms_prev, w)  # eqs. 13-17
+            J_min, hot = fg.first_min(J)
+            cand, cand_terms = fg.pick(part, hot), fg.pick(terms, hot)
+            if best_prev is None:  # first iteration: the argmin is the incumbent
+                best, best_terms, J_best = cand, cand_terms, J_min
+            else:
+                better = J_min < J_best
+                best = ca.if_else(better, cand, best_prev)
+                best_terms = ca.if_else(better, cand_terms, terms_prev)
+                J_best = ca.if_else(better, J_min, J_best)
+            sigma = fg.pheromone_width(part, J, best, J_best)  # eq. 18
+            if floor is not None:
+                sigma = ca.fmax(sigma, floor)
+            return [part, J, best, best_terms, sigma]
+
+        part0 = ca.MX.sym("part", d, N)
+        first = ca.Function(f"{name}_first", [part0, *extra], rank(part0, None, None),
+                            ["part", *(["W"] if noise else []), *P, "weights"], names)
+        best, terms_prev = ca.MX.sym("best", d), ca.MX.sym("best_terms", n_terms)
+        sigma, Z = ca.MX.sym("sigma", d), ca.MX.sym("Z", d, N)
+        u01 = ca.MX.sym("u01", d, N) if self.resample else None
+        part = Z * ca.repmat(sigma, 1, N) + ca.repmat(best, 1, N)  # pheromone sample
+        part = fg.box_apply(part, self.box, rows, u01)
+        ins = [best, terms_prev, sigma, Z, *([u01] if u01 is not None else []), *extra]
+        in_names = ["best", "best_terms", "sigma", "Z", *(["u01"] if u01 is not None else []),
+                    *(["W"] if noise else []), *P, "weights"]
+        later = ca.Function(f"{name}_iter", ins, rank(part, best, terms_prev), in_names, names)
+        return first, later
