@@ -71,7 +71,31 @@ measurement noise (CSTR success on 10 seeds: 6.5 min 10 -> 8, 15 min 10 -> 1).
 Evaluation path: the rollout is gcc-compiled when a compiler is present (``eval_path="auto"``,
 the default; ``describe()["eval_path_used"]`` records it) and interpreted otherwise; the two
 may differ in rounding, and the colony amplifies such differences, so a run is reproducible
-bit for bit given the seed on one machine and path.
+bit for bit given the seed on one machine, path and inner loop.
+
+Inner loop (``Config.inner_loop``): ``"fused"`` (the default) runs the l_max iterations of a
+time step (step 2 above) as ONE call of a compiled CasADi Function (``fused.py``, pieces in
+``fused_graph.py``): pheromone sampling, bounds, the rollout engine's batched Function, the
+normalization, argmin, eq. 18 and eq. 19. ``"numpy"`` is the reference (``colony.py``, a Python
+loop over the iterations, ~35 numpy calls each around one rollout call). Both consume the same
+random numbers in the same order; every option (variants, carry_best, sequential coupling, the
+three bounds methods, control-only mode, stabilizer, prediction noise, sigma_floor, output) is
+supported by both. Evidence for making ``fused`` the default:
+- same results up to rounding: the pieces agree bit for bit (bounds) or to 1e-14; one step
+  with l_max = 2 to 1e-12, a full Table 2 step to 1e-8 of the search range on every plant and
+  variant, compiled and interpreted (``tests/test_cacc_fused.py``). The colony amplifies
+  rounding (a 1-ulp change of J moves a 10-iteration step by 1e-10 to 1e-9 on the numpy path
+  itself), so closed-loop runs of one seed drift apart after a few steps;
+- the same closed-loop statistics: success counts equal and mean ISE within the seed spread on
+  every case and variant (``benchmarks/compare_inner_loops.py``, 20 seeds; quadrotor case 1
+  paper also over 60 seeds: paired ISE difference -1.2 standard errors);
+- 2-6x faster per control step (``benchmarks/bench_cacc.py``, loops A/B interleaved): see the
+  numbers in ``benchmarks/results/bench_cacc.json``.
+The Function is built per (model, settings) and cached by ``nmpcbench.codegen`` (first build
+1-2 s with gcc, then ~0.05 s); the iterations are calls of one generated per-iteration
+function, so the C code does not grow with l_max. Runs recorded before the fused loop became
+the default (e.g. the Table 5 study) used the numpy loop: ``inner_loop="numpy"`` reproduces
+them bit for bit.
 """
 
 from controllers.cacc.config import VARIANTS, Config

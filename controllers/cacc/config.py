@@ -114,7 +114,7 @@ class Config:
     coupling: Literal["joint", "sequential"] | None = None
     sigma_floor: float | None = None
     eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
-    inner_loop: Literal["numpy", "fused"] = "numpy"
+    inner_loop: Literal["numpy", "fused"] = "fused"
 
 
 @dataclass(frozen=True)
