@@ -39,6 +39,7 @@ def test_table2_defaults_variants_and_overrides(cstr, quad1, quad2):
     assert (d["w_EE"], d["w_TE"], d["w_CE"], d["w_CS"]) == (10, 5, 1, 0.1)
     assert (d["T_p"], d["sigma_v"], d["N"], d["l_max"], d["N_t"]) == (10, 0.01, 20, 10, 4)
     assert d["variant"] == "paper" and d["coupling"] == "joint" and d["mode"] == "joint"
+    assert d["inner_loop"] == "fused"
     assert d["eval_path_used"] in ("compiled", "interpreted")
     # the paper's Fig. 5 sensitivity directions are config changes
     ctrl = create_controller("cacc", {"w_TE": 1, "w_CE": 2, "w_CS": 1, "T_p": 5,
@@ -66,9 +67,12 @@ def test_config_errors(cstr):
         create_controller("cacc", {"n_ants": 3})
 
 
+@pytest.mark.parametrize("inner_loop", ["fused", "numpy"])
 @pytest.mark.parametrize("variant", ["paper", "robust"])
-def test_deterministic_given_the_seed(cstr, variant):
-    runs = [simulate(cstr, create_controller("cacc", {"variant": variant}), s, duration=1.0)
+def test_deterministic_given_the_seed(cstr, variant, inner_loop):
+    runs = [simulate(cstr, create_controller("cacc", {"variant": variant,
+                                                      "inner_loop": inner_loop}), s,
+                     duration=1.0)
             for s in (5, 5, 6)]
     assert np.array_equal(runs[0].u, runs[1].u) and np.array_equal(runs[0].x_hat,
                                                                    runs[1].x_hat)

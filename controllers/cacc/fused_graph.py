@@ -52,7 +52,7 @@ def box_apply(part: ca.MX, box: Box, rows: slice, u01: ca.MX | None) -> ca.MX:
     if box.method == "reflect":
         two_w = col(box._two_w)
         t = ca.fmod(part - lo, two_w)
-        t = ca.if_else(t < 0, t + two_w, t)  # np.mod: the result takes the divisor's sign
+        t = t + (t < 0) * two_w  # np.mod: the result takes the divisor's sign (exact: + 0)
         return col(box._top) - ca.fabs(t - col(box.width))
     bad = ca.logic_or(part < lo, part > hi)
     return ca.if_else(bad, lo + u01 * col(box.width), part)
