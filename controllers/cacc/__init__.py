@@ -89,8 +89,11 @@ supported by both. Evidence for making ``fused`` the default:
 - the same closed-loop statistics: success counts equal and mean ISE within the seed spread on
   every case and variant (``benchmarks/compare_inner_loops.py``, 20 seeds; quadrotor case 1
   paper also over 60 seeds: paired ISE difference -1.2 standard errors);
-- 2-6x faster per control step (``benchmarks/bench_cacc.py``, loops A/B interleaved): see the
-  numbers in ``benchmarks/results/bench_cacc.json``.
+- faster: median ms per control step, numpy -> fused, A/B interleaved on a 2-core machine
+  (``benchmarks/bench_cacc.py``, ``benchmarks/results/bench_cacc.json``): paper variant CSTR
+  0.49 -> 0.19, cart and spring 0.38 -> 0.14, quadrotor case 1 1.44 -> 0.74, case 2 0.88 ->
+  0.55; robust variant 0.75 -> 0.18, 0.71 -> 0.15, 1.56 -> 0.73, 1.91 -> 0.48. What remains
+  per step is mostly the rollouts themselves and drawing the random numbers.
 The Function is built per (model, settings) and cached by ``nmpcbench.codegen`` (first build
 1-2 s with gcc, then ~0.05 s); the iterations are calls of one generated per-iteration
 function, so the C code does not grow with l_max. Runs recorded before the fused loop became
