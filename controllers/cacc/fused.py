@@ -23,7 +23,10 @@ Structure of the Function (MX; the colony is (D, N), one ant per column):
 With ``carry_best`` the carried point is ant 0 of the propagated colony; the numpy path makes it
 the incumbent before ranking the first iteration, which selects the same ant as the argmin of
 that iteration (it takes part in the normalization either way, and ties go to the lower index),
-so the fused Function needs no flag for it.
+so the fused Function needs no flag for it. (One degenerate difference: should the carried
+ant's prediction blow up, the numpy path lets its non-finite raw terms into the worst-ant
+maxima -- every J becomes NaN or that term drops out -- while the fused path treats it like any
+blown-up ant, J = inf.)
 
 Inputs (numpy views on the buffers, batch first): ``chi`` (N, D) the propagated colony, ``Z``
 (l_max, N, D), ``u01`` (l_max, N, D) with resample, ``W`` (l_max, N, T_p, nw) with prediction
