@@ -237,3 +237,27 @@ name = "dither"
     soft = next(v for v in cell.violations if v.key == "T_soft")
     assert soft.max.n == 2 and soft.max.mean >= 2.0  # x0 at 462 K: 2 K above the soft bound
     assert cell.stat("viol_T_soft_max") is soft.max
+
+
+@pytest.mark.parametrize("solver", ["sqp", "ipopt"])
+def test_nmpc_screening_solves_the_full_problem_only_where_a_constraint_binds(solver):
+    """Screening (the problem without constraints first) changes nothing but the work: where
+    the bound (0.8 m) is far from the set point (0.5 m) every step keeps the reduced plan;
+    where it binds (set point 1 m) the full problem is solved, and screening pauses while the
+    constraint stays active. The inputs equal those of the full problem solved every step, to
+    the solvers' tolerance (IPOPT's barrier keeps its full solutions ~1e-4 of the input range
+    inside the inactive rows)."""
+    tol = {"sqp": 1e-6, "ipopt": 1e-3}[solver]
+    for ref, expected in ((0.5, {"kept"}), (1.0, {"violates", "skipped"})):
+        plant = twin((Constraint("p", upper=0.8, kind="soft", unit="m"),), ref=ref)
+        runs = {s: simulate(plant, create_controller("nmpc", {
+            "horizon": 20, "estimator": "true", "solver": solver, "screening": s}), 0)
+            for s in ("on", "off")}
+        np.testing.assert_allclose(runs["on"].u, runs["off"].u, rtol=0, atol=tol * 4)
+        assert {i["screen"] for i in runs["on"].info} == expected
+        assert all("screen" not in i for i in runs["off"].info)
+        assert {i["source"] for i in runs["on"].info} == {"primary"}
+    # a plant without constraints has nothing to screen
+    run = simulate(twin(ref=0.5), create_controller("nmpc", {"horizon": 20,
+                                                             "estimator": "true"}), 0)
+    assert all("screen" not in i for i in run.info)

@@ -112,3 +112,38 @@ def test_buffered_function_matches_a_plain_call(quad2):
     x, u, w = np.linspace(0.1, 0.6, 6), np.array([0.1, -0.2, 0.05]), np.zeros(3)
     for got, ref in zip(bf.call(x, u, w), f(x, u, w), strict=True):
         np.testing.assert_allclose(got, np.asarray(ref).reshape(got.shape), rtol=1e-14)
+
+
+@pytest.mark.parametrize("name,case", [("cstr", "6.5min"), ("quadrotor", "case2"),
+                                       ("cart_spring", "16s")])
+def test_ekf_equals_filterpys_extended_kalman_filter(name, case):
+    """The compiled EKF step is filterpy's ExtendedKalmanFilter (predict on the model's
+    Jacobians, Joseph-form update) to rounding, on an open-loop run with noise."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    from nmpcbench.core.simulate import noise_realization
+
+    plant = create_plant(name, case)
+    problem = make_problem(plant)
+    model = problem.model
+    est = create_estimator("ekf", {"q_floor": 1e-8})
+    est.build(problem)
+    est.reset(controller_rng(0))
+    kf = ExtendedKalmanFilter(dim_x=model.n, dim_z=model.m)
+    kf.x, kf.P, kf.R = plant.x_hat0.reshape(-1, 1).copy(), plant.P0.copy(), model.R
+    Sw, w0 = plant.process_noise.cov, np.zeros(model.nw)
+    W, V = noise_realization(plant, 0, 60)
+    x, u = plant.x0.copy(), plant.u0
+    for k in range(60):
+        y = model.measure(x, V[k])
+        if k > 0:
+            A, _, Gw = (np.asarray(j) for j in model.F_jac(kf.x, u, w0))
+            kf.x = np.asarray(model.F(kf.x, u, w0)).reshape(-1, 1)
+            kf.P = A @ kf.P @ A.T + Gw @ Sw @ Gw.T + 1e-8 * np.eye(model.n)
+        C = np.asarray(model.H_jac(kf.x))
+        hx = np.asarray(model.H(kf.x, np.zeros(model.m))).reshape(-1, 1)
+        kf.update(y.reshape(-1, 1), HJacobian=lambda _x, C=C: C, Hx=lambda _x, hx=hx: hx)
+        x_hat = est.update(k, y, u)
+        np.testing.assert_allclose(x_hat, kf.x.ravel(), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(est.P, kf.P, rtol=1e-8, atol=1e-14 * np.abs(kf.P).max())
+        x = model.step(x, u, W[k])

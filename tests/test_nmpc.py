@@ -104,8 +104,10 @@ def test_forced_solver_failure_is_recorded_and_survived(cstr):
 
 
 def _reset(plant, params):
+    """A built and reset NMPC solving the full problem every step (the fallback tests force
+    the full problem's solvers to fail; screening has its own tests in test_constraints)."""
     problem = make_problem(plant)
-    ctrl = create_controller("nmpc", params)
+    ctrl = create_controller("nmpc", {"screening": "off", **params})
     ctrl.build(problem)
     ctrl.reset(controller_rng(0))
     return ctrl

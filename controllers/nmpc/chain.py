@@ -5,8 +5,17 @@ Per call of :meth:`SolverChain.solve` (steps 2-4 of the controller's step):
 1. write the initial stage ``z_0 = (x_hat(k), u(k-1))`` (scaled) into the bounds and the
    warm start, the reference window into the parameters, and make the warm start's input
    rates consistent with its inputs (:meth:`Ocp.make_consistent`);
-2. run the primary solver from the warm start (the previous solution and multipliers shifted
-   by one stage, or the cold guess with ``warm_start = "none"``);
+2. screening (where a :class:`~nmpcbench.controllers.nmpc.ocp.Screen` is given): solve the
+   problem without the plant's constraints from the same warm start, with the primary solver;
+   if it succeeds and its plan satisfies every constraint, that plan is the full problem's
+   solution too (see ``Screen``): lift it into the full layout (slacks zero) and accept it.
+   Otherwise go on with the full problem. After a full solve whose plan has a constraint
+   active (within ``tol``), the next step skips screening (the constraint is likely still
+   active), until a full plan has every constraint inactive again. ``info["screen"]`` says
+   what happened: ``"kept"`` (the reduced plan was accepted), ``"violates"``, ``"failed"``
+   (the reduced solve failed), ``"skipped"``;
+   then run the primary solver from the warm start (the previous solution and multipliers
+   shifted by one stage, or the cold guess with ``warm_start = "none"``);
 3. if it fails (its own status, an exception, or a non-finite result) and a retry solver is
    given (IPOPT by default), run that from the *same* warm start;
 4. an accepted solution becomes the plan and, shifted by one stage, the next warm start;
@@ -31,7 +40,7 @@ import numpy as np
 from numpy.lib.stride_tricks import as_strided
 
 from nmpcbench.compute.codegen import Buffered
-from nmpcbench.controllers.nmpc.ocp import Ocp
+from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
 from nmpcbench.controllers.nmpc.solvers import NlpSolver
 
 SOURCES = ("primary", "ipopt_fallback", "plan_fallback", "hold")
@@ -108,13 +117,19 @@ class SolverChain:
         warm: shift the last solution into the next warm start (False: the cold guess
             every step, multipliers zero).
         cold_guess: the scaled decision vector to start from (and always, if not ``warm``).
+        screen: the reduced problem and its solver (the primary solver's kind, built on
+            ``screen.ocp``), or None: no screening (module docstring).
+        tol: the solvers' tolerance: a row within it of its bound counts as active.
     """
 
     def __init__(self, ocp: Ocp, primary: NlpSolver, retry: NlpSolver | None, fallback: str,
-                 warm: bool, cold_guess: np.ndarray) -> None:
+                 warm: bool, cold_guess: np.ndarray,
+                 screen: tuple[Screen, NlpSolver] | None = None, tol: float = 1e-6) -> None:
         self.ocp, self.fallback, self.warm = ocp, fallback, warm
         self.primary = _Bound(primary)
         self.retry = _Bound(retry) if retry is not None else None
+        self.screen: _Screening | None = (
+            _Screening(ocp, screen[0], screen[1], tol) if screen is not None else None)
         self._cold = cold_guess.copy()
         n_var, s = ocp.n_var, ocp.u_idx.shape[1]
         self._n = ocp.nz - s  # states in z
@@ -139,6 +154,8 @@ class SolverChain:
             b.inp[_UBX][:] = ocp.ubx
             b.inp[_LBG][:] = ocp.lbg
             b.inp[_UBG][:] = ocp.ubg
+        if self.screen is not None:
+            self.screen.reset()
         self._start_cold()
         self._plan_w[:] = self._cold
         self._plan_pos = ocp.N  # no accepted plan: the fallback holds the input
@@ -183,9 +200,19 @@ class SolverChain:
         inp[_X0][:nz] = z0
         inp[_P][:] = ref
         self._make_consistent()
+        sc, info = self.screen, {}
+        if sc is not None:  # 2. screening: the problem without the constraints first
+            if sc.next:
+                info["screen"] = sc.run(inp)
+                if info["screen"] == "kept":
+                    info.update(status="Solve_Succeeded", success=True, iter=sc.iters,
+                                fallback=False, source="primary")
+                    self._accept(sc.x, sc.lam_x, sc.lam_g)
+                    return self._apply(True, info, u_prev)
+            else:
+                info["screen"] = "skipped"
         ok, status, iters = self.primary.run()  # 2. primary solver
-        info: dict[str, Any] = {"status": status, "success": ok, "iter": iters,
-                                "fallback": not ok}
+        info.update(status=status, success=ok, iter=iters, fallback=not ok)
         used = self.primary
         if not ok and self.retry is not None:  # 3. retry from the same warm start
             rin = self.retry.inp
@@ -195,17 +222,31 @@ class SolverChain:
             used = self.retry
         if ok:  # 4. accept: new plan, next warm start shifted from it
             out = used.out
-            self._plan_w[:] = out[_X]
-            self._plan_pos = 0
-            self._shift(out[_X], out[_LAM_X], out[_LAM_G])
+            if sc is not None:
+                sc.next = sc.inactive(out[_X])
+            self._accept(out[_X], out[_LAM_X], out[_LAM_G])
             info["source"] = "primary" if used is self.primary else "ipopt_fallback"
         else:  # ... or fall back, shifting the old warm start
+            if sc is not None:
+                sc.next = True
             self.n_fallbacks += 1
             self._plan_pos += 1
             np.copyto(self._tmp_x, inp[_X0])
             np.copyto(self._tmp_lx, inp[_LAM_X0])
             np.copyto(self._tmp_g, inp[_LAM_G0])
             self._shift(self._tmp_x, self._tmp_lx, self._tmp_g)
+        return self._apply(ok, info, u_prev)
+
+    def _accept(self, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
+        """``x`` becomes the plan, and shifted by one stage, the next warm start."""
+        self._plan_w[:] = x
+        self._plan_pos = 0
+        self._shift(x, lam_x, lam_g)
+
+    def _apply(self, ok: bool, info: dict[str, Any],
+               u_prev: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        """The input of the plan (or the held one) and the finished info."""
+        ocp = self.ocp
         if self._plan_pos < ocp.N and (ok or self.fallback == "plan"):
             if not ok:
                 info["source"] = "plan_fallback"
@@ -222,3 +263,66 @@ class SolverChain:
         np.take(lam_x, ocp.shift_idx, out=inp[_LAM_X0])
         inp[_LAM_X0] *= ocp.shift_keep
         np.take(lam_g, ocp.shift_g_idx, out=inp[_LAM_G0])
+
+
+class _Screening:
+    """The reduced problem's solver, its buffers and the lifted plan (module docstring)."""
+
+    def __init__(self, ocp: Ocp, screen: Screen, solver: NlpSolver, tol: float) -> None:
+        self.sc, self.tol = screen, tol
+        self.bound = _Bound(solver)
+        self.rows = Buffered(screen.rows)
+        self._rows_in, self._g = self.rows.inputs[0].reshape(-1), self.rows.outputs[0].reshape(-1)
+        self.x = np.zeros(ocp.n_var)
+        self.lam_x = np.zeros(ocp.n_var)
+        self.lam_g = np.zeros(ocp.lbg.size)
+        self._lbg, self._ubg = ocp.lbg[screen.row_idx], ocp.ubg[screen.row_idx]
+        self._lbx, self._ubx = ocp.lbx[screen.bound_idx], ocp.ubx[screen.bound_idx]
+        self.iters, self.next = -1, True
+
+    def reset(self) -> None:
+        red, inp = self.sc.ocp, self.bound.inp
+        inp[_LBX][:] = red.lbx
+        inp[_UBX][:] = red.ubx
+        inp[_LBG][:] = red.lbg
+        inp[_UBG][:] = red.ubg
+        self.next = True
+
+    def run(self, full: list[np.ndarray]) -> str:
+        """Solve the reduced problem from the full problem's prepared inputs ``full``; on
+        ``"kept"`` the lifted plan and multipliers are in ``x``, ``lam_x``, ``lam_g``."""
+        sc, inp = self.sc, self.bound.inp
+        nz = sc.ocp.nz
+        np.take(full[_X0], sc.var_idx, out=inp[_X0])
+        np.take(full[_LAM_X0], sc.var_idx, out=inp[_LAM_X0])
+        np.take(full[_LAM_G0], sc.g_idx, out=inp[_LAM_G0])
+        inp[_P][:] = full[_P]
+        inp[_LBX][:nz] = full[_LBX][:nz]
+        inp[_UBX][:nz] = full[_UBX][:nz]
+        ok, _, self.iters = self.bound.run()
+        if not ok:
+            return "failed"
+        out = self.bound.out
+        self.x[sc.var_idx] = out[_X]  # the slacks stay 0
+        if not self._feasible(self.x, 0.0):
+            return "violates"
+        self.lam_x[sc.var_idx] = out[_LAM_X]
+        self.lam_x[sc.slack_idx] = sc.slack_lam
+        self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
+        return "kept"
+
+    def inactive(self, x: np.ndarray) -> bool:
+        """Does the full plan ``x``, slacks zeroed, keep every constraint by more than tol?"""
+        self.x[:] = x
+        self.x[self.sc.slack_idx] = 0.0
+        return self._feasible(self.x, self.tol)
+
+    def _feasible(self, x: np.ndarray, margin: float) -> bool:
+        """Every constraint row and tightened bound of the full problem kept at ``x``, with
+        ``margin`` (scaled units) to spare."""
+        self._rows_in[:] = x
+        self.rows()
+        g = self._g[self.sc.row_idx]
+        xb = x[self.sc.bound_idx]
+        return bool((g <= self._ubg - margin).all() and (g >= self._lbg + margin).all()
+                    and (xb <= self._ubx - margin).all() and (xb >= self._lbx + margin).all())

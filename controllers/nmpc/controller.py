@@ -49,6 +49,12 @@ which keeps the problem feasible whatever the estimate or a disturbance does; ``
 them NLP constraints (state bounds as simple bounds), at the price of failed solves (and the
 fallback) where they cannot be met; ``"as_declared"`` takes the plant's hard ones hard and its
 soft ones soft; ``"none"`` ignores them (:mod:`nmpcbench.controllers.nmpc.ocp`).
+With ``screening = "on"`` (default) each step first solves the problem without them and keeps
+that plan where it satisfies every constraint: it is then the constrained problem's solution
+too (:class:`nmpcbench.controllers.nmpc.ocp.Screen`), found on a problem without slacks or
+inequality rows, which the QP solves in a fraction of the time. Only where the plan would
+violate a constraint is the full problem solved (:mod:`nmpcbench.controllers.nmpc.chain`).
+``"off"``: always the full problem.
 """
 
 from __future__ import annotations
@@ -62,7 +68,7 @@ from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.nmpc.chain import SolverChain
-from nmpcbench.controllers.nmpc.ocp import CONSTRAINT_MODES, OcpSpec, build_ocp
+from nmpcbench.controllers.nmpc.ocp import CONSTRAINT_MODES, OcpSpec, build_ocp, build_screen
 from nmpcbench.controllers.nmpc.solvers import QP_SOLVERS, SOLVERS, make_solver
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import per_component
@@ -81,7 +87,7 @@ class NMPC:
         (None: Table 2's T_p, or from the plant); ``du_max`` in input units per step. Solvers,
         ``retry`` and ``stats``: :mod:`nmpcbench.controllers.nmpc.solvers` and the module
         docstring; ``constraints``, ``constraint_weight`` (rho of the L1 penalty per constraint
-        scale and step) and ``constraint_weight_sq``: the module docstring."""
+        scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring."""
 
         horizon: int | None = None
         q: float | tuple[float, ...] = 1.0
@@ -102,6 +108,7 @@ class NMPC:
         constraints: Literal["soft", "hard", "as_declared", "none"] = "soft"
         constraint_weight: float = 1e4
         constraint_weight_sq: float = 1.0
+        screening: Literal["on", "off"] = "on"
         solver_options: dict = field(default_factory=dict)
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
@@ -129,6 +136,7 @@ class NMPC:
             one_of("nmpc", "warm_start", self.warm_start, ("shift", "none"))
             one_of("nmpc", "fallback", self.fallback, ("plan", "hold"))
             one_of("nmpc", "constraints", self.constraints, CONSTRAINT_MODES)
+            one_of("nmpc", "screening", self.screening, ("on", "off"))
             nonnegative("nmpc", "constraint_weight", self.constraint_weight, "give the L1 "
                         "penalty rho per constraint scale and step (1e4 by default)")
             nonnegative("nmpc", "constraint_weight_sq", self.constraint_weight_sq, "give the "
@@ -163,6 +171,10 @@ class NMPC:
                               c.solver_options, c.stats)
         retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter, c.tol, warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
+        red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
+        screen = None if red is None else (red, make_solver(
+            red.ocp, c.solver, c.qp_solver, c.max_iter, c.tol, warm, c.solver_options,
+            c.stats))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state
@@ -173,7 +185,7 @@ class NMPC:
         guess = np.zeros(ocp.n_var)
         for i in range(ocp.N + 1):
             guess[i * (ocp.nz + ocp.nw): i * (ocp.nz + ocp.nw) + ocp.nz] = z
-        self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess)
+        self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess, screen, c.tol)
 
     def reset(self, rng: np.random.Generator) -> None:
         self.estimating.reset(rng)

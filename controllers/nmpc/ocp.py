@@ -59,7 +59,7 @@ stage structure stays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -273,6 +273,69 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
         z_scale=z_sc, z_offset=z_off, u_scale=u_sc, u_offset=u_off, structure=structure,
         Q=Q, R=R, S=S,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class Screen:
+    """The OCP without the plant's constraints, and how its solution maps into the full one.
+
+    Where the plan of the reduced problem (the same cost, dynamics and input bounds, no
+    constraint rows, no slacks) satisfies every constraint of the full problem, it is also a
+    KKT point of the full problem: its constraint rows are inactive (zero multipliers), and
+    with the slacks at zero the L1 penalty's gradient rho >= 0 is a valid multiplier of the
+    bound ``sigma >= 0``. So the full problem only needs solving when the reduced plan violates
+    a constraint (``NMPC.Config.screening``).
+
+    Attributes:
+        ocp: the reduced problem (``constraints = "none"``).
+        var_idx: index in the full decision vector of each reduced variable.
+        g_idx: index in the full constraint vector of each reduced constraint (the gaps).
+        slack_idx: indices of the slacks in the full decision vector (zero in a lifted plan).
+        slack_lam: their bound multipliers in a lifted plan (``-rho``, CasADi's sign).
+        rows: ``V_full -> g_full``, the full problem's constraint vector at a decision vector.
+        row_idx: indices of the constraint rows (not the gaps) in ``g_full``.
+        bound_idx: indices of the full decision vector whose bounds are tighter than in the
+            reduced problem (hard state constraints as simple bounds).
+    """
+
+    ocp: Ocp
+    var_idx: np.ndarray
+    g_idx: np.ndarray
+    slack_idx: np.ndarray
+    slack_lam: float
+    rows: ca.Function
+    row_idx: np.ndarray
+    bound_idx: np.ndarray
+
+
+def build_screen(model: DiscreteModel, problem: Problem, spec: OcpSpec, full: Ocp) -> Screen | None:
+    """The reduced problem of :class:`Screen` beside ``full``; None where ``full`` has no
+    constraint of the plant in it (then there is nothing to screen)."""
+    if spec.constraints == "none" or not problem.plant.constraints:
+        return None
+    red = build_ocp(model, problem, replace(spec, constraints="none"))
+    N, nz, s = full.N, full.nz, red.nw
+    stride_f, stride_r = nz + full.nw, nz + red.nw
+    var_idx = np.empty(red.n_var, dtype=int)
+    for i in range(N + 1):
+        var_idx[i * stride_r: i * stride_r + nz] = i * stride_f + np.arange(nz)
+        if i < N:
+            var_idx[i * stride_r + nz: (i + 1) * stride_r] = i * stride_f + nz + np.arange(s)
+    slack_idx = np.setdiff1d(np.arange(full.n_var), var_idx)
+    g_stride = full.lbg.size // N
+    g_idx = np.concatenate([i * g_stride + np.arange(nz) for i in range(N)])
+    row_idx = np.setdiff1d(np.arange(full.lbg.size), g_idx)
+    lifted_lbx = np.zeros(full.n_var)
+    lifted_lbx[var_idx] = red.lbx
+    lifted_ubx = np.zeros(full.n_var)
+    lifted_ubx[var_idx] = red.ubx
+    tighter = (full.lbx > lifted_lbx) | (full.ubx < lifted_ubx)
+    tighter[slack_idx] = False  # the lifted slacks are 0, at their bound
+    V = full.nlp["x"]
+    rows = ca.Function("nmpc_rows", [V], [full.nlp["g"]])
+    return Screen(ocp=red, var_idx=var_idx, g_idx=g_idx, slack_idx=slack_idx,
+                  slack_lam=-float(spec.constraint_weight), rows=rows, row_idx=row_idx,
+                  bound_idx=np.flatnonzero(tighter))
 
 
 def _rows(plant, rows_c: list[Constraint], soft: list[Constraint], x_next, sigma,

@@ -15,6 +15,7 @@ Construction apart from execution, in three calls:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -153,7 +154,8 @@ def check_measurement(y: np.ndarray, size: int, k: int, who: str) -> np.ndarray:
             f"{who}: measurement at step {k} has {y.size} entries, expected {size}; pass the "
             "plant's output vector (or the state if the controller needs the true state)"
         )
-    if not np.all(np.isfinite(y)):
+    # (a Python loop over a short vector is several times faster than np.isfinite(y).all())
+    if not (all(map(math.isfinite, y.tolist())) if y.size <= 64 else np.isfinite(y).all()):
         raise MeasurementError(
             f"{who}: measurement at step {k} contains NaN or inf ({y.tolist()}); drop the "
             "sample or hold the last valid one before calling step"
