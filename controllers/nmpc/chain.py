@@ -271,13 +271,12 @@ class _Screening:
     def __init__(self, ocp: Ocp, screen: Screen, solver: NlpSolver, tol: float) -> None:
         self.sc, self.tol = screen, tol
         self.bound = _Bound(solver)
-        self.rows = Buffered(screen.rows)
-        self._rows_in, self._g = self.rows.inputs[0].reshape(-1), self.rows.outputs[0].reshape(-1)
+        self.violation = Buffered(screen.violation)
+        self._v_in = self.violation.inputs[0].reshape(-1)
+        self._v_out = self.violation.outputs[0].reshape(-1)
         self.x = np.zeros(ocp.n_var)
         self.lam_x = np.zeros(ocp.n_var)
         self.lam_g = np.zeros(ocp.lbg.size)
-        self._lbg, self._ubg = ocp.lbg[screen.row_idx], ocp.ubg[screen.row_idx]
-        self._lbx, self._ubx = ocp.lbx[screen.bound_idx], ocp.ubx[screen.bound_idx]
         self.iters, self.next = -1, True
 
     def reset(self) -> None:
@@ -303,9 +302,11 @@ class _Screening:
         if not ok:
             return "failed"
         out = self.bound.out
-        self.x[sc.var_idx] = out[_X]  # the slacks stay 0
-        if not self._feasible(self.x, 0.0):
+        self._v_in[:] = out[_X]
+        self.violation()
+        if self._v_out[0] > 0.0:
             return "violates"
+        self.x[sc.var_idx] = out[_X]  # the slacks stay 0
         self.lam_x[sc.var_idx] = out[_LAM_X]
         self.lam_x[sc.slack_idx] = sc.slack_lam
         self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
@@ -313,16 +314,6 @@ class _Screening:
 
     def inactive(self, x: np.ndarray) -> bool:
         """Does the full plan ``x``, slacks zeroed, keep every constraint by more than tol?"""
-        self.x[:] = x
-        self.x[self.sc.slack_idx] = 0.0
-        return self._feasible(self.x, self.tol)
-
-    def _feasible(self, x: np.ndarray, margin: float) -> bool:
-        """Every constraint row and tightened bound of the full problem kept at ``x``, with
-        ``margin`` (scaled units) to spare."""
-        self._rows_in[:] = x
-        self.rows()
-        g = self._g[self.sc.row_idx]
-        xb = x[self.sc.bound_idx]
-        return bool((g <= self._ubg - margin).all() and (g >= self._lbg + margin).all()
-                    and (xb <= self._ubx - margin).all() and (xb >= self._lbx + margin).all())
+        np.take(x, self.sc.var_idx, out=self._v_in)
+        self.violation()
+        return bool(self._v_out[0] < -self.tol)

@@ -292,10 +292,10 @@ class Screen:
         g_idx: index in the full constraint vector of each reduced constraint (the gaps).
         slack_idx: indices of the slacks in the full decision vector (zero in a lifted plan).
         slack_lam: their bound multipliers in a lifted plan (``-rho``, CasADi's sign).
-        rows: ``V_full -> g_full``, the full problem's constraint vector at a decision vector.
-        row_idx: indices of the constraint rows (not the gaps) in ``g_full``.
-        bound_idx: indices of the full decision vector whose bounds are tighter than in the
-            reduced problem (hard state constraints as simple bounds).
+        violation: ``V_reduced -> v``, the largest violation, in the scaled units of the rows
+            and bounds, of the full problem's constraint rows and of its bounds that are tighter
+            than the reduced problem's (hard state constraints as simple bounds), at the plan
+            lifted with zero slacks (v <= 0: every constraint kept, by -v).
     """
 
     ocp: Ocp
@@ -303,9 +303,7 @@ class Screen:
     g_idx: np.ndarray
     slack_idx: np.ndarray
     slack_lam: float
-    rows: ca.Function
-    row_idx: np.ndarray
-    bound_idx: np.ndarray
+    violation: ca.Function
 
 
 def build_screen(model: DiscreteModel, problem: Problem, spec: OcpSpec, full: Ocp) -> Screen | None:
@@ -325,17 +323,26 @@ def build_screen(model: DiscreteModel, problem: Problem, spec: OcpSpec, full: Oc
     g_stride = full.lbg.size // N
     g_idx = np.concatenate([i * g_stride + np.arange(nz) for i in range(N)])
     row_idx = np.setdiff1d(np.arange(full.lbg.size), g_idx)
-    lifted_lbx = np.zeros(full.n_var)
-    lifted_lbx[var_idx] = red.lbx
-    lifted_ubx = np.zeros(full.n_var)
-    lifted_ubx[var_idx] = red.ubx
-    tighter = (full.lbx > lifted_lbx) | (full.ubx < lifted_ubx)
-    tighter[slack_idx] = False  # the lifted slacks are 0, at their bound
-    V = full.nlp["x"]
-    rows = ca.Function("nmpc_rows", [V], [full.nlp["g"]])
+    Vr = ca.SX.sym("V_reduced", red.n_var)
+    Vf = ca.SX.zeros(full.n_var)  # the lifted plan: slacks 0
+    for j, i in enumerate(var_idx):
+        Vf[int(i)] = Vr[j]
+    g = ca.substitute(full.nlp["g"], full.nlp["x"], Vf)
+    terms = []
+    for i in row_idx:  # constraint rows of the full problem (finite sides)
+        if np.isfinite(full.ubg[i]):
+            terms.append(g[int(i)] - full.ubg[i])
+        if np.isfinite(full.lbg[i]):
+            terms.append(full.lbg[i] - g[int(i)])
+    for j, i in enumerate(var_idx):  # bounds tighter than the reduced problem's
+        if full.ubx[i] < red.ubx[j]:
+            terms.append(Vr[j] - full.ubx[i])
+        if full.lbx[i] > red.lbx[j]:
+            terms.append(full.lbx[i] - Vr[j])
+    v = ca.mmax(ca.vertcat(*terms)) if terms else ca.SX(-np.inf)
     return Screen(ocp=red, var_idx=var_idx, g_idx=g_idx, slack_idx=slack_idx,
-                  slack_lam=-float(spec.constraint_weight), rows=rows, row_idx=row_idx,
-                  bound_idx=np.flatnonzero(tighter))
+                  slack_lam=-float(spec.constraint_weight),
+                  violation=ca.Function("nmpc_violation", [Vr], [v]))
 
 
 def _rows(plant, rows_c: list[Constraint], soft: list[Constraint], x_next, sigma,

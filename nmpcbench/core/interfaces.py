@@ -43,7 +43,9 @@ class Problem:
     def __post_init__(self) -> None:
         # reference at every step index, with room for the longest sensible horizon
         steps = np.arange(self.n_steps + 1 + 512)
-        object.__setattr__(self, "_ref_table", self.plant.reference.at(steps * self.dt))
+        table = np.ascontiguousarray(self.plant.reference.at(steps * self.dt), dtype=float)
+        table.setflags(write=False)  # windows are views into it (reference_window)
+        object.__setattr__(self, "_ref_table", table)
 
     @property
     def dt(self) -> float:
@@ -57,10 +59,14 @@ class Problem:
     def reference_window(self, k: int, count: int) -> np.ndarray:
         """Set points at steps ``k, k+1, ..., k+count-1``; shape ``(count, n_controlled)``.
 
-        Beyond the end of the run the last set point is held.
+        Beyond the end of the run the last set point is held. The window is a read-only view
+        where it lies within the table (copy it to change it).
         """
-        idx = np.minimum(np.arange(k, k + count), self._ref_table.shape[0] - 1)
-        return self._ref_table[idx]
+        table = self._ref_table
+        if 0 <= k and k + count <= table.shape[0]:
+            return table[k:k + count]
+        idx = np.minimum(np.arange(k, k + count), table.shape[0] - 1)
+        return table[idx]
 
 
 @dataclass(frozen=True)
