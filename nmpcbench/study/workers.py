@@ -33,6 +33,7 @@ from typing import Any, cast
 from nmpcbench.core.errors import ConfigError, NmpcbenchError
 
 _CONNECT_TIMEOUT_S = 120.0
+_IN_FLIGHT = 2  # tasks sent ahead to each worker
 
 
 @dataclass(frozen=True)
@@ -52,7 +53,7 @@ class _Worker:
         self.proc.stdin.write(key.hex().encode() + b"\n")
         self.proc.stdin.close()
         self.conn: Connection | None = None
-        self.task: int | None = None
+        self.tasks: list[int] = []  # sent to it and not answered yet, in order
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -120,16 +121,21 @@ class WorkerPool:
 
     def imap_unordered(self, tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         """``(index, fn(tasks[index]))`` as they finish; a dead worker yields
-        ``(index, WorkerDied)`` for its task. A ConfigError in a task is raised here."""
+        ``(index, WorkerDied)`` for the task it was running (the next one sent to it is run
+        by another). A ConfigError in a task is raised here.
+
+        Every worker has up to :data:`_IN_FLIGHT` tasks sent ahead, so it starts its next task
+        while this process is still handling (writing) the result of the last one."""
         pending = list(range(len(tasks)))[::-1]
         while len(self._workers) < min(self.n, len(tasks)):
             self._workers.append(self._start())
         busy: dict[Connection, _Worker] = {}
 
         def feed(w: _Worker) -> None:
-            if pending and w.conn is not None:
-                w.task = pending.pop()
-                w.conn.send((w.task, tasks[w.task]))
+            while pending and w.conn is not None and len(w.tasks) < _IN_FLIGHT:
+                w.tasks.append(pending.pop())
+                w.conn.send((w.tasks[-1], tasks[w.tasks[-1]]))
+            if w.tasks and w.conn is not None:
                 busy[w.conn] = w
 
         for w in self._workers:
@@ -142,21 +148,23 @@ class WorkerPool:
                     index, (kind, payload) = conn.recv()
                 except (EOFError, OSError):
                     w.proc.wait()
-                    dead = WorkerDied(w.task if w.task is not None else -1, w.proc.returncode)
+                    dead = WorkerDied(w.tasks[0] if w.tasks else -1, w.proc.returncode)
+                    pending.extend(reversed(w.tasks[1:]))  # sent ahead, never started
                     self._workers.remove(w)
                     w.stop()
                     replacement = self._start()
                     self._workers.append(replacement)
-                    yield dead.index, dead
                     feed(replacement)
+                    yield dead.index, dead
                     continue
+                w.tasks.remove(index)
+                feed(w)  # before the caller handles the result: the worker keeps going
                 if kind == "config":
                     raise ConfigError(payload)
                 if kind == "crash":
                     raise NmpcbenchError(f"a worker failed outside the run it executed:\n"
                                          f"{payload}")
                 yield index, payload
-                feed(w)
 
 
 def _die_with_parent() -> None:
