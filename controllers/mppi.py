@@ -46,7 +46,13 @@ from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.controllers.linearization import default_horizon
-from nmpcbench.controllers.sampling import effective_sample_size, shift, softmin_weights
+from nmpcbench.controllers.sampling import (
+    effective_sample_size,
+    full_shape,
+    shift,
+    softmin_weights,
+    weighted_mean,
+)
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.errors import ConfigError
@@ -147,6 +153,15 @@ class MPPI:
         if self.stab is not None:  # the decision is a correction on top of u_st: range +- du
             du = plant.u_max - plant.u_min
             self.lo, self.hi = -du, du
+        shape = (self.K, self.Tp, model.s)
+        self._eps = np.empty(shape)  # the perturbations, drawn in place
+        self._sigma, self._lo, self._hi = (full_shape(a, shape) for a in (self.sigma, self.lo,
+                                                                           self.hi))
+        self._lfilter = None
+        if c.correlation > 0:  # here: scipy.signal takes ~1 s to import
+            from scipy.signal import lfilter
+
+            self._lfilter = lfilter
 
     def reset(self, rng: np.random.Generator) -> None:
         plant = self.plant
@@ -168,24 +183,23 @@ class MPPI:
         ro.ua_prev[...] = self.u_applied
         ro.r[...] = self.problem.reference_window(k + 1, self.Tp)
         for _ in range(c.iterations):
-            eps = self.rng.standard_normal((self.K, self.Tp, nominal.shape[1]))
-            if c.correlation > 0:  # AR(1) along the horizon with unit marginal std:
+            eps = self.rng.standard_normal(out=self._eps)
+            if self._lfilter is not None:  # AR(1) along the horizon with unit marginal std:
                 b, g = c.correlation, np.sqrt(1 - c.correlation**2)  # e(i) = b e(i-1) + g z(i)
-                from scipy.signal import lfilter  # here: scipy.signal takes ~1 s to import
-
-                eps, _ = lfilter([g], [1, -b], eps, axis=1, zi=(1 - g) * eps[:, :1])
-            eps *= self.sigma
+                eps, _ = self._lfilter([g], [1, -b], eps, axis=1, zi=(1 - g) * eps[:, :1])
+            eps *= self._sigma
             if c.include_nominal:
                 eps[0] = 0.0
-            np.clip(nominal + eps, self.lo, self.hi, out=ro.U)         # 3. sample
+            np.clip(np.add(nominal, eps, out=ro.U), self._lo, self._hi, out=ro.U)  # 3. sample
             ro()                                                       # 4. roll out
             J = ro.J
-            lam = c.temperature_abs or c.temperature * (float(J.mean() - J.min()) + 1e-300)
-            w = softmin_weights(J, lam)                                # 5. weight, update
-            nominal = np.tensordot(w, ro.U, axes=1)
+            J_min = J.min()
+            lam = c.temperature_abs or c.temperature * (float(J.mean() - J_min) + 1e-300)
+            w = softmin_weights(J, lam, J_min)                         # 5. weight, update
+            nominal = weighted_mean(w, ro.U)
         self.plan = nominal
         self.u_dec = self.plan[0].copy()                               # 6. apply
         u = self.u_dec + (self._u_st(x_hat) if self.stab is not None else 0.0)
         self.u_applied = np.clip(u, self.plant.u_min, self.plant.u_max)
         return Step(u=self.u_applied.copy(), x_hat=x_hat,
-                    info={"J_min": float(J.min()), "ess": effective_sample_size(w)})
+                    info={"J_min": float(J_min), "ess": effective_sample_size(w)})

@@ -55,9 +55,12 @@ from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instru
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.sampling import (
     effective_sample_size,
+    full_shape,
     normalized_weights,
     shift,
     systematic,
+    weighted_indices,
+    weighted_mean,
 )
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
@@ -147,24 +150,28 @@ class PFMPC:
         ro.q_track[...], ro.r_rate[...], ro.r_effort[...] = Q, R, 0.0
         if ro.q_con is not None:
             ro.q_con[...] = constraint_weights(plant, c.constraint_weight)
+        self.U = ro.U  # the control particles live in the rollout's input (N, Tp, s)
+        self._v = np.empty_like(self.U)  # the random-walk steps, drawn in place
+        self._start = np.empty_like(self.U)  # the shifted particles
+        self._sigma_v, self._u_min, self._u_max = (
+            full_shape(a, self.U.shape) for a in (self.sigma_v, plant.u_min, plant.u_max))
 
     def reset(self, rng: np.random.Generator) -> None:
         self.estimating.reset(rng)
         self.rng = rng
-        self.U = np.empty((self.N, self.Tp, self.plant.s))  # control particles
         self.logw = np.full(self.N, -np.log(self.N))
         self.u_applied = self.plant.u0.copy()
 
     def _diffuse(self, start: np.ndarray) -> None:
         """Random-walk time update of every particle (eqs. 7 and 10) and clipping."""
-        v = self.rng.standard_normal(self.U.shape) * self.sigma_v
-        np.clip(start + np.cumsum(v, axis=1), self.plant.u_min, self.plant.u_max, out=self.U)
+        v = np.multiply(self.rng.standard_normal(out=self._v), self._sigma_v, out=self._v)
+        v = np.add(start, np.cumsum(v, axis=1, out=v), out=v)
+        np.clip(v, self._u_min, self._u_max, out=self.U)
 
-    def _state_particles(self) -> np.ndarray:
-        """N state particles drawn from the state filter's weighted cloud, (N, n)."""
+    def _state_particles(self, out: np.ndarray) -> None:
+        """N state particles drawn from the state filter's weighted cloud into ``out`` (N, n)."""
         cloud = self.cloud_of.cloud()
-        idx = self.rng.choice(cloud.w.size, size=self.N, p=cloud.w)
-        return cloud.X[idx]
+        np.take(cloud.X, weighted_indices(self.rng, cloud.w, self.N), axis=0, out=out)
 
     def step(self, k: int, y: np.ndarray) -> Step:
         c, ro = self.config, self.ro
@@ -172,21 +179,23 @@ class PFMPC:
         if k == 0:                                                       # 1. time update
             self._diffuse(np.broadcast_to(self.plant.u0, self.U.shape))
         else:
-            self._diffuse(shift(self.U, axis=1))
+            self._diffuse(shift(self.U, axis=1, out=self._start))
         if not c.carry_weights:
             self.logw[:] = -np.log(self.N)
-        ro.x0[...] = x_hat if self.x0_mode == "mean" else self._state_particles()
-        ro.U[...] = self.U                                               # 2. weight update
-        ro.u_prev[...] = self.u_applied
+        if self.x0_mode == "mean":                                       # 2. weight update
+            ro.x0[...] = x_hat
+        else:
+            self._state_particles(out=ro.x0)
+        ro.u_prev[...] = self.u_applied                                  # (ro.U is self.U)
         ro.ua_prev[...] = self.u_applied
         ro.r[...] = self.problem.reference_window(k + 1, self.Tp)
         ro()
         w = normalized_weights(self.logw - ro.J / (2 * c.tau))
-        plan = np.tensordot(w, self.U, axes=1)                           # 3. estimate
+        plan = weighted_mean(w, self.U)                                  # 3. estimate
         self.u_applied = np.clip(plan[0], self.plant.u_min, self.plant.u_max)
         ess = effective_sample_size(w)
         if ess < c.resample_threshold * self.N:                          # 4. resample
-            self.U = self.U[systematic(self.rng, w)]
+            self.U[...] = self.U[systematic(self.rng, w)]
             self.logw[:] = -np.log(self.N)
         else:
             self.logw = np.log(np.maximum(w, 1e-300))

@@ -1,6 +1,6 @@
 """Pieces shared by the sampling methods (MPPI, PF-MPC, the particle filter), a whole batch per
-call: shifting plans, softmin and log-weight normalization, the effective sample size, and the
-four classical resamplers.
+call: shifting plans, weighted means, softmin and log-weight normalization, the effective
+sample size, weighted index draws, and the four classical resamplers.
 
 Resamplers (Douc, Cappé and Moulines 2005; Hol, Schön and Gustafsson 2006): each takes the
 normalized weights ``w`` (N,) and the caller's ``numpy.random.Generator`` and returns N
@@ -23,22 +23,47 @@ from collections.abc import Callable
 
 import numpy as np
 
+from nmpcbench.core.errors import NmpcbenchError
+
 Resampler = Callable[[np.random.Generator, np.ndarray], np.ndarray]
 
 
-def shift(plan: np.ndarray, axis: int = 0) -> np.ndarray:
+def shift(plan: np.ndarray, axis: int = 0, out: np.ndarray | None = None) -> np.ndarray:
     """A plan advanced by one step along ``axis`` (the time axis); the last input is repeated.
 
     ``plan`` is (Tp, s) for one sequence, or a batch such as (N, Tp, s) with ``axis=1``.
+    ``out``: an array of ``plan``'s shape to write into (``plan`` itself shifts in place);
+    a new array otherwise.
     """
-    plan = np.moveaxis(plan, axis, 0)
-    return np.moveaxis(np.concatenate([plan[1:], plan[-1:]], axis=0), 0, axis)
+    if out is None:
+        out = np.empty_like(plan)
+    lead = (slice(None),) * (axis % plan.ndim)
+    out[(*lead, slice(0, -1))] = plan[(*lead, slice(1, None))]
+    out[(*lead, slice(-1, None))] = plan[(*lead, slice(-1, None))]
+    return out
 
 
-def softmin_weights(J: np.ndarray, temperature: float) -> np.ndarray:
-    """Normalized ``exp(-(J - min J) / temperature)`` (the MPPI / likelihood weights)."""
-    w = np.exp(-(J - J.min()) / temperature)
+def weighted_mean(w: np.ndarray, batch: np.ndarray) -> np.ndarray:
+    """``sum_i w_i batch[i]`` over the first axis: the numbers of ``np.tensordot(w, batch,
+    axes=1)`` (the same one ``dot``), without its axis bookkeeping."""
+    N = w.size
+    return np.dot(w.reshape(1, N), batch.reshape(N, -1)).reshape(batch.shape[1:])
+
+
+def softmin_weights(J: np.ndarray, temperature: float, J_min: float | None = None) -> np.ndarray:
+    """Normalized ``exp(-(J - min J) / temperature)`` (the MPPI / likelihood weights);
+    ``J_min``: ``J.min()`` when the caller has it already."""
+    w = np.exp(-(J - (J.min() if J_min is None else J_min)) / temperature)
     return w / w.sum()
+
+
+def full_shape(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``a`` broadcast to ``shape`` as a contiguous read-only array: an elementwise operand
+    that numpy runs through at full speed (a broadcast short last axis is several times
+    slower), with the same numbers."""
+    out = np.ascontiguousarray(np.broadcast_to(a, shape))
+    out.flags.writeable = False
+    return out
 
 
 def normalized_weights(logw: np.ndarray) -> np.ndarray:
@@ -50,6 +75,19 @@ def normalized_weights(logw: np.ndarray) -> np.ndarray:
 def effective_sample_size(w: np.ndarray) -> float:
     """``1 / sum w^2`` of normalized weights: N for uniform weights, 1 for a single survivor."""
     return float(1.0 / np.dot(w, w))
+
+
+def weighted_indices(rng: np.random.Generator, w: np.ndarray, size: int) -> np.ndarray:
+    """``size`` independent draws of indices with probabilities ``w`` (normalized weights):
+    the numbers, and the draws from ``rng``, of ``rng.choice(w.size, size=size, p=w)``
+    without its argument checks (inverse CDF of ``size`` uniforms, in draw order)."""
+    cdf = np.cumsum(w)
+    if np.isnan(cdf[-1]):
+        raise NmpcbenchError(
+            "weighted_indices: the weights contain NaN (a degenerate particle cloud); normalize "
+            "finite log-weights first (sampling.normalized_weights)")
+    cdf /= cdf[-1]
+    return np.searchsorted(cdf, rng.random(size), side="right")
 
 
 def _positions_to_indices(w: np.ndarray, positions: np.ndarray) -> np.ndarray:

@@ -26,7 +26,8 @@ measurement (possible with the uniform likelihood), that step is weighted with t
 likelihood of the same std instead, and ``n_inconsistent`` counts such steps.
 
 Construction in ``build`` (the batched propagation and measurement Functions, the likelihood's
-constants); ``reset`` draws the initial cloud. The weighted cloud is exposed as
+constants, the buffers: ``update`` writes the particles, the input and the noise draws straight
+into the Functions' inputs); ``reset`` draws the initial cloud. The weighted cloud is exposed as
 :meth:`PF.cloud` (the :class:`~nmpcbench.core.interfaces.ParticleEstimator` protocol), which
 PF-MPC samples its rollouts' initial states from.
 
@@ -45,11 +46,13 @@ from nmpcbench.compute.codegen import Buffered
 from nmpcbench.controllers.sampling import (
     RESAMPLERS,
     effective_sample_size,
+    full_shape,
     normalized_weights,
 )
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, WeightedCloud, check_measurement
+from nmpcbench.core.noise import NoiseModel
 
 
 class PF:
@@ -102,20 +105,33 @@ class PF:
         self._propagate = Buffered(step.map("pf_propagate_N", "serial", N, [1], []))
         self._measure = Buffered(
             ca.Function("pf_measure", [x], [model.H(x, v0)]).map(N))
+        # the buffers in CasADi's shapes (numpy holds them as (N, n), (N, nw), (N, m)): the
+        # particles (n, N), the input (s,), the noise draws (N, nw) written in place
+        (X_in, u_in, self._W_in), (X_out, Y_out) = self._propagate.inputs, self._propagate.outputs
+        self._X_in, self._u_in = X_in.T, u_in.reshape(-1)
+        self._X_out, self._Y_prop = X_out.T, Y_out.T
+        self._X_meas, self._Y_meas = self._measure.inputs[0].T, self._measure.outputs[0].T
         self._chol0 = np.linalg.cholesky(plant.P0 + 1e-12 * np.eye(n))
         self._x0, self._P0 = plant.x_hat0.copy(), plant.P0.copy()
-        self._inv_std = 1.0 / std_v
-        self._half_width = np.sqrt(3.0) * std_v
+        # per output and particle, in the residuals' layout (m, N), Fortran order as the view
+        # of the (N, m) output buffer: elementwise at full speed, the same numbers
+        self._inv_std, self._half_width = (
+            np.asfortranarray(np.broadcast_to(a[:, None], (m, N)))
+            for a in (1.0 / std_v, np.sqrt(3.0) * std_v))
         self._uniform = c.likelihood == "plant" and plant.measurement_noise.kind == "uniform"
-        self._noise = plant.process_noise
+        self._noise = _NoiseDraws(plant.process_noise, self._W_in.shape)
         self._resample = RESAMPLERS[c.resampler]
         self._rough = c.roughening * N ** (-1.0 / n)
+        self._ess_min = c.resample_threshold * N
+        self._logw_equal = np.full(N, -np.log(N))
+        self._logw_equal.flags.writeable = False  # shared by every resampled step: never mutated
+        self._jitter = np.empty((n, N))
         self.N, self.n, self.m = N, n, m
 
     def reset(self, rng: np.random.Generator) -> None:
         N, n = self.N, self.n
         self.X = self._x0[:, None] + self._chol0 @ rng.standard_normal((n, N))  # (n, N)
-        self.logw = np.full(N, -np.log(N))
+        self.logw = self._logw_equal
         self.rng = rng
         self.n_resampled = 0
         self.n_inconsistent = 0
@@ -127,10 +143,10 @@ class PF:
         return WeightedCloud(self.X.T, normalized_weights(self.logw))
 
     def _loglik(self, r: np.ndarray) -> np.ndarray:
-        gauss = -0.5 * np.sum((r * self._inv_std[:, None]) ** 2, axis=0)
+        gauss = -0.5 * np.add.reduce((r * self._inv_std) ** 2, axis=0)
         if not self._uniform:
             return gauss
-        inside = np.all(np.abs(r) <= self._half_width[:, None], axis=0)
+        inside = np.logical_and.reduce(np.abs(r) <= self._half_width, axis=0)
         if not inside.any():  # no particle explains y: weight this step by the Gaussian form
             self.n_inconsistent += 1
             return gauss
@@ -139,27 +155,47 @@ class PF:
     def update(self, k: int, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         y = check_measurement(y, self.m, k, "PF")
         if k > 0:  # 1. propagate all particles and predict their measurements in one call
-            W = self._noise.sample(self.rng, self.N).T
-            X, Y = self._propagate.call(self.X, u_prev, W)
-            self.X = X.copy()
+            self._X_in[...] = self.X
+            self._u_in[...] = np.reshape(u_prev, self._u_in.shape)
+            self._noise.draw(self.rng, self._W_in)
+            self._propagate()
+            self.X = self._X_out.copy()
+            Y = self._Y_prop
         else:
-            (Y,) = self._measure.call(self.X)
-        Y = Y.reshape(self.m, self.N)
+            self._X_meas[...] = self.X
+            self._measure()
+            Y = self._Y_meas
         logw = self.logw + self._loglik(y[:, None] - Y)  # 2. weight
         w = normalized_weights(logw)
         x_hat = self.X @ w  # 3. estimate
         d = self.X - x_hat[:, None]
         self.P = (d * w) @ d.T
         self.ess = effective_sample_size(w)
-        if self.ess < self.config.resample_threshold * self.N:  # 4. resample and roughen
-            idx = self._resample(self.rng, w)
-            self.X = self.X[:, idx]
+        if self.ess < self._ess_min:  # 4. resample and roughen
+            X = np.take(self.X, self._resample(self.rng, w), axis=1)
             if self._rough > 0:
-                spread = np.ptp(self.X, axis=1)
-                self.X = self.X + (self._rough * spread)[:, None] * self.rng.standard_normal(
-                    self.X.shape)
-            self.logw = np.full(self.N, -np.log(self.N))
+                spread = np.maximum.reduce(X, axis=1) - np.minimum.reduce(X, axis=1)
+                jitter = self.rng.standard_normal(out=self._jitter)
+                X += np.multiply((self._rough * spread)[:, None], jitter, out=jitter)
+            self.X = X
+            self.logw = self._logw_equal
             self.n_resampled += 1
         else:
             self.logw = np.log(np.maximum(w, 1e-300))
         return x_hat
+
+
+class _NoiseDraws:
+    """``NoiseModel.sample(rng, N)`` written into a preallocated (N, dim) array: the same draws
+    from ``rng`` and the same numbers, without a new array and the shape handling per call."""
+
+    def __init__(self, noise: NoiseModel, shape: tuple[int, ...]) -> None:
+        std = np.asarray(noise.std)
+        self._gaussian = noise.kind == "gaussian"
+        self._scale = full_shape(std if self._gaussian else np.sqrt(3.0) * std, shape)
+
+    def draw(self, rng: np.random.Generator, out: np.ndarray) -> None:
+        if self._gaussian:
+            np.multiply(rng.standard_normal(out=out), self._scale, out=out)
+        else:
+            np.multiply(rng.uniform(-1.0, 1.0, out.shape), self._scale, out=out)

@@ -25,6 +25,7 @@ output.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -126,15 +127,16 @@ class _Truth:
     F: BufferedFunction
     H: BufferedFunction
     disturbed: bool
-    signals: ca.Function | None
+    signals: BufferedFunction | None
 
 
 class ClosedLoop:
     """A plant and a controller, built once, run for as many seeds as needed.
 
     Construction (here): the :class:`Problem`, ``controller.build(problem)``, and the true
-    plant's ``F`` and the measurement ``H`` bound to preallocated buffers (interpreted, so the
-    numbers are those of ordinary ``F(...)`` calls, bit for bit, without their call overhead).
+    plant's ``F``, the measurement ``H`` and the constrained signals bound to preallocated
+    buffers (interpreted, so the numbers are those of ordinary ``F(...)`` calls, bit for bit,
+    without their call overhead).
     :meth:`run` resets the controller with the seed's stream and runs one episode; a run is
     bit-identical to the same run of a freshly built loop.
 
@@ -177,6 +179,7 @@ class ClosedLoop:
         self._truths: dict[tuple[Plant | None, bool], _Truth] = {}
         self.t = np.arange(K + 1) * model.dt
         self.r = plant.reference.at(self.t)
+        self._plant_meta = plant.describe()  # the plant is frozen: described once, per loop
         self._meta: dict[str, Any] = {
             "controller": type(controller).__name__,
             "true_model": {"method": true_model.method, "substeps": true_model.substeps},
@@ -188,10 +191,11 @@ class ClosedLoop:
             "constraints": [c.describe() for c in plant.constraints],
         }
 
-    def _signals(self, h: ca.Function) -> ca.Function:
-        """The constrained signals over every sample of a run, ``X (n, K+1) -> Z``."""
+    def _signals(self, h: ca.Function) -> BufferedFunction:
+        """The constrained signals over every sample of a run, ``X (n, K+1) -> Z``, bound to
+        buffers (numpy ``(K+1, n)`` in, ``(K+1, n_constraints)`` out)."""
         fn = _constraints.signal_function(self.plant, h=h)
-        return fn.map(self.problem.n_steps + 1)
+        return BufferedFunction(densified(fn.map(self.problem.n_steps + 1)))
 
     def _truth(self, true_plant: Plant | None, disturbed: bool) -> _Truth:
         """The run's true plant bound to buffers: the loop's own, or built now (and kept)."""
@@ -270,49 +274,55 @@ class ClosedLoop:
         f_next = F.outputs[0].reshape(-1)
         h_x, h_v = (a.reshape(-1) for a in H.inputs)
         h_y = H.outputs[0].reshape(-1)
-        u_min, u_max, x_min, x_max = plant.u_min, plant.u_max, plant.x_min, plant.x_max
+        u_min, u_max = plant.u_min, plant.u_max
+        # per-step checks on Python floats (a few entries: cheaper than numpy calls); the
+        # same comparisons, and NaN fails every one of them
+        box = list(zip(plant.x_min.tolist(), plant.x_max.tolist(), strict=True))
+        isfinite = math.isfinite
         true_state = controller.needs_true_state
         perf = time.perf_counter
         for k in range(K):
-            h_x[:] = x[k]
+            xk, yk = x[k], y[k]
+            h_x[:] = xk
             h_v[:] = V[k]
             H()
-            y[k] = h_y
-            obs = x[k].copy() if true_state else y[k].copy()
+            yk[:] = h_y
+            obs = xk.copy() if true_state else yk.copy()
             t0 = perf()
             st = controller.step(k, obs)
             step_time[k] = perf() - t0
             uk = np.asarray(st.u, dtype=float).reshape(-1)
-            if uk.size != s or not np.isfinite(uk).all():
+            u_list = uk.tolist()
+            if uk.size != s or not all(map(isfinite, u_list)):
                 raise NmpcbenchError(
-                    f"{type(controller).__name__}.step returned u = {uk.tolist()} at step {k}; "
+                    f"{type(controller).__name__}.step returned u = {u_list} at step {k}; "
                     f"a controller must return {s} finite inputs (fall back to the last input "
                     "on solver failure)"
                 )
             clipped = np.minimum(np.maximum(uk, u_min), u_max)
-            n_clipped += int((clipped != uk).any())
+            n_clipped += clipped.tolist() != u_list
             u[k] = clipped
             if st.x_hat is not None:
                 x_hat[k] = np.asarray(st.x_hat, dtype=float).reshape(-1)
             infos.append(st.info)
-            f_x[:] = x[k]
+            f_x[:] = xk
             f_u[:] = clipped
             f_w[:] = W[k]
             if D_u is not None and D_x is not None and f_du is not None and f_dx is not None:
                 f_du[:] = D_u[k]
                 f_dx[:] = D_x[k]
             F()
-            x[k + 1] = f_next
             xn = x[k + 1]
+            xn[:] = f_next
             # the box is finite, so NaN and inf fail these comparisons too
-            if not ((xn >= x_min).all() and (xn <= x_max).all()):
+            if not all(lo <= v <= hi for v, (lo, hi) in zip(xn.tolist(), box, strict=True)):
                 status, diverged_at = "diverged", k + 1
                 message = (f"state left the plausible box at t = {t[k + 1]:g} "
                            f"{plant.time_unit}: x = {xn.tolist()}")
                 break
             if progress is not None:
                 progress(k + 1, K)
-        meta: dict[str, Any] = {"plant": plant.describe(), "seed": int(seed), **self._meta}
+        meta: dict[str, Any] = {"plant": dict(self._plant_meta), "seed": int(seed), **self._meta}
         if true_plant is not None:  # the parameters in which the true plant differs
             meta["true_params"] = {k: v for k, v in true_plant.describe()["params"].items()
                                    if plant.params.get(k) != v}
@@ -323,7 +333,9 @@ class ClosedLoop:
             meta["controller_config"] = describe()
         if truth.signals is not None:
             lo, hi, _ = _constraints.bounds(plant.constraints)
-            violation = _constraints.excess(np.asarray(truth.signals(x.T)).T, lo, hi)
+            truth.signals.inputs[0][...] = x
+            truth.signals()
+            violation = _constraints.excess(truth.signals.outputs[0], lo, hi)
         else:
             violation = np.zeros((K + 1, 0))
         return RunResult(
