@@ -276,3 +276,23 @@ def test_default_solver_gives_ipopts_closed_loop(name, case, est):
         ise = [evaluate(r, "sum")["ISE"] for r in runs]
         assert ise[0] == pytest.approx(ise[1], rel=1e-4)
         assert {i["source"] for i in runs[0].info} == {"primary"}
+
+
+def test_a_failed_screening_solve_goes_straight_to_the_retry(cstr):
+    """Where the problem without constraints fails, the full problem goes to IPOPT at once
+    (the primary solver is not run); with no retry the primary solver gets it."""
+    y = np.array([449.0])
+    ctrl = _reset(cstr, {"screening": "on"})
+    ctrl.step(0, y)
+    _fail(ctrl.chain.screen.bound)
+    ran = []
+    run = ctrl.chain.primary.run
+    ctrl.chain.primary.run = lambda: ran.append(1) or run()
+    st = ctrl.step(1, y)
+    assert st.info["screen"] == "failed" and st.info["status"] == "screen_failed"
+    assert st.info["source"] == "ipopt_fallback" and not ran
+    alone = _reset(cstr, {"screening": "on", "retry": "none"})
+    alone.step(0, y)
+    _fail(alone.chain.screen.bound)
+    st = alone.step(1, y)
+    assert st.info["screen"] == "failed" and st.info["source"] == "primary"

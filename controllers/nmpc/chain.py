@@ -13,7 +13,10 @@ Per call of :meth:`SolverChain.solve` (steps 2-4 of the controller's step):
    active (within ``tol``), the next step skips screening (the constraint is likely still
    active), until a full plan has every constraint inactive again. ``info["screen"]`` says
    what happened: ``"kept"`` (the reduced plan was accepted), ``"violates"``, ``"failed"``
-   (the reduced solve failed), ``"skipped"``;
+   (the reduced solve failed: then the retry solver, where there is one, gets the full
+   problem at once; the primary solver on the full problem, with the same dynamics and cost,
+   failed in every such step measured, 55 of 55 on quadrotor case 2 with the particle
+   filter; the primary's ``status`` is then ``"screen_failed"``), ``"skipped"``;
    then run the primary solver from the warm start (the previous solution and multipliers
    shifted by one stage, or the cold guess with ``warm_start = "none"``);
 3. if it fails (its own status, an exception, or a non-finite result) and a retry solver is
@@ -211,7 +214,12 @@ class SolverChain:
                     return self._apply(True, info, u_prev)
             else:
                 info["screen"] = "skipped"
-        ok, status, iters = self.primary.run()  # 2. primary solver
+        if sc is not None and info["screen"] == "failed" and self.retry is not None:
+            # the primary solver did not converge without the constraints: straight to the
+            # retry (module docstring)
+            ok, status, iters = False, "screen_failed", sc.iters
+        else:
+            ok, status, iters = self.primary.run()  # 2. primary solver
         info.update(status=status, success=ok, iter=iters, fallback=not ok)
         used = self.primary
         if not ok and self.retry is not None:  # 3. retry from the same warm start

@@ -74,6 +74,13 @@ from nmpcbench.controllers.validation import in_range, integer, nonnegative, one
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.interfaces import Problem, Step
 
+#: iteration limit per solve where ``max_iter`` is not given. SQP: on the five NMPC cases of
+#: the Table 5 study (10 seeds each, quadrotor case 2 also with the particle filter) every
+#: converged solve took at most 17 iterations, cold starts included, and every other one ran
+#: to the old limit of 100 without converging: 30 hands those steps to the IPOPT retry after
+#: a third of the work.
+MAX_ITER = {"sqp": 30, "rti": 1, "ipopt": 100, "fatrop": 100}
+
 
 class NMPC:
     """Multiple-shooting NMPC (SQP, RTI, IPOPT or fatrop) with an EKF/UKF/PF/true estimator."""
@@ -99,7 +106,7 @@ class NMPC:
         du_max: float | tuple[float, ...] | None = None
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
-        max_iter: int = 100
+        max_iter: int | None = None
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "none"] = "ipopt"
@@ -127,7 +134,7 @@ class NMPC:
             positive("nmpc", "du_max", self.du_max, "give the largest input change per step "
                      "in input units, or leave it out for none")
             integer("nmpc", "max_iter", self.max_iter, "give the solver's iteration limit per "
-                    "step")
+                    "step, or leave it out for the solver's default (MAX_ITER)")
             positive("nmpc", "tol", self.tol, "give the solver's convergence tolerance "
                      "(1e-6 by default)")
             one_of("nmpc", "solver", self.solver, SOLVERS)
@@ -167,13 +174,15 @@ class NMPC:
         )
         self.ocp = ocp = build_ocp(model, problem, spec)
         warm = c.warm_start == "shift"
-        primary = make_solver(ocp, c.solver, c.qp_solver, c.max_iter, c.tol, warm,
+        max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
+        primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
                               c.solver_options, c.stats)
-        retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter, c.tol, warm)
+        retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
+                             warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
         red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
         screen = None if red is None else (red, make_solver(
-            red.ocp, c.solver, c.qp_solver, c.max_iter, c.tol, warm, c.solver_options,
+            red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
             c.stats))
         self.solver = primary.fn
         self.estimating.build(problem)
