@@ -10,7 +10,8 @@ alternating order, so both see the same machine load. Per step, the controller's
 split into:
 
 - ``estimator``: ``estimator.update`` (EKF: prediction and measurement update);
-- ``solver``: the solver's evaluation alone (``Function.buffer`` eval; the NLP solve);
+- ``solver``: the solvers' evaluation alone (``Function.buffer`` eval; the NLP solves: the
+  screening solve without the plant's constraints, the full problem, the IPOPT retry);
 - ``stats``: reading the solver's statistics (status, iterations);
 - ``rest``: everything else in ``step`` (reference window, initial stage, warm start,
   argument copies, acceptance, shifting, the applied input, the info dict).
@@ -96,7 +97,12 @@ def _instrument(ctrl, clock: dict) -> None:
 
     est.update = timed_update
     if hasattr(ctrl, "chain"):  # this version: the solver chain holds the buffers
-        ctrl.chain.primary.buffered = _Timed(ctrl.chain.primary.buffered, clock)
+        chain = ctrl.chain
+        bounds = [chain.primary, chain.retry, getattr(getattr(chain, "screen", None), "bound",
+                                                      None)]
+        for b in bounds:  # primary, IPOPT retry and the screening solve (where present)
+            if b is not None:
+                b.buffered = _Timed(b.buffered, clock)
     else:  # before the chain: the controller called its Buffered solver itself
         ctrl._solve = _Timed(ctrl._solve, clock)
 

@@ -1,7 +1,21 @@
+import os
+
 import numpy as np
 import pytest
 
 from nmpcbench.plugins.registry import create_plant
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_code_cache(tmp_path_factory):
+    """Compiled libraries go to a folder of this test session (never the user's cache):
+    ``NMPCBENCH_TEST_CACHE_DIR`` names one to reuse between sessions. Set in os.environ, so
+    the workers and command lines the tests start use it too."""
+    folder = os.environ.get("NMPCBENCH_TEST_CACHE_DIR") or str(
+        tmp_path_factory.mktemp("compiled"))
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("NMPCBENCH_CACHE_DIR", folder)
+        yield folder
 
 
 @pytest.fixture(scope="session")

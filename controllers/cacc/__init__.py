@@ -127,10 +127,11 @@ may differ in rounding, and the colony amplifies such differences, so a run is r
 bit for bit given the seed on one machine, path and inner loop.
 
 Inner loop (``Config.inner_loop``; both follow the ``InnerLoop`` protocol of ``loops.py``, chosen
-once at build): ``"fused"`` (the default) runs the l_max iterations of a time step (step 2
-above) as ONE call of a compiled CasADi Function (``fused.py``, pieces in ``fused_graph.py``):
-pheromone sampling, bounds, the rollout engine's batched Function, the normalization, argmin,
-eq. 18 and eq. 19. ``"numpy"`` is the reference (``loops.NumpyLoop`` on ``colony.py``, a Python
+once at build): ``"fused"`` (the default) runs the propagation and the l_max iterations of a
+time step (steps 1 and 2 above) as ONE call of a compiled CasADi Function (``fused.py``,
+pieces in ``fused_graph.py``, compiler flags in ``compiling.py``): propagation, pheromone
+sampling, bounds, the rollout engine's batched Function, the normalization, argmin, eq. 18
+and eq. 19. ``"numpy"`` is the reference (``loops.NumpyLoop`` on ``colony.py``, a Python
 loop over the iterations, ~35 numpy calls each around one rollout call). Both consume the same
 random numbers in the same order; every option (variants, carry_best, sequential coupling, the
 three bounds methods, control-only mode, stabilizer, prediction noise, sigma_floor, output,
@@ -144,17 +145,16 @@ the control horizon T_c, a named estimator) is supported by both. Evidence for m
 - the same closed-loop statistics: success counts equal and mean ISE within the seed spread on
   every case and variant (``benchmarks/compare_inner_loops.py``, 20 seeds; quadrotor case 1
   paper also over 60 seeds: paired ISE difference -1.2 standard errors);
-- faster: median ms per control step, numpy -> fused, A/B interleaved on a 2-core machine
-  (``benchmarks/bench_cacc.py``, ``benchmarks/results/bench_cacc.json``): paper variant CSTR
-  0.49 -> 0.19, cart and spring 0.38 -> 0.14, quadrotor case 1 1.44 -> 0.74, case 2 0.88 ->
-  0.55; robust variant 0.75 -> 0.18, 0.71 -> 0.15, 1.56 -> 0.73, 1.91 -> 0.48. What remains
-  per step is mostly the rollouts themselves and drawing the random numbers.
+- faster on every plant and variant, by a factor of about 2 to 4 per control step
+  (``benchmarks/bench_cacc.py``, numpy and fused A/B interleaved, results in
+  ``benchmarks/results/bench_cacc.json``). What remains per step is mostly the rollouts
+  themselves and drawing the random numbers.
 The Function is built per (model, settings) by ``CACC.build`` and cached by
-``nmpcbench.compute.codegen`` (first build 1-2 s with gcc, then ~0.05 s; ``CACC.reset`` only
-restarts the episode); the iterations are calls of one generated per-iteration
-function, so the C code does not grow with l_max. Runs recorded before the fused loop became
-the default (e.g. the Table 5 study) used the numpy loop: ``inner_loop="numpy"`` reproduces
-them bit for bit.
+``nmpcbench.compute.codegen`` (first build a few seconds with gcc, then ~0.05 s;
+``CACC.reset`` only restarts the episode); the iterations are calls of one generated
+per-iteration function, so the C code does not grow with l_max. Runs recorded before the fused
+loop became the default (e.g. the Table 5 study) used the numpy loop: ``inner_loop="numpy"``
+reproduces them bit for bit.
 """
 
 from nmpcbench.controllers.cacc.config import VARIANTS, Config

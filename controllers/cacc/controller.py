@@ -8,12 +8,12 @@ from typing import Any
 
 import numpy as np
 
-from nmpcbench.compute.codegen import Buffered
 from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.cacc.colony import Box
 from nmpcbench.controllers.cacc.config import Config, Settings, resolve
 from nmpcbench.controllers.cacc.fused import FusedLoop
 from nmpcbench.controllers.cacc.loops import InnerLoop, NumpyLoop
+from nmpcbench.controllers.cacc.propagation import sigma_v
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.core.constraints import bounds
@@ -80,7 +80,7 @@ class CACC:
                                noise=st.prediction_noise and noisy, stabilizer=self.stab,
                                path=st.eval_path)
         floor_x = st.sigma_floor * np.sqrt(np.diag(plant.P0))[:self.nx]
-        self.sigma_v = np.broadcast_to(np.asarray(st.sigma_v, dtype=float), (model.s,)).copy()
+        self.sigma_v = sigma_v(st, model.s)
         floor_u = np.tile(self.sigma_v if st.sigma_floor > 0 else 0.0 * self.sigma_v, Tc)
         self.box = Box(np.concatenate([plant.x_min[:self.nx], np.tile(plant.u_min, Tc)]),
                        np.concatenate([plant.x_max[:self.nx], np.tile(plant.u_max, Tc)]),
@@ -93,8 +93,6 @@ class CACC:
             np.concatenate([floor_x, floor_u]), weights, q_prior, st.eval_path, q_con)
         self.chi = self.loop.chi  # the colony (N, D), in the loop's memory
         self.eval_path = self.loop.path
-        if self.estimate:  # batched F for the colony's propagation (eq. 9) + the estimate
-            self.prop = Buffered(model.F_map(N + 1), st.eval_path)
         if self.estimate and st.state_init == "prior":  # initial ants ~ N(x_hat0, P0)
             self._chol0 = np.linalg.cholesky(plant.P0 + 1e-300 * np.eye(plant.n))
 
@@ -119,26 +117,26 @@ class CACC:
                               "cacc")
         if self.estimating is not None:  # the state the colony's controls predict from
             y = self.estimating.update(k, y, self.u_applied)
-        Tp = st.T_p
         loop.draw(rng)  # the step's random numbers for the inner loop, drawn up front
 
         # 1. initial colony (k = 0) or propagation of the previous one (eqs. 7, 9, 10)
         if k == 0:
             self._initialize(rng)
         else:
-            self._propagate(rng)
-        r = self.problem.reference_window(k + 1 if st.preview else k, Tp if st.preview else 1)
+            loop.propagate(rng, self.u_dec, self.u_applied, self.x_hat,
+                           self.carried if st.carry_best else None)
+        r = self.problem.reference_window(k + 1 if st.preview else k, st.T_p if st.preview else 1)
 
         # 2. inner loop (eqs. 11-18) on the whole augmented state, or state then controls
         res = loop.search(y, self.u_dec, self.u_applied, r, carried=st.carry_best and k > 0)
-        self.carried = res.best
-        self.x_hat = res.chi_hat[:self.nx].copy() if self.estimate else y.copy()
+        self.carried = res.best  # (res holds arrays of its own: views on them are kept)
+        self.x_hat = res.chi_hat[:self.nx] if self.estimate else y.copy()
 
         # 3. the control to apply: first element of the estimated sequence (eq. 19)
-        self.u_plan = res.chi_hat[self.nx:].reshape(st.T_c, -1).copy()
-        self.u_dec = self.u_plan[0].copy()
+        self.u_plan = res.chi_hat[self.nx:].reshape(st.T_c, -1)
+        self.u_dec = self.u_plan[0]
         u = self.u_dec + (self._u_st(self.x_hat) if self.stab is not None else 0.0)
-        self.u_applied = np.clip(u, self.plant.u_min, self.plant.u_max)
+        self.u_applied = np.minimum(np.maximum(u, self.plant.u_min), self.plant.u_max)
         return Step(u=self.u_applied.copy(), x_hat=self.x_hat.copy(),
                     info={"J_min_last": res.J_min})
 
@@ -160,33 +158,3 @@ class CACC:
         np.clip(chi, self.box.lo, self.box.hi, out=chi)
         self.chi[...] = chi
         self.loop.x_prior[...] = plant.x_hat0
-
-    def _propagate(self, rng: np.random.Generator) -> None:
-        """Eqs. 7, 9, 10: states through F with u(k-1) and process noise, controls as a random
-        walk (``control_propagation``); with ``carry_best`` the previous best point becomes
-        ant 0 (the final ants are i.i.d. pheromone samples, so which one it replaces is
-        immaterial)."""
-        st, chi, nx, N = self.settings, self.chi, self.nx, self.settings.N
-        if st.carry_best and self.carried is not None:
-            chi[0] = self.carried
-        U = chi[:, nx:].reshape(N, st.T_c, -1)  # a view: writes go to chi
-        V = rng.standard_normal(U.shape) * self.sigma_v
-        if st.control_propagation == "eq7":  # new[i] = old[i] + v, old[0] := u_hat(k-1)
-            U[:, 0] = self.u_dec
-            U += V
-        elif st.control_propagation == "walk":  # eq. 10 as a chain from u_hat(k-1)
-            U[...] = self.u_dec + np.cumsum(V, axis=1)
-        else:  # shift the plan one step, repeat the last element
-            U[:, :-1] = U[:, 1:]
-            U += V
-        if self.estimate:
-            p = self.prop
-            p.inputs[0][:N] = chi[:, :nx]
-            p.inputs[0][N] = self.x_hat
-            p.inputs[1][...] = self.u_applied
-            p.inputs[2][:N] = self.plant.process_noise.sample(rng, N)
-            p.inputs[2][N] = 0.0
-            p()
-            chi[:, :nx] = p.outputs[0][:N]
-            self.loop.x_prior[...] = p.outputs[0][N]  # F(x_hat(k-1), u(k-1)): arrival cost
-        self.box.apply(chi, rng.random(chi.shape) if st.bounds == "resample" else None)

@@ -2,14 +2,19 @@
 
 ``inner_loop="fused"`` replaces the Python loop of ``NumpyLoop._search`` (about 35 numpy calls per
 iteration around the batched rollout) by one CasADi Function per (model, settings), evaluated
-through :class:`nmpcbench.compute.codegen.Buffered` (gcc-compiled and cached, or interpreted). It
-consumes the step's random numbers -- the normals Z (eq. 18 sampling), the uniforms of
-``bounds="resample"`` and the prediction-noise samples -- written by the controller into its
-input buffers in the order the numpy path draws them, so both paths follow the same random
-stream and differ by rounding only.
+through :func:`nmpcbench.controllers.cacc.compiling.compiled` (gcc-compiled and cached, or
+interpreted). It consumes the step's random numbers -- the normals Z (eq. 18 sampling), the
+uniforms of ``bounds="resample"``, the prediction-noise samples, then the propagation's --
+drawn by :meth:`FusedLoop.draw` and :meth:`FusedLoop.propagate` into its input buffers in the
+order the numpy path draws them, so both paths follow the same random stream and differ by
+rounding only.
 
 Structure of the Function (MX; the colony is (D, N), one ant per column):
 
+- the propagation from the previous step (:mod:`nmpcbench.controllers.cacc.propagation`,
+  mirrored by :func:`nmpcbench.controllers.cacc.fused_graph.propagate_controls`, the batched
+  F and the box) when the input ``propagate`` is 1, the given colony as it is when 0 (k = 0);
+  a short-circuit branch, so the colony is copied exactly;
 - one Function per iteration kind and block, generated once and *called* l_max times (the
   iterations are unrolled as calls, so the C code does not grow with l_max):
   ``first`` (evaluate the propagated colony, rank, eq. 18 width) and ``later`` (sample the
@@ -30,11 +35,15 @@ maxima -- every J becomes NaN or that term drops out -- while the fused path tre
 blown-up ant, J = inf.)
 
 Inputs (numpy views on the buffers, batch first; :class:`FusedBuffers`): ``chi`` (N, D) the
-propagated colony, ``Z`` (l_max, N, D), ``u01`` (l_max, N, D) with resample, ``W`` (l_max, N,
-T_p, nw) with prediction noise, the rollout's shared inputs (``u_prev``, ``ua_prev``, ``y``,
-``r``, ``x_prior``, the weights ``q_*``, ``r_*``, ``u_ref``, ``q_con`` with constraints; ``x0`` in
-control-only mode) and ``weights`` of eq. 13 (the rollout's TERMS: eqs. 14-17 and the arrival
-cost, and the constraint term where it is active). Outputs: ``chi_out`` (N, D) the final
+previous step's final colony (its ant 0 the carried point, with ``carry_best``) or the initial
+colony, ``Z`` (l_max, N, D), ``u01`` (l_max, N, D) with resample, ``W`` (l_max, N, T_p, nw)
+with prediction noise, the rollout's shared inputs (``u_prev``, ``ua_prev``, ``y``, ``r``,
+``x_prior``, the weights ``q_*``, ``r_*``, ``u_ref``, ``q_con`` with constraints; ``x0`` in
+control-only mode), ``weights`` of eq. 13 (the rollout's TERMS: eqs. 14-17 and the arrival
+cost, and the constraint term where it is active) and the propagation's: ``propagate`` (1,),
+``V`` (N, T_c, s) the walk's scaled steps, in joint mode ``w_prop`` (N, nw) the process noise
+and ``x_hat`` (n,) the previous estimate (``x_prior`` is then F(x_hat, ua_prev, 0)), with
+resample ``u01_prop`` (N, D). Outputs: ``chi_out`` (N, D) the final
 colony, ``best`` (D,) the best point of the step, ``chi_hat`` (D,) the eq. 19 output (or the
 best point) and ``J_min`` (1,) the minimum J of the last iteration.
 
@@ -49,12 +58,13 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from nmpcbench.compute.codegen import Buffered
 from nmpcbench.compute.rollout import OUTPUTS, WEIGHT_DEFAULTS, Rollout, estimation_terms
 from nmpcbench.controllers.cacc import fused_graph as fg
 from nmpcbench.controllers.cacc.colony import Box
+from nmpcbench.controllers.cacc.compiling import compiled
 from nmpcbench.controllers.cacc.config import Settings
 from nmpcbench.controllers.cacc.loops import LoopResult
+from nmpcbench.controllers.cacc.propagation import draw_noise, draw_propagation, sigma_v
 
 Evaluate = Callable[[ca.MX, ca.MX | None, dict[str, ca.MX]], ca.MX]
 _TERMS_OUT = OUTPUTS.index("terms")
@@ -66,8 +76,8 @@ class FusedBuffers:
     """Named numpy views on the fused Function's buffers (shapes in the module docstring).
 
     Write inputs in place (``b.Z[...] = ...``), never rebind them: the Function holds their
-    addresses. ``u01``, ``W``, ``x0`` and ``q_con`` are None where the configuration or the
-    plant has no such input.
+    addresses. ``u01``, ``W``, ``x0``, ``q_con``, ``w_prop``, ``x_hat`` and ``u01_prop`` are
+    None where the configuration or the plant has no such input.
     """
 
     chi: np.ndarray
@@ -88,6 +98,11 @@ class FusedBuffers:
     r_rate: np.ndarray
     q_con: np.ndarray | None
     weights: np.ndarray
+    propagate: np.ndarray
+    V: np.ndarray
+    w_prop: np.ndarray | None
+    x_hat: np.ndarray | None
+    u01_prop: np.ndarray | None
     chi_out: np.ndarray
     best: np.ndarray
     chi_hat: np.ndarray
@@ -107,7 +122,7 @@ class FusedLoop:
         weights: eq. 13 weights in the order of the rollout's TERMS: the first five, or all
             six with the constraint term (the loop ranks by as many terms as it gets weights).
         q_prior: (n,) arrival-cost weights.
-        path: evaluation path for :class:`Buffered`.
+        path: evaluation path for :func:`compiled`.
         q_con: (n_con,) weights of the constraint term per constraint (None: no constraints).
     """
 
@@ -123,9 +138,10 @@ class FusedLoop:
         self.shared = [k for k in rollout.input_names if k not in rollout.per_sample]
         fn, in_shapes, out_shapes = self._build()
         self.function = fn
-        self._b = Buffered(fn, path)
+        self._b = compiled(fn, path)
         self.path, self.path_reason = self._b.path, self._b.reason
-        views: dict[str, np.ndarray | None] = dict.fromkeys(("u01", "W", "x0", "q_con"))
+        views: dict[str, np.ndarray | None] = dict.fromkeys(
+            ("u01", "W", "x0", "q_con", "w_prop", "x_hat", "u01_prop"))
         for arr, name in zip(self._b.inputs, fn.name_in(), strict=True):
             arr[...] = WEIGHT_DEFAULTS.get(name, 0.0)  # the rollout's default weights
             views[name] = arr.reshape(in_shapes[name])
@@ -138,6 +154,7 @@ class FusedLoop:
             b.q_con[...] = q_con
         self.chi, self.x_prior = b.chi, b.x_prior
         self._noise_model = rollout.model.plant.process_noise
+        self._sigma_v = sigma_v(st, rollout.model.s)
         self._eval = self._b._eval
 
     def __call__(self) -> None:
@@ -151,7 +168,19 @@ class FusedLoop:
         if b.u01 is not None:
             rng.random(out=b.u01)
         if b.W is not None:
-            b.W[...] = self._noise_model.sample(rng, (self.L, self.N, self.rollout.Tp))
+            draw_noise(self._noise_model, rng, b.W)
+
+    def propagate(self, rng: np.random.Generator, u_dec: np.ndarray, u_applied: np.ndarray,
+                  x_hat: np.ndarray, carried: np.ndarray | None) -> None:
+        """The propagation's random numbers into the buffers; the next :meth:`search`
+        propagates (``u_dec``/``u_applied`` reach it as its ``u_prev``/``ua_prev``)."""
+        b = self.buffers
+        draw_propagation(rng, self._sigma_v, b.V, self._noise_model, b.w_prop, b.u01_prop)
+        if carried is not None:
+            b.chi[0] = carried
+        if b.x_hat is not None:
+            b.x_hat[...] = x_hat
+        b.propagate[0] = 1.0
 
     def search(self, y: np.ndarray, u_prev: np.ndarray, ua_prev: np.ndarray, r: np.ndarray,
                carried: bool) -> LoopResult:
@@ -165,6 +194,7 @@ class FusedLoop:
         if b.x0 is not None:  # control-only: every ant predicts from the given state
             b.x0[...] = y
         self._eval()
+        b.propagate[0] = 0.0  # until the next propagate
         np.copyto(b.chi, b.chi_out)
         return LoopResult(b.chi_hat.copy(), b.best.copy(), float(b.J_min[0]))
 
@@ -181,10 +211,23 @@ class FusedLoop:
         for k in top:
             sym[k] = ca.MX.sym(k, int(np.prod(ro.sizes[k])))
         sym["weights"] = ca.MX.sym("weights", self.n_terms)
+        Tc, s, n = self.st.T_c, ro.model.s, ro.model.n
+        sym["propagate"], sym["V"] = ca.MX.sym("propagate"), ca.MX.sym("V", Tc * s, N)
+        if nx:
+            sym["w_prop"], sym["x_hat"] = ca.MX.sym("w_prop", ro.model.nw, N), ca.MX.sym("x_hat", n)
+        if self.resample:
+            sym["u01_prop"] = ca.MX.sym("u01_prop", D, N)
         P = {k: sym[k] for k in top}
         W = sym.get("W")
         u01 = sym.get("u01")
-        chi, Z, w = sym["chi"], sym["Z"], sym["weights"]
+        Z, w = sym["Z"], sym["weights"]
+        # the colony of this step: propagated from the previous one, or as given (k = 0);
+        # short-circuit: only the branch taken is evaluated, and copied exactly
+        flag = sym["propagate"]
+        chi = ca.if_else(flag, self._propagated(sym, P), sym["chi"], True)
+        if nx:  # the arrival cost's centre F(x_hat(k-1), u(k-1)), or as given (k = 0)
+            x_prior = ro.model.F(sym["x_hat"], P["ua_prev"], ca.DM.zeros(ro.model.nw))
+            P["x_prior"] = ca.if_else(flag, x_prior, P["x_prior"], True)
 
         if self.sequential:
             xr, ur = slice(0, nx), slice(nx, D)
@@ -205,10 +248,25 @@ class FusedLoop:
         fn = ca.Function(f"cacc_fused_{N}x{ro.Tp}x{L}", [sym[k] for k in names_in], outs,
                          names_in, ["chi_out", "best", "chi_hat", "J_min"])
         in_shapes = {"chi": (N, D), "Z": (L, N, D), "u01": (L, N, D),
-                     "W": (L, N, ro.Tp, ro.model.nw), "weights": (self.n_terms,)}
+                     "W": (L, N, ro.Tp, ro.model.nw), "weights": (self.n_terms,),
+                     "propagate": (1,), "V": (N, Tc, s), "w_prop": (N, ro.model.nw),
+                     "x_hat": (n,), "u01_prop": (N, D)}
         in_shapes |= {k: ro.sizes[k] for k in top}
         out_shapes = {"chi_out": (N, D), "best": (D,), "chi_hat": (D,), "J_min": (1,)}
         return fn, in_shapes, out_shapes
+
+    def _propagated(self, sym: dict[str, ca.MX], P: dict[str, ca.MX]) -> ca.MX:
+        """:class:`~.propagation.Propagation` of the colony ``chi`` (D, N) from the drawn
+        steps ``V``, noise ``w_prop`` and uniforms ``u01_prop``; the carried point is
+        already ant 0 (:meth:`propagate`)."""
+        ro, nx, D, N = self.rollout, self.nx, self.D, self.N
+        chi = sym["chi"]
+        part = fg.propagate_controls(chi[nx:, :], sym["V"], P["u_prev"], ro.model.s,
+                                     self.st.control_propagation)
+        if nx:  # eq. 9: the states through F with u(k-1) and process noise
+            x = ro.model.F_map(N)(chi[:nx, :], P["ua_prev"], sym["w_prop"])
+            part = ca.vertcat(x, part)
+        return fg.box_apply(part, self.box, slice(0, D), sym.get("u01_prop"))
 
     def _rollout(self, first_term: int, control_only: bool) -> Evaluate:
         """Cost terms ``first_term:`` of the rollout; the block is the whole augmented state
@@ -275,43 +333,31 @@ class FusedLoop:
                              n_terms: int) -> tuple[ca.Function, ca.Function]:
         """The first iteration (evaluate the given ants) and a later one (sample first).
 
-        Both return ``(part, J, best, best_terms, sigma)``."""
+        Both return ``(part, J, best, best_terms, sigma)``: the rollout (an MX call) between
+        the sampling and the ranking of :func:`~.fused_graph.iteration_parts`."""
         N = self.N
         d = rows.stop - rows.start
         P = {k: ca.MX.sym(k, v.size1(), v.size2()) for k, v in P_outer.items()}
         w = ca.MX.sym("weights", n_terms)
         W = ca.MX.sym("W", self.rollout.Tp * self.rollout.model.nw, N) if noise else None
         extra = ([W] if noise else []) + [*P.values(), w]
-        floor = None if self.floor is None else ca.DM(self.floor[rows])
         names = ["part_out", "J", "best_out", "best_terms_out", "sigma_out"]
-
-        def rank(part: ca.MX, best_prev: ca.MX | None, terms_prev: ca.MX | None) -> list:
-            terms = evaluate(part, W, P)
-            J, J_best = fg.normalized_costs(terms, terms_prev, w)  # eqs. 13-17
-            J_min, hot = fg.first_min(J)
-            cand, cand_terms = fg.pick(part, hot), fg.pick(terms, hot)
-            if best_prev is None:  # first iteration: the argmin is the incumbent
-                best, best_terms, J_best = cand, cand_terms, J_min
-            else:
-                better = J_min < J_best
-                best = ca.if_else(better, cand, best_prev)
-                best_terms = ca.if_else(better, cand_terms, terms_prev)
-                J_best = ca.if_else(better, J_min, J_best)
-            sigma = fg.pheromone_width(part, J, best, J_best)  # eq. 18
-            if floor is not None:
-                sigma = ca.fmax(sigma, floor)
-            return [part, J, best, best_terms, sigma]
+        sample, score_first, score_later = fg.iteration_parts(
+            name, N, rows, n_terms, self.box, self.floor, self.resample)
 
         part0 = ca.MX.sym("part", d, N)
-        first = ca.Function(f"{name}_first", [part0, *extra], rank(part0, None, None),
+        first = ca.Function(f"{name}_first", [part0, *extra],
+                            [part0, *score_first(part0, evaluate(part0, W, P), w)],
                             ["part", *(["W"] if noise else []), *P, "weights"], names)
         best, terms_prev = ca.MX.sym("best", d), ca.MX.sym("best_terms", n_terms)
         sigma, Z = ca.MX.sym("sigma", d), ca.MX.sym("Z", d, N)
         u01 = ca.MX.sym("u01", d, N) if self.resample else None
-        part = Z * ca.repmat(sigma, 1, N) + ca.repmat(best, 1, N)  # pheromone sample
-        part = fg.box_apply(part, self.box, rows, u01)
+        part = sample(best, sigma, Z, *([u01] if u01 is not None else []))  # eq. 18 sampling
         ins = [best, terms_prev, sigma, Z, *([u01] if u01 is not None else []), *extra]
         in_names = ["best", "best_terms", "sigma", "Z", *(["u01"] if u01 is not None else []),
                     *(["W"] if noise else []), *P, "weights"]
-        later = ca.Function(f"{name}_iter", ins, rank(part, best, terms_prev), in_names, names)
+        later = ca.Function(
+            f"{name}_iter", ins,
+            [part, *score_later(part, evaluate(part, W, P), best, terms_prev, w)],
+            in_names, names)
         return first, later

@@ -1,9 +1,10 @@
-"""The pieces of one CACC inner iteration as CasADi MX expressions on a whole colony.
+"""The pieces of one CACC time step as CasADi MX expressions on a whole colony.
 
-These mirror :mod:`nmpcbench.controllers.cacc.colony` (the numpy reference) operation for
-operation, so the fused loop (:mod:`nmpcbench.controllers.cacc.fused`) and the numpy loop agree to
-rounding. Layout: CasADi is column-major, so a numpy colony ``chi`` of shape (N, d) is the MX
-matrix (d, N) -- one ant per *column*. Costs J are rows (1, N), cost terms (T, N).
+These mirror :mod:`nmpcbench.controllers.cacc.colony` and :mod:`~.propagation` (the numpy
+reference) operation for operation, so the fused loop (:mod:`nmpcbench.controllers.cacc.fused`)
+and the numpy loop agree to rounding. Layout: CasADi is column-major, so a numpy colony ``chi``
+of shape (N, d) is the MX matrix (d, N) -- one ant per *column*. Costs J are rows (1, N), cost
+terms (T, N).
 
 Selections that numpy does by index (argmin, eq. 19's top ants) are one-hot masks here: the
 lowest-index ant among those of minimal cost (``np.argmin``'s tie-break), picked with
@@ -11,6 +12,8 @@ lowest-index ant among those of minimal cost (``np.argmin``'s tie-break), picked
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import casadi as ca
 import numpy as np
@@ -80,11 +83,24 @@ def pheromone_width(part: ca.MX, J: ca.MX, best: ca.MX, J_best: ca.MX) -> ca.MX:
 
     Weights 1 / (J_j - J_min), ties with the best left out; the unweighted mean square
     deviation when every ant ties or J_best is not finite."""
-    N = part.size2()
-    dev2 = (part - ca.repmat(best, 1, N)) ** 2
+    return width_from_weights(part, best, pheromone_weights(J, J_best), J_best)
+
+
+def pheromone_weights(J: ca.MX, J_best: ca.MX) -> ca.MX:
+    """The eq. 18 weights (1, N): 1 / (J_j - J_min), 0 for the ties with the best."""
     gap = J - J_best
     gap = ca.if_else(gap <= 1e-12 * ca.fmax(1, ca.fabs(J_best)), ca.inf, gap)
-    w = 1 / gap
+    return 1 / gap
+
+
+def width_from_weights(part: ca.MX, best: ca.MX, w: ca.MX, J_best: ca.MX) -> ca.MX:
+    """Eq. 18 from the weights ``w`` (1, N) of :func:`pheromone_weights`.
+
+    The weights come in as their own expression (computed in another Function by the fused
+    loop): folded into one expression, ``dev2 * (1 / gap)`` may be simplified into ``dev2 /
+    gap``, which rounds differently from the numpy path."""
+    N = part.size2()
+    dev2 = (part - ca.repmat(best, 1, N)) ** 2
     total = ca.sum2(w)
     weighted = ca.mtimes(dev2, w.T) / total
     plain = ca.sum2(dev2) / N
@@ -103,3 +119,91 @@ def top_mean(part: ca.MX, J: ca.MX, n_top: int) -> ca.MX:
         _, hot = first_min(J, 1 - taken)
         taken = taken + hot
     return pick(part, taken) / n_top
+
+
+def propagate_controls(U: ca.MX, V: ca.MX, u_dec: ca.MX, s: int, method: str) -> ca.MX:
+    """The controls' random walk of :class:`~.propagation.Propagation` on ``U`` (T_c s, N)
+    with the scaled steps ``V`` (T_c s, N) from ``u_dec`` (s, 1), time-major rows."""
+    N, n_rows = U.size2(), U.size1()
+    anchor = ca.repmat(u_dec, 1, N)
+    if method == "eq7":  # element 0 re-anchored at u_hat(k-1), then + v
+        return ca.vertcat(anchor + V[:s, :], U[s:, :] + V[s:, :])
+    if method == "walk":  # eq. 10: u_hat(k-1) + the running sum of the steps
+        rows, total = [], None
+        for i in range(0, n_rows, s):
+            total = V[i:i + s, :] if total is None else total + V[i:i + s, :]
+            rows.append(anchor + total)
+        return ca.vertcat(*rows)
+    return ca.vertcat(U[s:, :], U[n_rows - s:, :]) + V  # shift, the last element repeated
+
+
+def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
+                    floor: np.ndarray | None,
+                    resample: bool) -> tuple[ca.Function, Callable, Callable]:
+    """Functions of one iteration of N ants on the block ``rows`` (d dimensions) of the
+    augmented state (``box``; ``floor``: eq. 18 floor per dimension, None: none; ``resample``:
+    the box takes uniforms), built once and called by the fused loop's iteration Functions
+    (MX: straight scalar SX code was ~6 % faster per step on the CSTR's colony but took gcc
+    2-3 times as long, and grows with N d):
+
+    - ``sample(best, sigma, Z[, u01]) -> part`` (d, N): the pheromone sample kept in the
+      box (eq. 18 sampling);
+    - ``score_first(part, terms, weights) -> (J, best, best_terms, sigma)``: rank the
+      ants (eqs. 13-17), the argmin is the incumbent, eq. 18 width;
+    - ``score_later(part, terms, best, best_terms, weights) -> (J, best, best_terms,
+      sigma)``: the same against the incumbent.
+    """
+    d = rows.stop - rows.start
+    X = ca.MX
+    floor_d = None if floor is None else ca.DM(floor[rows])
+
+    def rank(part: ca.MX, terms: ca.MX, best_prev: ca.MX | None,
+             terms_prev: ca.MX | None, w: ca.MX) -> list:
+        J, J_best = normalized_costs(terms, terms_prev, w)  # eqs. 13-17
+        J_min, hot = first_min(J)
+        cand, cand_terms = pick(part, hot), pick(terms, hot)
+        if best_prev is None:  # first iteration: the argmin is the incumbent
+            best, best_terms, J_best = cand, cand_terms, J_min
+        else:
+            better = J_min < J_best
+            best = ca.if_else(better, cand, best_prev)
+            best_terms = ca.if_else(better, cand_terms, terms_prev)
+            J_best = ca.if_else(better, J_min, J_best)
+        return [J, best, best_terms, J_best, pheromone_weights(J, J_best)]
+
+    part, terms = X.sym("part", d, N), X.sym("terms", n_terms, N)
+    w = X.sym("weights", n_terms)
+    best, terms_prev = X.sym("best", d), X.sym("best_terms", n_terms)
+    outs = ["J", "best_out", "best_terms_out", "J_best", "eq18_weights"]
+    rank_first = ca.Function(f"{name}_rank_first", [part, terms, w],
+                             rank(part, terms, None, None, w),
+                             ["part", "terms", "weights"], outs)
+    rank_later = ca.Function(f"{name}_rank", [part, terms, best, terms_prev, w],
+                             rank(part, terms, best, terms_prev, w),
+                             ["part", "terms", "best", "best_terms", "weights"], outs)
+    # eq. 18 in its own Function: the weights come in as a symbol (width_from_weights)
+    w18, J_best = X.sym("eq18_weights", 1, N), X.sym("J_best")
+    sigma = width_from_weights(part, best, w18, J_best)
+    if floor_d is not None:
+        sigma = ca.fmax(sigma, floor_d)
+    width = ca.Function(f"{name}_width", [part, best, w18, J_best], [sigma],
+                        ["part", "best", "eq18_weights", "J_best"], ["sigma"])
+
+    def score_first(part: ca.MX, terms: ca.MX, w: ca.MX) -> list:
+        J, best, best_terms, J_best, w18 = rank_first(part, terms, w)
+        return [J, best, best_terms, width(part, best, w18, J_best)]
+
+    def score_later(part: ca.MX, terms: ca.MX, best_prev: ca.MX, terms_prev: ca.MX,
+                    w: ca.MX) -> list:
+        J, best, best_terms, J_best, w18 = rank_later(part, terms, best_prev, terms_prev, w)
+        return [J, best, best_terms, width(part, best, w18, J_best)]
+
+    sigma, Z = X.sym("sigma", d), X.sym("Z", d, N)
+    u01 = X.sym("u01", d, N) if resample else None
+    sampled = Z * ca.repmat(sigma, 1, N) + ca.repmat(best, 1, N)  # pheromone sample
+    sampled = box_apply(sampled, box, rows, u01)
+    u_in = [u01] if u01 is not None else []
+    sample = ca.Function(f"{name}_sample", [best, sigma, Z, *u_in], [sampled],
+                         ["best", "sigma", "Z", *(["u01"] if u01 is not None else [])],
+                         ["part"])
+    return sample, score_first, score_later

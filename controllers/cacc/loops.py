@@ -6,12 +6,12 @@ implementation once, at build (``Config.inner_loop``):
 - :class:`NumpyLoop` (``"numpy"``, the reference): a Python loop over the l_max iterations,
   numpy on whole arrays (``colony.py``) around one rollout call each;
 - :class:`nmpcbench.controllers.cacc.fused.FusedLoop` (``"fused"``, the default): all
-  iterations in one compiled CasADi call.
+  iterations in one compiled CasADi call, the propagation from the previous step included.
 
 Both draw the step's random numbers in the same order (:meth:`InnerLoop.draw`: the pheromone
-normals Z (l_max, N, D), the uniforms of ``bounds="resample"``, the prediction-noise samples),
-before the controller propagates the colony, so they follow one random stream and differ by
-rounding only.
+normals Z (l_max, N, D), the uniforms of ``bounds="resample"``, the prediction-noise samples;
+then :meth:`InnerLoop.propagate`'s, :mod:`~.propagation`), so they follow one random stream
+and differ by rounding only.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from nmpcbench.compute.codegen import Buffered
 from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.cacc.colony import Box, normalized_costs, pheromone_width, top_mean
 from nmpcbench.controllers.cacc.config import Settings
+from nmpcbench.controllers.cacc.propagation import Propagation
 
 
 @dataclass(frozen=True)
@@ -49,9 +50,11 @@ class InnerLoop(Protocol):
 
     Attributes:
         path: evaluation path actually used (``"compiled"`` or ``"interpreted"``).
-        chi: (N, D) the colony: the controller writes the initial or propagated colony here
-            before :meth:`search`, which leaves the final colony in it.
-        x_prior: (n,) centre of the arrival-cost term (written by the propagation).
+        chi: (N, D) the colony: the controller writes the initial colony here at k = 0,
+            :meth:`propagate` moves it at later steps, :meth:`search` leaves the final colony
+            in it.
+        x_prior: (n,) centre of the arrival-cost term (written by the controller at k = 0,
+            by the propagation later).
     """
 
     path: str
@@ -60,6 +63,15 @@ class InnerLoop(Protocol):
 
     def draw(self, rng: np.random.Generator) -> None:
         """Draw this step's random numbers (see the module docstring for the order)."""
+        ...
+
+    def propagate(self, rng: np.random.Generator, u_dec: np.ndarray, u_applied: np.ndarray,
+                  x_hat: np.ndarray, carried: np.ndarray | None) -> None:
+        """Move the colony to this step (every step after the first, after :meth:`draw`;
+        :mod:`~.propagation`): ``u_dec``/``u_applied`` = the decision and the input of k-1
+        (the ``u_prev``/``ua_prev`` of the following :meth:`search`), ``x_hat`` = x_hat(k-1),
+        ``carried`` = the previous best point (None: not carried). Draws its random numbers
+        now; the fused loop computes the propagation within the following :meth:`search`."""
         ...
 
     def search(self, y: np.ndarray, u_prev: np.ndarray, ua_prev: np.ndarray, r: np.ndarray,
@@ -110,6 +122,7 @@ class NumpyLoop:
             self.meas = Buffered(rollout.model.H_map(self.N), path)
             self._est_terms = np.zeros((self.N, 2))
         self._noise_model = rollout.model.plant.process_noise
+        self.propagation = Propagation(rollout.model, st, nx, self.chi, self.x_prior, box, path)
         self.Z = np.zeros((self.L, self.N, self.D))
         self.u01: np.ndarray | None = None
         self.W: np.ndarray | None = None
@@ -120,6 +133,10 @@ class NumpyLoop:
         self.u01 = rng.random((L, N, D)) if self.resample else None
         self.W = (self._noise_model.sample(rng, (L, N, self.st.T_p)) if self.noise
                   else None)
+
+    def propagate(self, rng: np.random.Generator, u_dec: np.ndarray, u_applied: np.ndarray,
+                  x_hat: np.ndarray, carried: np.ndarray | None) -> None:
+        self.propagation(rng, u_dec, u_applied, x_hat, carried)
 
     def search(self, y: np.ndarray, u_prev: np.ndarray, ua_prev: np.ndarray, r: np.ndarray,
                carried: bool) -> LoopResult:

@@ -36,12 +36,15 @@ Memory layout: CasADi stores matrices column-major, numpy C-order arrays row-maj
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
 import os
 import shlex
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -71,6 +74,21 @@ class CompiledFunction:
     library: str = ""
 
 
+_INTERPRETED: contextvars.ContextVar[bool] = contextvars.ContextVar("interpreted", default=False)
+
+
+@contextlib.contextmanager
+def interpreted() -> Iterator[None]:
+    """Within this block (this thread or task), ``"auto"`` means ``"interpreted"``: for
+    construction that is only a check (a study's load builds every cell to find bad settings
+    before any run) and should not wait for gcc; the runs compile."""
+    token = _INTERPRETED.set(True)
+    try:
+        yield
+    finally:
+        _INTERPRETED.reset(token)
+
+
 def cache_dir() -> Path:
     """Where compiled libraries are kept (see module docstring)."""
     env = os.environ.get("NMPCBENCH_CACHE_DIR")
@@ -98,13 +116,15 @@ def compile_function(
         path: ``"auto"``, ``"compiled"`` or ``"interpreted"``.
         flags: compiler flags (must produce a shared library).
     """
+    if path == "auto" and _INTERPRETED.get():
+        path = "interpreted"
     if path == "auto":
         path = os.environ.get("NMPCBENCH_EVAL_PATH") or "auto"
         if path not in PATHS:
             raise ConfigError(f"NMPCBENCH_EVAL_PATH={path!r} is unknown; use one of {PATHS}")
     if path not in PATHS:
         raise ConfigError(f"evaluation path {path!r} is unknown; use one of {PATHS}")
-    if flags == DEFAULT_FLAGS and os.environ.get("NMPCBENCH_CFLAGS"):
+    if os.environ.get("NMPCBENCH_CFLAGS"):  # replaces every caller's optimization flags
         flags = (*shlex.split(os.environ["NMPCBENCH_CFLAGS"]), "-fPIC", "-shared")
     if path == "interpreted":
         return CompiledFunction(fn, "interpreted", "requested")
@@ -159,9 +179,11 @@ class Buffered(BufferedFunction):
         fn: the Function to bind.
         path: evaluation path for :func:`compile_function` (``"interpreted"`` for Functions
             that cannot be code-generated, e.g. NLP solvers).
+        flags: compiler flags (:data:`DEFAULT_FLAGS`; ``NMPCBENCH_CFLAGS`` replaces them).
     """
 
-    def __init__(self, fn: ca.Function, path: str = "auto") -> None:
-        compiled = compile_function(densified(fn), path)
+    def __init__(self, fn: ca.Function, path: str = "auto",
+                 flags: tuple[str, ...] = DEFAULT_FLAGS) -> None:
+        compiled = compile_function(densified(fn), path, flags)
         super().__init__(compiled.fn)
         self.path, self.reason = compiled.path, compiled.reason

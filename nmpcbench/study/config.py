@@ -62,6 +62,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
+from nmpcbench.compute import codegen
 from nmpcbench.core import mismatch as _mismatch
 from nmpcbench.core.disturbance import Disturbance
 from nmpcbench.core.errors import ConfigError
@@ -309,7 +310,14 @@ def _variant(f: _File, i: int, v: VariantTable, specs: list[ControllerSpec],
 
 def _build_cells(f: _File, variants: list[Variant], specs: list[ControllerSpec]) -> None:
     """Build every controller against every variant's plant (construction only, no run), so
-    plant-dependent defaults, missing table rows and range errors fail at load."""
+    plant-dependent defaults, missing table rows and range errors fail at load. Nothing is
+    compiled here (:func:`nmpcbench.compute.codegen.interpreted`): the runs compile, in the
+    workers."""
+    with codegen.interpreted():
+        _build_each(f, variants, specs)
+
+
+def _build_each(f: _File, variants: list[Variant], specs: list[ControllerSpec]) -> None:
     by_label = {c.label: c for c in specs}
     for v in variants:
         plant = registry.create_plant(v.plant, v.case, v.noise, **v.overrides)

@@ -44,11 +44,24 @@ class WorkerDied:
     returncode: int | None
 
 
+#: BLAS thread pools of a worker: one thread (unless the caller's environment says otherwise).
+#: The workers already fill the cores; a BLAS pool's threads wait spinning after a call and
+#: take cycles from the other workers, while the matrices of a run are far too small to gain.
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _worker_env() -> dict[str, str]:
+    env = dict(os.environ)
+    for name in _BLAS_THREADS:
+        env.setdefault(name, "1")
+    return env
+
+
 class _Worker:
     def __init__(self, listener: Listener, key: bytes) -> None:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "nmpcbench.study.workers", repr(listener.address)],
-            stdin=subprocess.PIPE)
+            stdin=subprocess.PIPE, env=_worker_env())
         assert self.proc.stdin is not None
         self.proc.stdin.write(key.hex().encode() + b"\n")
         self.proc.stdin.close()
