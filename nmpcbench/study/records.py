@@ -55,7 +55,9 @@ def write_record(out: Path, record: dict[str, Any], arrays: dict[str, np.ndarray
     js, npz = record_paths(out, record["key"])
     if arrays is not None:
         named: dict[str, Any] = dict(arrays)
-        _atomic_write(npz, lambda fh: np.savez_compressed(fh, **named))
+        # uncompressed: zlib took 0.2 ms more per record (in the process that collects the
+        # runs, beside the workers) for 25 % fewer bytes
+        _atomic_write(npz, lambda fh: np.savez(fh, **named))
         record = {**record, "trajectories": npz.name}
     text = json.dumps(record, indent=1, sort_keys=True).encode()
     _atomic_write(js, lambda fh: fh.write(text))
