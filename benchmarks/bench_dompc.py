@@ -23,7 +23,8 @@ What each side runs, on the CSTR of ``plants/cstr.py`` (the 6.5 min case by defa
 - **the estimators**: do-mpc's ``estimator.EKF`` (``make_step(y, u_prev, Q, R)``: predict
   with the previous input, then update; A and C from do-mpc's linearization) with our
   discrete process-noise covariance ``G Sw G' dt`` and measurement covariance; ours is
-  ``controllers/estimators/ekf.py`` (filterpy, CasADi Jacobians). Both start from the plant's
+  ``controllers/estimators/ekf.py`` (filterpy's update form, one compiled call on the CasADi
+  Jacobians). Both start from the plant's
   ``x_hat0``, ``P0``. One difference: at step 0 do-mpc's EKF predicts over one step with u0
   before its first update, ours updates x_hat0 directly.
 - **ours**: ``create_controller("nmpc", {"estimator": "ekf", "constraints": "none"})``, the

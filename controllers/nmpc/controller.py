@@ -31,7 +31,9 @@ slower on the quadrotor, where SQP's converged warm start needs no iteration and
 does one, and RTI's unconverged iterate moves the criteria slightly; hpipm exploits the stage
 structure, so it scales with horizon and state size better than qrqp's sparse active set.
 ``fatrop`` works on every case (a primal warm start only, so it needs a few interior-point
-iterations per step). IPOPT stays an option (``solver = "ipopt"``).
+iterations per step). IPOPT stays an option (``solver = "ipopt"``). The benchmark was run on
+the OCP without the plant's constraints; with ``screening`` (below) that is the problem solved
+in every step where no constraint binds (in the Table 5 cells none ever does).
 
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
