@@ -154,7 +154,6 @@ def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
       sigma)``: the same against the incumbent.
     """
     d = rows.stop - rows.start
-    X = ca.MX
     floor_d = None if floor is None else ca.DM(floor[rows])
 
     def rank(part: ca.MX, terms: ca.MX, best_prev: ca.MX | None,
@@ -171,9 +170,9 @@ def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
             J_best = ca.if_else(better, J_min, J_best)
         return [J, best, best_terms, J_best, pheromone_weights(J, J_best)]
 
-    part, terms = X.sym("part", d, N), X.sym("terms", n_terms, N)
-    w = X.sym("weights", n_terms)
-    best, terms_prev = X.sym("best", d), X.sym("best_terms", n_terms)
+    part, terms = ca.MX.sym("part", d, N), ca.MX.sym("terms", n_terms, N)
+    w = ca.MX.sym("weights", n_terms)
+    best, terms_prev = ca.MX.sym("best", d), ca.MX.sym("best_terms", n_terms)
     outs = ["J", "best_out", "best_terms_out", "J_best", "eq18_weights"]
     rank_first = ca.Function(f"{name}_rank_first", [part, terms, w],
                              rank(part, terms, None, None, w),
@@ -182,7 +181,7 @@ def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
                              rank(part, terms, best, terms_prev, w),
                              ["part", "terms", "best", "best_terms", "weights"], outs)
     # eq. 18 in its own Function: the weights come in as a symbol (width_from_weights)
-    w18, J_best = X.sym("eq18_weights", 1, N), X.sym("J_best")
+    w18, J_best = ca.MX.sym("eq18_weights", 1, N), ca.MX.sym("J_best")
     sigma = width_from_weights(part, best, w18, J_best)
     if floor_d is not None:
         sigma = ca.fmax(sigma, floor_d)
@@ -198,8 +197,8 @@ def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
         J, best, best_terms, J_best, w18 = rank_later(part, terms, best_prev, terms_prev, w)
         return [J, best, best_terms, width(part, best, w18, J_best)]
 
-    sigma, Z = X.sym("sigma", d), X.sym("Z", d, N)
-    u01 = X.sym("u01", d, N) if resample else None
+    sigma, Z = ca.MX.sym("sigma", d), ca.MX.sym("Z", d, N)
+    u01 = ca.MX.sym("u01", d, N) if resample else None
     sampled = Z * ca.repmat(sigma, 1, N) + ca.repmat(best, 1, N)  # pheromone sample
     sampled = box_apply(sampled, box, rows, u01)
     u_in = [u01] if u01 is not None else []
