@@ -71,10 +71,10 @@ class EKF:
         Sw = plant.process_noise.cov * c.q_scale
         x_pred = model.F(x, u, w0)
         P_pred = A @ P @ A.T + Gw @ Sw @ Gw.T + np.eye(n) * c.q_floor
-        # (x, P, u, y) -> (x(k|k), P(k|k)): with the prediction, and for k = 0 without it
+        # (x, P, u, y) -> (x(k|k), P(k|k)) with the prediction; (x, P, y) for k = 0 without
         self._step = Buffered(ca.Function("ekf_predict_correct", [x, P, u, y],
                                           list(_correct(model, x_pred, P_pred, y, R, v0))))
-        self._first = Buffered(ca.Function("ekf_correct", [x, P, u, y],
+        self._first = Buffered(ca.Function("ekf_correct", [x, P, y],
                                            list(_correct(model, x, P, y, R, v0))))
         # the filter's state lives in the step Function's input buffers (CasADi's layout)
         self._x_in, self._P_in, self._u_in, self._y_in = (a.reshape(-1)
@@ -103,7 +103,7 @@ class EKF:
             self._y_in[:] = y
             self._step()
         else:
-            self._first.inputs[3].reshape(-1)[:] = y
+            self._first.inputs[2].reshape(-1)[:] = y
             self._first()
             self._x_out[:] = self._first.outputs[0].reshape(-1)
             self._P_out[:] = self._first.outputs[1].reshape(-1)

@@ -284,6 +284,7 @@ class _Screening:
         self._v_out = self.violation.outputs[0].reshape(-1)
         self.x = np.zeros(ocp.n_var)
         self.lam_x = np.zeros(ocp.n_var)
+        self.lam_x[screen.slack_idx] = screen.slack_lam  # never overwritten: set once
         self.lam_g = np.zeros(ocp.lbg.size)
         self.iters, self.next = -1, True
 
@@ -315,8 +316,7 @@ class _Screening:
         if self._v_out[0] > 0.0:
             return "violates"
         self.x[sc.var_idx] = out[_X]  # the slacks stay 0
-        self.lam_x[sc.var_idx] = out[_LAM_X]
-        self.lam_x[sc.slack_idx] = sc.slack_lam
+        self.lam_x[sc.var_idx] = out[_LAM_X]  # the slacks' multipliers: -rho (set once)
         self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
         return "kept"
 
