@@ -1,6 +1,7 @@
 """The smallest criteria any controller can reach on the cart and spring (Table 5 rows 7-12).
 
-    python studies/analysis/cart_lower_bound.py        # prints the table, writes JSON (~20 min)
+    python studies/analysis/cart_lower_bound.py          # the table and the proof, JSON (~20 min)
+    python studies/analysis/cart_lower_bound.py --proof  # the proof only (seconds), JSON updated
 
 Noise-free, with full knowledge of the state, the best input sequence for each criterion is an
 optimal-control problem: minimize the criterion of x1 (the regulated position) over the inputs
@@ -30,6 +31,25 @@ u <- argmin ITSE - c ISE, from several starts) bounds what any setup with that b
 discretization can report, whatever it divides by. They are computed for 6 s: a 16 s run adds
 samples at t >= 6 s, each with its own ratio t above any 6 s value, so its minimum is at least
 the 6 s one.
+
+Why the Euler ``sum`` bounds are global, not local optima of IPOPT (``proof``):
+- *Input-independent part.* With explicit Euler, x1(1) = x1(0) + dt x2(0) = 2 + 0.4 * 1.7 =
+  2.68 m whatever u_0, so the samples k = 0, 1 alone give ISE >= 2^2 + 2.68^2 = 11.18 (IAE >=
+  4.68) for any input and any force bound.
+- *Monotone envelope.* One Euler step is x1+ = x1 + dt x2, x2+ = a x2 + (dt/M)(g(x1) + u) with
+  a = 1 - dt hd/M = 0.56 >= 0 and g(x1) = -K0 exp(-x1) x1, whose slope K0 exp(-x1)(x1 - 1) is
+  >= 0 for x1 >= 1. So where x1 >= 1 the step is order-preserving in (x1, x2) and increasing in u.
+  Let l(k) be the trajectory under u = -u_max at every step. If x(k) >= l(k) componentwise and
+  l1(k) >= 1 (hence x1(k) >= 1 too), then x(k+1) >= l(k+1). By induction from x(0) = l(0), every
+  admissible input gives x(k) >= l(k) up to one step past the last k of the unbroken run with
+  l1 >= 1. Where also l1(k) >= 0, e_k = x1(k) >= l1(k) >= 0, so each criterion is bounded below
+  by its sum over those samples of l1 (ISE: l1^2, ITSE: t l1^2, ...), for every input sequence.
+  At 4.5 N this bound (samples 0-4) equals IPOPT's optimum to 4 digits: that optimum is global.
+  At 30 N the envelope leaves x1 >= 1 after k = 1 and the bound is the input-independent 11.18,
+  which IPOPT's optimum also equals.
+  The script checks each premise numerically (a >= 0, g' >= 0 on [1, 4], and 20000 random input
+  sequences that never fall below the envelope). The continuous ``exact`` setup has no such
+  argument; its rows remain IPOPT's best over several starts.
 """
 
 from __future__ import annotations
@@ -167,7 +187,71 @@ def ratio_bound(duration: float, setup: str, u_max: float, num: str, den: str) -
             "ratio": f"{num}/{den}", "min_s": best[0], "u": best[1].tolist()}
 
 
+def proof(duration: float, u_max: float, n_random: int = 20000) -> dict:
+    """The global lower bounds of the Euler ``sum`` criteria by the monotone envelope (module
+    docstring), with its premises checked numerically."""
+    p = nb.create_plant("cart_spring", "6s")
+    M, K0, hd, dt = 1.0, 0.33, 1.1, p.dt
+    assert abs(float(p.f([1.3, 0.2], [0.7])[1]) - (-K0 / M * np.exp(-1.3) * 1.3 - hd / M * 0.2
+                                                    + 0.7 / M)) < 1e-12, "plant differs"
+    K = int(round(duration / dt))
+    a = 1.0 - dt * hd / M
+    g = lambda x1: -K0 * np.exp(-x1) * x1  # noqa: E731
+    grid = np.linspace(1.0, 4.0, 3001)
+    slope_min = float(np.min(np.diff(g(grid))))
+
+    def step(x: np.ndarray, u: np.ndarray | float) -> np.ndarray:
+        return np.stack([x[0] + dt * x[1], a * x[1] + dt / M * (g(x[0]) + u)])
+
+    env = [np.array(p.x0, float)]
+    for _ in range(K):
+        env.append(step(env[-1], -u_max))
+    l1 = np.array([e[0] for e in env])
+    ok = np.cumprod(l1 >= 1.0).astype(bool)  # the unbroken run of l1 >= 1 from k = 0
+    valid = np.zeros(K + 1, bool)  # x(k) >= l(k) holds there and one step past it
+    valid[: min(K + 1, int(ok.sum()) + 1)] = True
+    valid &= l1 >= 0.0
+    t = dt * np.arange(K + 1)
+    e = np.where(valid, l1, 0.0)
+    bound = {"ISE": float(np.sum(e**2)), "IAE": float(np.sum(e)),
+             "ITSE": float(np.sum(t * e**2)), "ITAE": float(np.sum(t * e))}
+    rng = np.random.default_rng(10_000)
+    x = np.repeat(np.asarray(p.x0, float)[:, None], n_random, axis=1)
+    worst = np.inf
+    for k in range(K):  # random admissible inputs (uniform, and bang-bang) never beat l
+        u = np.where(rng.random(n_random) < 0.5, rng.uniform(-u_max, u_max, n_random),
+                     u_max * np.sign(rng.standard_normal(n_random)))
+        x = step(x, u)
+        if valid[k + 1]:
+            worst = min(worst, float(np.min(x[0] - l1[k + 1])))
+    fixed = float(p.x0[0] ** 2 + (p.x0[0] + dt * p.x0[1]) ** 2)
+    return {"duration_s": duration, "u_max_N": u_max, "convention": "sum",
+            "a": a, "min_slope_of_g_on_1_4": slope_min, "envelope_x1": l1.tolist(),
+            "samples_used": np.flatnonzero(valid).tolist(), "bound": bound,
+            "input_independent_ISE": fixed,
+            "random_sequences": n_random, "min_x1_minus_envelope": worst,
+            "premises_hold": bool(a >= 0 and slope_min >= 0 and worst >= -1e-12)}
+
+
+def print_proof(proofs: list[dict]) -> None:
+    print("Global lower bounds (Euler, sum convention) by the monotone envelope u = -u_max:")
+    for r in proofs:
+        b = r["bound"]
+        print(f"{r['duration_s']:8.0f} s {r['u_max_N']:5.1f} N  samples {r['samples_used']}: "
+              + "  ".join(f"{c} >= {b[c]:.4f}" for c in CRITERIA)
+              + f"  (input-independent ISE >= {r['input_independent_ISE']:.4f}; premises "
+              + ("hold" if r["premises_hold"] else "FAIL") + ")")
+
+
 def main() -> None:
+    import sys
+    proofs = [proof(d, u) for d in (6.0, 16.0) for u in (4.5, 30.0)]
+    print_proof(proofs)
+    if "--proof" in sys.argv[1:]:
+        old = json.loads(OUT.read_text()) if OUT.exists() else {}
+        OUT.write_text(json.dumps({**old, "proof": proofs}, indent=1))
+        print(f"written to {OUT}")
+        return
     rows = []
     for duration in (6.0, 16.0):
         for setup, conventions in (("euler", ("sum", "integral")), ("exact", ("integral",))):
@@ -206,7 +290,7 @@ def main() -> None:
         for who, (ise, iae, itse, itae) in p.items():
             print(f"{d:8d}  paper {who:>5s}: ITSE/ISE {itse / ise:.4g}, ITAE/IAE {itae / iae:.4g}")
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps({"rows": rows, "ratios": ratios, "paper": PAPER,
+    OUT.write_text(json.dumps({"rows": rows, "ratios": ratios, "paper": PAPER, "proof": proofs,
                                "command": "python studies/analysis/cart_lower_bound.py"},
                               indent=1))
     print(f"written to {OUT}")

@@ -7,9 +7,10 @@ For every comparison of a results folder of ``studies/paper_table5.toml`` (or an
 paper values) this prints a markdown table: per controller the success rate, and for each of
 the four criteria the mean over the finite runs with the median in brackets; under a
 controller that stands beside a paper row, that row, and the ratio ours / paper of the means
-(and of the medians). Then, for each comparison, where each paper row ranks among our rows
-by mean ISE. The full tables (std, IQR, paired differences, constraint violations) are in the
-folder's ``table.md``; these are the numbers REPRODUCTION.md quotes.
+(and of the medians) where the scenario and the convention are established (``COMPARABLE``);
+elsewhere "not comparable" with the reason. Then, for each comparison, where each paper row
+ranks among our rows by mean ISE. The full tables (std, IQR, paired differences, constraint
+violations) are in the folder's ``table.md``; these are the numbers REPRODUCTION.md quotes.
 """
 
 from __future__ import annotations
@@ -22,6 +23,19 @@ from pathlib import Path
 import nmpcbench as nb
 
 CRITERIA = ("ISE", "IAE", "ITSE", "ITAE")
+
+#: per paper problem: the criteria whose ours/paper ratio means something, and why the others
+#: do not. A ratio needs the paper's scenario and convention; where either is ours or unknown
+#: the two numbers measure different things.
+COMPARABLE: dict[str, tuple[tuple[str, ...], str]] = {
+    "cstr": ((), "the set point C_ref = 0.10 mol/l and the 15 min staircase are ours; the paper "
+                 "gives neither"),
+    "cart_spring": ((), "with explicit Euler at dt = 0.4 s samples 0 and 1 alone give sum-ISE "
+                        ">= 11.18 for any input, above the paper's rows; its discretization or "
+                        "force bound differed"),
+    "quadrotor": (("ISE", "IAE"), "ITSE and ITAE: the paper's time unit is unknown (seconds "
+                                  "or samples)"),
+}
 
 
 def _g(v: float) -> str:
@@ -40,7 +54,8 @@ def main() -> None:
     out = []
     for comp in res.summary.comparisons:
         paper = {p.name: p.values for p in comp.paper}
-        rows = []
+        rows: list[dict] = []
+        notes: list[str] = []
         print(f"\n#### {comp.label}\n")
         print("| controller | success | " + " | ".join(f"{c} mean [median]" for c in CRITERIA)
               + " |")
@@ -60,12 +75,22 @@ def main() -> None:
             if cell.paper and cell.paper in paper:
                 p = paper[cell.paper]
                 row["paper"] = {"name": cell.paper, **{k: float(p[k]) for k in CRITERIA}}
-                row["ratio_mean"] = {k: row[k]["mean"] / p[k] for k in CRITERIA}
-                row["ratio_median"] = {k: row[k]["median"] / p[k] for k in CRITERIA}
+                ok, why = COMPARABLE.get(comp.plant, ((), "no scenario on record"))
+                row["ratio_mean"] = {k: row[k]["mean"] / p[k] for k in ok}
+                row["ratio_median"] = {k: row[k]["median"] / p[k] for k in ok}
+                row["not_comparable"] = {"criteria": [k for k in CRITERIA if k not in ok],
+                                         "reason": why}
                 pv = " | ".join(f"**{_g(p[k])}** (×{row['ratio_mean'][k]:.2g} "
-                                f"[×{row['ratio_median'][k]:.2g}])" for k in CRITERIA)
+                                f"[×{row['ratio_median'][k]:.2g}])" if k in ok
+                                else f"**{_g(p[k])}** (n/c)" for k in CRITERIA)
                 print(f"| &nbsp;&nbsp;paper: {cell.paper} (ours/paper) | | {pv} |")
+                if len(ok) < len(CRITERIA):
+                    note = f"n/c: not comparable: {why}"
+                    if note not in notes:
+                        notes.append(note)
             rows.append(row)
+        for note in notes:
+            print(f"\n{note}.")
         ranked = sorted((r for r in rows if math.isfinite(r["ISE"]["mean"])),
                         key=lambda r: r["ISE"]["mean"])
         ranks = {}
