@@ -22,6 +22,7 @@ from nmpcbench.core.interfaces import Controller, Estimator, Problem, Step
 from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.model import DiscreteModel, Plant, Signal
 from nmpcbench.core.noise import NoiseModel
+from nmpcbench.core.outcome import FailureMode, classify
 from nmpcbench.core.reference import Reference
 from nmpcbench.core.simulate import ClosedLoop, RunResult, simulate
 from nmpcbench.plugins.registry import (
@@ -44,6 +45,10 @@ _LAZY = {"Results": "nmpcbench.study.results", "load_results": "nmpcbench.study.
          "run_study": "nmpcbench.study.results"}
 
 
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
+
 def __getattr__(name: str) -> Any:
     if name in _LAZY:
         import importlib
@@ -57,6 +62,7 @@ __all__ = [
     "Controller",
     "DiscreteModel",
     "Estimator",
+    "FailureMode",
     "MeasurementError",
     "NmpcbenchError",
     "NoiseModel",
@@ -69,6 +75,7 @@ __all__ = [
     "Signal",
     "Step",
     "__version__",
+    "classify",
     "create_controller",
     "create_estimator",
     "create_plant",

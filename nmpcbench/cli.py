@@ -397,8 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "existing one resumes); default: a temporary folder")
     p.set_defaults(func=cmd_baseline)
 
-    sub.add_parser("list", help="plants, cases, controllers and estimators").set_defaults(
-        func=cmd_list)
+    p = sub.add_parser("list", help="plants, cases, controllers and estimators")
+    _import_option(p)
+    p.set_defaults(func=cmd_list)
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--plant", required=True, help="plant name (see `nmpcbench list`)")
@@ -407,6 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--seed", type=_seed, default=0, help="run seed (>= 0)")
         p.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="controller parameter, or plant.KEY=VALUE for the plant; repeatable")
+        _import_option(p)
 
     p = sub.add_parser("simulate", help="one closed-loop run, prints the criteria")
     common(p)
@@ -444,6 +446,12 @@ def _terminated(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+def _import_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                   help="import MODULE first (it may register plugins, e.g. your plant); "
+                        "repeatable")
+
+
 def main(argv: list[str] | None = None) -> int:
     """The ``nmpcbench`` command. Exit codes: 0 done, 1 a check failed or an unexpected error,
     2 bad input (one line naming the input and the fix), 130 interrupted."""
@@ -454,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, _terminated)
     np.set_printoptions(precision=4, suppress=True)
     try:
+        registry.import_modules(getattr(args, "imports", ()), "--import")
         return args.func(args)
     except NmpcbenchError as exc:
         if args.debug:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Any
@@ -206,3 +206,15 @@ def create_estimator(name: str, params: Mapping[str, Any] | None = None, *,
     """Instantiate estimator ``name`` from a parameter mapping (validated by its ``Config``)."""
     cls: Any = estimator_class(name)
     return cls(_params.build(cls.Config, params, where or f"estimator {name!r}"))
+
+
+def import_modules(modules: Sequence[str], where: str) -> None:
+    """Import ``modules`` (each may register plugins); a failure names ``where`` and the fix."""
+    import importlib
+
+    for mod in modules:
+        try:
+            importlib.import_module(mod)
+        except ImportError as exc:
+            raise ConfigError(f"{where}: cannot import {mod!r} ({exc}); install the module or "
+                              "put it on PYTHONPATH") from None

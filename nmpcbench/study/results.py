@@ -30,6 +30,7 @@ import pandas as pd
 
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import CRITERIA
+from nmpcbench.plugins.registry import import_modules
 from nmpcbench.study.config import Study, load_study
 from nmpcbench.study.records import ARRAYS, record_paths
 from nmpcbench.study.runner import StudyRun, load_records, load_study_dir, plant_of
@@ -172,6 +173,7 @@ def load_results(out: str | Path) -> Results:
     """The results folder ``out`` (written by ``nmpcbench run`` or :func:`run_study`)."""
     out = Path(out)
     study = load_study_dir(out)
+    import_modules(study.imports, f"{out}: study.imports")  # its plugins, for trajectories
     records = load_records(out, study)
     if not records:
         raise ConfigError(f"{out}: no run records of study {study.name!r} here; run it with "
