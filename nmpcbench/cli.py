@@ -184,10 +184,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     from nmpcbench.report.html import STUDY_COPY
     from nmpcbench.study.config import load_study
     from nmpcbench.study.runner import run_study
+    from nmpcbench.study.shipped import resolve_study
     from nmpcbench.study.summary import summarize_dir
 
     study = load_study(args.study, runs=args.runs, seed=args.seed)
-    study_text = Path(args.study).read_text()  # as loaded: the file may change during the runs
+    # as loaded (the file may change during the runs); a shipped study's name resolves too
+    study_text = resolve_study(args.study).read_text()
     out = Path(args.out or Path("results") / study.name)
     n = sum(len(v.controllers) for v in study.variants) * study.runs
     print(f"study {study.name!r}: {len(study.variants)} comparisons, {n} runs -> {out}",
@@ -329,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="show the Python traceback of an error instead of one line")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run a study (Monte Carlo, in parallel), print its table")
-    p.add_argument("study", help="study file (TOML), e.g. studies/quick.toml")
+    p.add_argument("study", help="study file (TOML) or a shipped study's name, e.g. quick")
     p.add_argument("--out", help="results folder (default results/<study name>); resumes")
     p.add_argument("--workers", type=_count, help="local processes (default: all cores)")
     p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786")
@@ -382,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("baseline", help="record a regression baseline: runs the study on the "
                        "recorded seeds on several evaluation paths and on other base seeds, "
                        "and sets each tolerance from what they measure")
-    p.add_argument("study", help="study file (TOML), e.g. studies/quick.toml")
+    p.add_argument("study", help="study file (TOML) or a shipped study's name, e.g. quick")
     p.add_argument("--out", required=True, metavar="FILE", help="baseline file to write")
     p.add_argument("--seed", type=_seed, help="base seed CI re-runs (default: the study's)")
     p.add_argument("--runs", type=_count, help="runs per cell (default: the study's)")

@@ -151,3 +151,21 @@ def test_shipped_studies_run(path, tmp_path):
     records = load_records(tmp_path, study)
     assert len(records) == len(expand(study))
     assert "## " in render(summarize(study, records), "md")
+
+
+def test_shipped_studies_run_by_name(tmp_path):
+    """`nmpcbench run quick` from any folder: a name resolves to the packaged file, whose
+    paper values resolve beside it; an unknown name lists the shipped ones."""
+    from nmpcbench.core.errors import ConfigError
+    from nmpcbench.study.shipped import resolve_study, shipped_studies
+
+    shipped = shipped_studies()
+    assert {"quick", "paper_table5"} <= set(shipped)
+    assert resolve_study("quick") == shipped["quick"] == resolve_study("quick.toml")
+    study = load_study("quick", build=False)
+    assert study.name == "quick" and Path(study.variants[0].paper.source).is_file()
+    own = tmp_path / "quick.toml"  # a file of that name wins over the shipped one
+    own.write_text("")
+    assert resolve_study(own) == own
+    with pytest.raises(ConfigError, match="shipped study.*quick"):
+        resolve_study("no_such_study")

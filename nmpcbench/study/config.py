@@ -79,6 +79,7 @@ from nmpcbench.study.schema import (
     StudyTable,
     VariantTable,
 )
+from nmpcbench.study.shipped import resolve_study
 from nmpcbench.study.spec import ControllerSpec, PaperRows, Study, Variant, slug
 
 __all__ = ["FIGURES", "ControllerSpec", "PaperRows", "Study", "Variant", "load_study", "slug"]
@@ -340,13 +341,14 @@ def _build_each(f: _File, variants: list[Variant], specs: list[ControllerSpec]) 
 # ----------------------------------------------------------------------------- the study
 def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = None,
                build: bool = True) -> Study:
-    """Read and validate a study file; ``runs``/``seed`` override the file's values.
+    """Read and validate a study file (a path, or a shipped study's name such as ``"quick"``:
+    :func:`~nmpcbench.study.shipped.resolve_study`); ``runs``/``seed`` override its values.
 
     Plants are built and controller parameters validated here (by the controllers' own
     Config), and with ``build`` (default) every controller is built against every variant's
     plant, so a bad name, value or plant-dependent default fails before any run starts.
     """
-    path = Path(path)
+    path = resolve_study(path)
     f = _File(path)
     raw = _read(path)
     overrides = {k: v for k, v in (("runs", runs), ("seed", seed)) if v is not None}
