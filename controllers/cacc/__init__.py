@@ -95,31 +95,11 @@ above); ``"robust"``, which changes six named options:
   of eq. 13 the tracking term pulls the ants' *states* towards the set point (an ant whose
   state already sits at the set point predicts little tracking error): on the cart and spring
   the position estimate collapsed to 0 within four steps while the cart stayed near 1.6 m.
-Prediction noise is off in the robust variant. Tried and not adopted: a floor on the
-pheromone width (``sigma_floor``, roughening): it made the CSTR estimate follow the
-measurement noise (CSTR success on 10 seeds: 6.5 min 10 -> 8, 15 min 10 -> 1).
-``"robust_blocked"`` is ``robust`` with ``T_c = "auto"`` (2 of the quadrotor's 8 steps, 6 of
-the CSTR's 10, all 4 of the cart's).
+Prediction noise is off in the robust variant. ``"robust_blocked"`` is ``robust`` with
+``T_c = "auto"`` (2 of the quadrotor's 8 steps, 6 of the CSTR's 10, all 4 of the cart's).
 
-Beyond the CSTR (measured in ``benchmarks/cacc_beyond_cstr.py``, results in
-``benchmarks/results/cacc_beyond_cstr.json``):
-- Quadrotor case 1 (control only, no noise): the search fails, not the cost or the horizon
-  (a gradient NMPC on the same T_p succeeds). The tracked angles have relative degree 2, so
-  with every input of the horizon free the last input moves no predicted angle and the one
-  before it only the last: only the weak effort and smoothness terms rank them, their
-  pheromone stays wide, their noise in J blurs the ranking of the inputs that matter, and the
-  shift carries them into the next plan; the applied input chatters across its range and the
-  angles wobble by several degrees. A larger colony helps slowly; holding the last searched
-  input (``T_c`` <= T_p - 2) ties the tail to inputs the tracking term ranks, and with
-  ``T_c = 2`` Table 2's colony (even a quarter of it) settles in the 2 deg band.
-- Cart and spring 16 s: the estimate fails, not the control search (with the true state the
-  same colony succeeds in every seed, and a larger colony does not help). The position enters
-  the measured velocity only through the spring, whose force K0 x1 exp(-x1) is at most 0.12 N
-  for any x1 >= 0 and flat at x1 = 1 m (two positions give each force). The colony's one-step
-  estimate (the innovation of y(k) alone, which does not depend on x1(k), and an arrival cost
-  with the fixed, diagonal P0) has no path from the velocity back to the position, so the
-  prior's 1 m error at t = 0 mostly stays. With ``estimator = "pf"`` the colony's controls do
-  about as well as NMPC with the same filter; with an EKF, as badly as NMPC with an EKF.
+Why CACC fails beyond the CSTR (the quadrotor's search, the cart's estimate) is measured in
+``benchmarks/cacc_beyond_cstr.py``; the findings are in ``benchmarks/results/cacc_notes.md``.
 
 Evaluation path: the rollout is gcc-compiled when a compiler is present (``eval_path="auto"``,
 the default; ``describe()["eval_path_used"]`` records it) and interpreted otherwise; the two
@@ -135,26 +115,12 @@ and eq. 19. ``"numpy"`` is the reference (``loops.NumpyLoop`` on ``colony.py``, 
 loop over the iterations, ~35 numpy calls each around one rollout call). Both consume the same
 random numbers in the same order; every option (variants, carry_best, sequential coupling, the
 three bounds methods, control-only mode, stabilizer, prediction noise, sigma_floor, output,
-the control horizon T_c, a named estimator) is supported by both. Evidence for making
-``fused`` the default:
-- same results up to rounding: the pieces agree bit for bit (bounds) or to 1e-14; one step
-  with l_max = 2 to 1e-12, a full Table 2 step to 1e-8 of the search range on every plant and
-  variant, compiled and interpreted (``tests/test_cacc_fused.py``). The colony amplifies
-  rounding (a 1-ulp change of J moves a 10-iteration step by 1e-10 to 1e-9 on the numpy path
-  itself), so closed-loop runs of one seed drift apart after a few steps;
-- the same closed-loop statistics: success counts equal and mean ISE within the seed spread on
-  every case and variant (``benchmarks/compare_inner_loops.py``, 20 seeds; quadrotor case 1
-  paper also over 60 seeds: paired ISE difference -1.2 standard errors);
-- faster on every plant and variant, by a factor of about 2 to 4 per control step
-  (``benchmarks/bench_cacc.py``, numpy and fused A/B interleaved, results in
-  ``benchmarks/results/bench_cacc.json``). What remains per step is mostly the rollouts
-  themselves and drawing the random numbers.
+the control horizon T_c, a named estimator) is supported by both. Why ``fused`` is the
+default (the same statistics, 2-4x faster): ``benchmarks/results/cacc_notes.md``.
 The Function is built per (model, settings) by ``CACC.build`` and cached by
 ``nmpcbench.compute.codegen`` (first build a few seconds with gcc, then ~0.05 s;
 ``CACC.reset`` only restarts the episode); the iterations are calls of one generated
-per-iteration function, so the C code does not grow with l_max. Runs recorded before the fused
-loop became the default (e.g. the Table 5 study) used the numpy loop: ``inner_loop="numpy"``
-reproduces them bit for bit.
+per-iteration function, so the C code does not grow with l_max.
 """
 
 from nmpcbench.controllers.cacc.config import VARIANTS, Config

@@ -15,11 +15,9 @@ One update (``PF.update``):
    :mod:`nmpcbench.controllers.sampling` (systematic by default), then roughen
    (Gordon et al.'s jitter: normal noise of std ``roughening * (max - min) * N^(-1/n)`` per
    state), which keeps the cloud alive on plants with (near-)zero process noise (the CSTR's
-   sigma_w = 1e-6, the quadrotor's 0). Default K = 0.5 (Gordon et al. suggest 0.2): measured
-   over 8 seeds of open-loop runs, K = 0.2 let the cloud collapse away from the truth under
-   uniform noise on the CSTR (only 50-87 % of samples within 3 predicted std), K = 1 was
-   consistent everywhere but doubled the RMSE, K = 0.5 is consistent on every case but one
-   CSTR uniform-noise seed (67 %) and has the lowest RMSE.
+   sigma_w = 1e-6, the quadrotor's 0). Default K = 0.5 (Gordon et al. suggest 0.2): the
+   smallest of 0.2, 0.5, 1 whose cloud stays consistent with the truth under uniform noise
+   (the measurement: ``benchmarks/results/estimator_notes.md``).
 
 Choices: the initial cloud is drawn from N(x_hat0, P0). If no particle is consistent with a
 measurement (possible with the uniform likelihood), that step is weighted with the Gaussian

@@ -16,8 +16,9 @@ stops, is marked ``diverged`` with the step, and the remaining samples are NaN. 
 The true plant of a run (:meth:`ClosedLoop.run`): by default the loop's plant, discretized as
 the scenario says (``true_method``, ``true_substeps``). A run may instead face another true
 plant (model mismatch, :mod:`nmpcbench.core.mismatch`: the same signals, other parameters) and
-disturbances (:mod:`nmpcbench.core.disturbance`) the controller does not see; both are built per
-run from the true plant's ``f`` as interpreted CasADi Functions (no compilation), while the
+disturbances (:mod:`nmpcbench.core.disturbance`) the controller does not see; a true plant is
+built from its ``f`` as interpreted CasADi Functions (no compilation) the first time a run
+needs it and kept with the loop for the next runs (the most recently used few), while the
 built controller keeps its nominal model. Constraint violations
 (:mod:`nmpcbench.core.constraints`) are measured on the true state and the true noise-free
 output.

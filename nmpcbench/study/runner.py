@@ -135,7 +135,7 @@ def plant_of(spec: RunSpec) -> Plant:
 
 #: cells whose built closed loops a worker thread keeps (least recently used dropped first).
 #: Runs come seed-major (every cell's run 0, then every cell's run 1, ...), so the cache only
-#: helps when it holds all cells of a study: the Table 5 study has 41, about 1 MB each.
+#: helps when it holds all cells of a study: the Table 5 study has 76, about 1 MB each.
 LOOP_CACHE_SIZE = 256
 _local = threading.local()
 
