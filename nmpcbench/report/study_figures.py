@@ -17,6 +17,7 @@ the writers use (the study page embeds them in this order).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,7 @@ import numpy as np
 from nmpcbench.report.figures import plot_run
 from nmpcbench.study.config import Study, slug
 from nmpcbench.study.records import load_run
-from nmpcbench.study.runner import RunSpec, expand, plant_of
+from nmpcbench.study.runner import RunSpec, iter_runs, plant_of
 from nmpcbench.study.summary import Summary, summarize, value
 
 
@@ -116,7 +117,8 @@ def _cells(records: Sequence[dict]) -> dict[tuple[str, str], list[dict]]:
 
 def _first_specs(study: Study) -> dict[tuple[str, str], RunSpec]:
     out: dict[tuple[str, str], RunSpec] = {}
-    for s in expand(study):
+    n_cells = sum(len(v.controllers) for v in study.variants)
+    for s in islice(iter_runs(study), n_cells):  # the first runs: seed 0 of every cell
         out.setdefault((s.variant, s.controller), s)
     return out
 

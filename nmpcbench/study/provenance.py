@@ -12,7 +12,9 @@ libraries excluded), not file times: reinstalling the same code gives the same h
 roots lie in a git checkout, the record also names its commit and whether files under the roots
 differ from it (``commit``, ``commit_dirty``; both None outside a checkout): the hash says whether
 two runs had the same code, the commit where to find it. ``platform`` and ``cpu`` name the
-machine (figures and the study page print them; timings depend on them).
+machine (figures and the study page print them; timings depend on them). The keys of
+:data:`EVALUATION_PATH` (source, evaluation path, compiler and its flags, casadi and numpy
+versions, CPU feature flags) decide the numbers: a resume compares all of them.
 """
 
 from __future__ import annotations
@@ -126,6 +128,47 @@ def cpu() -> str:
     return platform.processor() or "unknown"
 
 
+@cache
+def cpu_flags() -> str:
+    """Digest (16 hex digits) of the processor's feature flags (``/proc/cpuinfo``; on other
+    systems the machine and processor names): code generated with ``-march=native`` and
+    libraries that dispatch on them (FMA, AVX) give other numbers elsewhere."""
+    text = f"{platform.machine()} {platform.processor()}"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                text = " ".join(sorted(line.split(":", 1)[1].split()))
+                break
+    except OSError:
+        pass
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@cache
+def compiler_version(compiler: str | None) -> str:
+    """The first line of ``compiler --version`` ("none" without a compiler)."""
+    if compiler is None:
+        return "none"
+    try:
+        res = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (res.stdout.strip().splitlines() or ["unknown"])[0]
+
+
+#: the provenance keys that decide a run's numbers on one machine: a resumed study compares
+#: them with each record's (:func:`path_differences`)
+EVALUATION_PATH = ("source_hash", "eval_path", "compiler", "compiler_version", "cflags",
+                   "casadi", "numpy", "cpu_flags")
+
+
+def path_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """``"key old -> new"`` for every :data:`EVALUATION_PATH` key in which two provenances
+    differ (a key an older record lacks is not compared)."""
+    return [f"{k} {old[k]!r} -> {new.get(k)!r}" for k in EVALUATION_PATH
+            if k in old and old[k] != new.get(k)]
+
+
 def provenance(imports: tuple[str, ...] = ()) -> dict[str, Any]:
     """What a record says about the code and the machine that made it."""
     head, dirty = commit(tuple(imports))
@@ -135,6 +178,8 @@ def provenance(imports: tuple[str, ...] = ()) -> dict[str, Any]:
         "commit": head, "commit_dirty": dirty,
         "eval_path": os.environ.get("NMPCBENCH_EVAL_PATH", "auto"),
         "compiler": find_compiler() or "none",
+        "compiler_version": compiler_version(find_compiler()),
+        "cpu_flags": cpu_flags(),
         "cflags": os.environ.get("NMPCBENCH_CFLAGS", ""),
         "casadi": getattr(ca, "__version__", "?"), "numpy": np.__version__,
         "python": platform.python_version(), "machine": platform.machine(),

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,9 @@ ARRAYS = ("t", "x", "x_hat", "y", "u", "r", "step_time")
 #: arrays a record holds only where the run has them (constraints, disturbances)
 OPTIONAL_ARRAYS = ("violation", "d_u", "d_x")
 FORMAT = 1
+#: keys every record holds (a record without one is damaged)
+REQUIRED = ("format", "key", "spec_hash", "variant", "controller", "seed", "index", "status",
+            "outcome", "metrics", "provenance")
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -65,12 +69,38 @@ def write_record(out: Path, record: dict[str, Any], arrays: dict[str, np.ndarray
 
 
 def read_record(path: Path) -> dict[str, Any] | None:
-    """The record at ``path``, or None if it is missing or unreadable (then it is re-run)."""
+    """The record at ``path``, or None if it is missing or damaged (:func:`check_record`)."""
+    return check_record(path)[0]
+
+
+def check_record(path: Path) -> tuple[dict[str, Any] | None, str]:
+    """``(record, "")``, or ``(None, problem)`` for a record that is missing or damaged: its
+    JSON does not parse (truncated, emptied), a required key (:data:`REQUIRED`) is missing, it
+    is of another format, or the trajectories it names are missing or not an NPZ archive."""
+    path = Path(path)
     try:
-        rec = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
-    return rec if rec.get("format") == FORMAT else None
+        rec = json.loads(path.read_text())
+    except FileNotFoundError:
+        return None, "missing"
+    except OSError as exc:
+        return None, f"cannot be read ({exc.strerror})"
+    except ValueError as exc:
+        return None, f"not valid JSON, truncated or emptied? ({exc})"
+    if not isinstance(rec, dict):
+        return None, "not a JSON object"
+    missing = [k for k in REQUIRED if k not in rec]
+    if missing:
+        return None, f"missing keys {missing}"
+    if rec["format"] != FORMAT:
+        return None, f"format {rec['format']!r}, this version reads {FORMAT}"
+    traj = rec.get("trajectories")
+    if traj:
+        npz = path.with_name(str(traj))
+        if not npz.is_file():
+            return None, f"its trajectories {npz.name} are missing"
+        if not zipfile.is_zipfile(npz):
+            return None, f"its trajectories {npz.name} are not an NPZ archive"
+    return rec, ""
 
 
 def load_run(out: Path, record: dict[str, Any]) -> RunResult:

@@ -32,8 +32,7 @@ from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.study.config import Study, load_study
 from nmpcbench.study.records import ARRAYS, record_paths
-from nmpcbench.study.runner import StudyRun, load_records, load_study_dir, plant_of
-from nmpcbench.study.runner import expand as _expand
+from nmpcbench.study.runner import StudyRun, iter_runs, load_records, load_study_dir, plant_of
 from nmpcbench.study.runner import run_study as _run_study
 from nmpcbench.study.summary import Summary, summarize
 
@@ -105,7 +104,7 @@ class Results:
         if not rec.get("trajectories"):
             raise ConfigError(f"{self.path}: run {rec['key']} has no trajectories (status "
                               f"{rec['status']}: {rec.get('message', '')})")
-        spec = next(s for s in _expand(self.study) if s.key == rec["key"])
+        spec = next(s for s in iter_runs(self.study) if s.key == rec["key"])
         plant = plant_of(spec)
         with np.load(record_paths(self.path, rec["key"])[1]) as data:
             arr = {k: data[k] for k in ARRAYS}

@@ -47,6 +47,7 @@ from collections import Counter, OrderedDict
 from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass
 from functools import cache
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -59,10 +60,11 @@ from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
+from nmpcbench.study import folder
 from nmpcbench.study.config import Study, slug
 from nmpcbench.study.progress import Progress
-from nmpcbench.study.provenance import provenance, source_hash
-from nmpcbench.study.records import FORMAT, read_record, record_paths, run_arrays, write_record
+from nmpcbench.study.provenance import path_differences, provenance
+from nmpcbench.study.records import FORMAT, run_arrays, write_record
 from nmpcbench.study.scenario import scenario_of, true_plant_of
 from nmpcbench.study.workers import WorkerDied, WorkerPool
 
@@ -99,27 +101,64 @@ class RunSpec:
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def expand(study: Study) -> list[RunSpec]:
-    """All runs of ``study``, ordered seed-major (run 0 of every cell first), so that a partial
-    study holds balanced cells and the progress bar's estimate is representative."""
-    specs = []
+@dataclass(frozen=True)
+class _Cell:
+    """What the runs of one (variant, controller) share, JSON-encoded once."""
+
+    variant: str
+    controller: str
+    plant: str
+    controller_name: str
+    params: str
+    band: tuple[float, ...] | None
+    scenario: str
+
+
+def _cells(study: Study) -> list[_Cell]:
+    cells = []
+    for v in study.variants:
+        plant = json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
+                            "overrides": v.overrides}, sort_keys=True)
+        scenario = (json.dumps({"mismatch": v.mismatch, "disturbances": list(v.disturbances)},
+                               sort_keys=True) if v.mismatch or v.disturbances else "")
+        for label in v.controllers:
+            c = study.controller(label)
+            params = {**c.params, **v.controller_params.get(label, {})}
+            cells.append(_Cell(v.label, label, plant, c.name, json.dumps(params, sort_keys=True),
+                               v.band, scenario))
+    return cells
+
+
+def _spec(study: Study, cell: _Cell, i: int) -> RunSpec:
+    return RunSpec(variant=cell.variant, controller=cell.controller, seed=study.seed + i,
+                   index=i, plant=cell.plant, controller_name=cell.controller_name,
+                   params=cell.params, band=cell.band, tail=study.tail,
+                   convention=study.convention, imports=study.imports, scenario=cell.scenario)
+
+
+def iter_runs(study: Study) -> Iterator[RunSpec]:
+    """All runs of ``study``, made one at a time (memory does not grow with ``runs``), ordered
+    seed-major (run 0 of every cell first), so that a partial study holds balanced cells and
+    the progress bar's estimate is representative."""
+    cells = _cells(study)
     for i in range(study.runs):
-        for v in study.variants:
-            plant = json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
-                                "overrides": v.overrides}, sort_keys=True)
-            scenario = (json.dumps({"mismatch": v.mismatch,
-                                    "disturbances": list(v.disturbances)}, sort_keys=True)
-                        if v.mismatch or v.disturbances else "")
-            for label in v.controllers:
-                c = study.controller(label)
-                params = {**c.params, **v.controller_params.get(label, {})}
-                specs.append(RunSpec(
-                    variant=v.label, controller=label, seed=study.seed + i, index=i,
-                    plant=plant, controller_name=c.name,
-                    params=json.dumps(params, sort_keys=True), band=v.band, tail=study.tail,
-                    convention=study.convention, imports=study.imports, scenario=scenario,
-                ))
-    return specs
+        for cell in cells:
+            yield _spec(study, cell, i)
+
+
+def count_runs(study: Study) -> int:
+    """How many runs :func:`iter_runs` makes (without making them)."""
+    return sum(len(v.controllers) for v in study.variants) * study.runs
+
+
+def expand(study: Study) -> list[RunSpec]:
+    """All runs of ``study`` as a list (:func:`iter_runs`; for small studies and tests)."""
+    return list(iter_runs(study))
+
+
+def _run_order(study: Study) -> dict[tuple[str, str], tuple[int, _Cell]]:
+    """(variant, controller) -> (position in :func:`iter_runs`'s cycle, its cell)."""
+    return {(c.variant, c.controller): (n, c) for n, c in enumerate(_cells(study))}
 
 
 @cache
@@ -287,7 +326,7 @@ def unmeasured_states(plant: Plant) -> list[int]:
 
 
 # ----------------------------------------------------------------------------- executors
-def _serial(specs: list[RunSpec]) -> Iterator[tuple[dict, Any]]:
+def _serial(specs: Iterable[RunSpec]) -> Iterator[tuple[dict, Any]]:
     try:
         for spec in specs:
             yield execute(spec)
@@ -295,30 +334,41 @@ def _serial(specs: list[RunSpec]) -> Iterator[tuple[dict, Any]]:
         clear_loop_cache()
 
 
-def _processes(specs: list[RunSpec], workers: int) -> Iterator[tuple[dict, Any]]:
+def _processes(specs: Iterable[RunSpec], workers: int) -> Iterator[tuple[dict, Any]]:
     # clean interpreters that never re-run the caller's script (nmpcbench.study.workers)
     with WorkerPool(workers, execute) as pool:
-        for index, result in pool.imap_unordered(specs):
+        for _, result in pool.imap_unordered(specs):
             if isinstance(result, WorkerDied):
-                yield error_record(specs[index], f"the worker process died (exit code "
+                yield error_record(result.task, f"the worker process died (exit code "
                                    f"{result.returncode}) while running this run"), None
             else:
                 yield result
 
 
-def _dask(specs: list[RunSpec], address: str) -> Iterator[tuple[dict, Any]]:
+#: runs a Dask scheduler holds per worker thread at once (more are submitted as they finish)
+DASK_IN_FLIGHT = 4
+
+
+def _dask(specs: Iterable[RunSpec], address: str) -> Iterator[tuple[dict, Any]]:
     try:
         from distributed import Client, as_completed
     except ImportError:
         raise ConfigError("--scheduler needs dask.distributed; install the extra: pip "
                           "install 'nmpcbench[dask]'") from None
     with Client(address, set_as_default=False) as client:
-        futures = client.map(execute, specs, pure=False)
+        todo = iter(specs)
+        threads = max(1, sum(client.nthreads().values()))
+        first = [client.submit(execute, s, pure=False)
+                 for s in islice(todo, DASK_IN_FLIGHT * threads)]
+        pending = as_completed(first, loop=client.loop)
         try:
-            for fut in as_completed(futures, loop=client.loop):
+            for fut in pending:
+                nxt = next(todo, None)
+                if nxt is not None:
+                    pending.add(client.submit(execute, nxt, pure=False))
                 yield fut.result()
         finally:
-            client.cancel(futures)
+            client.cancel(list(pending.futures))
 
 
 @dataclass(frozen=True)
@@ -338,8 +388,53 @@ class StudyRun:
 OTHER_CODE = ("refuse", "rerun", "accept")
 
 
-def _made_by_other_code(rec: dict[str, Any], spec: RunSpec) -> bool:
-    return rec.get("provenance", {}).get("source_hash") != source_hash(spec.imports)
+def _spec_of(study: Study, order: dict[tuple[str, str], tuple[int, _Cell]],
+             rec: dict[str, Any]) -> RunSpec | None:
+    """The current study's run a record was made for (None: not a run of this study)."""
+    found = order.get((rec["variant"], rec["controller"]))
+    index = rec["index"]
+    if found is None or not isinstance(index, int) or not 0 <= index < study.runs:
+        return None
+    return _spec(study, found[1], index)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What a run of the study finds in its folder: the keys it resumes, the records it
+    replaces (stale), and those made by other code or on another evaluation path."""
+
+    keep: frozenset[str]
+    stale: int
+    foreign: tuple[tuple[dict[str, Any], list[str]], ...]
+
+
+def _plan(study: Study, found: dict[str, dict[str, Any]], other_code: str) -> _Plan:
+    order = _run_order(study)
+    here = provenance(study.imports)
+    keep, stale, foreign = set(), 0, []
+    for key, rec in found.items():
+        spec = _spec_of(study, order, rec)
+        if spec is None or spec.key != key:
+            continue  # a run this study does not have (fewer runs, a removed cell)
+        if rec["spec_hash"] == spec.hash:
+            differs = path_differences(rec.get("provenance", {}), here)
+            if other_code == "accept" or not differs:
+                keep.add(key)
+                continue
+            foreign.append((rec, differs))
+        stale += 1
+    return _Plan(frozenset(keep), stale, tuple(foreign))
+
+
+def _foreign_error(out: Path, plan: _Plan, total: int) -> ConfigError:
+    counts = Counter(d for _, differs in plan.foreign for d in differs)
+    what = "; ".join(f"{d} ({n} records)" if n < len(plan.foreign) else d
+                     for d, n in counts.most_common(4))
+    return ConfigError(
+        f"{out}: {len(plan.foreign)} of {total} records were made by other code or on another "
+        f"evaluation path ({what}): rerun with --other-code rerun to replace them, "
+        "--other-code accept to keep them, --overwrite to start the folder afresh, or give a "
+        "new --out")
 
 
 def run_study(
@@ -350,18 +445,26 @@ def run_study(
     scheduler: str | None = None,
     progress: bool = True,
     other_code: str = "refuse",
+    overwrite: bool = False,
+    repair: bool = False,
 ) -> StudyRun:
     """Execute every run of ``study`` not yet recorded in ``out`` and write its record.
 
+    Runs are made lazily (:func:`iter_runs`): memory does not grow with ``study.runs``. The
+    folder is locked for the call (:func:`nmpcbench.study.folder.locked`).
+
     Args:
         study: a validated study (:func:`nmpcbench.study.config.load_study`).
-        out: results folder; existing records with the same run spec are kept (resume).
+        out: results folder; existing records with the same run spec are kept (resume). A
+            folder holding another study's results is refused.
         workers: local processes (default: all cores; 1 runs serially in this process).
         scheduler: address of a Dask scheduler (``tcp://host:8786``); overrides ``workers``.
         progress: show a progress bar on stderr.
-        other_code: what to do with records of the same runs made by other code (another
-            version or source, :mod:`nmpcbench.study.provenance`): ``"refuse"`` (raise, the
-            default), ``"rerun"`` them, or ``"accept"`` them as they are.
+        other_code: what to do with records of the same runs made by other code or on another
+            evaluation path (:data:`nmpcbench.study.provenance.EVALUATION_PATH`): ``"refuse"``
+            (raise, the default), ``"rerun"`` them, or ``"accept"`` them as they are.
+        overwrite: remove the folder's results first (another study's, or other code's).
+        repair: re-run the runs whose records are damaged (without it they are refused).
     """
     workers = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -369,33 +472,38 @@ def run_study(
     if other_code not in OTHER_CODE:
         raise ConfigError(f"other_code = {other_code!r}: use one of {OTHER_CODE}")
     out = Path(out)
-    specs = expand(study)
-    todo, stale, foreign = [], 0, []
-    for spec in specs:
-        rec = read_record(record_paths(out, spec.key)[0])
-        if rec is not None and rec.get("spec_hash") == spec.hash:
-            if other_code == "accept" or not _made_by_other_code(rec, spec):
-                continue
-            foreign.append(rec)
-        stale += rec is not None
-        todo.append(spec)
-    if foreign and other_code == "refuse":
-        old = sorted({str(r.get("provenance", {}).get("source_hash", "unrecorded"))
-                      for r in foreign})
-        raise ConfigError(
-            f"{out}: {len(foreign)} of {len(specs)} records were made by other code (source "
-            f"{', '.join(old)}; this code is {source_hash(study.imports)}): rerun with "
-            "--other-code rerun to replace them, or --other-code accept to keep them")
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "study.json").write_text(json.dumps(study.to_json(), indent=1))
+    with folder.locked(out):
+        folder.claim(out, study.name, overwrite=overwrite)
+        found = folder.scan(out)
+        if found.damaged and not repair:
+            raise folder.damaged_error(out, found.damaged, "run again with --repair to re-run "
+                                       f"the {len(found.damaged)} damaged run(s)")
+        total = count_runs(study)
+        plan = _plan(study, found.records, other_code)
+        if plan.foreign and other_code == "refuse":
+            raise _foreign_error(out, plan, total)
+        try:
+            (out / "study.json").write_text(json.dumps(study.to_json(), indent=1))
+        except OSError as exc:
+            raise ConfigError(f"{out}: cannot write study.json ({exc.strerror}); give --out "
+                              "a folder you can write to") from None
+        n_todo = total - len(plan.keep)
+        todo = (s for s in iter_runs(study) if s.key not in plan.keep)
+        return _execute_all(study, out, todo, n_todo, total, plan.stale,
+                            workers=workers, scheduler=scheduler, progress=progress)
+
+
+def _execute_all(study: Study, out: Path, todo: Iterator[RunSpec], n_todo: int, total: int,
+                 stale: int, *, workers: int, scheduler: str | None, progress: bool
+                 ) -> StudyRun:
     if scheduler:
         runner, executor = _dask(todo, scheduler), f"dask {scheduler}"
-    elif workers == 1 or len(todo) <= 1:
+    elif workers == 1 or n_todo <= 1:
         runner, executor = _serial(todo), "serial"
     else:
-        workers = min(workers, len(todo))
+        workers = min(workers, n_todo)
         runner, executor = _processes(todo, workers), f"{workers} processes"
-    bar = Progress(len(todo), enabled=progress)
+    bar = Progress(n_todo, enabled=progress)
     outcomes: Counter = Counter()
     write_s = 0.0
     t0 = time.perf_counter()
@@ -412,18 +520,25 @@ def run_study(
         bar.close()
         if hasattr(runner, "close"):
             runner.close()
-    return StudyRun(len(specs), len(specs) - len(todo), len(todo), stale, dict(outcomes),
+    return StudyRun(total, total - n_todo, n_todo, stale, dict(outcomes),
                     time.perf_counter() - t0, executor, write_s)
 
 
 def load_records(out: str | Path, study: Study) -> list[dict[str, Any]]:
-    """The records of ``study``'s runs found in ``out`` (those matching the current spec)."""
-    found = []
-    for spec in expand(study):
-        rec = read_record(record_paths(Path(out), spec.key)[0])
-        if rec is not None and rec.get("spec_hash") == spec.hash:
-            found.append(rec)
-    return found
+    """The records of ``study``'s runs found in ``out`` (those matching the current spec), in
+    the order of :func:`iter_runs`. A damaged record is refused, named, with the fix."""
+    out = Path(out)
+    found = folder.scan(out)
+    if found.damaged:
+        raise folder.damaged_error(out, found.damaged, "re-run it with `nmpcbench run "
+                                   f"STUDY.toml --out {out} --repair`")
+    order = _run_order(study)
+    kept = []
+    for key, rec in found.records.items():
+        spec = _spec_of(study, order, rec)
+        if spec is not None and spec.key == key and rec["spec_hash"] == spec.hash:
+            kept.append(((rec["index"], order[(rec["variant"], rec["controller"])][0]), rec))
+    return [rec for _, rec in sorted(kept, key=lambda x: x[0])]
 
 
 def load_study_dir(out: str | Path) -> Study:

@@ -4,8 +4,9 @@
 in every worker, so ``run_study(..., workers=2)`` from a script without an
 ``if __name__ == "__main__":`` guard re-runs the script in each worker (and ends in
 ``BrokenProcessPool``); fork is unsafe with threads. These workers instead start as
-``python -m nmpcbench.study.workers``: a clean interpreter with the parent's ``sys.path``, which
-imports nothing of the caller. They work the same from a script, a notebook or the CLI.
+``python -P -m nmpcbench.study.workers``: a clean interpreter with the parent's ``sys.path``, which
+imports nothing of the caller (``-P``: nor anything of the working directory before it has the
+parent's path). They work the same from a script, a notebook or the CLI.
 
 Protocol: the parent listens on a local socket (``multiprocessing.connection``, authenticated
 with a random key sent on the worker's stdin); each worker connects, receives the parent's
@@ -25,7 +26,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from multiprocessing.connection import Client, Connection, Listener, wait
 from typing import Any, cast
@@ -42,6 +43,7 @@ class WorkerDied:
 
     index: int
     returncode: int | None
+    task: Any = None
 
 
 #: BLAS thread pools of a worker: one thread (unless the caller's environment says otherwise).
@@ -60,7 +62,9 @@ def _worker_env() -> dict[str, str]:
 class _Worker:
     def __init__(self, listener: Listener, key: bytes) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "nmpcbench.study.workers", repr(listener.address)],
+            # -P: the working directory is not put first on sys.path, so a folder holding
+            # another `nmpcbench` cannot shadow the installed package
+            [sys.executable, "-P", "-m", "nmpcbench.study.workers", repr(listener.address)],
             stdin=subprocess.PIPE, env=_worker_env())
         assert self.proc.stdin is not None
         self.proc.stdin.write(key.hex().encode() + b"\n")
@@ -132,22 +136,41 @@ class WorkerPool:
         w.conn.send((list(sys.path), self.fn))
         return w
 
-    def imap_unordered(self, tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
-        """``(index, fn(tasks[index]))`` as they finish; a dead worker yields
-        ``(index, WorkerDied)`` for the task it was running (the next one sent to it is run
-        by another). A ConfigError in a task is raised here.
+    def imap_unordered(self, tasks: Iterable[Any]) -> Iterator[tuple[int, Any]]:
+        """``(index, fn(task))`` as they finish, ``index`` counting the tasks of ``tasks`` from
+        0; a dead worker yields ``(index, WorkerDied)`` for the task it was running (the next
+        one sent to it is run by another). A ConfigError in a task is raised here.
 
-        Every worker has up to :data:`_IN_FLIGHT` tasks sent ahead, so it starts its next task
-        while this process is still handling (writing) the result of the last one."""
-        pending = list(range(len(tasks)))[::-1]
-        while len(self._workers) < min(self.n, len(tasks)):
+        ``tasks`` is read lazily: only the tasks sent and not answered are held, so an
+        iterator of any length runs in constant memory. Every worker has up to
+        :data:`_IN_FLIGHT` tasks sent ahead, so it starts its next task while this process is
+        still handling (writing) the result of the last one."""
+        source = enumerate(tasks)
+        retry: list[tuple[int, Any]] = []  # sent to a worker that died before starting them
+        held: dict[int, Any] = {}  # sent and not answered: index -> task
+
+        def take() -> tuple[int, Any] | None:
+            if retry:
+                return retry.pop()
+            return next(source, None)
+
+        first = take()
+        if first is None:
+            return
+        retry.append(first)
+        while len(self._workers) < self.n:
             self._workers.append(self._start())
         busy: dict[Connection, _Worker] = {}
 
         def feed(w: _Worker) -> None:
-            while pending and w.conn is not None and len(w.tasks) < _IN_FLIGHT:
-                w.tasks.append(pending.pop())
-                w.conn.send((w.tasks[-1], tasks[w.tasks[-1]]))
+            while w.conn is not None and len(w.tasks) < _IN_FLIGHT:
+                item = take()
+                if item is None:
+                    break
+                index, task = item
+                held[index] = task
+                w.tasks.append(index)
+                w.conn.send((index, task))
             if w.tasks and w.conn is not None:
                 busy[w.conn] = w
 
@@ -161,8 +184,9 @@ class WorkerPool:
                     index, (kind, payload) = conn.recv()
                 except (EOFError, OSError):
                     w.proc.wait()
-                    dead = WorkerDied(w.tasks[0] if w.tasks else -1, w.proc.returncode)
-                    pending.extend(reversed(w.tasks[1:]))  # sent ahead, never started
+                    lost = w.tasks[0] if w.tasks else -1
+                    dead = WorkerDied(lost, w.proc.returncode, held.pop(lost, None))
+                    retry.extend((i, held.pop(i)) for i in reversed(w.tasks[1:]))
                     self._workers.remove(w)
                     w.stop()
                     replacement = self._start()
@@ -171,6 +195,7 @@ class WorkerPool:
                     yield dead.index, dead
                     continue
                 w.tasks.remove(index)
+                held.pop(index, None)
                 feed(w)  # before the caller handles the result: the worker keeps going
                 if kind == "config":
                     raise ConfigError(payload)
