@@ -181,19 +181,27 @@ def _write_page(out, study, records, summary):
 def cmd_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from nmpcbench.report.html import STUDY_COPY
     from nmpcbench.study.config import load_study
+    from nmpcbench.study.folder import locked
+
+    study = load_study(args.study, runs=args.runs, seed=args.seed, force=args.force)
+    study_text = Path(args.study).read_text()  # as loaded: the file may change during the runs
+    out = Path(args.out or Path("results") / study.name)
+    with locked(out):  # the runs and the tables: no other run writes this folder meanwhile
+        return _run_locked(args, study, study_text, out)
+
+
+def _run_locked(args: argparse.Namespace, study, study_text: str, out) -> int:
+    from nmpcbench.report.html import STUDY_COPY
     from nmpcbench.study.runner import run_study
     from nmpcbench.study.summary import summarize_dir
 
-    study = load_study(args.study, runs=args.runs, seed=args.seed)
-    study_text = Path(args.study).read_text()  # as loaded: the file may change during the runs
-    out = Path(args.out or Path("results") / study.name)
     n = sum(len(v.controllers) for v in study.variants) * study.runs
     print(f"study {study.name!r}: {len(study.variants)} comparisons, {n} runs -> {out}",
           file=sys.stderr)
     res = run_study(study, out, workers=args.workers, scheduler=args.scheduler,
-                    progress=not args.quiet, other_code=args.other_code)
+                    progress=not args.quiet, other_code=args.other_code,
+                    overwrite=args.overwrite, repair=args.repair)
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.outcomes.items())) or "-"
     print(f"{res.executed} runs in {res.wall_s:.1f} s on {res.executor} ({res.resumed} already "
           f"recorded{f', {res.stale} stale re-run' if res.stale else ''}, records written in "
@@ -340,6 +348,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--other-code", choices=("refuse", "rerun", "accept"), default="refuse",
                    help="records in --out made by other code (another version or source): "
                         "refuse to resume (default), rerun them, or accept them")
+    p.add_argument("--force", action="store_true", help="run a study above the caps (more "
+                   "than 100000 runs, a sweep of more than 1000 values)")
+    p.add_argument("--overwrite", action="store_true", help="replace the results in --out "
+                   "(another study's, or records made on another evaluation path)")
+    p.add_argument("--repair", action="store_true", help="re-run the runs whose records in "
+                   "--out are damaged (truncated JSON, missing keys, missing NPZ)")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("table", help="the comparison table of a results folder")
@@ -459,6 +473,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a path the user gave: not a folder, not writable, full disk
+        if args.debug:
+            raise
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"error: {where}{exc.strerror or exc}; check the path and its permissions",
+              file=sys.stderr)
         return 2
     except Exception as exc:
         if args.debug:

@@ -81,9 +81,18 @@ from nmpcbench.study.schema import (
 )
 from nmpcbench.study.spec import ControllerSpec, PaperRows, Study, Variant, slug
 
-__all__ = ["FIGURES", "ControllerSpec", "PaperRows", "Study", "Variant", "load_study", "slug"]
+__all__ = ["FIGURES", "MAX_RUNS", "MAX_SWEEP_VALUES", "ControllerSpec", "PaperRows", "Study",
+           "Variant", "load_study", "slug"]
 
 _TOP_KEYS = ("study", "variant", "controller")
+#: runs of a study (cells x runs) above which it is refused unless forced: 100000 runs of the
+#: cheapest cell are about an hour on one core and 1 GB of records
+MAX_RUNS = 100_000
+#: values of a controller's sweep above which it is refused unless forced (every value is a
+#: controller, built against every variant at load)
+MAX_SWEEP_VALUES = 1_000
+#: [study] keys that count something: TOML integers only (``runs = 1e9`` is a float)
+_COUNTS = ("runs", "seed", "bootstrap")
 T = TypeVar("T")
 
 
@@ -103,11 +112,33 @@ class _File:
         return build(cls, raw, f"{self.path}: {where}", noun="key", sep=".")
 
 
-def _read(path: Path) -> dict[str, Any]:
+#: byte-order marks a study file may start with, and what they say
+_BOMS = ((b"\xef\xbb\xbf", "a UTF-8 byte-order mark (BOM)"),
+         (b"\xff\xfe", "a UTF-16 byte-order mark (the file is UTF-16)"),
+         (b"\xfe\xff", "a UTF-16 byte-order mark (the file is UTF-16)"))
+
+
+def read_text(path: Path) -> str:
+    """The study file's text: UTF-8 without a byte-order mark, or a ConfigError naming the
+    file and the problem."""
     try:
-        raw = tomllib.loads(path.read_text())
+        data = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the study file ({exc.strerror})") from None
+    for bom, what in _BOMS:
+        if data.startswith(bom):
+            raise ConfigError(f"{path}: starts with {what}; save it as UTF-8 without BOM")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise ConfigError(f"{path}: not UTF-8 text (byte {data[exc.start]:#04x} at offset "
+                          f"{exc.start}, line {line}); save it as UTF-8") from None
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        raw = tomllib.loads(read_text(path))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc}); fix the syntax there") from None
     for key in raw:
@@ -130,7 +161,7 @@ def _imports(f: _File, modules: tuple[str, ...]) -> None:
 
 
 # ----------------------------------------------------------------------------- controllers
-def _expand(f: _File, i: int, c: ControllerTable) -> list[ControllerSpec]:
+def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[ControllerSpec]:
     """One spec per controller table, or one per swept value."""
     where = f"controller[{i}]"
     label = c.label or c.name
@@ -144,14 +175,19 @@ def _expand(f: _File, i: int, c: ControllerTable) -> list[ControllerSpec]:
     out = []
     for key, values in c.sweep.items():
         if not isinstance(values, list) or not values:
-            raise f.error(f"{where}.sweep.{key}", f"{values!r} is not a list of values",
+            raise f.error(f"{where}.sweep.{key}", f"{values!r:.200} is not a list of values",
                           f"write {key} = [v1, v2, ...]")
+        if len(values) > MAX_SWEEP_VALUES and not force:
+            raise f.error(f"{where}.sweep.{key}", f"{len(values)} values, more than the cap "
+                          f"of {MAX_SWEEP_VALUES} (each is a controller built at load)",
+                          "sweep fewer values, or pass --force (force=True)")
         out += [ControllerSpec(f"{label} {key}={v}", c.name, {**params, key: v}, sweep_key=key,
                                sweep_value=v, base_label=label) for v in values]
     return out
 
 
-def _controllers(f: _File, tables: list[ControllerTable]) -> list[ControllerSpec]:
+def _controllers(f: _File, tables: list[ControllerTable], force: bool = False
+                 ) -> list[ControllerSpec]:
     known = set(registry.names("controller"))
     estimators = set(registry.names("estimator")) | {"auto"}
     specs: list[ControllerSpec] = []
@@ -160,7 +196,7 @@ def _controllers(f: _File, tables: list[ControllerTable]) -> list[ControllerSpec
             raise f.error(f"controller[{i}].name", f"controller {c.name!r} is not registered"
                           f"{suggest(c.name, sorted(known))}",
                           f"use one of {sorted(known)} or install the package that provides it")
-        specs += _expand(f, i, c)
+        specs += _expand(f, i, c, force)
     labels = [s.label for s in specs]
     slugs = [slug(lab) for lab in labels]
     for lab, sl in zip(labels, slugs, strict=True):
@@ -338,23 +374,43 @@ def _build_each(f: _File, variants: list[Variant], specs: list[ControllerSpec]) 
 
 
 # ----------------------------------------------------------------------------- the study
+def _counts(f: _File, table: Mapping[str, Any]) -> None:
+    for key in _COUNTS:
+        value = table.get(key)
+        if isinstance(value, float) or isinstance(value, bool):
+            fix = (f"write an integer, e.g. {key} = {int(value)}"
+                   if isinstance(value, float) and value.is_integer() and abs(value) < 1e18
+                   else "write an integer")
+            raise f.error(f"study.{key}", f"{value!r} is not an integer (a count)", fix)
+
+
 def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = None,
-               build: bool = True) -> Study:
+               build: bool = True, force: bool = False) -> Study:
     """Read and validate a study file; ``runs``/``seed`` override the file's values.
 
     Plants are built and controller parameters validated here (by the controllers' own
     Config), and with ``build`` (default) every controller is built against every variant's
     plant, so a bad name, value or plant-dependent default fails before any run starts.
+    Studies of more than :data:`MAX_RUNS` runs and sweeps of more than
+    :data:`MAX_SWEEP_VALUES` values are refused unless ``force``; counts (``runs``, ``seed``,
+    ``bootstrap``) must be integers, a ``paper_values`` file must exist.
     """
     path = Path(path)
     f = _File(path)
     raw = _read(path)
     overrides = {k: v for k, v in (("runs", runs), ("seed", seed)) if v is not None}
-    s = f.table(StudyTable, {**raw.get("study", {}), **overrides}, "study")
+    table = {**raw.get("study", {}), **overrides} if isinstance(raw.get("study", {}),
+                                                                 Mapping) else raw["study"]
+    _counts(f, table)
+    s = f.table(StudyTable, table, "study")
     _imports(f, s.imports)
     specs = _controllers(f, [f.table(ControllerTable, c, f"controller[{i}]")
-                             for i, c in enumerate(raw["controller"])])
+                             for i, c in enumerate(raw["controller"])], force)
     paper_csv = path.parent / s.paper_values if s.paper_values is not None else None
+    if paper_csv is not None and not paper_csv.is_file():
+        raise f.error("study.paper_values", f"{paper_csv} does not exist",
+                      "give the path of the paper's CSV relative to the study file, or remove "
+                      "the key")
     variants = [_variant(f, i, f.table(VariantTable, v, f"variant[{i}]"), specs, paper_csv,
                          s.seed)
                 for i, v in enumerate(raw["variant"])]
@@ -363,6 +419,11 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
         if vlabels.count(lab) > 1 or [slug(x) for x in vlabels].count(slug(lab)) > 1:
             raise f.error("variant.label", f"label {lab!r} is used twice (or maps to the same "
                           "folder name as another)", "give each [[variant]] its own label")
+    total = sum(len(v.controllers) for v in variants) * s.runs
+    if total > MAX_RUNS and not force:
+        raise f.error("study.runs", f"{s.runs} runs per cell make {total} runs, more than "
+                      f"the cap of {MAX_RUNS}", "give fewer runs, or pass --force "
+                      "(force=True) to run them all")
     if build:
         _build_cells(f, variants, specs)
     labels = [c.label for c in specs]
@@ -383,7 +444,7 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
 
 def missing_controllers(path: str | Path) -> list[str]:
     """Controller names a study file uses that are not registered (before full validation)."""
-    raw = tomllib.loads(Path(path).read_text())
+    raw = tomllib.loads(read_text(Path(path)))
     known = set(registry.names("controller"))
     return sorted({str(c.get("name")) for c in raw.get("controller", [])
                    if isinstance(c, Mapping) and c.get("name") not in known})

@@ -30,6 +30,18 @@ def _range(ok: bool, key: str, value: Any, fix: str) -> None:
         raise FieldError(key, value, fix)
 
 
+#: characters of a study's description, and of a name or label (they go into every table,
+#: figure and page: a 10 MB description made 70 MB of outputs)
+MAX_DESCRIPTION = 10_000
+MAX_LABEL = 200
+
+
+def _text(key: str, text: str | None, limit: int) -> None:
+    if text is not None and len(text) > limit:
+        raise FieldError(key, f"{text[:30]}...", f"{len(text)} characters, more than the "
+                         f"limit of {limit}; shorten it")
+
+
 @dataclass(frozen=True)
 class StudyTable:
     """``[study]``: Monte Carlo settings, metric convention, references, outputs."""
@@ -48,6 +60,10 @@ class StudyTable:
     confidence: float = 0.95
 
     def __post_init__(self) -> None:
+        _text("name", self.name, MAX_LABEL)
+        _text("description", self.description, MAX_DESCRIPTION)
+        for ref in self.references:
+            _text("reference", ref, MAX_LABEL)
         _range(self.runs >= 1, "runs", self.runs, "give at least 1 run per cell")
         _range(self.seed >= 0, "seed", self.seed, "give a base seed >= 0")
         _range(0 < self.tail <= 1, "tail", self.tail,
@@ -96,6 +112,7 @@ class VariantTable:
     disturbances: tuple[dict[str, Any], ...] = ()
 
     def __post_init__(self) -> None:
+        _text("label", self.label, MAX_LABEL)
         if self.duration is not None:
             _range(self.duration > 0, "duration", self.duration,
                    "give the simulated time in the plant's time unit, > 0")
@@ -120,3 +137,6 @@ class ControllerTable:
     estimator: str | None = None
     params: dict[str, Any] = field(default_factory=dict)
     sweep: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _text("label", self.label, MAX_LABEL)
