@@ -193,9 +193,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run_locked(args: argparse.Namespace, study, study_text: str, out) -> int:
     from nmpcbench.report.html import STUDY_COPY
-    from nmpcbench.study.runner import run_study
+    from nmpcbench.study.runner import preflight, run_study
     from nmpcbench.study.summary import summarize_dir
 
+    if not args.overwrite:  # refuse the folder before saying anything else
+        preflight(study, out, other_code=args.other_code, repair=args.repair)
     n = sum(len(v.controllers) for v in study.variants) * study.runs
     print(f"study {study.name!r}: {len(study.variants)} comparisons, {n} runs -> {out}",
           file=sys.stderr)

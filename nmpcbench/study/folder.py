@@ -7,9 +7,9 @@ records named.
   dead process is taken over without asking. Nested use in one process is allowed (the command
   line holds it around the run and the tables; :func:`nmpcbench.study.runner.run_study` takes
   it again inside).
-- **Owner.** :func:`claim` refuses a folder whose ``study.json`` names another study, unless
-  ``overwrite`` (then the old results are removed first, see :data:`OUTPUTS`). The same study
-  (same name) resumes.
+- **Owner.** :func:`claim` refuses a folder whose ``study.json`` names another study; the same
+  study (same name) resumes. ``--overwrite`` removes the old results first (:func:`discard`,
+  only the entries of :data:`OUTPUTS`).
 - **Records.** :func:`scan` reads every record JSON under ``DIR/runs`` once, validated by
   :func:`nmpcbench.study.records.check_record`: the good ones by key, the damaged ones with
   their problem.
@@ -130,12 +130,9 @@ def owner(out: Path) -> str | None:
     return str(name)
 
 
-def claim(out: Path, study_name: str, *, overwrite: bool = False) -> None:
-    """Make ``out`` the folder of study ``study_name``: refuse another study's results, unless
-    ``overwrite`` (then every entry of :data:`OUTPUTS` is removed first)."""
-    if overwrite:
-        _clear(out)
-        return
+def claim(out: Path, study_name: str) -> None:
+    """Refuse ``out`` for study ``study_name`` if it holds another study's results (the fix
+    named: another folder, or ``--overwrite``, :func:`discard`)."""
     old = owner(out)
     if old is not None and old != study_name:
         raise ConfigError(f"{out}: holds the results of study {old!r}, not {study_name!r}; "

@@ -399,7 +399,7 @@ def _spec_of(study: Study, order: dict[tuple[str, str], tuple[int, _Cell]],
 
 
 @dataclass(frozen=True)
-class _Plan:
+class Plan:
     """What a run of the study finds in its folder: the keys it resumes, the records it
     replaces (stale), and those made by other code or on another evaluation path."""
 
@@ -408,7 +408,7 @@ class _Plan:
     foreign: tuple[tuple[dict[str, Any], list[str]], ...]
 
 
-def _plan(study: Study, found: dict[str, dict[str, Any]], other_code: str) -> _Plan:
+def _plan(study: Study, found: dict[str, dict[str, Any]], other_code: str) -> Plan:
     order = _run_order(study)
     here = provenance(study.imports)
     keep, stale, foreign = set(), 0, []
@@ -423,10 +423,10 @@ def _plan(study: Study, found: dict[str, dict[str, Any]], other_code: str) -> _P
                 continue
             foreign.append((rec, differs))
         stale += 1
-    return _Plan(frozenset(keep), stale, tuple(foreign))
+    return Plan(frozenset(keep), stale, tuple(foreign))
 
 
-def _foreign_error(out: Path, plan: _Plan, total: int) -> ConfigError:
+def _foreign_error(out: Path, plan: Plan, total: int) -> ConfigError:
     counts = Counter(d for _, differs in plan.foreign for d in differs)
     what = "; ".join(f"{d} ({n} records)" if n < len(plan.foreign) else d
                      for d, n in counts.most_common(4))
@@ -435,6 +435,22 @@ def _foreign_error(out: Path, plan: _Plan, total: int) -> ConfigError:
         f"evaluation path ({what}): rerun with --other-code rerun to replace them, "
         "--other-code accept to keep them, --overwrite to start the folder afresh, or give a "
         "new --out")
+
+
+def preflight(study: Study, out: Path, *, other_code: str = "refuse", repair: bool = False
+              ) -> Plan:
+    """What :func:`run_study` would resume in ``out``, or the ConfigError it would raise: a
+    folder of another study, damaged records (without ``repair``), records made by other code
+    or on another evaluation path (with ``other_code="refuse"``). Nothing is written."""
+    folder.claim(out, study.name)
+    found = folder.scan(out)
+    if found.damaged and not repair:
+        raise folder.damaged_error(out, found.damaged, "run again with --repair to re-run "
+                                   f"the {len(found.damaged)} damaged run(s)")
+    plan = _plan(study, found.records, other_code)
+    if plan.foreign and other_code == "refuse":
+        raise _foreign_error(out, plan, count_runs(study))
+    return plan
 
 
 def run_study(
@@ -473,15 +489,10 @@ def run_study(
         raise ConfigError(f"other_code = {other_code!r}: use one of {OTHER_CODE}")
     out = Path(out)
     with folder.locked(out):
-        folder.claim(out, study.name, overwrite=overwrite)
-        found = folder.scan(out)
-        if found.damaged and not repair:
-            raise folder.damaged_error(out, found.damaged, "run again with --repair to re-run "
-                                       f"the {len(found.damaged)} damaged run(s)")
+        if overwrite:
+            folder.discard(out)
+        plan = preflight(study, out, other_code=other_code, repair=repair)
         total = count_runs(study)
-        plan = _plan(study, found.records, other_code)
-        if plan.foreign and other_code == "refuse":
-            raise _foreign_error(out, plan, total)
         try:
             (out / "study.json").write_text(json.dumps(study.to_json(), indent=1))
         except OSError as exc:
