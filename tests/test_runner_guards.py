@@ -145,7 +145,8 @@ def test_encoding_problems_are_named(tmp_path, capsys, data, problem):
 def test_a_missing_paper_values_file_is_refused_even_unused(tmp_path, capsys):
     path = _file(tmp_path, study='paper_values = "paper/none.csv"')
     assert _run(path, tmp_path / "out") == 2
-    _one_line(capsys, str(path), "study.paper_values", "none.csv does not exist")
+    _one_line(capsys, str(path), "study.paper_values", "cannot read",
+              "none.csv (it does not exist)")
 
 
 @pytest.mark.parametrize("study,controller,what", [
@@ -278,6 +279,8 @@ DAMAGE = {
     "missing key": (lambda js, npz: js.write_text(json.dumps(
         {k: v for k, v in json.loads(js.read_text()).items() if k != "metrics"})),
         "missing keys ['metrics']"),
+    "wrong key": (lambda js, npz: js.write_text(json.dumps(
+        {**json.loads(js.read_text()), "key": "cstr/pid/seed_000002"})), "is not its place"),
     "deleted NPZ": (lambda js, npz: npz.unlink(), "trajectories seed_000001.npz are missing"),
     "damaged NPZ": (lambda js, npz: npz.write_bytes(b"junk"), "not an NPZ archive"),
 }

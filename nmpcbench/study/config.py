@@ -408,7 +408,7 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
                              for i, c in enumerate(raw["controller"])], force)
     paper_csv = path.parent / s.paper_values if s.paper_values is not None else None
     if paper_csv is not None and not paper_csv.is_file():
-        raise f.error("study.paper_values", f"{paper_csv} does not exist",
+        raise f.error("study.paper_values", f"cannot read {paper_csv} (it does not exist)",
                       "give the path of the paper's CSV relative to the study file, or remove "
                       "the key")
     variants = [_variant(f, i, f.table(VariantTable, v, f"variant[{i}]"), specs, paper_csv,

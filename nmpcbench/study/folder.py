@@ -166,7 +166,8 @@ def scan(out: Path) -> Scan:
             rec, problem = check_record(path)
             place = path.relative_to(root).with_suffix("").as_posix()
             if rec is not None and rec["key"] != place:
-                rec, problem = None, f"its key {rec['key']!r} is not its place {place!r}"
+                problem = f"its key {rec['key']!r} is not its place {place!r}"
+                rec = None
             if rec is None:
                 bad.append((path, problem))
             else:
