@@ -348,8 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--other-code", choices=("refuse", "rerun", "accept"), default="refuse",
-                   help="records in --out made by other code (another version or source): "
-                        "refuse to resume (default), rerun them, or accept them")
+                   help="records in --out made by other code or on another evaluation path "
+                        "(source, compiler and flags, casadi/numpy, CPU): refuse to resume "
+                        "(default), rerun them, or accept them")
     p.add_argument("--force", action="store_true", help="run a study above the caps (more "
                    "than 100000 runs, a sweep of more than 1000 values)")
     p.add_argument("--overwrite", action="store_true", help="replace the results in --out "

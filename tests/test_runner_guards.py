@@ -1,6 +1,7 @@
 """Runner guards: what would hang, mix or destroy results is refused before anything runs, with
 one line naming the input and the fix (exit 2). Tiny studies: a PID on the CSTR for 0.5 min."""
 
+import errno
 import json
 import os
 import subprocess
@@ -16,6 +17,7 @@ import study_helpers
 
 import nmpcbench as nb
 from nmpcbench.cli import main
+from nmpcbench.study import folder
 from nmpcbench.study import provenance as prov
 from nmpcbench.study.config import MAX_RUNS, MAX_SWEEP_VALUES, load_study
 from nmpcbench.study.folder import LOCK_NAME
@@ -224,15 +226,29 @@ def test_out_that_cannot_be_a_folder_exits_2_with_one_line(tmp_path, capsys, set
     _one_line(capsys, str(target), match)
 
 
-def test_a_read_only_out_exits_2_with_one_line(tmp_path, capsys):
+class _ReadOnly:
+    """``os`` as the folder module sees it in a read-only folder (for a root user, whom
+    permissions do not stop): opening a file for writing is refused."""
+
+    def __getattr__(self, name):
+        return getattr(os, name)
+
+    @staticmethod
+    def open(path, flags, *args):
+        raise PermissionError(errno.EACCES, "Permission denied", str(path))
+
+
+def test_a_read_only_out_exits_2_with_one_line(tmp_path, capsys, monkeypatch):
     out = tmp_path / "ro"
     out.mkdir()
     out.chmod(0o555)
     try:
-        if os.access(out, os.W_OK):
-            pytest.skip("this user (root) writes into read-only folders")
+        if os.access(out, os.W_OK):  # root: the refusal the kernel would give
+            monkeypatch.setattr(folder, "os", _ReadOnly())
         assert _run(_file(tmp_path), out) == 2
-        _one_line(capsys, str(out), "Permission denied", "--out")
+        _one_line(capsys, str(out), "cannot write the lock file", "Permission denied",
+                  "--out")
+        assert not (out / "runs").exists()
     finally:
         out.chmod(0o755)
 

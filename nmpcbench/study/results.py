@@ -185,8 +185,9 @@ def run_study(study: Study | str | Path, out: str | Path, **options: Any) -> Res
         study: a :class:`Study` or the path of a study file.
         out: the results folder (resumed when it holds records of the same runs).
         options: those of :func:`nmpcbench.study.runner.run_study` (``workers``,
-            ``scheduler``, ``progress``, ``other_code``). Several local workers work from a
-            script without an ``if __name__ == "__main__":`` guard and from a notebook.
+            ``scheduler``, ``progress``, ``other_code``, ``overwrite``, ``repair``). Several
+            local workers work from a script without an ``if __name__ == "__main__":`` guard
+            and from a notebook.
     """
     if not isinstance(study, Study):
         study = load_study(study)
