@@ -352,7 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(source, compiler and flags, casadi/numpy, CPU): refuse to resume "
                         "(default), rerun them, or accept them")
     p.add_argument("--force", action="store_true", help="run a study above the caps (more "
-                   "than 100000 runs, a sweep of more than 1000 values)")
+                   "than 100000 runs, a sweep of more than 1000 values, a file over 1 MB)")
     p.add_argument("--overwrite", action="store_true", help="replace the results in --out "
                    "(another study's, or records made on another evaluation path)")
     p.add_argument("--repair", action="store_true", help="re-run the runs whose records in "

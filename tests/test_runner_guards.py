@@ -19,7 +19,7 @@ import nmpcbench as nb
 from nmpcbench.cli import main
 from nmpcbench.study import folder
 from nmpcbench.study import provenance as prov
-from nmpcbench.study.config import MAX_RUNS, MAX_SWEEP_VALUES, load_study
+from nmpcbench.study.config import MAX_FILE_BYTES, MAX_RUNS, MAX_SWEEP_VALUES, load_study
 from nmpcbench.study.folder import LOCK_NAME
 from nmpcbench.study.records import record_paths
 from nmpcbench.study.runner import count_runs, expand, iter_runs, load_records, run_study
@@ -118,6 +118,15 @@ def test_sweep_above_the_cap_needs_force(tmp_path, capsys):
     assert _run(path, tmp_path / "out") == 2
     _one_line(capsys, "controller[0].sweep.kp", f"{MAX_SWEEP_VALUES + 1} values", "--force")
     assert len(load_study(path, force=True, build=False).controllers) == MAX_SWEEP_VALUES + 1
+
+
+def test_a_study_file_above_the_cap_is_refused_before_parsing(tmp_path, capsys):
+    values = ", ".join(["1.0"] * (MAX_FILE_BYTES // 5 + 1))  # a million-value sweep, scaled
+    path = _file(tmp_path, controller=f"sweep = {{ kp = [{values}] }}")
+    t0 = time.perf_counter()
+    assert _run(path, tmp_path / "out") == 2
+    assert time.perf_counter() - t0 < 5  # not parsed (tomllib took 30 s for 10**6 values)
+    _one_line(capsys, str(path), f"more than the cap of {MAX_FILE_BYTES}", "--force")
 
 
 @pytest.mark.parametrize("line,key", [("runs = 1e9", "runs"), ("runs = 2.0", "runs"),

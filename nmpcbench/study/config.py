@@ -91,6 +91,9 @@ MAX_RUNS = 100_000
 #: values of a controller's sweep above which it is refused unless forced (every value is a
 #: controller, built against every variant at load)
 MAX_SWEEP_VALUES = 1_000
+#: bytes of a study file above which it is not parsed unless forced (TOML is read in Python:
+#: a sweep of a million values takes 30 s to parse); the shipped ones are below 20 kB
+MAX_FILE_BYTES = 1_000_000
 #: [study] keys that count something: TOML integers only (``runs = 1e9`` is a float)
 _COUNTS = ("runs", "seed", "bootstrap")
 T = TypeVar("T")
@@ -118,10 +121,16 @@ _BOMS = ((b"\xef\xbb\xbf", "a UTF-8 byte-order mark (BOM)"),
          (b"\xfe\xff", "a UTF-16 byte-order mark (the file is UTF-16)"))
 
 
-def read_text(path: Path) -> str:
-    """The study file's text: UTF-8 without a byte-order mark, or a ConfigError naming the
-    file and the problem."""
+def read_text(path: Path, force: bool = False) -> str:
+    """The study file's text: UTF-8 without a byte-order mark, at most
+    :data:`MAX_FILE_BYTES` unless ``force``, or a ConfigError naming the file and the
+    problem."""
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES and not force:
+            raise ConfigError(f"{path}: {size} bytes, more than the cap of {MAX_FILE_BYTES} "
+                              "for a study file (a sweep of a million values?); shorten it, "
+                              "or pass --force (force=True)")
         data = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read the study file ({exc.strerror})") from None
@@ -136,9 +145,9 @@ def read_text(path: Path) -> str:
                           f"{exc.start}, line {line}); save it as UTF-8") from None
 
 
-def _read(path: Path) -> dict[str, Any]:
+def _read(path: Path, force: bool = False) -> dict[str, Any]:
     try:
-        raw = tomllib.loads(read_text(path))
+        raw = tomllib.loads(read_text(path, force))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc}); fix the syntax there") from None
     for key in raw:
@@ -392,12 +401,13 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
     Config), and with ``build`` (default) every controller is built against every variant's
     plant, so a bad name, value or plant-dependent default fails before any run starts.
     Studies of more than :data:`MAX_RUNS` runs and sweeps of more than
-    :data:`MAX_SWEEP_VALUES` values are refused unless ``force``; counts (``runs``, ``seed``,
+    :data:`MAX_SWEEP_VALUES` values, and files over :data:`MAX_FILE_BYTES`, are refused
+    unless ``force``; counts (``runs``, ``seed``,
     ``bootstrap``) must be integers, a ``paper_values`` file must exist.
     """
     path = Path(path)
     f = _File(path)
-    raw = _read(path)
+    raw = _read(path, force)
     overrides = {k: v for k, v in (("runs", runs), ("seed", seed)) if v is not None}
     table = {**raw.get("study", {}), **overrides} if isinstance(raw.get("study", {}),
                                                                  Mapping) else raw["study"]
