@@ -33,8 +33,7 @@ from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.plugins.registry import import_modules
 from nmpcbench.study.config import Study, load_study
 from nmpcbench.study.records import ARRAYS, record_paths
-from nmpcbench.study.runner import StudyRun, load_records, load_study_dir, plant_of
-from nmpcbench.study.runner import expand as _expand
+from nmpcbench.study.runner import StudyRun, iter_runs, load_records, load_study_dir, plant_of
 from nmpcbench.study.runner import run_study as _run_study
 from nmpcbench.study.summary import Summary, summarize
 
@@ -106,7 +105,7 @@ class Results:
         if not rec.get("trajectories"):
             raise ConfigError(f"{self.path}: run {rec['key']} has no trajectories (status "
                               f"{rec['status']}: {rec.get('message', '')})")
-        spec = next(s for s in _expand(self.study) if s.key == rec["key"])
+        spec = next(s for s in iter_runs(self.study) if s.key == rec["key"])
         plant = plant_of(spec)
         with np.load(record_paths(self.path, rec["key"])[1]) as data:
             arr = {k: data[k] for k in ARRAYS}
@@ -188,8 +187,9 @@ def run_study(study: Study | str | Path, out: str | Path, **options: Any) -> Res
         study: a :class:`Study` or the path of a study file.
         out: the results folder (resumed when it holds records of the same runs).
         options: those of :func:`nmpcbench.study.runner.run_study` (``workers``,
-            ``scheduler``, ``progress``, ``other_code``). Several local workers work from a
-            script without an ``if __name__ == "__main__":`` guard and from a notebook.
+            ``scheduler``, ``progress``, ``other_code``, ``overwrite``, ``repair``). Several
+            local workers work from a script without an ``if __name__ == "__main__":`` guard
+            and from a notebook.
     """
     if not isinstance(study, Study):
         study = load_study(study)
