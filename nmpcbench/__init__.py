@@ -37,12 +37,13 @@ from nmpcbench.plugins.registry import (
 from nmpcbench.study.config import load_study
 
 if TYPE_CHECKING:  # imported on first use: they need pandas, which takes a while to import
-    from nmpcbench.study.results import Results, load_results, run_study
+    from nmpcbench.pipeline import run_study
+    from nmpcbench.study.results import Results, load_results
 
 __version__ = "0.2.0"
 
 _LAZY = {"Results": "nmpcbench.study.results", "load_results": "nmpcbench.study.results",
-         "run_study": "nmpcbench.study.results"}
+         "run_study": "nmpcbench.pipeline"}
 
 
 def __dir__() -> list[str]:

@@ -164,12 +164,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _write_tables(out, summary) -> None:
-    from nmpcbench.report.tables import render
-    from nmpcbench.study.summary import write_summary
+    from nmpcbench.pipeline import write_tables
 
-    write_summary(out, summary)
-    for fmt in FORMATS:
-        (out / f"table.{fmt}").write_text(render(summary, fmt))
+    write_tables(out, summary)
 
 
 def _write_page(out, study, records, summary):
@@ -179,51 +176,14 @@ def _write_page(out, study, records, summary):
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from nmpcbench.study.config import load_study
-    from nmpcbench.study.folder import locked
-    from nmpcbench.study.shipped import resolve_study
-
-    study = load_study(args.study, runs=args.runs, seed=args.seed, force=args.force)
-    # as loaded (the file may change during the runs); a shipped study's name resolves too
-    study_text = resolve_study(args.study).read_text()
-    out = Path(args.out or Path("results") / study.name)
-    with locked(out):  # the runs and the tables: no other run writes this folder meanwhile
-        return _run_locked(args, study, study_text, out)
-
-
-def _run_locked(args: argparse.Namespace, study, study_text: str, out) -> int:
-    from nmpcbench.report.html import STUDY_COPY
-    from nmpcbench.study.runner import preflight, run_study
-    from nmpcbench.study.summary import summarize_dir
-
-    if not args.overwrite:  # refuse the folder before saying anything else
-        preflight(study, out, other_code=args.other_code, repair=args.repair)
-    n = sum(len(v.controllers) for v in study.variants) * study.runs
-    print(f"study {study.name!r}: {len(study.variants)} comparisons, {n} runs -> {out}",
-          file=sys.stderr)
-    res = run_study(study, out, workers=args.workers, scheduler=args.scheduler,
-                    progress=not args.quiet, other_code=args.other_code,
-                    overwrite=args.overwrite, repair=args.repair)
-    outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.outcomes.items())) or "-"
-    print(f"{res.executed} runs in {res.wall_s:.1f} s on {res.executor} ({res.resumed} already "
-          f"recorded{f', {res.stale} stale re-run' if res.stale else ''}, records written in "
-          f"{res.write_s:.2f} s); outcomes: {outcomes}", file=sys.stderr)
-    (out / STUDY_COPY).write_text(study_text)
-    study, records, summary = summarize_dir(out)
-    _write_tables(out, summary)
-    if not args.no_plots:
-        from nmpcbench.report.study_figures import plot_study
-
-        figs = plot_study(out, study, records, summary=summary)
-        print(f"{len(figs)} figure files in {out / 'figures'}", file=sys.stderr)
-    page = _write_page(out, study, records, summary)
+    from nmpcbench.pipeline import run_study
     from nmpcbench.report.tables import render
 
-    print(render(summary, "md"))
-    print(f"tables: {out}/table.{{md,tex,csv}}, summary: {out}/summary.json, page: {page}",
-          file=sys.stderr)
+    res = run_study(args.study, args.out, runs=args.runs, seed=args.seed, force=args.force,
+                    workers=args.workers, scheduler=args.scheduler, progress=not args.quiet,
+                    other_code=args.other_code, overwrite=args.overwrite, repair=args.repair,
+                    plots=not args.no_plots, log=lambda line: print(line, file=sys.stderr))
+    print(render(res.summary, "md"))
     return 0
 
 

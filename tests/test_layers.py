@@ -59,7 +59,7 @@ def test_imports_point_one_way(path):
             assert target in ALLOWED[layer], (
                 f"{path.relative_to(ROOT)} ({layer} layer) imports {mod} ({target} layer)")
         else:  # the application modules on top (cli, tune) and the package itself
-            assert mod.split(".")[1] not in ("cli", "tune"), (
+            assert mod.split(".")[1] not in ("cli", "tune", "pipeline"), (
                 f"{path.relative_to(ROOT)} imports the application module {mod}")
 
 

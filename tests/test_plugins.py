@@ -113,7 +113,7 @@ def test_results_of_a_runtime_plugin_read_after_its_registration_is_gone(tmp_pat
         name = "hold"
     """))
     try:
-        nb.run_study(study, tmp_path / "res", workers=1, progress=False)
+        nb.run_study(study, tmp_path / "res", workers=1, progress=False, plots=False)
         registry._extra["plant"].pop("tank", None)  # as in a new session
         sys.modules.pop("tank_results_mod", None)
         res = nb.load_results(tmp_path / "res")

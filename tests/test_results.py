@@ -35,7 +35,7 @@ def results(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("results")
     path = tmp / "s.toml"
     path.write_text(STUDY)
-    return nb.run_study(path, tmp / "out", workers=1, progress=False)
+    return nb.run_study(path, tmp / "out", workers=1, progress=False, plots=False)
 
 
 def test_run_study_returns_what_load_results_reads(results):
@@ -43,6 +43,27 @@ def test_run_study_returns_what_load_results_reads(results):
     again = nb.load_results(results.path)
     pd.testing.assert_frame_equal(results.runs, again.runs)
     pd.testing.assert_frame_equal(results.cells, again.cells)
+
+
+def test_python_and_the_command_line_write_the_same_artifacts(results, tmp_path, capsys):
+    """One pipeline: nb.run_study leaves what `nmpcbench run` leaves, table for table."""
+    from nmpcbench.cli import main
+
+    out = tmp_path / "cli"
+    assert main(["run", str(results.path.parent / "s.toml"), "--out", str(out), "--workers", "1",
+                 "--quiet", "--no-plots"]) == 0
+    printed = capsys.readouterr().out
+    for name in ("summary.json", "table.md", "table.tex", "table.csv", "study.toml",
+                 "index.html"):
+        assert (results.path / name).is_file() and (out / name).is_file(), name
+    assert (results.path / "study.toml").read_text() == (out / "study.toml").read_text()
+    assert (out / "table.md").read_text().strip() in printed
+    cli_runs = nb.load_results(out).runs  # the same numbers (step times aside)
+    cols = ["variant", "controller", "seed", "outcome", "ISE", "IAE", "ITSE", "ITAE", "effort"]
+    pd.testing.assert_frame_equal(results.runs[cols], cli_runs[cols])
+    md = [(results.path / "table.md").read_text().splitlines(),
+          (out / "table.md").read_text().splitlines()]
+    assert len(md[0]) == len(md[1]) and md[0][:3] == md[1][:3]
 
 
 def test_runs_frame_has_one_row_per_run_with_every_metric(results):

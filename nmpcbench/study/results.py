@@ -31,10 +31,9 @@ import pandas as pd
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.plugins.registry import import_modules
-from nmpcbench.study.config import Study, load_study
+from nmpcbench.study.config import Study
 from nmpcbench.study.records import ARRAYS, record_paths
 from nmpcbench.study.runner import StudyRun, iter_runs, load_records, load_study_dir, plant_of
-from nmpcbench.study.runner import run_study as _run_study
 from nmpcbench.study.summary import Summary, summarize
 
 _RUN_COLUMNS = ("variant", "controller", "controller_name", "seed", "index", "status",
@@ -178,21 +177,3 @@ def load_results(out: str | Path) -> Results:
         raise ConfigError(f"{out}: no run records of study {study.name!r} here; run it with "
                           "`nmpcbench run STUDY.toml --out DIR` first")
     return Results(out, study, tuple(records), summarize(study, records))
-
-
-def run_study(study: Study | str | Path, out: str | Path, **options: Any) -> Results:
-    """Run (or resume) a study and return its results.
-
-    Args:
-        study: a :class:`Study` or the path of a study file.
-        out: the results folder (resumed when it holds records of the same runs).
-        options: those of :func:`nmpcbench.study.runner.run_study` (``workers``,
-            ``scheduler``, ``progress``, ``other_code``, ``overwrite``, ``repair``). Several
-            local workers work from a script without an ``if __name__ == "__main__":`` guard
-            and from a notebook.
-    """
-    if not isinstance(study, Study):
-        study = load_study(study)
-    execution = _run_study(study, out, **options)
-    records = load_records(out, study)
-    return Results(Path(out), study, tuple(records), summarize(study, records), execution)

@@ -453,6 +453,17 @@ def preflight(study: Study, out: Path, *, other_code: str = "refuse", repair: bo
     return plan
 
 
+def check_options(workers: int | None, other_code: str) -> int:
+    """The worker count (all cores for None), or a ConfigError for a bad count or
+    ``other_code``; checked before the results folder is touched."""
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers = {workers!r}: give an integer >= 1")
+    if other_code not in OTHER_CODE:
+        raise ConfigError(f"other_code = {other_code!r}: use one of {OTHER_CODE}")
+    return workers
+
+
 def run_study(
     study: Study,
     out: str | Path,
@@ -482,11 +493,7 @@ def run_study(
         overwrite: remove the folder's results first (another study's, or other code's).
         repair: re-run the runs whose records are damaged (without it they are refused).
     """
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"workers = {workers!r}: give an integer >= 1")
-    if other_code not in OTHER_CODE:
-        raise ConfigError(f"other_code = {other_code!r}: use one of {OTHER_CODE}")
+    workers = check_options(workers, other_code)
     out = Path(out)
     with folder.locked(out):
         if overwrite:
