@@ -4,11 +4,9 @@ scale, and the prediction horizon that follows from it.
 The paper's tables (``controllers/data``) hold tuned parameters for the paper's problems only;
 on any other plant the controllers start from what the plant declares, through these:
 
-- :func:`operating_point`: the steady state (x_ss, u_ss) with the controlled states at a set
-  point, ``min |x_c - r|^2 + eps |u - u0|^2  s.t.  f(x, u) = 0,  u_min <= u <= u_max`` (IPOPT,
-  states and inputs scaled by the plausible box and the input range; eps = 1e-8 picks the input
-  nearest u0 where several steady states qualify). Used by LQR (the point it linearizes about),
-  the ``steady`` baseline (the input it applies) and the design rules below.
+- :func:`operating_point` (:mod:`nmpcbench.core.steady`, re-exported here): the steady state
+  (x_ss, u_ss) with the controlled states at a set point. Used by LQR (the point it linearizes
+  about), the ``steady`` baseline (the input it applies) and the design rules below.
 - :func:`design_point`: where a rule linearizes: the operating point of the first set point, or
   the initial state and input (x0, u0) when no steady state reaches it.
 - :func:`linearize`: the continuous Jacobians ``A = df/dx``, ``B = df/du`` at a point.
@@ -36,6 +34,7 @@ from nmpcbench.controllers.paper import has_paper_row, table2_horizon
 from nmpcbench.core.errors import NmpcbenchError
 from nmpcbench.core.interfaces import Problem
 from nmpcbench.core.model import Plant
+from nmpcbench.core.steady import operating_point
 
 #: prediction horizon of the plant rule: this many dominant time constants ...
 HORIZON_TIME_CONSTANTS = 2.0
@@ -44,39 +43,6 @@ HORIZON_MIN_STEPS = 10
 HORIZON_MAX_STEPS = 40
 #: steps when the linearization has no time scale (all eigenvalues on the imaginary axis)
 HORIZON_FALLBACK_STEPS = 10
-
-
-def operating_point(plant: Plant, r: np.ndarray, who: str = "controller") -> tuple[
-        np.ndarray, np.ndarray]:
-    """Steady state (x_ss, u_ss) with the controlled states at ``r`` (plant units).
-
-    Raises an :class:`NmpcbenchError` naming ``who`` when no steady state within the input
-    bounds and the plausible box reaches ``r``.
-    """
-    n, s = plant.n, plant.s
-    r = np.asarray(r, dtype=float).reshape(-1)
-    idx = list(plant.reference.indices)
-    x, u = ca.SX.sym("x", n), ca.SX.sym("u", s)
-    xs = (plant.x_max - plant.x_min) / 2
-    us = np.maximum((plant.u_max - plant.u_min) / 2, 1e-12)
-    err = (x[idx] - r) / xs[idx]
-    nlp = {"x": ca.vertcat(x, u), "f": ca.sumsqr(err) + 1e-8 * ca.sumsqr((u - plant.u0) / us),
-           "g": plant.f(x, u) / xs}
-    solver = ca.nlpsol("operating_point", "ipopt", nlp, {
-        "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12}, "print_time": False})
-    x_guess = plant.x0.copy()
-    x_guess[idx] = r
-    sol = solver(x0=np.concatenate([x_guess, plant.u0]), lbg=0, ubg=0,
-                 lbx=np.concatenate([plant.x_min, plant.u_min]),
-                 ubx=np.concatenate([plant.x_max, plant.u_max]))
-    z = np.asarray(sol["x"]).ravel()
-    if not solver.stats()["success"] or np.max(np.abs(z[idx] - r)) > 1e-6 * (1 + np.abs(r)).max():
-        raise NmpcbenchError(
-            f"{who}: no steady state of {plant.name} reaches the set point {r.tolist()} within "
-            f"the input bounds ({solver.stats()['return_status']}); change the set point or "
-            "widen u_min/u_max"
-        )
-    return z[:n], z[n:]
 
 
 def design_point(plant: Plant) -> tuple[np.ndarray, np.ndarray]:

@@ -181,7 +181,7 @@ class MPPI:
         ro.x0[...] = x_hat
         ro.u_prev[...] = self.u_dec
         ro.ua_prev[...] = self.u_applied
-        ro.r[...] = self.problem.reference_window(k + 1, self.Tp)
+        ro.r[...] = self.problem.reference_window(k + 1, self.Tp, now=k)
         for _ in range(c.iterations):
             eps = self.rng.standard_normal(out=self._eps)
             if self._lfilter is not None:  # AR(1) along the horizon with unit marginal std:

@@ -188,7 +188,7 @@ class PFMPC:
             self._state_particles(out=ro.x0)
         ro.u_prev[...] = self.u_applied                                  # (ro.U is self.U)
         ro.ua_prev[...] = self.u_applied
-        ro.r[...] = self.problem.reference_window(k + 1, self.Tp)
+        ro.r[...] = self.problem.reference_window(k + 1, self.Tp, now=k)
         ro()
         w = normalized_weights(self.logw - ro.J / (2 * c.tau))
         plan = weighted_mean(w, self.U)                                  # 3. estimate

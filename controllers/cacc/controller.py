@@ -125,7 +125,8 @@ class CACC:
         else:
             loop.propagate(rng, self.u_dec, self.u_applied, self.x_hat,
                            self.carried if st.carry_best else None)
-        r = self.problem.reference_window(k + 1 if st.preview else k, st.T_p if st.preview else 1)
+        r = self.problem.reference_window(k + 1 if st.preview else k, st.T_p if st.preview else 1,
+                                          now=k)
 
         # 2. inner loop (eqs. 11-18) on the whole augmented state, or state then controls
         res = loop.search(y, self.u_dec, self.u_applied, r, carried=st.carry_best and k > 0)

@@ -214,7 +214,7 @@ class NMPC:
     # one control step ----------------------------------------------------------------------
     def step(self, k: int, y: np.ndarray) -> Step:
         x_hat = self.estimating.update(k, y, self.u_prev)  # 1. estimate
-        ref = self.problem.reference_window(k + 1, self.N).ravel()  # 2. reference
+        ref = self.problem.reference_window(k + 1, self.N, now=k).ravel()  # 2. reference
         u, info = self.chain.solve(x_hat, self.u_prev, ref)  # 3.-4. solve or fall back
         u = np.clip(u, self.u_min, self.u_max)  # 5. apply (IPOPT may overshoot by ~1e-9)
         self.u_prev = u

@@ -56,16 +56,29 @@ class Problem:
         """Indices of the controlled states."""
         return self.plant.reference.indices
 
-    def reference_window(self, k: int, count: int) -> np.ndarray:
+    @property
+    def preview(self) -> int | None:
+        """Samples of future reference every controller is shown (the plant's scenario field;
+        None: not declared, as far as a controller asks)."""
+        return self.plant.preview
+
+    def reference_window(self, k: int, count: int, now: int | None = None) -> np.ndarray:
         """Set points at steps ``k, k+1, ..., k+count-1``; shape ``(count, n_controlled)``.
 
-        Beyond the end of the run the last set point is held. The window is a read-only view
-        where it lies within the table (copy it to change it).
+        ``now`` is the current step (default ``k``). Where the plant declares a ``preview`` of
+        P samples, the set points after step ``now + P`` are not shown: the one at ``now + P``
+        is held instead, for every controller alike. Beyond the end of the run the last set
+        point is held. The window is a read-only view where it lies within the table and the
+        preview (copy it to change it).
         """
         table = self._ref_table
-        if 0 <= k and k + count <= table.shape[0]:
+        last = table.shape[0] - 1
+        p = self.plant.preview
+        if p is not None:
+            last = min(last, max((k if now is None else now) + p, 0))
+        if 0 <= k and k + count - 1 <= last:
             return table[k:k + count]
-        idx = np.minimum(np.arange(k, k + count), table.shape[0] - 1)
+        idx = np.clip(np.arange(k, k + count), 0, last)
         return table[idx]
 
 

@@ -83,6 +83,12 @@ class Plant:
         success_band: allowed |error| per controlled state (state units) at the end of every
             set-point plateau for a run to count as a success (:mod:`nmpcbench.core.outcome`).
         failure_modes: plant-specific :class:`~nmpcbench.core.outcome.FailureMode` s (e.g. quench).
+        preview: samples of future reference every controller is shown
+            (:meth:`~nmpcbench.core.interfaces.Problem.reference_window` holds the set point
+            of step k + preview beyond it), the same for all, and the preview window the
+            success test allows before a switch (:mod:`nmpcbench.core.outcome`); None (the
+            default): not declared, each controller sees as far as its horizon reaches and the
+            success test allows no preview.
         constraints: state and output :class:`~nmpcbench.core.constraints.Constraint` s, hard
             (safety: a violation fails the run) or soft (for the controller), beside the
             plausible box; checked against the signals, the box and x0.
@@ -121,12 +127,13 @@ class Plant:
     failure_modes: tuple = ()
     constraints: tuple[Constraint, ...] = ()
     params: dict = field(default_factory=dict)
+    preview: int | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     #: fields a study or the CLI may override (everything else is fixed by the plant module)
     OVERRIDABLE = (
         "dt", "duration", "x0", "u0", "x_hat0", "P0", "u_min", "u_max", "x_min", "x_max",
-        "true_method", "true_substeps", "success_band",
+        "true_method", "true_substeps", "success_band", "preview",
     )
 
     def __post_init__(self) -> None:
@@ -206,6 +213,14 @@ class Plant:
         if any(b <= 0 for b in band):
             raise ConfigError(f"{self.name}: success_band {band} must be positive")
         object.__setattr__(self, "success_band", band)
+        if self.preview is not None and (
+                isinstance(self.preview, bool) or not isinstance(self.preview, int | float)
+                or not np.isfinite(self.preview) or int(self.preview) != self.preview
+                or self.preview < 0):
+            raise ConfigError(f"{self.name}: preview = {self.preview!r} must be a whole number "
+                              "of samples >= 0 (or leave it out)")
+        if self.preview is not None:
+            object.__setattr__(self, "preview", int(self.preview))
         if self.true_method not in METHODS or int(self.true_substeps) < 1:
             raise ConfigError(f"{self.name}: true_method in {METHODS}, true_substeps >= 1")
         object.__setattr__(self, "constraints", tuple(self.constraints))
@@ -305,6 +320,7 @@ class Plant:
             "constraints": [c.describe() for c in self.constraints],
             "params": {k: v for k, v in self.params.items() if np.isscalar(v) or
                        isinstance(v, str)},
+            **({} if self.preview is None else {"preview": self.preview}),
         }
 
 
