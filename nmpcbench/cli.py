@@ -121,7 +121,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plant = registry.create_plant(args.plant, args.case, args.noise, **plant_over)
     controller = registry.create_controller(args.controller, ctrl_params)
     result = simulate(plant, controller, args.seed, duration=args.duration)
-    metrics = evaluate(result, args.convention)
+    from nmpcbench.core.steady import SteadyInputs
+
+    metrics = evaluate(result, args.convention, steady=SteadyInputs.of(plant),
+                       band=plant.success_band)
     print(f"{args.controller} on {plant.name} ({plant.case}, {plant.process_noise.kind} noise), "
           f"seed {args.seed}, {result.n_steps} steps of {plant.dt} {plant.time_unit}")
     _print_metrics(metrics, plant, args.convention)

@@ -110,3 +110,64 @@ def test_a_run_that_leaves_the_box_at_its_last_sample_has_no_numbers(cart):
     numbers = [*CRITERIA, "effort", "smoothness"] + [k for k in m if k.startswith("rmse_")]
     assert len(numbers) == 6 + cart.n and all(np.isnan(m[k]) for k in numbers)
     assert np.isfinite(m["time_median_ms"])  # its compute time still counts
+
+
+def test_effort_deviation_and_absolute_on_hand_made_inputs():
+    from nmpcbench.core.metrics import effort_deviation
+
+    u = np.array([[1.0, 0.0], [2.0, 1.0], [2.0, -1.0]])
+    u_ss = np.array([[1.0, 0.0], [1.0, 0.0], [3.0, 0.0]])
+    assert effort_deviation(u, u_ss, 0.1) == pytest.approx(0 + (1 + 1) + (1 + 1))
+    assert effort_deviation(u, u_ss, 0.1, "integral") == pytest.approx(0.4)
+    assert effort(u, 0.1) == pytest.approx(1 + 4 + 1 + 4 + 1)
+    u_ss[2, 1] = np.nan  # a plateau without a steady state: no number, no crash
+    assert np.isnan(effort_deviation(u, u_ss, 0.1))
+
+
+def test_effort_is_zero_for_a_run_sitting_at_the_steady_state_input():
+    from nmpcbench.core.metrics import evaluate
+    from nmpcbench.core.simulate import simulate
+    from nmpcbench.core.steady import SteadyInputs
+    from nmpcbench.plugins.registry import create_controller, create_plant
+
+    plant = create_plant("cstr", "15min")
+    steady = SteadyInputs.of(plant)
+    assert steady.setpoints == ((0.10,), (0.11,)) and steady.reasons == ("", "")
+    from scipy.optimize import brentq
+
+    for (c,), u in zip(steady.setpoints, steady.inputs, strict=True):
+        # oracle: the CSTR's own drift vanishes at C = c with some T and this qc
+        def dC(T, c=c, u=u):
+            return float(plant.f(np.array([c, T]), np.array(u))[0])
+
+        T = brentq(dC, 400.0, 480.0)
+        assert abs(float(plant.f(np.array([c, T]), np.array(u))[1])) < 1e-4  # K/min
+    run = simulate(plant, create_controller("steady"), 0)
+    m = evaluate(run, steady=steady, band=plant.success_band)
+    assert m["effort"] == 0.0
+    assert m["effort_abs"] == pytest.approx(float(np.sum(run.u**2)), rel=1e-12)
+    # the same run against a constant u0: its effort is the squared distance to each u_ss
+    u_ss = steady.along(run.r[:run.n_steps])
+    u0 = np.broadcast_to(plant.u0, run.u.shape)
+    from dataclasses import replace
+
+    m0 = evaluate(replace(run, u=np.array(u0)), steady=steady)
+    assert m0["effort"] == pytest.approx(float(np.sum((u0 - u_ss) ** 2)), rel=1e-12)
+    assert np.isnan(evaluate(run)["effort"])  # no steady-state inputs given: NaN, not a guess
+
+
+def test_effort_is_nan_with_the_reason_where_a_set_point_has_no_steady_state():
+    from nmpcbench.core.metrics import evaluate
+    from nmpcbench.core.simulate import simulate
+    from nmpcbench.core.steady import SteadyInputs
+    from nmpcbench.plugins.registry import create_controller, create_plant
+
+    plant = create_plant("cstr", "15min", u_min=[100.0], u_max=[104.0],
+                         staircase=[0.10, 0.12, 0.10])
+    steady = SteadyInputs.of(plant)
+    assert steady.reasons[0] == "" and "no steady state of cstr" in steady.reasons[1]
+    assert steady.describe()["u_ss"][1]["u"] is None
+    run = simulate(plant, create_controller("hold"), 0, duration=1.0)  # first plateau only
+    assert np.isfinite(evaluate(run, steady=steady)["effort"])
+    run = simulate(plant, create_controller("hold"), 0)
+    assert np.isnan(evaluate(run, steady=steady)["effort"])

@@ -1,4 +1,5 @@
-"""Closed-loop criteria: ISE, IAE, ITSE, ITAE, estimation RMSE, effort, smoothness, timing.
+"""Closed-loop criteria: ISE, IAE, ITSE, ITAE, estimation RMSE, effort, smoothness, timing,
+step-response quantities.
 
 Tracking error ``e_k = (r_k - x_c,k) * report_scale`` at the sampling instants t_k = k dt,
 k = 0..K (the initial state included), summed over the controlled variables for MIMO plants.
@@ -7,6 +8,18 @@ Two conventions (every table says which it used):
 - ``sum`` (the paper's Table 5: ISE and IAE carry no time unit, ITSE and ITAE carry one):
   ISE = sum_k e_k^2, IAE = sum_k |e_k|, ITSE = sum_k t_k e_k^2, ITAE = sum_k t_k |e_k|.
 - ``integral``: the same sums times dt (rectangle rule of the time integrals).
+
+Effort (input units^2; times dt for ``integral``):
+- ``effort`` = sum_k |u_k - u_ss(r_k)|^2, the deviation from the model's steady-state input of
+  the set point in force at step k (:class:`nmpcbench.core.steady.SteadyInputs`, solved once
+  per set point): what a controller spends beyond holding the set point. NaN when no u_ss is
+  given or some set point of the run has none (no steady state within the input bounds
+  reaches it; the reason is in ``SteadyInputs.reasons``);
+- ``effort_abs`` = sum_k |u_k|^2, the absolute form (the effort before it was a deviation).
+
+Step-response quantities (``settling_time``, ``overshoot_pct``, ``rise_time``, ``steps``,
+``unsettled_steps``) are those of :mod:`nmpcbench.core.steps`, judged against the success
+band with the plant's preview.
 
 Constraint violations (steps, maximum and integral, per constraint and summed, in the same
 convention) are those of :func:`nmpcbench.core.constraints.violation_metrics`.
@@ -20,6 +33,8 @@ import numpy as np
 
 from nmpcbench.core.constraints import violation_metrics
 from nmpcbench.core.errors import ConfigError
+from nmpcbench.core.steady import SteadyInputs
+from nmpcbench.core.steps import aggregate, step_responses
 
 CONVENTIONS = ("sum", "integral")
 CRITERIA = ("ISE", "IAE", "ITSE", "ITAE")
@@ -50,8 +65,17 @@ def rmse(x: np.ndarray, x_hat: np.ndarray) -> np.ndarray:
 
 
 def effort(u: np.ndarray, dt: float, convention: str = "sum") -> float:
-    """Control effort sum_k |u_k|^2 (times dt for ``integral``), input units^2."""
+    """Absolute control effort sum_k |u_k|^2 (times dt for ``integral``), input units^2."""
     return float(np.sum(np.asarray(u) ** 2) * (1.0 if convention == "sum" else dt))
+
+
+def effort_deviation(u: np.ndarray, u_ss: np.ndarray, dt: float,
+                     convention: str = "sum") -> float:
+    """Effort relative to the steady state, sum_k |u_k - u_ss,k|^2 (times dt for
+    ``integral``), input units^2; ``u_ss`` (K, s) is the steady-state input of the set point at
+    each step (NaN anywhere makes the effort NaN)."""
+    d = np.asarray(u, dtype=float) - np.asarray(u_ss, dtype=float).reshape(np.shape(u))
+    return float(np.sum(d**2) * (1.0 if convention == "sum" else dt))
 
 
 def smoothness(u: np.ndarray, u0: np.ndarray, convention: str = "sum", dt: float = 1.0) -> float:
@@ -70,8 +94,13 @@ def timing(step_time: np.ndarray) -> dict[str, float]:
             "time_max_ms": float(np.max(ms))}
 
 
-def evaluate(result: Any, convention: str = "sum") -> dict[str, Any]:
+def evaluate(result: Any, convention: str = "sum", *, steady: SteadyInputs | None = None,
+             band: np.ndarray | tuple[float, ...] | float | None = None) -> dict[str, Any]:
     """All metrics of a :class:`~nmpcbench.core.simulate.RunResult` as a flat dict.
+
+    ``steady``: the model's steady-state inputs of the run's set points (for ``effort``; NaN
+    without them). ``band``: the success band per controlled state (for the step-response
+    quantities; NaN without it). The preview is the plant's (``meta["plant"]["preview"]``).
 
     A run that did not end ``ok`` (diverged: its state left the plausible box or became
     non-finite, at whichever sample) has every criterion, every RMSE, the effort and the
@@ -92,13 +121,22 @@ def evaluate(result: Any, convention: str = "sum") -> dict[str, Any]:
     err = rmse(result.x[:K], result.x_hat)
     for i, name in enumerate(result.meta.get("state_names", range(len(err)))):
         out[f"rmse_{name}"] = float(err[i])
-    out["effort"] = effort(result.u, dt, convention)
+    K_u = len(result.u)
+    out["effort"] = (float("nan") if steady is None else
+                     effort_deviation(result.u, steady.along(result.r[:K_u]), dt, convention))
+    out["effort_abs"] = effort(result.u, dt, convention)
+    if band is None:
+        out.update({k: float("nan") for k in ("settling_time", "overshoot_pct", "rise_time")})
+    else:
+        out.update(aggregate(step_responses(result.t, result.x[:, idx], result.r, band,
+                                            int(plant.get("preview", 0) or 0))))
     out["smoothness"] = smoothness(result.u, plant.get("u0", result.u[0]), convention, dt)
     cons = result.meta.get("constraints", [])
     if cons and result.violation is not None:
         out.update(violation_metrics(result.violation, cons, dt, convention))
     if result.status != "ok":
-        out.update({k: float("nan") for k in out if k not in ("status", "convention")})
+        out.update({k: float("nan") for k in out
+                    if k not in ("status", "convention", "steps", "unsettled_steps")})
     out.update(timing(result.step_time))
     out["n_clipped"] = int(result.n_clipped)
     return out

@@ -57,6 +57,7 @@ from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.model import Plant, measured_states
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop
+from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
 from nmpcbench.study.config import Study, slug
@@ -131,6 +132,13 @@ def _plant(plant_json: str) -> Plant:
 
 def plant_of(spec: RunSpec) -> Plant:
     return _plant(spec.plant)
+
+
+@cache
+def _steady(plant_json: str) -> SteadyInputs:
+    """The model's steady-state input of every set point of a variant's plant, solved once per
+    process (for the effort as a deviation, :mod:`nmpcbench.core.metrics`)."""
+    return SteadyInputs.of(_plant(plant_json))
 
 
 #: cells whose built closed loops a worker thread keeps (least recently used dropped first).
@@ -270,7 +278,9 @@ def _execute(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray] | Non
         step_time_ms=[float(f"{v:.4g}") for v in step_ms],  # for pooled quantiles
         status=run.status, diverged_at=run.diverged_at, message=run.message,
         outcome=classify(run, plant, spec.band, spec.tail),
-        metrics=evaluate(run, spec.convention), info_counts=_info_counts(run.info),
+        metrics=evaluate(run, spec.convention, steady=_steady(spec.plant),
+                         band=plant.success_band if spec.band is None else spec.band),
+        info_counts=_info_counts(run.info),
         wall_time_s=wall, build_time_s=build_s, reset_time_s=run.reset_time,
         loop_time_s=run.loop_time, meta=run.meta,
     )
