@@ -137,9 +137,17 @@ def _study_facts(s: Summary, records: Sequence[dict[str, Any]]) -> str:
         ("outcomes", ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())) or "none"),
         ("criteria", f"convention '{s.convention}'"),
         ("paired differences to", ", ".join(s.references) or "none"),
-        ("success", f"within the band over the last {s.tail:.0%} of every set-point plateau"),
+        ("success", _success_fact(s)),
         ("run time", f"{wall:.1f} s summed over the runs (wall time per run, this machine)"),
     ])
+
+
+def _success_fact(s: Summary) -> str:
+    """The success test of the study's comparisons in one line (each caption says it in full)."""
+    kinds = sorted({(c.allowance, c.preview or 0) for c in s.comparisons})
+    parts = [f"from {a:.0%} of each set-point plateau" + (
+        f", preview {p} samples before a switch" if p else ", no preview") for a, p in kinds]
+    return "within the band " + "; ".join(parts or ["(no comparison)"])
 
 
 def _comparison(s: Summary, comp, index: int, figs: Sequence[Path], out: Path) -> str:

@@ -5,7 +5,10 @@ Per comparison, three kinds of table (Markdown and LaTeX):
 
 1. *means*: per controller the runs as ``finite/recorded of expected``, the success rate with
    its count, the failures by kind, mean ± std (ddof 1) of ISE, IAE, ITSE, ITAE, of the
-   estimation RMSE of each state no output measures, of the effort and of the smoothness, and
+   estimation RMSE of each state no output measures, of the effort (deviation from the
+   steady-state input) and the absolute effort, of the smoothness, of the step-response
+   quantities (per run the maximum settling time, overshoot and rise time over its set-point
+   steps, where some run has a step), the runs that never settled (``unsettled n``), and
    the compute time per step (median, p95). Below a controller the study maps to a row of the
    paper, that row's values; rows of the paper with no counterpart follow at the end;
 2. *medians*: median [Q1, Q3] of the same quantities over the same runs (a heavy tail, such as
@@ -38,7 +41,7 @@ from dataclasses import dataclass
 
 from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.study.statistics import Difference, Stat
-from nmpcbench.study.summary import Cell, Comparison, Summary
+from nmpcbench.study.summary import STEP_QUANTITIES, Cell, Comparison, Summary
 
 FORMATS = ("md", "tex", "csv")
 
@@ -90,10 +93,48 @@ def _quantities(comp: Comparison) -> list[tuple[str, str]]:
     cols = [(k, k) for k in CRITERIA]
     cols += [(f"rmse_{comp.state_names[i]}",
               f"RMSE {comp.state_names[i]} [{comp.state_units[i]}]") for i in comp.unmeasured]
-    cols += [("effort", f"effort{u2}"), ("smoothness", f"smoothness{u2}")]
+    cols += [("effort", f"effort{u2}"), ("effort_abs", f"effort abs{u2}"),
+             ("smoothness", f"smoothness{u2}")]
+    if _has_steps(comp):
+        tu = f" [{comp.time_unit}]" if comp.time_unit else ""
+        cols += [("settling_time", f"settling{tu}"), ("overshoot_pct", "overshoot [%]"),
+                 ("rise_time", f"rise{tu}")]
     if comp.constraints:
         cols += [("viol_steps", "viol. steps"), ("viol_integral", "viol. integral (rel.)")]
     return cols
+
+
+def _has_steps(comp: Comparison) -> bool:
+    """Whether some counted run of the comparison has a set-point step."""
+    return any(c.stepped for c in comp.cells)
+
+
+def _unsettled(c: Cell) -> str:
+    return f"{c.unsettled}/{c.stepped}" if c.stepped else "—"
+
+
+def _success_text(s: Summary, comp: Comparison) -> str:
+    """What the success test checked, with the preview every controller was shown."""
+    text = (f"Success: within the band from a settling allowance of {comp.allowance:.0%} of "
+            "each set-point plateau until its end")
+    if comp.preview:
+        when = (f" = {_num(comp.preview * comp.dt, 3)} {comp.time_unit}"
+                if math.isfinite(comp.dt) else "")
+        text += (f" or, before a switch, until the preview window of {comp.preview} samples"
+                 f"{when} (every controller is shown the reference {comp.preview} samples "
+                 "ahead), inside which it must stay between the two set points widened by the "
+                 "band")
+    else:
+        text += " (no preview declared: each controller sees the reference as far as its "
+        text += "horizon reaches)"
+    text += ", and no hard constraint violated; of the recorded runs."
+    if _has_steps(comp):
+        text += (" Per run, over its set-point steps (each switch, and the initial approach "
+                 "when it starts outside the band): the largest settling time (to stay within "
+                 "the band until the next switch's preview window), overshoot (% of the step, "
+                 "beyond the new set point) and 10-90 % rise time; unsettled n: runs with a "
+                 "step that never settled (no settling time), of the finite runs with a step.")
+    return text
 
 
 def _runs(c: Cell) -> str:
@@ -109,7 +150,9 @@ def _criteria_text(s: Summary, comp: Comparison) -> str:
                 "(rectangle rule)")
     step = "Σ" if s.convention == "sum" else "dt Σ"
     return (f"Convention '{s.convention}': {crit}; error e in {comp.report_unit}, t in "
-            f"{comp.time_unit}. Effort = {step} |u_k|², smoothness = {step} |u_k − u_k−1|² "
+            f"{comp.time_unit}. Effort = {step} |u_k − u_ss(r_k)|² (u_ss: the model's "
+            f"steady-state input of the set point in force), effort abs = {step} |u_k|², "
+            f"smoothness = {step} |u_k − u_k−1|² "
             f"(inputs in {', '.join(comp.input_units) or 'their units'}).")
 
 
@@ -121,8 +164,7 @@ def caption(s: Summary, comp: Comparison) -> str:
             "finite/recorded of expected; a run is finite when it neither diverged nor "
             "errored and its four criteria are finite: only those enter any statistic. "
             "Mean ± std (ddof 1) over the finite runs; — where undefined (no finite run, or a "
-            f"std from one). Success: within the band over the last {s.tail:.0%} of every "
-            f"set-point plateau, of the recorded runs. {_criteria_text(s, comp)} Time: per "
+            f"std from one). {_success_text(s, comp)} {_criteria_text(s, comp)} Time: per "
             "control step, median and p95 over all steps, ms (this machine).")
 
 
@@ -148,11 +190,12 @@ def paired_caption(s: Summary, comp: Comparison, reference: str) -> str:
 def _mean_rows(comp: Comparison) -> tuple[list[str], list[list[str]], list[int]]:
     """Header, body rows and the indices of paper rows (for styling)."""
     qs = _quantities(comp)
+    steps = _has_steps(comp)
     head = (["controller", "runs", "success", "failures"] + [t for _, t in qs]
-            + ["t med [ms]", "t p95 [ms]"])
+            + (["unsettled n"] if steps else []) + ["t med [ms]", "t p95 [ms]"])
     body: list[list[str]] = []
     paper_idx: list[int] = []
-    tail = [""] * (len(qs) - len(CRITERIA) + 2)
+    tail = [""] * (len(qs) - len(CRITERIA) + 2 + steps)
 
     def paper(name: str, values: dict[str, float]) -> None:
         paper_idx.append(len(body))
@@ -162,7 +205,7 @@ def _mean_rows(comp: Comparison) -> tuple[list[str], list[list[str]], list[int]]
     rows = {p.name: p for p in comp.paper}
     for c in comp.cells:
         body.append([c.controller, _runs(c), _success(c), _failures(c)]
-                    + [_pm(c.stat(q)) for q, _ in qs]
+                    + [_pm(c.stat(q)) for q, _ in qs] + ([_unsettled(c)] if steps else [])
                     + [_num(c.time_median_ms, 3), _num(c.time_p95_ms, 3)])
         if c.paper in rows:
             paper(c.paper, rows[c.paper].values)
@@ -345,9 +388,11 @@ def csv_table(s: Summary) -> str:
         f"viol_{v.key}_{q}" if v.key != "all" else f"viol_{q}"
         for comp in s.comparisons for v in comp.constraints
         for q in ("steps", "max", "integral")))
-    quantities = [*CRITERIA, *(f"rmse_{nm}" for nm in states), "effort", "smoothness", *viol]
+    quantities = [*CRITERIA, *(f"rmse_{nm}" for nm in states), "effort", "effort_abs",
+                  "smoothness", *STEP_QUANTITIES, *viol]
     fields = ["comparison", "kind", "controller", "reference", "paper", "convention", "unit",
-              "time_unit", "expected", "recorded", "finite", "success_rate", "outcomes"]
+              "time_unit", "allowance", "preview", "expected", "recorded", "finite",
+              "success_rate", "outcomes", "stepped", "unsettled"]
     for q in quantities:
         fields += [f"{q}_{x}" for x in ("n", "mean", "std", "median", "q1", "q3")]
         if q in CRITERIA:
@@ -358,12 +403,15 @@ def csv_table(s: Summary) -> str:
     wr.writeheader()
     for comp in s.comparisons:
         base = {"comparison": comp.label, "convention": s.convention,
-                "unit": comp.report_unit, "time_unit": comp.time_unit}
+                "unit": comp.report_unit, "time_unit": comp.time_unit,
+                "allowance": _f(comp.allowance),
+                "preview": "" if comp.preview is None else comp.preview}
         for c in comp.cells:
             row = {**base, "kind": "ours", "controller": c.controller, "paper": c.paper or "",
                    "expected": c.expected, "recorded": c.recorded, "finite": c.finite,
                    "success_rate": _f(c.success_rate),
                    "outcomes": ";".join(f"{k}={v}" for k, v in c.outcomes.items()),
+                   "stepped": c.stepped, "unsettled": c.unsettled,
                    "time_median_ms": _f(c.time_median_ms), "time_p95_ms": _f(c.time_p95_ms),
                    "run_wall_s": _f(c.wall_time_s)}
             for q in quantities:

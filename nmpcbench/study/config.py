@@ -13,7 +13,11 @@ optional)::
     convention = "sum"             # or "integral" (see nmpcbench.core.metrics)
     reference = "PID"              # label(s) the paired differences are taken to: a string
                                    # or a list (["CACC", "CACC (robust)"]), one block each
-    tail = 0.25                    # success: within the band over this end fraction of plateaus
+    allowance = 0.75               # success: settling allowance, a fraction of each plateau;
+                                   # the band holds from there on (legacy: tail = 1 - allowance)
+    preview = 10                   # samples of future reference every controller is shown and
+                                   # the success test allows before a switch (default: none
+                                   # declared; nmpcbench.core.outcome)
     paper_values = "paper/table5.csv"   # relative to the study file
     imports = ["mypkg.extra"]      # modules imported in every worker (they may register plugins)
     figures = ["trajectories", "rmse_runs", "sensitivity", "compute_time"]
@@ -28,6 +32,8 @@ optional)::
     duration = 6.5                 # plant time unit
     overrides = { sigma_v = 0.5 }  # plant parameters or scenario fields (Plant.OVERRIDABLE)
     band = [0.005]                 # success band per controlled state (default: the plant's)
+    allowance = 0.5                # this variant's settling allowance (default: the study's)
+    preview = 5                    # this variant's preview in samples (default: the study's)
     controllers = ["PID", "NMPC"]  # subset of the study's controllers (default: all)
     controller_params = { NMPC = { estimator = "true" } }   # per-variant parameter overrides
     mismatch = { k0 = { rel_std = 0.1 }, hA = { rel = -0.05 } }   # true plant != model, per
@@ -69,6 +75,7 @@ from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.core.mismatch import ParameterLaw
 from nmpcbench.core.model import Plant
+from nmpcbench.core.outcome import check_windows
 from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.params import build, suggest
@@ -271,13 +278,26 @@ def _scenario(f: _File, where: str, label: str, v: VariantTable, plant: Plant,
     return {k: law.describe() for k, law in laws.items()}, tuple(disturbances)
 
 
+def _success(f: _File, where: str, v: VariantTable, s: StudyTable,
+             overrides: dict[str, Any]) -> float:
+    """The variant's preview (into the plant's ``overrides``) and its tail (1 - allowance)."""
+    preview = v.preview if v.preview is not None else s.preview
+    if preview is not None:
+        if "preview" in overrides:
+            raise f.error(f"{where}.preview", "given both as a key and in overrides",
+                          "keep one")
+        overrides["preview"] = preview
+    return 1.0 - (v.allowance if v.allowance is not None else s.settling_allowance)
+
+
 def _variant(f: _File, i: int, v: VariantTable, specs: list[ControllerSpec],
-             paper_csv: Path | None, seed: int = 0) -> Variant:
+             paper_csv: Path | None, s: StudyTable) -> Variant:
     where = f"variant[{i}]"
     label = v.label or f"{v.plant} {v.case or ''}".strip()
     overrides = dict(v.overrides)
     if v.duration is not None:
         overrides["duration"] = v.duration
+    tail = _success(f, where, v, s, overrides)
     try:
         plant = registry.create_plant(v.plant, v.case, v.noise, **overrides)
     except ConfigError as exc:
@@ -287,6 +307,10 @@ def _variant(f: _File, i: int, v: VariantTable, specs: list[ControllerSpec],
     if band is not None and len(band) not in (1, n_c):
         raise f.error(f"{where}.band", f"{list(band)}", "give one positive value or one per "
                       f"controlled state ({n_c})")
+    try:
+        check_windows(plant, tail)
+    except ConfigError as exc:
+        raise ConfigError(f"{f.path}: {where} ({label!r}): {exc}") from None
     chosen = _chosen(f, where, v, specs)
     by_label = {c.label: c for c in specs}
     cparams = {}
@@ -303,9 +327,9 @@ def _variant(f: _File, i: int, v: VariantTable, specs: list[ControllerSpec],
         cparams[lab] = dict(p)
     paper = (_paper_rows(f, f"{where}.paper", v.paper, paper_csv, set(chosen))
              if v.paper is not None else None)
-    mismatch, disturbances = _scenario(f, where, label, v, plant, overrides, seed)
+    mismatch, disturbances = _scenario(f, where, label, v, plant, overrides, s.seed)
     return Variant(label, v.plant, v.case, v.noise, overrides, band, chosen, cparams, paper,
-                   mismatch, disturbances)
+                   mismatch, disturbances, tail)
 
 
 def _build_cells(f: _File, variants: list[Variant], specs: list[ControllerSpec]) -> None:
@@ -355,8 +379,7 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
     specs = _controllers(f, [f.table(ControllerTable, c, f"controller[{i}]")
                              for i, c in enumerate(raw["controller"])])
     paper_csv = path.parent / s.paper_values if s.paper_values is not None else None
-    variants = [_variant(f, i, f.table(VariantTable, v, f"variant[{i}]"), specs, paper_csv,
-                         s.seed)
+    variants = [_variant(f, i, f.table(VariantTable, v, f"variant[{i}]"), specs, paper_csv, s)
                 for i, v in enumerate(raw["variant"])]
     vlabels = [v.label for v in variants]
     for lab in vlabels:
@@ -375,7 +398,8 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
                       "keep one")
     return Study(
         name=s.name or path.stem, path=str(path), description=s.description, runs=s.runs,
-        seed=s.seed, convention=s.convention, reference=s.references, tail=s.tail,
+        seed=s.seed, convention=s.convention, reference=s.references,
+        tail=1.0 - s.settling_allowance,
         imports=s.imports, figures=s.figures, bootstrap=s.bootstrap, confidence=s.confidence,
         variants=tuple(variants), controllers=tuple(specs),
     )

@@ -8,8 +8,13 @@
   parameter values of a run with model mismatch (``mismatch_<name>``), the step-time median,
   95th percentile and maximum (ms), the run's wall time (s), where it diverged, its message and
   the source hash of the code that made it;
+- ``runs`` also holds the effort as a deviation from the steady-state input (``effort``), the
+  absolute one (``effort_abs``) and the step-response quantities of each run (``settling_time``,
+  ``overshoot_pct``, ``rise_time``: maxima over its set-point steps, NaN when a step never
+  settled; ``steps``, ``unsettled_steps``; :mod:`nmpcbench.core.steps`);
 - ``cells``: one row per (variant, controller): the summary's statistics (counts, success rate,
-  mean, std, median and quartiles of every criterion), exactly what the tables print;
+  mean, std, median and quartiles of every criterion and quantity, ``stepped`` and
+  ``unsettled`` runs), exactly what the tables print;
 - ``trajectories(variant, controller, seed)``: one run's time series indexed by time, with the
   true states, the controller's estimates, the measurements, the inputs and the set points,
   each column named with its unit (``"C [mol/l]"``, ``"C_hat [mol/l]"``, ``"qc [l/min]"``), and
@@ -35,7 +40,7 @@ from nmpcbench.study.records import ARRAYS, record_paths
 from nmpcbench.study.runner import StudyRun, load_records, load_study_dir, plant_of
 from nmpcbench.study.runner import expand as _expand
 from nmpcbench.study.runner import run_study as _run_study
-from nmpcbench.study.summary import Summary, summarize
+from nmpcbench.study.summary import STEP_QUANTITIES, Summary, summarize
 
 _RUN_COLUMNS = ("variant", "controller", "controller_name", "seed", "index", "status",
                 "outcome")
@@ -153,7 +158,9 @@ def _cell_rows(summary: Summary) -> list[dict[str, Any]]:
             }
             for k, v in sorted(c.outcomes.items()):
                 row[f"outcome_{k}"] = v
-            quantities = [*CRITERIA, *(f"rmse_{nm}" for nm in c.rmse), "effort", "smoothness",
+            row.update(stepped=c.stepped, unsettled=c.unsettled)
+            quantities = [*CRITERIA, *(f"rmse_{nm}" for nm in c.rmse), "effort", "effort_abs",
+                          "smoothness", *STEP_QUANTITIES,
                           *(f"viol_{q}" if v.key == "all" else f"viol_{v.key}_{q}"
                             for v in c.violations for q in ("steps", "max", "integral"))]
             for q in quantities:

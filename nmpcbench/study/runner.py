@@ -117,7 +117,7 @@ def expand(study: Study) -> list[RunSpec]:
                 specs.append(RunSpec(
                     variant=v.label, controller=label, seed=study.seed + i, index=i,
                     plant=plant, controller_name=c.name,
-                    params=json.dumps(params, sort_keys=True), band=v.band, tail=study.tail,
+                    params=json.dumps(params, sort_keys=True), band=v.band, tail=v.tail,
                     convention=study.convention, imports=study.imports, scenario=scenario,
                 ))
     return specs

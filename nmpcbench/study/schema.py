@@ -30,6 +30,16 @@ def _range(ok: bool, key: str, value: Any, fix: str) -> None:
         raise FieldError(key, value, fix)
 
 
+def _success_options(allowance: float | None, preview: int | None) -> None:
+    """The success test's options (:mod:`nmpcbench.core.outcome`), where a table sets them."""
+    if allowance is not None:
+        _range(0 <= allowance < 1, "allowance", allowance,
+               "give the settling allowance as a fraction of each plateau in [0, 1), e.g. 0.75")
+    if preview is not None:
+        _range(preview >= 0, "preview", preview,
+               "give the samples of future reference shown to every controller, >= 0")
+
+
 @dataclass(frozen=True)
 class StudyTable:
     """``[study]``: Monte Carlo settings, metric convention, references, outputs."""
@@ -40,7 +50,9 @@ class StudyTable:
     seed: int = 0
     convention: Literal["sum", "integral"] = "sum"
     reference: str | tuple[str, ...] | None = None
-    tail: float = 0.25
+    tail: float | None = None
+    allowance: float | None = None
+    preview: int | None = None
     paper_values: str | None = None
     imports: tuple[str, ...] = ()
     figures: tuple[Figure, ...] = FIGURES
@@ -50,12 +62,24 @@ class StudyTable:
     def __post_init__(self) -> None:
         _range(self.runs >= 1, "runs", self.runs, "give at least 1 run per cell")
         _range(self.seed >= 0, "seed", self.seed, "give a base seed >= 0")
-        _range(0 < self.tail <= 1, "tail", self.tail,
-               "give the fraction of each plateau that must lie in the band, in (0, 1]")
+        if self.tail is not None:
+            _range(0 < self.tail <= 1, "tail", self.tail,
+                   "give the fraction of each plateau that must lie in the band, in (0, 1]")
+            _range(self.allowance is None, "tail", self.tail,
+                   "give either tail or allowance (= 1 - tail), not both")
+        _success_options(self.allowance, self.preview)
         _range(self.bootstrap >= 100, "bootstrap", self.bootstrap,
                "give at least 100 bootstrap resamples")
         _range(0.5 <= self.confidence < 1, "confidence", self.confidence,
                "give a confidence level in [0.5, 1), e.g. 0.95")
+
+    @property
+    def settling_allowance(self) -> float:
+        """The settling allowance of the success test (fraction of a plateau): ``allowance``,
+        else ``1 - tail``, else 0.75 (the band over the last quarter of every plateau)."""
+        if self.allowance is not None:
+            return self.allowance
+        return 0.75 if self.tail is None else 1.0 - self.tail
 
     @property
     def references(self) -> tuple[str, ...]:
@@ -94,8 +118,11 @@ class VariantTable:
     paper: dict[str, Any] | None = None
     mismatch: dict[str, Any] = field(default_factory=dict)
     disturbances: tuple[dict[str, Any], ...] = ()
+    allowance: float | None = None
+    preview: int | None = None
 
     def __post_init__(self) -> None:
+        _success_options(self.allowance, self.preview)
         if self.duration is not None:
             _range(self.duration > 0, "duration", self.duration,
                    "give the simulated time in the plant's time unit, > 0")

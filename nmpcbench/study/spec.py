@@ -54,6 +54,18 @@ class Variant:
     paper: PaperRows | None
     mismatch: dict[str, dict[str, Any]] = field(default_factory=dict)
     disturbances: tuple[dict[str, Any], ...] = ()
+    tail: float = 0.25  # success: band over this end fraction of each plateau (1 - allowance)
+
+    @property
+    def allowance(self) -> float:
+        """Settling allowance of the success test, a fraction of each plateau."""
+        return 1.0 - self.tail
+
+    @property
+    def preview(self) -> int | None:
+        """Samples of future reference shown to every controller (None: not declared)."""
+        p = self.overrides.get("preview")
+        return None if p is None else int(p)
 
 
 @dataclass(frozen=True)

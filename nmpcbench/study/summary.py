@@ -13,8 +13,11 @@ that left the box at its last sample has finite numbers in old records). A cell 
 ``expected`` runs (the study's), the ``recorded`` ones found and the ``finite`` ones (all four
 criteria finite), and counts every outcome; each statistic carries its own ``n``.
 
-Per cell: ISE, IAE, ITSE, ITAE, the estimation RMSE of every state, the effort and the
-smoothness (:mod:`nmpcbench.core.metrics`) as :class:`~.statistics.Stat`; where the plant has
+Per cell: ISE, IAE, ITSE, ITAE, the estimation RMSE of every state, the effort (a deviation
+from the steady-state input), the absolute effort, the smoothness and the step-response
+quantities per run (maximum settling time, overshoot and rise time over the run's set-point
+steps, :mod:`nmpcbench.core.steps`) as :class:`~.statistics.Stat`, and the counted runs with at
+least one unsettled step (``unsettled``; their settling time is NaN); where the plant has
 constraints, the :class:`Violation` statistics of each and of all together (steps in violation,
 maximum, integral: :mod:`nmpcbench.core.constraints`); the compute time per
 control step pooled over every step of every run (median and 95th percentile, ms); the mean wall
@@ -36,7 +39,7 @@ import types
 import typing
 from collections import Counter
 from collections.abc import Iterable, Sequence
-from dataclasses import MISSING, dataclass, fields, is_dataclass
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +52,8 @@ from nmpcbench.study.statistics import MIN_PAIRS, Difference, Stat, describe, pa
 
 FORMAT = 2
 FAILED = ("diverged", "error")  # outcomes whose numbers never enter a statistic
+#: per-run step-response quantities (nmpcbench.core.steps.aggregate), each a Stat of a cell
+STEP_QUANTITIES = ("settling_time", "overshoot_pct", "rise_time")
 
 
 @dataclass(frozen=True)
@@ -96,6 +101,12 @@ class Cell:
     paper: str | None
     sweep: Sweep | None
     violations: tuple[Violation, ...] = ()  # all constraints first (key "all"), then each
+    effort_abs: Stat = field(default_factory=lambda: describe([]))
+    settling_time: Stat = field(default_factory=lambda: describe([]))
+    overshoot_pct: Stat = field(default_factory=lambda: describe([]))
+    rise_time: Stat = field(default_factory=lambda: describe([]))
+    stepped: int = 0  # counted runs with at least one set-point step
+    unsettled: int = 0  # counted runs with a step that never settled (NaN settling time)
 
     @property
     def success_rate(self) -> float:
@@ -108,7 +119,7 @@ class Cell:
             return self.criteria[quantity]
         if quantity.startswith("rmse_") and quantity[5:] in self.rmse:
             return self.rmse[quantity[5:]]
-        if quantity in ("effort", "smoothness"):
+        if quantity in STEP_QUANTITIES or quantity in ("effort", "effort_abs", "smoothness"):
             return getattr(self, quantity)
         if quantity.startswith("viol_"):
             key, _, q = quantity[5:].rpartition("_")
@@ -161,6 +172,9 @@ class Comparison:
     paired: tuple[PairedBlock, ...]
     paper: tuple[PaperRow, ...]
     paper_source: str | None
+    allowance: float = 0.75  # success: settling allowance, fraction of each plateau
+    preview: int | None = None  # samples of future reference shown (None: not declared)
+    dt: float = math.nan  # sampling time, time_unit
 
     def cell(self, controller: str) -> Cell:
         return next(c for c in self.cells if c.controller == controller)
@@ -235,6 +249,10 @@ def _cell(study: Study, label: str, recs: list[dict], names: Sequence[str],
         criteria={k: describe(crit[:, i]) for i, k in enumerate(CRITERIA)},
         rmse={nm: describe([value(r, f"rmse_{nm}") for r in recs]) for nm in names},
         effort=describe([value(r, "effort") for r in recs]),
+        effort_abs=describe([value(r, "effort_abs") for r in recs]),
+        **{q: describe([value(r, q) for r in recs]) for q in STEP_QUANTITIES},
+        stepped=sum(value(r, "steps") > 0 for r in recs),
+        unsettled=sum(value(r, "unsettled_steps") > 0 for r in recs),
         smoothness=describe([value(r, "smoothness") for r in recs]),
         time_median_ms=float(np.median(steps)) if steps.size else math.nan,
         time_p95_ms=float(np.percentile(steps, 95)) if steps.size else math.nan,
@@ -291,15 +309,16 @@ def _paired(study: Study, comp: str, cells: dict[str, list[dict]],
     return tuple(blocks)
 
 
-def _input_units(v) -> tuple[str, ...]:
-    """Units of the plant's inputs (for the effort's caption); empty if it cannot be built."""
+def _plant_facts(v) -> tuple[tuple[str, ...], float]:
+    """Units of the plant's inputs (for the effort's caption) and its sampling time (for the
+    preview's); empty and NaN if it cannot be built."""
     from nmpcbench.plugins import registry
 
     try:
         plant = registry.create_plant(v.plant, v.case, v.noise, **v.overrides)
     except Exception:  # a summary must not fail for want of a unit
-        return ()
-    return tuple(s.unit for s in plant.inputs)
+        return (), math.nan
+    return tuple(s.unit for s in plant.inputs), float(plant.dt)
 
 
 def summarize(study: Study, records: Sequence[dict[str, Any]], *,
@@ -316,17 +335,19 @@ def summarize(study: Study, records: Sequence[dict[str, Any]], *,
         names = tuple(sample.get("state_names", []))
         ours = dict(v.paper.ours) if v.paper else {}
         by_paper = {name: lab for lab, name in ours.items()}
+        units, dt = _plant_facts(v)
         comparisons.append(Comparison(
             label=v.label, plant=v.plant, case=v.case, noise=v.noise,
             report_unit=sample.get("report_unit", ""), time_unit=sample.get("time_unit", ""),
             state_names=names, state_units=tuple(sample.get("state_units", [])),
-            input_units=_input_units(v), unmeasured=tuple(sample.get("unmeasured", [])),
+            input_units=units, unmeasured=tuple(sample.get("unmeasured", [])),
             cells=tuple(_cell(study, lab, recs, names, ours.get(lab))
                         for lab, recs in cells.items()),
             paired=_paired(study, v.label, cells, min_pairs),
             paper=tuple(PaperRow(nm, dict(vals), by_paper.get(nm))
                         for nm, vals in v.paper.rows.items()) if v.paper else (),
             paper_source=v.paper.source if v.paper else None,
+            allowance=v.allowance, preview=v.preview, dt=dt,
         ))
     return Summary(
         format=FORMAT, study=study.name, description=study.description, runs=study.runs,
