@@ -197,3 +197,112 @@ def test_no_step_when_starting_in_the_band_and_overshoot_beyond_the_target():
     (s,) = step_responses(t, x, np.ones_like(x), 0.01)
     assert s.overshoot_pct == pytest.approx(20.0)
     assert s.settling_time == pytest.approx(0.3 + 0.19 / 0.2 * 0.1)  # 1.2 -> 1.0 crosses 1.01
+
+
+# ----------------------------------------------------------------------------- studies
+STUDY = """
+[study]
+runs = 3
+seed = 10000
+{study}
+
+[[variant]]
+label = "CSTR 15 min"
+plant = "cstr"
+case = "15min"
+{variant}
+
+[[controller]]
+label = "PID"
+name = "pid"
+
+[[controller]]
+label = "steady"
+name = "steady"
+"""
+
+
+def _write(tmp_path, study="", variant=""):
+    import textwrap
+
+    path = tmp_path / "s.toml"
+    path.write_text(textwrap.dedent(STUDY.format(study=study, variant=variant)))
+    return path
+
+
+def test_a_study_declares_preview_and_allowance_and_reports_step_quantities(tmp_path):
+    from nmpcbench.report.tables import blocks, render
+    from nmpcbench.study.config import load_study
+    from nmpcbench.study.results import load_results
+    from nmpcbench.study.runner import run_study
+
+    study = load_study(_write(tmp_path, "preview = 10", "allowance = 0.7"))
+    (v,) = study.variants
+    assert v.preview == 10 and v.allowance == pytest.approx(0.7)
+    run_study(study, tmp_path / "out", workers=1, progress=False)
+    res = load_results(tmp_path / "out")
+    runs = res.runs
+    assert {"effort", "effort_abs", "settling_time", "overshoot_pct", "rise_time", "steps",
+            "unsettled_steps"} <= set(runs.columns)
+    assert set(runs["steps"]) == {3}  # the initial approach from C(0) = 0.06, two switches
+    for rec in res.records:
+        assert rec["meta"]["plant"]["preview"] == 10
+        m = rec["metrics"]
+        if rec["outcome"] == "success":  # the band held from 70 % of each 5 min plateau on
+            assert m["settling_time"] <= 0.7 * 5.0 + 1e-9 and m["unsettled_steps"] == 0
+        assert m["effort_abs"] > m["effort"] >= 0
+    steady = runs[runs.controller == "steady"]
+    # open loop at u_ss: no effort beyond the steady state
+    assert np.all(steady["effort"] == 0)
+    comp = res.summary.comparisons[0]
+    assert comp.preview == 10 and comp.allowance == pytest.approx(0.7)
+    cell = comp.cell("PID")
+    assert cell.settling_time.mean == pytest.approx(
+        float(np.mean(runs[runs.controller == "PID"]["settling_time"])))
+    assert cell.stepped == 3 and cell.unsettled == int(
+        np.sum(runs[runs.controller == "PID"]["unsettled_steps"] > 0))
+    means = blocks(res.summary, comp)[0]
+    assert {"settling [min]", "overshoot [%]", "rise [min]", "unsettled n",
+            "effort abs [(l/min)²]"} <= set(means.head)
+    assert "preview window of 10 samples = 0.5 min" in means.caption
+    assert "settling allowance of 70 %" in means.caption
+    cells = res.cells
+    assert {"settling_time_mean", "effort_abs_mean", "unsettled"} <= set(cells.columns)
+    csv_text = render(res.summary, "csv")
+    assert "settling_time_mean" in csv_text.splitlines()[0]
+
+
+@pytest.mark.parametrize("study,variant,match", [
+    ("preview = -1", "", r"preview = -1: give the samples of future reference"),
+    ("", "preview = 2.5", r"variant\[0\]\.preview"),
+    ("allowance = 1.0", "", r"allowance = 1.0: give the settling allowance"),
+    ("tail = 0.5\nallowance = 0.5", "", r"give either tail or allowance"),
+    ("preview = 30", "", r"preview = 30 samples leaves plateau 0 of cstr without a band window"),
+    ("", "preview = 3\noverrides = { preview = 3 }", r"given both as a key and in overrides"),
+])
+def test_bad_success_options_fail_at_load_with_one_line(tmp_path, capsys, study, variant,
+                                                        match):
+    import nmpcbench as nb
+    from nmpcbench.cli import main
+
+    path = _write(tmp_path, study, variant)
+    with pytest.raises(nb.ConfigError, match=match):
+        nb.load_study(path)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and str(path) in err[0], err
+    assert not out.exists()
+
+
+def test_without_preview_study_outcomes_and_run_digests_are_unchanged(tmp_path):
+    from nmpcbench.study.config import load_study
+    from nmpcbench.study.runner import expand
+
+    plain = expand(load_study(_write(tmp_path), build=False))
+    legacy = expand(load_study(_write(tmp_path, "tail = 0.25"), build=False))
+    explicit = expand(load_study(_write(tmp_path, "allowance = 0.75"), build=False))
+    assert [s.hash for s in plain] == [s.hash for s in legacy] == [s.hash for s in explicit]
+    assert all(s.tail == 0.25 for s in plain)
+    declared = expand(load_study(_write(tmp_path, "preview = 10"), build=False))
+    assert all(a.hash != b.hash for a, b in zip(plain, declared, strict=True))

@@ -93,7 +93,8 @@ def _one(t, x, k0, k_end, k_rise, start, target, band, j) -> StepResponse:
                         max(over, 0.0) / abs(size) * 100.0, t90 - t10)
 
 
-def step_responses(t: np.ndarray, x_c: np.ndarray, r: np.ndarray, band: np.ndarray | float,
+def step_responses(t: np.ndarray, x_c: np.ndarray, r: np.ndarray,
+                   band: np.ndarray | tuple[float, ...] | float,
                    preview: int = 0) -> list[StepResponse]:
     """Every step of a run (module docstring).
 

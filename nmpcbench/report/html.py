@@ -145,7 +145,7 @@ def _study_facts(s: Summary, records: Sequence[dict[str, Any]]) -> str:
 def _success_fact(s: Summary) -> str:
     """The success test of the study's comparisons in one line (each caption says it in full)."""
     kinds = sorted({(c.allowance, c.preview or 0) for c in s.comparisons})
-    parts = [f"from {a:.0%} of each set-point plateau" + (
+    parts = [f"from {100 * a:.0f} % of each set-point plateau" + (
         f", preview {p} samples before a switch" if p else ", no preview") for a, p in kinds]
     return "within the band " + "; ".join(parts or ["(no comparison)"])
 

@@ -115,8 +115,8 @@ def _unsettled(c: Cell) -> str:
 
 def _success_text(s: Summary, comp: Comparison) -> str:
     """What the success test checked, with the preview every controller was shown."""
-    text = (f"Success: within the band from a settling allowance of {comp.allowance:.0%} of "
-            "each set-point plateau until its end")
+    text = ("Success: within the band from a settling allowance of "
+            f"{100 * comp.allowance:.0f} % of each set-point plateau until its end")
     if comp.preview:
         when = (f" = {_num(comp.preview * comp.dt, 3)} {comp.time_unit}"
                 if math.isfinite(comp.dt) else "")
