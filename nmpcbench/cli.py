@@ -108,6 +108,10 @@ def _print_metrics(metrics: dict[str, Any], plant, convention: str) -> None:
     rm = {k[5:]: v for k, v in metrics.items() if k.startswith("rmse_")}
     print("estimation RMSE: " + ", ".join(
         f"{k} {v:.4g} {s.unit}" for (k, v), s in zip(rm.items(), plant.states, strict=True)))
+    print(f"effort (deviation from u_ss) {metrics['effort']:.4g}, absolute "
+          f"{metrics['effort_abs']:.4g}; over {metrics.get('steps', 0)} set-point step(s): "
+          f"settling {metrics['settling_time']:.4g} {tu}, overshoot "
+          f"{metrics['overshoot_pct']:.3g} %, rise {metrics['rise_time']:.4g} {tu}")
     print(f"step time: median {metrics['time_median_ms']:.3f} ms, p95 "
           f"{metrics['time_p95_ms']:.3f} ms, max {metrics['time_max_ms']:.3f} ms")
 

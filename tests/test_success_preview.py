@@ -306,3 +306,16 @@ def test_without_preview_study_outcomes_and_run_digests_are_unchanged(tmp_path):
     assert all(s.tail == 0.25 for s in plain)
     declared = expand(load_study(_write(tmp_path, "preview = 10"), build=False))
     assert all(a.hash != b.hash for a, b in zip(plain, declared, strict=True))
+
+
+def test_mimo_steps_only_where_a_set_point_changes():
+    t = np.arange(0, 10, 0.01)
+    r = np.column_stack([np.where(t >= 5 - 1e-9, 1.0, 0.0), np.full(t.size, 2.0)])
+    x = np.column_stack([_first_order(t, 0.2, 5, 0, 1), np.full(t.size, 2.0)])
+    (s,) = step_responses(t, x, r, [0.01, 0.01])
+    assert s.variable == 0 and s.t_step == pytest.approx(5.0)
+    assert s.settling_time == pytest.approx(-0.2 * np.log(0.01), rel=1e-3)
+    x[:, 1] = 2.5  # the second starts outside its band: its initial approach is a step
+    steps = step_responses(t, x, r, [0.01, 0.01])
+    assert [(st.variable, st.t_step) for st in steps] == [(1, 0.0), (0, 5.0)]
+    assert np.isnan(steps[0].settling_time) and aggregate(steps)["unsettled_steps"] == 1
