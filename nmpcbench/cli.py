@@ -108,6 +108,10 @@ def _print_metrics(metrics: dict[str, Any], plant, convention: str) -> None:
     rm = {k[5:]: v for k, v in metrics.items() if k.startswith("rmse_")}
     print("estimation RMSE: " + ", ".join(
         f"{k} {v:.4g} {s.unit}" for (k, v), s in zip(rm.items(), plant.states, strict=True)))
+    print(f"effort (deviation from u_ss) {metrics['effort']:.4g}, absolute "
+          f"{metrics['effort_abs']:.4g}; over {metrics.get('steps', 0)} set-point step(s): "
+          f"settling {metrics['settling_time']:.4g} {tu}, overshoot "
+          f"{metrics['overshoot_pct']:.3g} %, rise {metrics['rise_time']:.4g} {tu}")
     print(f"step time: median {metrics['time_median_ms']:.3f} ms, p95 "
           f"{metrics['time_p95_ms']:.3f} ms, max {metrics['time_max_ms']:.3f} ms")
 
@@ -121,7 +125,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plant = registry.create_plant(args.plant, args.case, args.noise, **plant_over)
     controller = registry.create_controller(args.controller, ctrl_params)
     result = simulate(plant, controller, args.seed, duration=args.duration)
-    metrics = evaluate(result, args.convention)
+    from nmpcbench.core.steady import SteadyInputs
+
+    metrics = evaluate(result, args.convention, steady=SteadyInputs.of(plant),
+                       band=plant.success_band)
     print(f"{args.controller} on {plant.name} ({plant.case}, {plant.process_noise.kind} noise), "
           f"seed {args.seed}, {result.n_steps} steps of {plant.dt} {plant.time_unit}")
     _print_metrics(metrics, plant, args.convention)

@@ -58,6 +58,7 @@ from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.model import Plant, measured_states
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop
+from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
 from nmpcbench.study import folder
@@ -111,6 +112,7 @@ class _Cell:
     controller_name: str
     params: str
     band: tuple[float, ...] | None
+    tail: float
     scenario: str
 
 
@@ -125,14 +127,14 @@ def _cells(study: Study) -> list[_Cell]:
             c = study.controller(label)
             params = {**c.params, **v.controller_params.get(label, {})}
             cells.append(_Cell(v.label, label, plant, c.name, json.dumps(params, sort_keys=True),
-                               v.band, scenario))
+                               v.band, v.tail, scenario))
     return cells
 
 
 def _spec(study: Study, cell: _Cell, i: int) -> RunSpec:
     return RunSpec(variant=cell.variant, controller=cell.controller, seed=study.seed + i,
                    index=i, plant=cell.plant, controller_name=cell.controller_name,
-                   params=cell.params, band=cell.band, tail=study.tail,
+                   params=cell.params, band=cell.band, tail=cell.tail,
                    convention=study.convention, imports=study.imports, scenario=cell.scenario)
 
 
@@ -170,6 +172,13 @@ def _plant(plant_json: str) -> Plant:
 
 def plant_of(spec: RunSpec) -> Plant:
     return _plant(spec.plant)
+
+
+@cache
+def _steady(plant_json: str) -> SteadyInputs:
+    """The model's steady-state input of every set point of a variant's plant, solved once per
+    process (for the effort as a deviation, :mod:`nmpcbench.core.metrics`)."""
+    return SteadyInputs.of(_plant(plant_json))
 
 
 #: cells whose built closed loops a worker thread keeps (least recently used dropped first).
@@ -309,7 +318,9 @@ def _execute(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray] | Non
         step_time_ms=[float(f"{v:.4g}") for v in step_ms],  # for pooled quantiles
         status=run.status, diverged_at=run.diverged_at, message=run.message,
         outcome=classify(run, plant, spec.band, spec.tail),
-        metrics=evaluate(run, spec.convention), info_counts=_info_counts(run.info),
+        metrics=evaluate(run, spec.convention, steady=_steady(spec.plant),
+                         band=plant.success_band if spec.band is None else spec.band),
+        info_counts=_info_counts(run.info),
         wall_time_s=wall, build_time_s=build_s, reset_time_s=run.reset_time,
         loop_time_s=run.loop_time, meta=run.meta,
     )
