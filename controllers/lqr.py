@@ -32,7 +32,7 @@ violations are measured like every controller's.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import casadi as ca
 import control
@@ -45,6 +45,7 @@ from nmpcbench.controllers.weights import physical_weights
 from nmpcbench.core.errors import NmpcbenchError
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.core.model import DiscreteModel, Plant
+from nmpcbench.plugins.space import DeclaredSpace
 
 __all__ = ["LQR", "operating_point"]
 
@@ -53,6 +54,8 @@ class LQR:
     """Discrete LQR (python-control) about the operating point of each set point."""
 
     summary = "LQR/LQG on the linearized plant (python-control c2d + dlqr), EKF by default"
+    #: default search space of ``tune = "default"`` (unit-free weights)
+    tune_space: ClassVar[DeclaredSpace] = {"q": (0.01, 100.0), "r": (0.01, 100.0)}
 
     @dataclass(frozen=True)
     class Config:

@@ -38,7 +38,7 @@ keeps them.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -57,12 +57,16 @@ from nmpcbench.controllers.validation import in_range, integer, nonnegative, one
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.plugins.space import DeclaredSpace
 
 
 class MPPI:
     """Model predictive path integral control on the shared batched rollout."""
 
     summary = "MPPI (Williams et al.): K sampled input sequences, exp(-J/lambda) weighted update"
+    #: default search space of ``tune = "default"`` (temperature relative, sigma as a
+    #: fraction of each input's range)
+    tune_space: ClassVar[DeclaredSpace] = {"temperature": (0.01, 10.0), "sigma": (0.01, 0.5)}
 
     @dataclass(frozen=True)
     class Config:

@@ -45,7 +45,7 @@ call over the control particles and a few numpy calls (diffusion, weights, resam
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -65,12 +65,16 @@ from nmpcbench.controllers.sampling import (
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.interfaces import ParticleEstimator, Problem, Step
+from nmpcbench.plugins.space import DeclaredSpace
 
 
 class PFMPC:
     """Particle-filter MPC (Stahl and Hauth 2011) on the shared batched rollout."""
 
     summary = "PF-MPC (Stahl and Hauth 2011): particle filters over the state and the controls"
+    #: default search space of ``tune = "default"`` (sigma_v as a fraction of each input's
+    #: range per step; tau the likelihood temperature)
+    tune_space: ClassVar[DeclaredSpace] = {"sigma_v": (0.002, 0.2), "tau": (0.1, 10.0)}
 
     @dataclass(frozen=True)
     class Config:

@@ -75,6 +75,7 @@ from nmpcbench.controllers.validation import finite, nonnegative, one_of
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.plugins.space import DeclaredSpace
 
 GAINS = ("auto", "tuned", "rule", "paper", "paper_scaled")
 
@@ -83,8 +84,10 @@ class PID:
     """Discrete multi-loop PID with anti-windup (see module docstring)."""
 
     summary = "discrete PID per channel, anti-windup; tuned, rule-based or Table 4 gains"
-    #: default search box of ``nmpcbench tune pid`` (log-scaled; gains in the plant's units)
-    tune_space: ClassVar[dict] = {"kp": (1e-3, 1e3), "ki": (1e-3, 1e3), "kd": (1e-3, 1e2)}
+    #: default search space of ``tune = "default"`` and ``nmpcbench tune pid`` (log-scaled;
+    #: gains in the plant's units)
+    tune_space: ClassVar[DeclaredSpace] = {"kp": (1e-3, 1e3), "ki": (1e-3, 1e3),
+                                           "kd": (1e-3, 1e2)}
 
     @dataclass(frozen=True)
     class Config:

@@ -4,7 +4,7 @@ algorithm of one time step (its inner loop behind :class:`~.loops.InnerLoop`).""
 from __future__ import annotations
 
 from dataclasses import asdict
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -18,6 +18,7 @@ from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.core.constraints import bounds
 from nmpcbench.core.interfaces import Problem, Step, check_measurement
+from nmpcbench.plugins.space import DeclaredSpace
 
 #: the implementations of the inner loop, by ``Config.inner_loop``
 LOOP_CLASSES: dict[str, type[NumpyLoop] | type[FusedLoop]] = {"numpy": NumpyLoop,
@@ -28,6 +29,12 @@ class CACC:
     """Continuous ant colony controller (see the package docstring)."""
 
     summary = "continuous ant colony controller (the paper): joint estimation and control"
+    #: default search space of ``tune = "default"``: Table 2's weights of eq. 13 and the
+    #: control random walk's std sigma_v (input units; the box holds Table 2's values of
+    #: every paper problem)
+    tune_space: ClassVar[DeclaredSpace] = {"w_EE": (0.1, 100.0), "w_TE": (0.5, 500.0),
+                                           "w_CE": (0.01, 10.0), "w_CS": (1e-3, 1.0),
+                                           "sigma_v": (1e-3, 10.0)}
 
     Config = Config
 

@@ -62,7 +62,7 @@ violate a constraint is the full problem solved (:mod:`nmpcbench.controllers.nmp
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -75,6 +75,7 @@ from nmpcbench.controllers.nmpc.solvers import QP_SOLVERS, SOLVERS, make_solver
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.plugins.space import DeclaredSpace
 
 #: iteration limit per solve where ``max_iter`` is not given. SQP: on the five NMPC cases of
 #: the Table 5 study (10 seeds each, quadrotor case 2 also with the particle filter) every
@@ -89,6 +90,9 @@ class NMPC:
 
     summary = ("gradient NMPC (CasADi multiple shooting; sqp | rti | ipopt | fatrop, IPOPT "
                "retry) + ekf/ukf/pf/true")
+    #: default search space of ``tune = "default"`` (unit-free weights, horizon in steps)
+    tune_space: ClassVar[DeclaredSpace] = {"q": (0.1, 100.0), "r": (1e-3, 10.0),
+                                           "horizon": (3, 25)}
 
     @dataclass(frozen=True)
     class Config:

@@ -48,6 +48,14 @@ optional)::
     estimator = "ekf"              # shorthand for params.estimator
     params = { horizon = 10 }      # passed to the controller's Config (it validates them)
     sweep = { horizon = [5, 10, 20] }   # one-at-a-time sweep: one controller per value
+    tune = "default"               # tuned before the runs: the controller's declared space,
+                                   # or ranges: { kp = [0.5, 50], horizon = [5, 30] }
+
+    [study.tuning]                 # needed by `tune` (nmpcbench.study.tuning)
+    budget = 60                    # closed-loop runs per tuned controller and variant
+    seeds = { start = 10000, count = 3 }   # or a list; never the evaluation seeds
+    metric = "ISE"                 # mean over the seeds; a diverged run scores penalty (1e9)
+    sampler = "tpe"                # or "de", "sobol" (nmpcbench.study.samplers)
 
 The tables' keys and types are the dataclasses of :mod:`nmpcbench.study.schema`, read by the same
 validator as every parameter (:func:`nmpcbench.plugins.params.build`). Every error is a
@@ -80,6 +88,7 @@ from nmpcbench.study.schema import (
     VariantTable,
 )
 from nmpcbench.study.spec import ControllerSpec, PaperRows, Study, Variant, slug
+from nmpcbench.study.tuning_load import need_tuning, read_tuning, tune_space
 
 __all__ = ["FIGURES", "ControllerSpec", "PaperRows", "Study", "Variant", "load_study", "slug"]
 
@@ -139,15 +148,17 @@ def _expand(f: _File, i: int, c: ControllerTable) -> list[ControllerSpec]:
         if "estimator" in params:
             raise f.error(f"{where}.estimator", "given twice (also in params)", "keep one")
         params["estimator"] = c.estimator
+    tune = (tune_space(str(f.path), where, c.name, c.tune, params, c.sweep)
+            if c.tune is not None else ())
     if not c.sweep:
-        return [ControllerSpec(label, c.name, params, base_label=label)]
+        return [ControllerSpec(label, c.name, params, base_label=label, tune=tune)]
     out = []
     for key, values in c.sweep.items():
         if not isinstance(values, list) or not values:
             raise f.error(f"{where}.sweep.{key}", f"{values!r} is not a list of values",
                           f"write {key} = [v1, v2, ...]")
         out += [ControllerSpec(f"{label} {key}={v}", c.name, {**params, key: v}, sweep_key=key,
-                               sweep_value=v, base_label=label) for v in values]
+                               sweep_value=v, base_label=label, tune=tune) for v in values]
     return out
 
 
@@ -350,10 +361,16 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
     f = _File(path)
     raw = _read(path)
     overrides = {k: v for k, v in (("runs", runs), ("seed", seed)) if v is not None}
-    s = f.table(StudyTable, {**raw.get("study", {}), **overrides}, "study")
+    study_raw = dict(raw.get("study", {}))
+    tuning_raw = study_raw.pop("tuning", None)
+    s = f.table(StudyTable, {**study_raw, **overrides}, "study")
+    tuning = (read_tuning(str(path), tuning_raw, s.seed, s.runs) if tuning_raw is not None
+              else None)
     _imports(f, s.imports)
     specs = _controllers(f, [f.table(ControllerTable, c, f"controller[{i}]")
                              for i, c in enumerate(raw["controller"])])
+    if tuning is None and any(c.tune for c in specs):
+        raise need_tuning(str(path), [c.label for c in specs if c.tune])
     paper_csv = path.parent / s.paper_values if s.paper_values is not None else None
     variants = [_variant(f, i, f.table(VariantTable, v, f"variant[{i}]"), specs, paper_csv,
                          s.seed)
@@ -377,7 +394,7 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
         name=s.name or path.stem, path=str(path), description=s.description, runs=s.runs,
         seed=s.seed, convention=s.convention, reference=s.references, tail=s.tail,
         imports=s.imports, figures=s.figures, bootstrap=s.bootstrap, confidence=s.confidence,
-        variants=tuple(variants), controllers=tuple(specs),
+        variants=tuple(variants), controllers=tuple(specs), tuning=tuning,
     )
 
 

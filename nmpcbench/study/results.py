@@ -192,5 +192,7 @@ def run_study(study: Study | str | Path, out: str | Path, **options: Any) -> Res
     if not isinstance(study, Study):
         study = load_study(study)
     execution = _run_study(study, out, **options)
+    if study.tuning is not None:  # as run: with the tuned parameters
+        study = load_study_dir(out)
     records = load_records(out, study)
     return Results(Path(out), study, tuple(records), summarize(study, records), execution)

@@ -59,7 +59,7 @@ from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
-from nmpcbench.study.config import Study, slug
+from nmpcbench.study.config import Study, Variant, slug
 from nmpcbench.study.progress import Progress
 from nmpcbench.study.provenance import provenance, source_hash
 from nmpcbench.study.records import FORMAT, read_record, record_paths, run_arrays, write_record
@@ -102,24 +102,29 @@ class RunSpec:
 def expand(study: Study) -> list[RunSpec]:
     """All runs of ``study``, ordered seed-major (run 0 of every cell first), so that a partial
     study holds balanced cells and the progress bar's estimate is representative."""
-    specs = []
-    for i in range(study.runs):
-        for v in study.variants:
-            plant = json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
-                                "overrides": v.overrides}, sort_keys=True)
-            scenario = (json.dumps({"mismatch": v.mismatch,
-                                    "disturbances": list(v.disturbances)}, sort_keys=True)
-                        if v.mismatch or v.disturbances else "")
-            for label in v.controllers:
-                c = study.controller(label)
-                params = {**c.params, **v.controller_params.get(label, {})}
-                specs.append(RunSpec(
-                    variant=v.label, controller=label, seed=study.seed + i, index=i,
-                    plant=plant, controller_name=c.name,
-                    params=json.dumps(params, sort_keys=True), band=v.band, tail=study.tail,
-                    convention=study.convention, imports=study.imports, scenario=scenario,
-                ))
-    return specs
+    return [cell_run(study, v, label, study.seed + i, i)
+            for i in range(study.runs) for v in study.variants for label in v.controllers]
+
+
+def cell_params(study: Study, v: Variant, label: str) -> dict[str, Any]:
+    """The parameters of controller ``label`` on variant ``v`` (its own, then the variant's)."""
+    return {**study.controller(label).params, **v.controller_params.get(label, {})}
+
+
+def cell_run(study: Study, v: Variant, label: str, seed: int, index: int,
+             extra: dict[str, Any] | None = None) -> RunSpec:
+    """The run of controller ``label`` on variant ``v`` with ``seed``; ``extra`` parameters
+    (a tuning candidate) override the cell's."""
+    plant = json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
+                        "overrides": v.overrides}, sort_keys=True)
+    scenario = (json.dumps({"mismatch": v.mismatch, "disturbances": list(v.disturbances)},
+                           sort_keys=True) if v.mismatch or v.disturbances else "")
+    params = {**cell_params(study, v, label), **(extra or {})}
+    return RunSpec(
+        variant=v.label, controller=label, seed=seed, index=index, plant=plant,
+        controller_name=study.controller(label).name, params=json.dumps(params, sort_keys=True),
+        band=v.band, tail=study.tail, convention=study.convention, imports=study.imports,
+        scenario=scenario)
 
 
 @cache
@@ -362,6 +367,9 @@ def run_study(
         other_code: what to do with records of the same runs made by other code (another
             version or source, :mod:`nmpcbench.study.provenance`): ``"refuse"`` (raise, the
             default), ``"rerun"`` them, or ``"accept"`` them as they are.
+
+    A study with ``[study.tuning]`` first tunes its ``tune`` cells on the same executor
+    (or reuses ``out/tuned.toml``); ``study.json`` then holds the tuned study.
     """
     workers = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
@@ -369,6 +377,10 @@ def run_study(
     if other_code not in OTHER_CODE:
         raise ConfigError(f"other_code = {other_code!r}: use one of {OTHER_CODE}")
     out = Path(out)
+    if study.tuning is not None:  # the tuning phase first (nmpcbench.study.tuning)
+        from nmpcbench.study.tuning import tune_study
+
+        study = tune_study(study, out, workers=workers, scheduler=scheduler, progress=progress)
     specs = expand(study)
     todo, stale, foreign = [], 0, []
     for spec in specs:

@@ -65,6 +65,49 @@ class StudyTable:
 
 
 @dataclass(frozen=True)
+class TuningTable:
+    """``[study.tuning]``: every controller with a ``tune`` key is tuned before the runs, with
+    the same ``budget`` of closed-loop runs on the same held-out ``seeds`` (a list, or
+    ``{ start = 10000, count = 3 }``), for the lowest mean ``metric`` (a diverged or non-finite
+    run scores ``penalty``); ``sampler`` and its ``sampler_seed``, ``batch`` candidates asked
+    at a time (:mod:`nmpcbench.study.samplers`)."""
+
+    budget: int
+    seeds: tuple[int, ...] | dict[str, int] = field(
+        default_factory=lambda: {"start": 10_000, "count": 3})
+    metric: str = "ISE"
+    sampler: Literal["tpe", "de", "sobol"] = "tpe"
+    sampler_seed: int = 0
+    batch: int = 8
+    penalty: float = 1e9
+
+    def __post_init__(self) -> None:
+        _range(self.budget >= 1, "budget", self.budget,
+               "give the closed-loop runs per tuned controller and variant, >= 1")
+        _range(self.batch >= 1, "batch", self.batch, "give the candidates asked at a time, >= 1")
+        _range(self.penalty > 0, "penalty", self.penalty,
+               "give the score of a diverged run, > 0 (1e9 by default)")
+        seeds = self.seed_list
+        _range(len(seeds) > 0 and min(seeds) >= 0, "seeds", self.seeds,
+               "give seeds >= 0 as a list or { start = 10000, count = 3 }")
+        _range(len(set(seeds)) == len(seeds), "seeds", self.seeds, "give each seed once")
+        _range(self.budget >= len(seeds), "budget", self.budget,
+               f"a candidate costs one run per seed: give a budget >= {len(seeds)} (the "
+               "number of seeds)")
+
+    @property
+    def seed_list(self) -> tuple[int, ...]:
+        if isinstance(self.seeds, dict):
+            if (set(self.seeds) != {"start", "count"} or not all(
+                    isinstance(v, int) and not isinstance(v, bool) for v in self.seeds.values())
+                    or self.seeds["count"] < 1):
+                raise FieldError("seeds", self.seeds, "write { start = 10000, count = 3 } "
+                                 "(count >= 1) or a list of seeds")
+            return tuple(range(self.seeds["start"], self.seeds["start"] + self.seeds["count"]))
+        return tuple(self.seeds)
+
+
+@dataclass(frozen=True)
 class PaperTable:
     """``[variant.paper]``: which rows of the paper's table stand beside this comparison."""
 
@@ -120,3 +163,4 @@ class ControllerTable:
     estimator: str | None = None
     params: dict[str, Any] = field(default_factory=dict)
     sweep: dict[str, Any] = field(default_factory=dict)
+    tune: str | dict[str, Any] | None = None  # "default" or name -> range (plugins.space)

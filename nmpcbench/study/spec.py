@@ -23,6 +23,45 @@ class ControllerSpec:
     sweep_key: str | None = None
     sweep_value: Any = None
     base_label: str = ""
+    tune: tuple[dict[str, Any], ...] = ()  # searched parameters (plugins.space.Dimension)
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """``[study.tuning]``, validated: ``budget`` closed-loop runs per tuned controller and
+    variant on ``seeds`` (apart from the evaluation seeds), the mean ``metric`` minimized
+    (``penalty`` for a diverged run), by ``sampler`` seeded with ``sampler_seed``."""
+
+    budget: int
+    seeds: tuple[int, ...]
+    metric: str
+    sampler: str
+    sampler_seed: int
+    batch: int
+    penalty: float
+
+    @property
+    def candidates(self) -> int:
+        """Parameter sets evaluated per tuned cell: each costs one run per seed."""
+        return self.budget // len(self.seeds)
+
+    def seeds_text(self) -> str:
+        """``10000-10009`` for a contiguous range, else the list."""
+        s = self.seeds
+        if len(s) > 1 and s == tuple(range(s[0], s[0] + len(s))):
+            return f"{s[0]}-{s[-1]}"
+        return ", ".join(map(str, s))
+
+
+@dataclass(frozen=True)
+class Tuned:
+    """The tuned parameters of one (variant, controller) cell and their mean score."""
+
+    variant: str
+    controller: str
+    params: dict[str, Any]
+    value: float
+    candidates: int
 
 
 @dataclass(frozen=True)
@@ -74,6 +113,8 @@ class Study:
     confidence: float
     variants: tuple[Variant, ...]
     controllers: tuple[ControllerSpec, ...]
+    tuning: Tuning | None = None
+    tuned: tuple[Tuned, ...] = ()  # filled by the tuning phase (nmpcbench.study.tuning)
 
     def controller(self, label: str) -> ControllerSpec:
         return next(c for c in self.controllers if c.label == label)
@@ -91,7 +132,11 @@ class Study:
                        "disturbances": tuple(v.get("disturbances", ())),
                        "paper": None if v["paper"] is None else PaperRows(**v["paper"])})
             for v in d["variants"])
-        d["controllers"] = tuple(ControllerSpec(**c) for c in d["controllers"])
+        d["controllers"] = tuple(ControllerSpec(**{**c, "tune": tuple(c.get("tune", ()))})
+                                 for c in d["controllers"])
+        if d.get("tuning") is not None:
+            d["tuning"] = Tuning(**{**d["tuning"], "seeds": tuple(d["tuning"]["seeds"])})
+        d["tuned"] = tuple(Tuned(**t) for t in d.get("tuned", ()))
         for key in ("imports", "figures"):
             d[key] = tuple(d.get(key, ()))
         ref = d.get("reference")  # a string or null in folders written before lists

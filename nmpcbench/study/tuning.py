@@ -1,0 +1,223 @@
+"""The tuning phase of a study: every controller with a ``tune`` key is tuned on every variant
+it runs on, with the same budget on the same held-out seeds, before any evaluation run.
+
+Per (variant, controller) cell: ``[study.tuning] budget // len(seeds)`` candidates, each
+scored by the mean ``metric`` of its closed-loop runs on the tuning seeds (a run that
+diverged, errored or has a non-finite criterion scores ``penalty``), searched by the study's
+sampler (:mod:`nmpcbench.study.samplers`). The candidates' runs are ordinary runs of the
+study's executor (:func:`nmpcbench.study.runner.execute`: serial, local processes or Dask),
+evaluated in batches whose scores are told in order, so the tuned parameters depend on the
+study alone, not on the executor or the number of workers.
+
+The results land in ``OUT/tuned.toml`` (:data:`TUNED_FILE`), written after each cell, with
+the budget, seeds, metric, sampler, best value and a hash of what determined each cell (its
+plant, scenario, controller, fixed parameters, space and tuning settings). A resumed study
+reuses a cell whose hash is unchanged instead of tuning it again. The tuned parameters then
+override the cell's parameters in the evaluation runs (``Variant.controller_params``), and
+:attr:`Study.tuned` carries them to ``study.json``, the summary, the tables and the
+DataFrames.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import sys
+import tomllib
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from nmpcbench.core.errors import ConfigError
+from nmpcbench.plugins.space import Dimension
+from nmpcbench.study import runner
+from nmpcbench.study.samplers import Params, mean_score, search
+from nmpcbench.study.spec import Study, Tuned, Tuning, Variant
+from nmpcbench.study.workers import WorkerDied, WorkerPool
+
+TUNED_FILE = "tuned.toml"
+
+Evaluate = Callable[[list[runner.RunSpec]], list[dict[str, Any]]]
+
+
+def score_run(spec: runner.RunSpec) -> dict[str, Any]:
+    """One tuning run: its status and criteria (the trajectories stay in the worker)."""
+    record, _ = runner.execute(spec)
+    return {"status": record.get("status"), "metrics": record.get("metrics", {})}
+
+
+# ----------------------------------------------------------------------------- executors
+@contextmanager
+def evaluator(workers: int = 1, scheduler: str | None = None) -> Iterator[Evaluate]:
+    """A function evaluating a list of runs on the executor, results in the list's order."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ConfigError("--scheduler needs dask.distributed; install the extra: pip "
+                              "install 'nmpcbench[dask]'") from None
+        with Client(scheduler, set_as_default=False) as client:
+            yield lambda specs: list(client.gather(client.map(score_run, specs, pure=False)))
+    elif workers > 1:
+        with WorkerPool(workers, score_run) as pool:
+            def on_pool(specs: list[runner.RunSpec]) -> list[dict[str, Any]]:
+                out: list[dict[str, Any]] = [{}] * len(specs)
+                for i, res in pool.imap_unordered(specs):
+                    out[i] = ({"status": "error", "metrics": {}}
+                              if isinstance(res, WorkerDied) else res)
+                return out
+            yield on_pool
+    else:
+        try:
+            yield lambda specs: [score_run(s) for s in specs]
+        finally:
+            runner.clear_loop_cache()
+
+
+# ----------------------------------------------------------------------------- one cell
+def cell_hash(study: Study, v: Variant, label: str) -> str:
+    """Digest of what determines the tuning of one cell (a change tunes it again)."""
+    assert study.tuning is not None
+    base = runner.cell_run(study, v, label, 0, 0)
+    d = {"run": base.hash, "space": list(study.controller(label).tune),
+         "tuning": dataclasses.asdict(study.tuning)}
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def tune_cell(study: Study, v: Variant, label: str, evaluate: Evaluate,
+              progress: Callable[[int, float], None] | None = None) -> Tuned:
+    """Tune controller ``label`` on variant ``v`` (see the module docstring)."""
+    t = study.tuning
+    assert t is not None
+    dims = [Dimension.from_json(d) for d in study.controller(label).tune]
+
+    def objective(batch: list[Params]) -> list[float]:
+        specs = [runner.cell_run(study, v, label, s, j, p)
+                 for j, p in enumerate(batch) for s in t.seeds]
+        scores = evaluate(specs)
+        k = len(t.seeds)
+        return [mean_score([_criterion(r, t.metric) for r in scores[j * k:(j + 1) * k]],
+                           t.penalty) for j in range(len(batch))]
+
+    found = search(dims, objective, t.candidates, sampler=t.sampler, seed=t.sampler_seed,
+                   batch=t.batch, progress=progress)
+    return Tuned(v.label, label, found.params, found.value, found.evaluated)
+
+
+def _criterion(score: dict[str, Any], metric: str) -> float:
+    if score.get("status") != "ok":
+        return float("nan")
+    value = score.get("metrics", {}).get(metric)
+    return float(value) if isinstance(value, int | float) else float("nan")
+
+
+# ----------------------------------------------------------------------------- the phase
+def tuned_cells(study: Study) -> list[tuple[Variant, str]]:
+    """The (variant, controller label) cells a study tunes."""
+    return [(v, lab) for v in study.variants for lab in v.controllers
+            if study.controller(lab).tune]
+
+
+def tune_study(study: Study, out: str | Path | None, *, workers: int = 1,
+               scheduler: str | None = None, progress: bool = True) -> Study:
+    """``study`` with its tuned cells' parameters chosen (or reused from ``out``'s
+    ``tuned.toml``) and merged into the variants; unchanged without tuning."""
+    cells = tuned_cells(study)
+    if study.tuning is None or not cells or study.tuned:
+        return study
+    path = Path(out) / TUNED_FILE if out is not None else None
+    kept = read_tuned(path) if path is not None else {}
+    done: dict[tuple[str, str], tuple[str, Tuned]] = {}
+    t = study.tuning
+    with evaluator(workers, scheduler) as evaluate:
+        for v, label in cells:
+            h = cell_hash(study, v, label)
+            old = kept.get((v.label, label))
+            if old is not None and old[0] == h:
+                done[(v.label, label)] = old
+                continue
+            if progress:
+                print(f"tuning {label!r} on {v.label!r}: {t.candidates} candidates x "
+                      f"{len(t.seeds)} seeds ({t.sampler})", file=sys.stderr, flush=True)
+            done[(v.label, label)] = (h, tune_cell(study, v, label, evaluate))
+            if path is not None:
+                write_tuned(path, study, [done[k] for k in done])
+    tuned = tuple(done[(v.label, lab)][1] for v, lab in cells)
+    return apply_tuned(study, tuned)
+
+
+def apply_tuned(study: Study, tuned: Sequence[Tuned]) -> Study:
+    """``study`` whose variants run the tuned parameters (over the cells' own)."""
+    by_cell = {(x.variant, x.controller): x.params for x in tuned}
+    variants = []
+    for v in study.variants:
+        cp = {lab: dict(p) for lab, p in v.controller_params.items()}
+        for lab in v.controllers:
+            if (v.label, lab) in by_cell:
+                cp[lab] = {**cp.get(lab, {}), **by_cell[(v.label, lab)]}
+        variants.append(dataclasses.replace(v, controller_params=cp))
+    return dataclasses.replace(study, variants=tuple(variants), tuned=tuple(tuned))
+
+
+# ----------------------------------------------------------------------------- tuned.toml
+def _toml(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml(x) for x in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml(x)}" for k, x in value.items()) + " }"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def write_tuned(path: Path, study: Study, cells: Sequence[tuple[str, Tuned]]) -> None:
+    """``tuned.toml``: the tuning settings and one ``[[cell]]`` per tuned cell."""
+    t = study.tuning
+    assert t is not None
+    lines = [f"# Tuned parameters of study {study.name!r} (nmpcbench.study.tuning): reused "
+             "while a cell's hash is unchanged", f"budget = {t.budget}",
+             f"seeds = {_toml(list(t.seeds))}", f"metric = {_toml(t.metric)}",
+             f"sampler = {_toml(t.sampler)}", f"sampler_seed = {t.sampler_seed}",
+             f"penalty = {_toml(t.penalty)}", ""]
+    for h, x in cells:
+        lines += ["[[cell]]", f"variant = {_toml(x.variant)}",
+                  f"controller = {_toml(x.controller)}", f"hash = {_toml(h)}",
+                  f"value = {_toml(x.value)}", f"candidates = {x.candidates}",
+                  f"runs = {x.candidates * len(t.seeds)}", f"params = {_toml(x.params)}", ""]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("\n".join(lines))
+    tmp.replace(path)
+
+
+def read_tuned(path: Path) -> dict[tuple[str, str], tuple[str, Tuned]]:
+    """The cells of a ``tuned.toml`` (none if the file does not exist)."""
+    if not path.exists():
+        return {}
+    try:
+        data = tomllib.loads(path.read_text())
+        return {(c["variant"], c["controller"]): (
+            c["hash"], Tuned(c["variant"], c["controller"], dict(c["params"]),
+                             float(c["value"]), int(c["candidates"])))
+            for c in data.get("cell", [])}
+    except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{path}: cannot read the tuned parameters ({exc}); delete the "
+                          "file to tune again") from None
+
+
+def caption_line(t: Tuning, tuned: Sequence[Tuned]) -> str:
+    """``Tuned on seeds 10000-10009, budget 200 runs (mean ISE, tpe): PID kp = 1.2, ...``."""
+    def fmt(v: Any) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    parts = "; ".join(f"{x.controller} " + ", ".join(f"{k} = {fmt(val)}"
+                                                     for k, val in x.params.items())
+                      for x in tuned)
+    return (f"Tuned on seeds {t.seeds_text()}, budget {t.budget} runs per controller (mean "
+            f"{t.metric}, sampler {t.sampler}): {parts}.")
