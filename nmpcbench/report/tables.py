@@ -123,7 +123,26 @@ def caption(s: Summary, comp: Comparison) -> str:
             "Mean ± std (ddof 1) over the finite runs; — where undefined (no finite run, or a "
             f"std from one). Success: within the band over the last {s.tail:.0%} of every "
             f"set-point plateau, of the recorded runs. {_criteria_text(s, comp)} Time: per "
-            "control step, median and p95 over all steps, ms (this machine).")
+            "control step, median and p95 over all steps, ms (this machine)."
+            + tuning_caption(s, comp))
+
+
+def tuning_caption(s: Summary, comp: Comparison) -> str:
+    """`` Tuned on seeds 10000-10009, budget 200 runs ...: PID: kp = ...`` (empty without
+    tuning)."""
+    tuned = [c for c in comp.cells if c.tuned]
+    if s.tuning is None or not tuned:
+        return ""
+    t = s.tuning
+
+    def fmt(v: object) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    cells = "; ".join(f"{c.controller}: " + ", ".join(f"{k} = {fmt(v)}"
+                                                      for k, v in c.tuned.items())
+                      for c in tuned)
+    return (f" Tuned on seeds {t.seeds_text()}, budget {t.budget} runs per controller "
+            f"({t.candidates} candidates, mean {t.metric}, sampler {t.sampler}): {cells}.")
 
 
 def median_caption(s: Summary, comp: Comparison) -> str:

@@ -153,6 +153,10 @@ def _cell_rows(summary: Summary) -> list[dict[str, Any]]:
             }
             for k, v in sorted(c.outcomes.items()):
                 row[f"outcome_{k}"] = v
+            for k, v in c.tuned.items():  # tuned studies: the tuned parameters
+                row[f"tuned_{k}"] = v
+            if c.tuned_value is not None:
+                row["tuned_value"] = c.tuned_value
             quantities = [*CRITERIA, *(f"rmse_{nm}" for nm in c.rmse), "effort", "smoothness",
                           *(f"viol_{q}" if v.key == "all" else f"viol_{v.key}_{q}"
                             for v in c.violations for q in ("steps", "max", "integral"))]

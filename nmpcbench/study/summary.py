@@ -36,7 +36,7 @@ import types
 import typing
 from collections import Counter
 from collections.abc import Iterable, Sequence
-from dataclasses import MISSING, dataclass, fields, is_dataclass
+from dataclasses import MISSING, dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,7 @@ import numpy as np
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.study.config import Study
+from nmpcbench.study.spec import Tuning
 from nmpcbench.study.statistics import MIN_PAIRS, Difference, Stat, describe, paired_difference
 
 FORMAT = 2
@@ -96,6 +97,8 @@ class Cell:
     paper: str | None
     sweep: Sweep | None
     violations: tuple[Violation, ...] = ()  # all constraints first (key "all"), then each
+    tuned: dict[str, Any] = field(default_factory=dict)  # tuned parameters (tuned studies)
+    tuned_value: float | None = None  # their mean tuning criterion on the tuning seeds
 
     @property
     def success_rate(self) -> float:
@@ -193,6 +196,7 @@ class Summary:
     bootstrap: int
     min_pairs: int
     comparisons: tuple[Comparison, ...]
+    tuning: Tuning | None = None  # [study.tuning] of a tuned study (the cells' ``tuned``)
 
     def comparison(self, label: str) -> Comparison:
         return next(c for c in self.comparisons if c.label == label)
@@ -222,12 +226,14 @@ def value(record: dict[str, Any], key: str) -> float:
 
 
 def _cell(study: Study, label: str, recs: list[dict], names: Sequence[str],
-          paper: str | None) -> Cell:
+          paper: str | None, variant: str = "") -> Cell:
     steps = np.concatenate([np.asarray(r.get("step_time_ms", []), float) for r in recs]
                            or [np.zeros(0)])
     crit = np.asarray([[value(r, k) for k in CRITERIA] for r in recs], float).reshape(-1, 4)
     wall = [float(r["wall_time_s"]) for r in recs if r.get("wall_time_s") is not None]
     c = study.controller(label)
+    tuned = next((t for t in study.tuned if (t.variant, t.controller) == (variant, label)),
+                 None)
     return Cell(
         controller=label, name=c.name, expected=study.runs, recorded=len(recs),
         finite=int(np.sum(np.all(np.isfinite(crit), axis=1))),
@@ -243,6 +249,8 @@ def _cell(study: Study, label: str, recs: list[dict], names: Sequence[str],
         paper=paper,
         sweep=Sweep(c.base_label, c.sweep_key, c.sweep_value) if c.sweep_key else None,
         violations=_violations(recs),
+        tuned=dict(tuned.params) if tuned else {},
+        tuned_value=tuned.value if tuned else None,
     )
 
 
@@ -321,7 +329,7 @@ def summarize(study: Study, records: Sequence[dict[str, Any]], *,
             report_unit=sample.get("report_unit", ""), time_unit=sample.get("time_unit", ""),
             state_names=names, state_units=tuple(sample.get("state_units", [])),
             input_units=_input_units(v), unmeasured=tuple(sample.get("unmeasured", [])),
-            cells=tuple(_cell(study, lab, recs, names, ours.get(lab))
+            cells=tuple(_cell(study, lab, recs, names, ours.get(lab), v.label)
                         for lab, recs in cells.items()),
             paired=_paired(study, v.label, cells, min_pairs),
             paper=tuple(PaperRow(nm, dict(vals), by_paper.get(nm))
@@ -332,7 +340,7 @@ def summarize(study: Study, records: Sequence[dict[str, Any]], *,
         format=FORMAT, study=study.name, description=study.description, runs=study.runs,
         seed=study.seed, convention=study.convention, references=tuple(study.reference),
         tail=study.tail, confidence=study.confidence, bootstrap=study.bootstrap,
-        min_pairs=min_pairs, comparisons=tuple(comparisons))
+        min_pairs=min_pairs, comparisons=tuple(comparisons), tuning=study.tuning)
 
 
 def _sum_counts(dicts: Iterable[dict]) -> dict[str, dict[str, int]]:

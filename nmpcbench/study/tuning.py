@@ -34,7 +34,7 @@ from nmpcbench.core.errors import ConfigError
 from nmpcbench.plugins.space import Dimension
 from nmpcbench.study import runner
 from nmpcbench.study.samplers import Params, mean_score, search
-from nmpcbench.study.spec import Study, Tuned, Tuning, Variant
+from nmpcbench.study.spec import Study, Tuned, Variant
 from nmpcbench.study.workers import WorkerDied, WorkerPool
 
 TUNED_FILE = "tuned.toml"
@@ -209,15 +209,3 @@ def read_tuned(path: Path) -> dict[tuple[str, str], tuple[str, Tuned]]:
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: cannot read the tuned parameters ({exc}); delete the "
                           "file to tune again") from None
-
-
-def caption_line(t: Tuning, tuned: Sequence[Tuned]) -> str:
-    """``Tuned on seeds 10000-10009, budget 200 runs (mean ISE, tpe): PID kp = 1.2, ...``."""
-    def fmt(v: Any) -> str:
-        return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-    parts = "; ".join(f"{x.controller} " + ", ".join(f"{k} = {fmt(val)}"
-                                                     for k, val in x.params.items())
-                      for x in tuned)
-    return (f"Tuned on seeds {t.seeds_text()}, budget {t.budget} runs per controller (mean "
-            f"{t.metric}, sampler {t.sampler}): {parts}.")
