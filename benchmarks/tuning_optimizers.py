@@ -1,0 +1,106 @@
+"""Which sampler of the tuning phase reaches the best held-out score for a fixed budget.
+
+Three cases, each one controller with its declared search space (``tune = "default"``):
+PID on the CSTR 6.5 min, NMPC+EKF on the cart and spring 6 s, MPPI on the CSTR 6.5 min. Per
+case and sampler (``tpe``: Optuna's TPE, ``de``: scipy's differential evolution, ``sobol``:
+scrambled Sobol points, the space-filling reference), and per sampler seed, the study's
+tuning phase (:func:`nmpcbench.study.tuning.tune_study`, the same code ``nmpcbench run``
+uses) tunes on seeds 10000.. with ``--budget`` closed-loop runs; the best parameters are then
+scored on different held-out seeds 20000.. (``--held-out`` runs). Lower held-out mean ISE is
+better; the sampler seeds average out a sampler's luck.
+
+    python benchmarks/tuning_optimizers.py                       # prints the table
+    python benchmarks/tuning_optimizers.py --record              # and writes the JSON
+
+Results: benchmarks/results/tuning_optimizers.json (with ``--record`` only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from _results import write_results
+
+from nmpcbench.study.config import load_study
+from nmpcbench.study.runner import cell_run
+from nmpcbench.study.samplers import SAMPLERS, mean_score
+from nmpcbench.study.tuning import evaluator, tune_study
+
+CASES = {
+    "PID on cstr 6.5min": ('plant = "cstr"\ncase = "6.5min"', 'name = "pid"'),
+    "NMPC+EKF on cart_spring 6s": ('plant = "cart_spring"\ncase = "6s"',
+                                   'name = "nmpc"\nestimator = "ekf"'),
+    "MPPI on cstr 6.5min": ('plant = "cstr"\ncase = "6.5min"', 'name = "mppi"'),
+}
+HELD_OUT_FIRST = 20_000
+
+
+def _study_text(variant: str, controller: str, sampler: str, seed: int, budget: int,
+                n_seeds: int) -> str:
+    return (f'[study]\nname = "bench"\nruns = 1\nseed = 0\n[study.tuning]\nbudget = {budget}\n'
+            f'seeds = {{ start = 10000, count = {n_seeds} }}\nsampler = "{sampler}"\n'
+            f'sampler_seed = {seed}\n[[variant]]\nlabel = "case"\n{variant}\n'
+            f'[[controller]]\nlabel = "C"\n{controller}\ntune = "default"\n')
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budget", type=int, default=60, help="closed-loop runs per tuning")
+    ap.add_argument("--seeds", type=int, default=3, help="tuning seeds per candidate")
+    ap.add_argument("--held-out", type=int, default=10, help="held-out runs of the best")
+    ap.add_argument("--repeats", type=int, default=2, help="sampler seeds per sampler")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--record", action="store_true", help="write the JSON result")
+    args = ap.parse_args()
+    rows = []
+    held = tuple(range(HELD_OUT_FIRST, HELD_OUT_FIRST + args.held_out))
+    with tempfile.TemporaryDirectory() as tmp, evaluator(args.workers) as evaluate:
+        for case, (variant, controller) in CASES.items():
+            for sampler in SAMPLERS:
+                for rep in range(args.repeats):
+                    path = Path(tmp) / f"s{len(rows)}.toml"
+                    path.write_text(_study_text(variant, controller, sampler, rep,
+                                                args.budget, args.seeds))
+                    study = load_study(path)
+                    t0 = time.perf_counter()
+                    tuned = tune_study(study, None, workers=args.workers, progress=False)
+                    tune_s = time.perf_counter() - t0
+                    v = tuned.variants[0]
+                    scores = evaluate([cell_run(tuned, v, "C", s, i)
+                                       for i, s in enumerate(held)])
+                    ise = [float(r["metrics"].get("ISE", np.nan)) if r["status"] == "ok"
+                           else np.nan for r in scores]
+                    x = tuned.tuned[0]
+                    rows.append({"case": case, "sampler": sampler, "sampler_seed": rep,
+                                 "tuning_value": x.value, "candidates": x.candidates,
+                                 "held_out_ise": mean_score(ise, 1e9),
+                                 "held_out_diverged": int(np.sum(~np.isfinite(ise))),
+                                 "params": x.params, "tune_s": tune_s})
+                    print(f"{case:28s} {sampler:6s} seed {rep}: tuned {x.value:.5g}, held-out "
+                          f"{rows[-1]['held_out_ise']:.5g} ({tune_s:.0f} s)", flush=True)
+    print(f"\nmean held-out ISE over {args.repeats} sampler seeds (budget {args.budget} runs, "
+          f"{args.seeds} tuning seeds, {args.held_out} held-out seeds from {HELD_OUT_FIRST}):")
+    ranks = {s: [] for s in SAMPLERS}
+    for case in CASES:
+        means = {s: float(np.mean([r["held_out_ise"] for r in rows
+                                   if r["case"] == case and r["sampler"] == s]))
+                 for s in SAMPLERS}
+        order = sorted(SAMPLERS, key=lambda s: means[s])
+        for s in SAMPLERS:
+            ranks[s].append(order.index(s) + 1)
+        print(f"  {case:28s} " + "  ".join(f"{s} {means[s]:.6g}" for s in SAMPLERS))
+    print("  mean rank: " + "  ".join(f"{s} {np.mean(r):.2f}" for s, r in ranks.items()))
+    if args.record:
+        write_results(Path(__file__).parent / "results" / "tuning_optimizers.json",
+                      {"settings": dataclasses.asdict(args) if dataclasses.is_dataclass(args)
+                       else vars(args), "rows": rows,
+                       "mean_rank": {s: float(np.mean(r)) for s, r in ranks.items()}})
+
+
+if __name__ == "__main__":
+    main()
