@@ -1,0 +1,171 @@
+"""The tuning phase of a study: spaces, samplers, the objective, determinism across
+executors, tuned.toml and its reuse on resume, and where the tuned parameters appear."""
+
+import json
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+import nmpcbench as nb
+from nmpcbench.core.metrics import evaluate
+from nmpcbench.core.simulate import simulate
+from nmpcbench.plugins.registry import controller_class, create_controller, create_plant
+from nmpcbench.plugins.space import Dimension, declared_space
+from nmpcbench.study import tuning as tuning_mod
+from nmpcbench.study.samplers import SAMPLERS, search
+from nmpcbench.study.tuning import TUNED_FILE, tune_study
+
+TINY = """
+[study]
+name = "tiny"
+runs = 2
+seed = 0
+[study.tuning]
+budget = 8
+seeds = [10000, 10001]
+batch = 2
+sampler = "{sampler}"
+[[variant]]
+label = "cart"
+plant = "cart_spring"
+case = "6s"
+duration = 1.2
+[[controller]]
+label = "PID"
+name = "pid"
+params = {{ ki = 0.5, estimator = "true" }}
+tune = {{ kp = [0.05, 5.0], kd = [0.05, 5.0] }}
+"""
+
+
+def _tiny(tmp_path, sampler="tpe"):
+    path = tmp_path / f"tiny_{sampler}.toml"
+    path.write_text(textwrap.dedent(TINY.format(sampler=sampler)))
+    return nb.load_study(path)
+
+
+def test_dimensions_map_the_unit_interval_onto_their_values():
+    log = Dimension("kp", "float", 0.1, 10.0, log=True)
+    assert log.decode(0.0) == pytest.approx(0.1) and log.decode(0.5) == pytest.approx(1.0)
+    assert log.decode(1.0) == pytest.approx(10.0)
+    lin = Dimension("x", "float", -1.0, 1.0)
+    assert lin.decode(0.75) == pytest.approx(0.5)
+    ints = Dimension("horizon", "int", 3, 5)
+    assert [ints.decode(z) for z in (0.0, 0.34, 0.67, 1.0)] == [3, 4, 5, 5]
+    ch = Dimension("solver", "choice", choices=("sqp", "rti"))
+    assert [ch.decode(z) for z in (0.0, 0.49, 0.5, 1.0)] == ["sqp", "sqp", "rti", "rti"]
+
+
+@pytest.mark.parametrize("name", ["pid", "nmpc", "mppi", "pfmpc", "lqr", "cacc"])
+def test_every_shipped_controller_declares_a_valid_space(name):
+    cls = controller_class(name)
+    dims = declared_space(cls, name)
+    assert dims and all(d.kind in ("float", "int") for d in dims)
+    fields = set(cls.Config.__dataclass_fields__)
+    assert {d.name for d in dims} <= fields
+    # a candidate of the space is a valid configuration of the controller
+    create_controller(name, {d.name: d.decode(0.5) for d in dims})
+
+
+@pytest.mark.parametrize("sampler", SAMPLERS)
+def test_samplers_spend_exactly_the_budget_and_return_the_best_seen(sampler):
+    dims = [Dimension("a", "float", 0.01, 100.0, log=True), Dimension("b", "int", 0, 9)]
+    batches = []
+
+    def objective(batch):
+        batches.append(len(batch))
+        return [(math.log10(p["a"]) - 0.5) ** 2 + (p["b"] - 4) ** 2 for p in batch]
+
+    found = search(dims, objective, 23, sampler=sampler, seed=3, batch=5)
+    assert sum(batches) == found.evaluated == 23 == len(found.history)
+    assert found.value == min(v for _, v in found.history)
+    assert found.params == next(p for p, v in found.history if v == found.value)
+    again = search(dims, objective, 23, sampler=sampler, seed=3, batch=5)
+    assert again.history == found.history  # seeded: the same candidates in the same order
+
+
+def test_tpe_and_de_beat_their_first_candidates_on_a_smooth_bowl():
+    dims = [Dimension(k, "float", 1e-3, 1e3, log=True) for k in "abc"]
+
+    def objective(batch):
+        return [sum(math.log10(p[k]) ** 2 for k in "abc") for p in batch]
+
+    for sampler in ("tpe", "de"):
+        found = search(dims, objective, 120, sampler=sampler, seed=0, batch=8)
+        first = min(v for _, v in found.history[:8])
+        assert found.value < 0.5 * first, sampler
+
+
+def test_the_tuned_value_is_the_mean_criterion_of_the_tuned_parameters(tmp_path):
+    study = _tiny(tmp_path)
+    tuned = tune_study(study, None, workers=1, progress=False)
+    (x,) = tuned.tuned
+    assert x.candidates == 4 and set(x.params) == {"kp", "kd"}
+    plant = create_plant("cart_spring", "6s", duration=1.2)
+    again = np.mean([evaluate(simulate(plant, create_controller(
+        "pid", {"ki": 0.5, "estimator": "true", **x.params}), s))["ISE"]
+        for s in (10000, 10001)])
+    assert x.value == pytest.approx(again, rel=1e-12)
+    # the evaluation runs use them over the controller's own parameters
+    assert tuned.variants[0].controller_params["PID"] == x.params
+    assert study.variants[0].controller_params == {}
+
+
+def test_a_diverged_run_scores_the_penalty(tmp_path, monkeypatch):
+    study = _tiny(tmp_path, "sobol")
+    real = tuning_mod.score_run
+    monkeypatch.setattr(tuning_mod, "score_run", lambda spec: (
+        {"status": "diverged", "metrics": {"ISE": 1.0}} if spec.seed == 10001 else real(spec)))
+    x = tune_study(study, None, workers=1, progress=False).tuned[0]
+    assert x.value > 1e9 / 2  # every candidate had a diverged seed: (ISE + 1e9) / 2
+
+
+def test_serial_and_two_processes_tune_the_same_parameters(tmp_path):
+    study = _tiny(tmp_path)
+    serial = tune_study(study, None, workers=1, progress=False).tuned
+    parallel = tune_study(study, None, workers=2, progress=False).tuned
+    assert serial == parallel
+
+
+def test_tuned_toml_is_reused_on_resume_and_reaches_tables_summary_frames(tmp_path,
+                                                                         monkeypatch):
+    study = _tiny(tmp_path, "de")
+    out = tmp_path / "out"
+    res = nb.run_study(study, out, workers=1, progress=False)
+    text = (out / TUNED_FILE).read_text()
+    import tomllib
+
+    data = tomllib.loads(text)
+    assert data["budget"] == 8 and data["seeds"] == [10000, 10001]
+    assert data["metric"] == "ISE" and data["sampler"] == "de"
+    (cell,) = data["cell"]
+    assert (cell["variant"], cell["controller"], cell["candidates"], cell["runs"]) == (
+        "cart", "PID", 4, 8)
+    # the evaluation runs ran the tuned parameters
+    assert all(r["params"]["kp"] == cell["params"]["kp"] for r in res.records)
+    assert res.cells.loc[0, "tuned_kp"] == cell["params"]["kp"]
+    assert res.cells.loc[0, "tuned_value"] == cell["value"]
+    c = res.summary.comparisons[0].cells[0]
+    assert c.tuned == cell["params"] and res.summary.tuning.budget == 8
+    from nmpcbench.study.summary import Summary
+
+    assert Summary.from_json(json.loads(json.dumps(res.summary.to_json()))) == res.summary
+    from nmpcbench.report.tables import render
+
+    md = render(res.summary, "md")
+    assert (f"Tuned on seeds 10000-10001, budget 8 runs per controller (4 candidates, mean "
+            f"ISE, sampler de): PID: kp = {cell['params']['kp']:.4g}") in md
+
+    def never(*a, **k):
+        raise AssertionError("a reused cell must not be tuned again")
+
+    monkeypatch.setattr(tuning_mod, "tune_cell", never)
+    again = nb.run_study(study, out, workers=1, progress=False)
+    assert again.execution.executed == 0 and again.execution.resumed == 2
+    assert (out / TUNED_FILE).read_text() == text
+    # a changed tuning setting tunes again
+    other = _tiny(tmp_path, "sobol")
+    with pytest.raises(AssertionError, match="must not be tuned again"):
+        nb.run_study(other, out, workers=1, progress=False)
