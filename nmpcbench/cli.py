@@ -21,6 +21,7 @@ from nmpcbench.core.noise import KINDS
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.params import choices, parse_assignments
 from nmpcbench.report.tables import FORMATS
+from nmpcbench.study.samplers import DEFAULT_SAMPLER, SAMPLERS
 
 
 def _integer_at_least(minimum: int, fix: str) -> Callable[[str], int]:
@@ -139,27 +140,48 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from nmpcbench.tune import TUNING_FIRST_SEED, tune
+    """A one-cell study's tuning phase (:mod:`nmpcbench.study.tuning`), without evaluation."""
+    from nmpcbench.plugins.space import declared_space, parse_space
+    from nmpcbench.study.spec import ControllerSpec, Study, Tuning, Variant
+    from nmpcbench.study.tuning import evaluator, tune_cell
+    from nmpcbench.tune import TUNING_FIRST_SEED
 
     fixed, plant_over = _split_sets(args.set)
-    space = dict(args.range or [])
-    if not space:  # the controller's own default search box, if it declares one
-        space = dict(getattr(registry.controller_class(args.controller), "tune_space", {}))
-    if not space:
+    cls: Any = registry.controller_class(args.controller)
+    where = f"tune {args.controller}"
+    if args.range:
+        dims = parse_space(cls.Config, {k: list(v) for k, v in args.range}, f"{where} --range")
+    elif getattr(cls, "tune_space", None):
+        dims = declared_space(cls, where)
+    else:
         raise ConfigError(f"tune: controller {args.controller!r} declares no default search "
                           "ranges; give them with --range KEY=LOW:HIGH")
+    registry.create_controller(args.controller, fixed)  # the fixed parameters, checked
     plant = registry.create_plant(args.plant, args.case, args.noise, **plant_over)
-
-    def progress(nfev: int, value: float) -> None:
-        print(f"  {nfev:5d} evaluations, best mean {args.metric} {value:.6g}", flush=True)
-
     first = TUNING_FIRST_SEED if args.first_seed is None else args.first_seed
-    res = tune(plant, args.controller, space, fixed=fixed,
-               seeds=tuple(range(first, first + args.seeds)), metric=args.metric,
-               maxiter=args.maxiter, popsize=args.popsize, seed=args.seed, progress=progress)
-    print(f"best {args.metric} (mean over seeds {res.seeds[0]}..{res.seeds[-1]}): "
-          f"{res.value:.6g}")
-    print("parameters: " + " ".join(f"{k}={v:.6g}" for k, v in res.params.items()))
+    seeds = tuple(range(first, first + args.seeds))
+    # the default budget: as many candidates as differential evolution evaluated before
+    budget = args.budget or len(seeds) * args.popsize * len(dims) * (args.maxiter + 1)
+    tuning = Tuning(budget=budget, seeds=seeds, metric=args.metric, sampler=args.sampler,
+                    sampler_seed=args.seed, batch=8, penalty=1e9)
+    variant = Variant(f"{plant.name} {plant.case}", args.plant, args.case, args.noise,
+                      plant_over, None, (args.controller,), {}, None)
+    study = Study(name="tune", path=where, description="", runs=1, seed=0, convention="sum",
+                  reference=(), tail=0.25, imports=(), figures=(), bootstrap=2000,
+                  confidence=0.95, variants=(variant,), tuning=tuning,
+                  controllers=(ControllerSpec(args.controller, args.controller, fixed,
+                                              base_label=args.controller,
+                                              tune=tuple(d.describe() for d in dims)),))
+
+    def progress(n: int, value: float) -> None:
+        print(f"  {n:5d} candidates, best mean {args.metric} {value:.6g}", flush=True)
+
+    print(f"{tuning.candidates} candidates x {len(seeds)} seeds ({args.sampler})", flush=True)
+    with evaluator(args.workers) as evaluate:
+        res = tune_cell(study, variant, args.controller, evaluate, progress)
+    print(f"best {args.metric} (mean over seeds {seeds[0]}..{seeds[-1]}): {res.value:.6g}")
+    print("parameters: " + " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
+                                    for k, v in res.params.items()))
     return 0
 
 
@@ -419,7 +441,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("tune", help="tune controller parameters for minimum ISE (diff. evolution)")
+    p = sub.add_parser("tune", help="tune controller parameters for minimum mean ISE on "
+                       "held-out seeds (a study's tuning phase)")
     p.add_argument("controller")
     common(p)
     p.add_argument("--range", action="append", metavar="KEY=LOW:HIGH", type=_search_range,
@@ -431,8 +454,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "FIRST .. FIRST+SEEDS-1 (default 10000, apart from every shipped study's "
                    "seeds, so tuned parameters are not evaluated on the noise they were tuned "
                    "on); --seed seeds the optimizer")
-    p.add_argument("--maxiter", type=_count, default=25)
-    p.add_argument("--popsize", type=_count, default=10)
+    p.add_argument("--budget", type=_count, help="closed-loop runs in all (default: SEEDS x "
+                   "POPSIZE x parameters x (MAXITER + 1), what differential evolution ran)")
+    p.add_argument("--sampler", choices=SAMPLERS, default=DEFAULT_SAMPLER,
+                   help="optimizer (nmpcbench.study.samplers); --seed seeds it")
+    p.add_argument("--maxiter", type=_count, default=25, help="sets the default budget")
+    p.add_argument("--popsize", type=_count, default=10, help="sets the default budget")
+    p.add_argument("--workers", type=_count, default=1, help="local worker processes")
     p.set_defaults(func=cmd_tune)
     for p in sub.choices.values():  # --debug also after the subcommand
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,

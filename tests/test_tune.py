@@ -25,31 +25,40 @@ def test_tuned_value_is_the_mean_criterion_of_the_returned_parameters():
 
 
 def test_cli_tune_uses_the_controller_search_box(capsys):
-    assert main(["tune", "pid", "--plant", "cart_spring", "--case", "6s", "--maxiter", "2",
-                 "--popsize", "3", "--seeds", "1"]) == 0
+    assert main(["tune", "pid", "--plant", "cart_spring", "--case", "6s", "--budget", "6",
+                 "--seeds", "1", "--set", "plant.duration=1.2"]) == 0
     out = capsys.readouterr().out
     assert "best ISE" in out and "kp=" in out and "kd=" in out
     assert "seeds 10000..10000" in out  # apart from every shipped study's seeds
+    assert "6 candidates x 1 seeds (tpe)" in out
 
 
 def test_cli_tune_evaluates_on_the_seeds_it_is_given(monkeypatch, capsys):
-    import nmpcbench.tune as tune_mod
+    # the command is a one-cell study's tuning phase: its runs are the study runner's
+    import nmpcbench.study.tuning as tuning_mod
 
     seen = []
-    real = tune_mod.simulate
-    monkeypatch.setattr(tune_mod, "simulate",
-                        lambda plant, ctrl, seed, **kw: seen.append(seed) or real(
-                            plant, ctrl, seed, **kw))
+    real = tuning_mod.score_run
+    monkeypatch.setattr(tuning_mod, "score_run", lambda spec: seen.append(spec.seed) or real(
+        spec))
     assert main(["tune", "pid", "--plant", "cart_spring", "--case", "6s", "--maxiter", "1",
                  "--popsize", "2", "--seeds", "2", "--first-seed", "20000", "--set",
-                 "plant.duration=1.2"]) == 0
-    assert set(seen) == {20000, 20001}
-    assert "seeds 20000..20001" in capsys.readouterr().out
+                 "plant.duration=1.2", "--sampler", "de"]) == 0
+    # default budget: seeds x popsize x parameters x (maxiter + 1) = 2 x 2 x 3 x 2 runs
+    assert set(seen) == {20000, 20001} and len(seen) == 24
+    out = capsys.readouterr().out
+    assert "seeds 20000..20001" in out and "12 candidates x 2 seeds (de)" in out
 
 
 def test_cli_tune_without_ranges_for_a_controller_without_a_box(capsys):
-    assert main(["tune", "mppi", "--plant", "cstr"]) == 2
+    assert main(["tune", "hold", "--plant", "cstr"]) == 2
     assert "--range" in capsys.readouterr().err
+
+
+def test_cli_tune_refuses_an_unknown_range_key(capsys):
+    assert main(["tune", "pid", "--plant", "cstr", "--range", "kpp=1:2"]) == 2
+    err = capsys.readouterr().err
+    assert "kpp: not a tunable parameter (did you mean 'kp'?)" in err
 
 
 def test_progress_reports_scipy_evaluation_count_without_re_evaluating(monkeypatch):
