@@ -1,7 +1,8 @@
 """Which sampler of the tuning phase reaches the best held-out score for a fixed budget.
 
-Three cases, each one controller with its declared search space (``tune = "default"``):
-PID on the CSTR 6.5 min, NMPC+EKF on the cart and spring 6 s, MPPI on the CSTR 6.5 min. Per
+Four cases, each one controller with its declared search space (``tune = "default"``):
+PID on the CSTR 6.5 min, NMPC+EKF on the cart and spring 6 s, MPPI on the CSTR 6.5 min and
+the robust CACC (five weights) on the CSTR 6.5 min. Per
 case and sampler (``tpe``: Optuna's TPE, ``de``: scipy's differential evolution, ``sobol``:
 scrambled Sobol points, the space-filling reference), and per sampler seed, the study's
 tuning phase (:func:`nmpcbench.study.tuning.tune_study`, the same code ``nmpcbench run``
@@ -36,6 +37,8 @@ CASES = {
     "NMPC+EKF on cart_spring 6s": ('plant = "cart_spring"\ncase = "6s"',
                                    'name = "nmpc"\nestimator = "ekf"'),
     "MPPI on cstr 6.5min": ('plant = "cstr"\ncase = "6.5min"', 'name = "mppi"'),
+    "CACC (robust) on cstr 6.5min": ('plant = "cstr"\ncase = "6.5min"',
+                                     'name = "cacc"\nparams = { variant = "robust" }'),
 }
 HELD_OUT_FIRST = 20_000
 
@@ -50,10 +53,10 @@ def _study_text(variant: str, controller: str, sampler: str, seed: int, budget: 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--budget", type=int, default=60, help="closed-loop runs per tuning")
+    ap.add_argument("--budget", type=int, default=90, help="closed-loop runs per tuning")
     ap.add_argument("--seeds", type=int, default=3, help="tuning seeds per candidate")
     ap.add_argument("--held-out", type=int, default=10, help="held-out runs of the best")
-    ap.add_argument("--repeats", type=int, default=2, help="sampler seeds per sampler")
+    ap.add_argument("--repeats", type=int, default=3, help="sampler seeds per sampler")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--record", action="store_true", help="write the JSON result")
     args = ap.parse_args()

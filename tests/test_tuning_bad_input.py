@@ -82,6 +82,16 @@ def test_a_controller_without_a_declared_space_says_so(tmp_path):
         nb.load_study(path)
 
 
+def test_a_variant_may_not_fix_a_tuned_parameter(tmp_path):
+    path = tmp_path / "fix.toml"
+    path.write_text(textwrap.dedent(STUDY.format(tuning=OK_TUNING, controller='tune = '
+                                                 '{ kp = [0.5, 50] }')).replace(
+        'duration = 0.5', 'duration = 0.5\ncontroller_params = { PID = { kp = 3.0 } }'))
+    with pytest.raises(nb.ConfigError, match=r"variant\[0\].controller_params.PID.kp: the "
+                       "controller tunes it"):
+        nb.load_study(path)
+
+
 def test_runs_from_the_command_line_count_in_the_overlap(tmp_path):
     path = tmp_path / "ok.toml"
     path.write_text(textwrap.dedent(STUDY.format(

@@ -88,7 +88,7 @@ from nmpcbench.study.schema import (
     VariantTable,
 )
 from nmpcbench.study.spec import ControllerSpec, PaperRows, Study, Variant, slug
-from nmpcbench.study.tuning_load import need_tuning, read_tuning, tune_space
+from nmpcbench.study.tuning_load import check_untuned, need_tuning, read_tuning, tune_space
 
 __all__ = ["FIGURES", "ControllerSpec", "PaperRows", "Study", "Variant", "load_study", "slug"]
 
@@ -309,6 +309,7 @@ def _variant(f: _File, i: int, v: VariantTable, specs: list[ControllerSpec],
             raise f.error(f"{where}.controller_params.{lab}", f"{p!r} is not a table",
                           "write { key = value }")
         spec = by_label[lab]
+        check_untuned(str(f.path), f"{where}.controller_params.{lab}", spec.tune, p)
         registry.create_controller(spec.name, {**spec.params, **p},
                                    where=f"{f.path}: {where}.controller_params.{lab}")
         cparams[lab] = dict(p)

@@ -63,6 +63,15 @@ def tune_space(path: str, where: str, name: str, tune: Any, params: Mapping[str,
     return tuple(d.describe() for d in dims)
 
 
+def check_untuned(path: str, where: str, tune: tuple[dict[str, Any], ...],
+                  params: Mapping[str, Any]) -> None:
+    """A variant's parameters of a controller may not fix what the tuning chooses."""
+    for d in tune:
+        if d["name"] in params:
+            raise ConfigError(f"{path}: {where}.{d['name']}: the controller tunes it; drop "
+                              "it here or from the controller's tune")
+
+
 def need_tuning(path: str, labels: list[str]) -> ConfigError:
     """The error for ``tune`` keys in a study without ``[study.tuning]``."""
     return ConfigError(f"{path}: controller {labels[0]!r}: tune is given but the study has no "
