@@ -1,12 +1,16 @@
-"""Tune numeric controller parameters by minimizing a closed-loop criterion.
+"""Tune controller parameters on one plant object by minimizing a closed-loop criterion.
 
-scipy's differential evolution searches a box (log-scaled for positive ranges) for the
-parameters minimizing the mean criterion (default ISE, ``sum`` convention) over a few seeds;
+The mean criterion (default ISE, ``sum`` convention) over a few seeds is minimized over a
+search space (:mod:`nmpcbench.plugins.space`: log-scaled for positive float ranges) by a
+sampler of :mod:`nmpcbench.study.samplers` (default here: differential evolution, as before);
 a diverged run costs ``penalty``. The evaluation seeds default to 10000, 10001, 10002
 (:data:`TUNING_FIRST_SEED` on): no shipped study runs them (studies use seeds from 0, their
 baselines base seeds up to a few thousand), so tuned parameters are never scored on the
-noise they were tuned on. The paper tuned its PID gains with an ant colony method
-(TCACS) for minimum ISE; this is the same objective with a standard global optimizer.
+noise they were tuned on. Studies tune with ``[study.tuning]`` (:mod:`nmpcbench.study.tuning`,
+on the study's executor), and so does ``nmpcbench tune``; this function is the same search for
+a :class:`Plant` built in Python, evaluated in this process. The paper tuned its PID gains
+with an ant colony method (TCACS) for minimum ISE; this is the same objective with a standard
+global optimizer.
 """
 
 from __future__ import annotations
@@ -15,14 +19,13 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-from scipy.optimize import OptimizeResult, differential_evolution
-
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.model import Plant
 from nmpcbench.core.simulate import simulate
-from nmpcbench.plugins.registry import create_controller
+from nmpcbench.plugins.registry import controller_class, create_controller
+from nmpcbench.plugins.space import parse_space
+from nmpcbench.study.samplers import mean_score, search
 
 #: first evaluation seed of tuning (the seeds of ``tune`` and ``nmpcbench tune``)
 TUNING_FIRST_SEED = 10_000
@@ -30,9 +33,9 @@ TUNING_FIRST_SEED = 10_000
 
 @dataclass(frozen=True)
 class TuneResult:
-    """The best parameters, their mean criterion over ``seeds`` and scipy's evaluation count."""
+    """The best parameters, their mean criterion over ``seeds`` and the candidates evaluated."""
 
-    params: dict[str, float]
+    params: dict[str, Any]
     value: float
     n_evaluations: int
     seeds: tuple[int, ...]
@@ -50,43 +53,32 @@ def tune(
     convention: str = "sum",
     maxiter: int = 25,
     popsize: int = 10,
+    candidates: int | None = None,
+    sampler: str = "de",
     seed: int = 0,
     penalty: float = 1e9,
     progress: Callable[[int, float], None] | None = None,
 ) -> TuneResult:
     """Search ``space`` (name -> (low, high)) for the controller parameters minimizing the mean
-    ``metric`` over ``seeds``. Ranges with low > 0 are searched on a log scale."""
+    ``metric`` over ``seeds``, with ``candidates`` parameter sets (default ``popsize x
+    len(space) x (maxiter + 1)``, what differential evolution evaluated before)."""
     if not space:
         raise ConfigError("tune: give at least one parameter range")
-    names = list(space)
-    lows = np.array([space[k][0] for k in names], dtype=float)
-    highs = np.array([space[k][1] for k in names], dtype=float)
-    if np.any(lows >= highs):
-        raise ConfigError(f"tune: every range needs low < high, got {dict(space)}")
-    log = lows > 0
-    lo = np.where(log, np.log(np.where(log, lows, 1)), lows)
-    hi = np.where(log, np.log(np.where(log, highs, 1)), highs)
+    cls: Any = controller_class(controller)
+    dims = parse_space(cls.Config, {k: list(v) for k, v in space.items()}, "tune")
     fixed = dict(fixed or {})
 
-    def decode(z: np.ndarray) -> dict[str, float]:
-        return {k: float(np.exp(v) if lg else v) for k, v, lg in zip(names, z, log, strict=True)}
+    def cost(batch: list[dict[str, Any]]) -> list[float]:
+        out = []
+        for params in batch:
+            vals = []
+            for s in seeds:
+                run = simulate(plant, create_controller(controller, {**fixed, **params}), s)
+                v = evaluate(run, convention)[metric]
+                vals.append(v if run.status == "ok" else float("nan"))
+            out.append(mean_score(vals, penalty))
+        return out
 
-    def cost(z: np.ndarray) -> float:
-        params = {**fixed, **decode(z)}
-        vals = []
-        for s in seeds:
-            run = simulate(plant, create_controller(controller, params), s)
-            v = evaluate(run, convention)[metric]
-            vals.append(penalty if run.status != "ok" or not np.isfinite(v) else v)
-        return float(np.mean(vals))
-
-    def callback(intermediate_result: OptimizeResult) -> None:
-        # scipy's own count and best value: nothing is re-evaluated for the report
-        if progress is not None:
-            progress(int(intermediate_result.nfev), float(intermediate_result.fun))
-
-    res = differential_evolution(
-        cost, list(zip(lo, hi, strict=True)), maxiter=maxiter, popsize=popsize, seed=seed,
-        polish=False, tol=1e-6, callback=callback, updating="immediate",
-    )
-    return TuneResult(decode(res.x), float(res.fun), int(res.nfev), tuple(seeds), metric)
+    n = candidates or popsize * len(dims) * (maxiter + 1)
+    found = search(dims, cost, n, sampler=sampler, seed=seed, progress=progress)
+    return TuneResult(found.params, found.value, found.evaluated, tuple(seeds), metric)
