@@ -129,6 +129,17 @@ def test_serial_and_two_processes_tune_the_same_parameters(tmp_path):
     assert serial == parallel
 
 
+def test_dask_tunes_the_same_parameters_as_serial(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    study = _tiny(tmp_path, "de")
+    serial = tune_study(study, None, workers=1, progress=False).tuned
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster:
+        dask = tune_study(study, None, scheduler=cluster.scheduler_address,
+                          progress=False).tuned
+    assert serial == dask
+
+
 def test_tuned_toml_is_reused_on_resume_and_reaches_tables_summary_frames(tmp_path,
                                                                          monkeypatch):
     study = _tiny(tmp_path, "de")
