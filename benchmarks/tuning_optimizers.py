@@ -13,13 +13,17 @@ better; the sampler seeds average out a sampler's luck.
     python benchmarks/tuning_optimizers.py                       # prints the table
     python benchmarks/tuning_optimizers.py --record              # and writes the JSON
 
-Results: benchmarks/results/tuning_optimizers.json (with ``--record`` only).
+    python benchmarks/tuning_optimizers.py --show                # the recorded JSON again
+
+Results: benchmarks/results/tuning_optimizers.json (with ``--record`` only). The summary gives
+each sampler's held-out ISE as a ratio to the best sampler of the case (ties, such as the
+NMPC's plateau of input-saturated plans on the cart, count 1 for all).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import json
 import tempfile
 import time
 from pathlib import Path
@@ -41,6 +45,7 @@ CASES = {
                                      'name = "cacc"\nparams = { variant = "robust" }'),
 }
 HELD_OUT_FIRST = 20_000
+RESULT = Path(__file__).parent / "results" / "tuning_optimizers.json"
 
 
 def _study_text(variant: str, controller: str, sampler: str, seed: int, budget: int,
@@ -59,7 +64,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="sampler seeds per sampler")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--record", action="store_true", help="write the JSON result")
+    ap.add_argument("--show", action="store_true", help="summarize the recorded JSON only")
     args = ap.parse_args()
+    if args.show:
+        show(summarize(json.loads(RESULT.read_text())["rows"]))
+        return
     rows = []
     held = tuple(range(HELD_OUT_FIRST, HELD_OUT_FIRST + args.held_out))
     with tempfile.TemporaryDirectory() as tmp, evaluator(args.workers) as evaluate:
@@ -86,23 +95,40 @@ def main() -> None:
                                  "params": x.params, "tune_s": tune_s})
                     print(f"{case:28s} {sampler:6s} seed {rep}: tuned {x.value:.5g}, held-out "
                           f"{rows[-1]['held_out_ise']:.5g} ({tune_s:.0f} s)", flush=True)
-    print(f"\nmean held-out ISE over {args.repeats} sampler seeds (budget {args.budget} runs, "
-          f"{args.seeds} tuning seeds, {args.held_out} held-out seeds from {HELD_OUT_FIRST}):")
-    ranks = {s: [] for s in SAMPLERS}
-    for case in CASES:
+    summary = summarize(rows)
+    print(f"\nheld-out mean ISE, mean over {args.repeats} sampler seeds (budget {args.budget} "
+          f"runs, {args.seeds} tuning seeds, {args.held_out} held-out seeds from "
+          f"{HELD_OUT_FIRST}); in parentheses the ratio to the best sampler of the case:")
+    show(summary)
+    if args.record:
+        write_results(RESULT, {"settings": vars(args), "rows": rows, "summary": summary})
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Per case and sampler the mean held-out ISE and its ratio to the case's best sampler;
+    per sampler the mean and the worst of those ratios (1 = best on every case)."""
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    per_case = {}
+    for case in cases:
         means = {s: float(np.mean([r["held_out_ise"] for r in rows
                                    if r["case"] == case and r["sampler"] == s]))
                  for s in SAMPLERS}
-        order = sorted(SAMPLERS, key=lambda s: means[s])
-        for s in SAMPLERS:
-            ranks[s].append(order.index(s) + 1)
-        print(f"  {case:28s} " + "  ".join(f"{s} {means[s]:.6g}" for s in SAMPLERS))
-    print("  mean rank: " + "  ".join(f"{s} {np.mean(r):.2f}" for s, r in ranks.items()))
-    if args.record:
-        write_results(Path(__file__).parent / "results" / "tuning_optimizers.json",
-                      {"settings": dataclasses.asdict(args) if dataclasses.is_dataclass(args)
-                       else vars(args), "rows": rows,
-                       "mean_rank": {s: float(np.mean(r)) for s, r in ranks.items()}})
+        best = min(means.values())
+        per_case[case] = {s: {"held_out_ise": m, "ratio": m / best} for s, m in means.items()}
+    ratios = {s: [per_case[c][s]["ratio"] for c in cases] for s in SAMPLERS}
+    return {"cases": per_case,
+            "mean_ratio": {s: float(np.mean(r)) for s, r in ratios.items()},
+            "worst_ratio": {s: float(np.max(r)) for s, r in ratios.items()}}
+
+
+def show(summary: dict) -> None:
+    for case, by in summary["cases"].items():
+        print(f"  {case:30s} " + "  ".join(f"{s} {v['held_out_ise']:.6g} ({v['ratio']:.3f})"
+                                           for s, v in by.items()))
+    print("  mean ratio: " + "  ".join(f"{s} {v:.3f}" for s, v in
+                                       summary["mean_ratio"].items())
+          + "; worst ratio: " + "  ".join(f"{s} {v:.3f}" for s, v in
+                                         summary["worst_ratio"].items()))
 
 
 if __name__ == "__main__":
