@@ -27,7 +27,7 @@ from nmpcbench.report.tables import FORMATS, render
 from nmpcbench.study.config import load_study, read_text
 from nmpcbench.study.folder import locked
 from nmpcbench.study.results import Results
-from nmpcbench.study.runner import check_options, load_records, preflight
+from nmpcbench.study.runner import check_options, load_records, load_study_dir, preflight
 from nmpcbench.study.runner import run_study as execute
 from nmpcbench.study.shipped import resolve_study
 from nmpcbench.study.spec import Study
@@ -84,6 +84,8 @@ def run_study(study: Study | str | Path, out: str | Path | None = None, *,
             f"already recorded{f', {res.stale} stale re-run' if res.stale else ''}, records "
             f"written in {res.write_s:.2f} s); outcomes: {outcomes}")
         (out / STUDY_COPY).write_text(text)
+        if study.tuning is not None:  # as run: with the tuned parameters
+            study = load_study_dir(out)
         records = load_records(out, study)
         summary = summarize(study, records)
         write_tables(out, summary)

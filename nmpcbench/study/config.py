@@ -54,6 +54,14 @@ optional)::
     estimator = "ekf"              # shorthand for params.estimator
     params = { horizon = 10 }      # passed to the controller's Config (it validates them)
     sweep = { horizon = [5, 10, 20] }   # one-at-a-time sweep: one controller per value
+    tune = "default"               # tuned before the runs: the controller's declared space,
+                                   # or ranges: { kp = [0.5, 50], horizon = [5, 30] }
+
+    [study.tuning]                 # needed by `tune` (nmpcbench.study.tuning)
+    budget = 60                    # closed-loop runs per tuned controller and variant
+    seeds = { start = 10000, count = 3 }   # or a list; never the evaluation seeds
+    metric = "ISE"                 # mean over the seeds; a diverged run scores penalty (1e9)
+    sampler = "tpe"                # or "de", "sobol" (nmpcbench.study.samplers)
 
 The tables' keys and types are the dataclasses of :mod:`nmpcbench.study.schema`, read by the same
 validator as every parameter (:func:`nmpcbench.plugins.params.build`). Every error is a
@@ -88,6 +96,7 @@ from nmpcbench.study.schema import (
 )
 from nmpcbench.study.shipped import resolve_study
 from nmpcbench.study.spec import ControllerSpec, PaperRows, Study, Variant, slug
+from nmpcbench.study.tuning_load import check_untuned, need_tuning, read_tuning, tune_space
 
 __all__ = ["FIGURES", "MAX_RUNS", "MAX_SWEEP_VALUES", "ControllerSpec", "PaperRows", "Study",
            "Variant", "load_study", "slug"]
@@ -187,8 +196,10 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
         if "estimator" in params:
             raise f.error(f"{where}.estimator", "given twice (also in params)", "keep one")
         params["estimator"] = c.estimator
+    tune = (tune_space(str(f.path), where, c.name, c.tune, params, c.sweep)
+            if c.tune is not None else ())
     if not c.sweep:
-        return [ControllerSpec(label, c.name, params, base_label=label)]
+        return [ControllerSpec(label, c.name, params, base_label=label, tune=tune)]
     out = []
     for key, values in c.sweep.items():
         if not isinstance(values, list) or not values:
@@ -199,7 +210,7 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
                           f"of {MAX_SWEEP_VALUES} (each is a controller built at load)",
                           "sweep fewer values, or pass --force (force=True)")
         out += [ControllerSpec(f"{label} {key}={v}", c.name, {**params, key: v}, sweep_key=key,
-                               sweep_value=v, base_label=label) for v in values]
+                               sweep_value=v, base_label=label, tune=tune) for v in values]
     return out
 
 
@@ -368,6 +379,7 @@ def _variant(f: _File, i: int, v: VariantTable, specs: list[ControllerSpec],
             raise f.error(f"{where}.controller_params.{lab}", f"{p!r} is not a table",
                           "write { key = value }")
         spec = by_label[lab]
+        check_untuned(str(f.path), f"{where}.controller_params.{lab}", spec.tune, p)
         registry.create_controller(spec.name, {**spec.params, **p},
                                    where=f"{f.path}: {where}.controller_params.{lab}")
         cparams[lab] = dict(p)
@@ -435,13 +447,23 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
     f = _File(path)
     raw = _read(path, force)
     overrides = {k: v for k, v in (("runs", runs), ("seed", seed)) if v is not None}
-    table = {**raw.get("study", {}), **overrides} if isinstance(raw.get("study", {}),
-                                                                 Mapping) else raw["study"]
+    study_raw = raw.get("study", {})
+    tuning_raw = None
+    if isinstance(study_raw, Mapping):
+        study_raw = dict(study_raw)
+        tuning_raw = study_raw.pop("tuning", None)
+        table = {**study_raw, **overrides}
+    else:
+        table = study_raw
     _counts(f, table)
     s = f.table(StudyTable, table, "study")
+    tuning = (read_tuning(str(path), tuning_raw, s.seed, s.runs) if tuning_raw is not None
+              else None)
     _imports(f, s.imports)
     specs = _controllers(f, [f.table(ControllerTable, c, f"controller[{i}]")
                              for i, c in enumerate(raw["controller"])], force)
+    if tuning is None and any(c.tune for c in specs):
+        raise need_tuning(str(path), [c.label for c in specs if c.tune])
     paper_csv = path.parent / s.paper_values if s.paper_values is not None else None
     if paper_csv is not None and not paper_csv.is_file():
         raise f.error("study.paper_values", f"cannot read {paper_csv} (it does not exist)",
@@ -474,7 +496,7 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
         seed=s.seed, convention=s.convention, reference=s.references,
         tail=1.0 - s.settling_allowance,
         imports=s.imports, figures=s.figures, bootstrap=s.bootstrap, confidence=s.confidence,
-        variants=tuple(variants), controllers=tuple(specs),
+        variants=tuple(variants), controllers=tuple(specs), tuning=tuning,
     )
 
 

@@ -62,7 +62,7 @@ from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
 from nmpcbench.study import folder
-from nmpcbench.study.config import Study, slug
+from nmpcbench.study.config import Study, Variant, slug
 from nmpcbench.study.progress import Progress
 from nmpcbench.study.provenance import path_differences, provenance
 from nmpcbench.study.records import FORMAT, run_arrays, write_record
@@ -102,6 +102,11 @@ class RunSpec:
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def cell_params(study: Study, v: Variant, label: str) -> dict[str, Any]:
+    """The parameters of controller ``label`` on variant ``v`` (its own, then the variant's)."""
+    return {**study.controller(label).params, **v.controller_params.get(label, {})}
+
+
 @dataclass(frozen=True)
 class _Cell:
     """What the runs of one (variant, controller) share, JSON-encoded once."""
@@ -116,26 +121,33 @@ class _Cell:
     scenario: str
 
 
+def _cell(study: Study, v: Variant, label: str, extra: dict[str, Any] | None = None) -> _Cell:
+    plant = json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
+                        "overrides": v.overrides}, sort_keys=True)
+    scenario = (json.dumps({"mismatch": v.mismatch, "disturbances": list(v.disturbances)},
+                           sort_keys=True) if v.mismatch or v.disturbances else "")
+    params = {**cell_params(study, v, label), **(extra or {})}
+    return _Cell(v.label, label, plant, study.controller(label).name,
+                 json.dumps(params, sort_keys=True), v.band, v.tail, scenario)
+
+
 def _cells(study: Study) -> list[_Cell]:
-    cells = []
-    for v in study.variants:
-        plant = json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
-                            "overrides": v.overrides}, sort_keys=True)
-        scenario = (json.dumps({"mismatch": v.mismatch, "disturbances": list(v.disturbances)},
-                               sort_keys=True) if v.mismatch or v.disturbances else "")
-        for label in v.controllers:
-            c = study.controller(label)
-            params = {**c.params, **v.controller_params.get(label, {})}
-            cells.append(_Cell(v.label, label, plant, c.name, json.dumps(params, sort_keys=True),
-                               v.band, v.tail, scenario))
-    return cells
+    return [_cell(study, v, label) for v in study.variants for label in v.controllers]
 
 
-def _spec(study: Study, cell: _Cell, i: int) -> RunSpec:
-    return RunSpec(variant=cell.variant, controller=cell.controller, seed=study.seed + i,
+def _spec(study: Study, cell: _Cell, i: int, seed: int | None = None) -> RunSpec:
+    return RunSpec(variant=cell.variant, controller=cell.controller,
+                   seed=study.seed + i if seed is None else seed,
                    index=i, plant=cell.plant, controller_name=cell.controller_name,
                    params=cell.params, band=cell.band, tail=cell.tail,
                    convention=study.convention, imports=study.imports, scenario=cell.scenario)
+
+
+def cell_run(study: Study, v: Variant, label: str, seed: int, index: int,
+             extra: dict[str, Any] | None = None) -> RunSpec:
+    """The run of controller ``label`` on variant ``v`` with ``seed``; ``extra`` parameters
+    (a tuning candidate) override the cell's."""
+    return _spec(study, _cell(study, v, label, extra), index, seed)
 
 
 def iter_runs(study: Study) -> Iterator[RunSpec]:
@@ -503,12 +515,21 @@ def run_study(
             (raise, the default), ``"rerun"`` them, or ``"accept"`` them as they are.
         overwrite: remove the folder's results first (another study's, or other code's).
         repair: re-run the runs whose records are damaged (without it they are refused).
+
+    A study with ``[study.tuning]`` first tunes its ``tune`` cells on the same executor
+    (or reuses ``out/tuned.toml``); ``study.json`` then holds the tuned study.
     """
     workers = check_options(workers, other_code)
     out = Path(out)
     with folder.locked(out):
         if overwrite:
             folder.discard(out)
+        if study.tuning is not None:  # the tuning phase first (nmpcbench.study.tuning)
+            from nmpcbench.study.tuning import tune_study
+
+            folder.claim(out, study.name)
+            study = tune_study(study, out, workers=workers, scheduler=scheduler,
+                               progress=progress)
         plan = preflight(study, out, other_code=other_code, repair=repair)
         total = count_runs(study)
         try:
