@@ -1,0 +1,138 @@
+"""Every controller with its default parameters on plants the project has never seen (the
+test-only plants of ``tests/plants_testonly.py``) and on the shipped newer plants: success
+counts on held-out seeds 10000.. (issue 17, part 5).
+
+    python benchmarks/defaults_any_plant.py [--seeds 5] [--plants oscillator,cart_pole:stabilize]
+                                            [--controllers nmpc,lqr] [--testonly] [--record NAME]
+
+Per plant case and controller: successes out of the runs, the failure kinds (``error`` where
+the controller could not be built), the median fraction of steps with an input at a bound
+(``sat``), and ``vs NMPC``: successes among the seeds in which NMPC+EKF succeeded (the goal is
+>= 80 % of them). ``cacc/...`` rows are the variants with their defaults; ``cacc/.../colony``
+forces the colony's own estimate (``estimator = "colony"``), to measure both sides of the
+default's filter fallback. Seeds start at 10000, outside every study's evaluation seeds.
+JSON is written only with ``--record NAME`` (``benchmarks/results/defaults_any_plant_NAME.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from nmpcbench.core.outcome import classify
+from nmpcbench.core.simulate import ClosedLoop
+from nmpcbench.plugins.registry import create_controller, create_plant
+
+HERE = Path(__file__).parent
+sys.path.insert(0, str(HERE.parent / "tests"))
+from plants_testonly import TESTONLY  # noqa: E402  (test-only plants, never shipped)
+
+SEED0 = 10000
+SHIPPED = [("cart_pole", "stabilize"), ("cart_pole", "swingup"), ("van_de_vusse", "setpoint"),
+           ("quadruple_tank", "minphase"), ("quadruple_tank", "nonminphase"),
+           ("bioreactor", "setpoint"), ("bioreactor", "unstable")]
+VARIANTS = ("paper", "minimal", "robust", "robust_blocked")
+CONTROLLERS: list[tuple[str, str, dict]] = (
+    [("nmpc", "nmpc", {}), ("pid", "pid", {}), ("lqr", "lqr", {}), ("mppi", "mppi", {}),
+     ("pfmpc", "pfmpc", {})]
+    + [(f"cacc/{v}", "cacc", {"variant": v}) for v in VARIANTS]
+    + [(f"cacc/{v}/colony", "cacc", {"variant": v, "estimator": "colony"})
+       for v in ("minimal", "robust")])
+
+
+def saturated_fraction(run, plant) -> float:
+    """Fraction of the steps with some input at (within 1e-9 of the range of) a bound."""
+    u = run.u[: run.diverged_at or run.n_steps]
+    if u.size == 0:
+        return float("nan")
+    tol = 1e-9 * np.maximum(plant.u_max - plant.u_min, 1e-300)
+    at = (u <= plant.u_min + tol) | (u >= plant.u_max - tol)
+    return float(np.mean(np.any(at, axis=1)))
+
+
+def run_cell(plant, name: str, params: dict, seeds: list[int]) -> dict:
+    outcomes, per_seed, sats, message, extra = Counter(), {}, [], "", {}
+    t0 = time.perf_counter()
+    try:
+        loop = ClosedLoop(plant, create_controller(name, params))
+        desc = loop.controller.describe()
+        extra = {k: desc[k] for k in ("estimator", "estimator_choice", "gains_used")
+                 if k in desc}
+    except Exception as exc:  # a controller that cannot be built on this plant
+        return {"outcomes": {"error": len(seeds)}, "per_seed": dict.fromkeys(seeds, "error"),
+                "sat": None, "message": f"{type(exc).__name__}: {exc}", "describe": {},
+                "seconds": time.perf_counter() - t0}
+    for seed in seeds:
+        try:
+            run = loop.run(seed)
+            kind = classify(run, plant)
+            sats.append(saturated_fraction(run, plant))
+        except Exception as exc:
+            kind, message = "error", f"{type(exc).__name__}: {exc}"
+        outcomes[kind] += 1
+        per_seed[seed] = kind
+    return {"outcomes": dict(outcomes), "per_seed": per_seed,
+            "sat": float(np.nanmedian(sats)) if sats else None, "message": message,
+            "describe": {k: str(v) for k, v in extra.items()},
+            "seconds": time.perf_counter() - t0}
+
+
+def plants(selection: list[str] | None, testonly: bool):
+    cases = [(name, None) for name in TESTONLY] + ([] if testonly else SHIPPED)
+    for name, case in cases:
+        label = name if case is None else f"{name}:{case}"
+        if selection and label not in selection and name not in selection:
+            continue
+        yield label, (TESTONLY[name]() if case is None else create_plant(name, case))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--plants", default="", help="comma-separated names or name:case")
+    ap.add_argument("--controllers", default="", help="comma-separated row labels")
+    ap.add_argument("--testonly", action="store_true", help="the test-only plants only")
+    ap.add_argument("--record", default="", help="write benchmarks/results/"
+                    "defaults_any_plant_NAME.json")
+    args = ap.parse_args()
+    seeds = list(range(SEED0, SEED0 + args.seeds))
+    chosen = [c for c in args.controllers.split(",") if c]
+    rows = []
+    for label, plant in plants([p for p in args.plants.split(",") if p], args.testonly):
+        nmpc_ok: set[int] | None = None
+        for row, name, params in CONTROLLERS:
+            if chosen and row not in chosen and row != "nmpc":
+                continue
+            cell = run_cell(plant, name, params, seeds)
+            ok = {s for s, kind in cell["per_seed"].items() if kind == "success"}
+            if row == "nmpc":
+                nmpc_ok = ok
+            vs = len(ok & nmpc_ok) if nmpc_ok is not None else None
+            cell.update(plant=label, controller=row, params=params,
+                        successes=len(ok), runs=len(seeds), nmpc_successes=len(nmpc_ok or ()),
+                        successes_where_nmpc=vs)
+            rows.append(cell)
+            sat = "-" if cell["sat"] is None else f"{cell['sat']:.2f}"
+            print(f"{label:26s} {row:22s} {len(ok):2d}/{len(seeds)}  vs NMPC "
+                  f"{vs}/{len(nmpc_ok or ())}  sat {sat:5s} "
+                  f"{json.dumps(cell['outcomes']):34s} {cell['seconds']:6.1f} s "
+                  f"{json.dumps(cell['describe'])} {cell['message'][:70]}", flush=True)
+    if args.record:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, cwd=HERE).stdout.strip()
+        out = {"seeds": seeds, "commit": commit, "machine": platform.platform(), "rows": rows}
+        path = HERE / "results" / f"defaults_any_plant_{args.record}.json"
+        path.write_text(json.dumps(out, indent=1))
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
