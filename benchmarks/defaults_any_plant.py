@@ -124,7 +124,7 @@ def main() -> None:
             print(f"{label:26s} {row:22s} {len(ok):2d}/{len(seeds)}  vs NMPC "
                   f"{vs}/{len(nmpc_ok or ())}  sat {sat:5s} "
                   f"{json.dumps(cell['outcomes']):34s} {cell['seconds']:6.1f} s "
-                  f"{json.dumps(cell['describe'])} {cell['message'][:70]}", flush=True)
+                  f"{json.dumps(cell['describe'])[:60]} {cell['message'][:70]}", flush=True)
     if args.record:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=HERE).stdout.strip()

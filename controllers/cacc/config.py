@@ -15,7 +15,11 @@ from typing import Any, Literal
 
 import numpy as np
 
-from nmpcbench.controllers.cacc.defaults import control_horizon, plant_parameters
+from nmpcbench.controllers.cacc.defaults import (
+    colony_estimator,
+    control_horizon,
+    plant_parameters,
+)
 from nmpcbench.controllers.paper import has_paper_row, paper_parameters
 from nmpcbench.controllers.validation import integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import per_component
@@ -96,11 +100,15 @@ class Config:
             simulator passes x, or ``estimator`` estimates it; the augmented state is the
             controls alone, w_EE unused) or ``"auto"`` (control_only when
             ``plant.full_state`` or with an ``estimator``).
-        estimator: ``"colony"`` (the ants estimate the state, the paper) or the name of a
-            registered estimator (``"ekf"``, ``"ukf"``, ``"pf"``, ``"true"``, ``"auto"``)
-            whose estimate the colony's controls predict from (control-only mode; not in the
-            paper: it separates what the colony's estimate costs from what its control
-            search does). ``estimator_params``: that estimator's parameters.
+        estimator: None (default): ``"colony"`` on the paper's problems and with mode =
+            ``"joint"``, elsewhere ``"colony"`` where its one-sample innovation sees every
+            state and ``"ekf"`` where it does not (``defaults.colony_estimator``; the reason
+            is recorded as ``estimator_choice``); ``"colony"`` (the ants estimate the
+            state, the paper) or the name of a registered estimator (``"ekf"``, ``"ukf"``,
+            ``"pf"``, ``"true"``, ``"auto"``) whose estimate the colony's controls predict
+            from (control-only mode; not in the paper: it separates what the colony's
+            estimate costs from what its control search does). ``estimator_params``: that
+            estimator's parameters.
         stabilizer: add ``plant.stabilizer(x_hat, u_prev)`` to the ants' controls (``"auto"``:
             when the plant has one; ``"on"`` requires it; ``"off"`` never).
         bounds: how sampled ants are kept in the box: ``"reflect"`` (mirror at the bound),
@@ -156,7 +164,7 @@ class Config:
     l_max: int | None = None
     N_t: int | None = None
     mode: Literal["auto", "joint", "control_only"] = "auto"
-    estimator: str = "colony"
+    estimator: str | None = None
     estimator_params: dict[str, Any] = field(default_factory=dict)
     stabilizer: Literal["auto", "on", "off"] = "auto"
     bounds: Literal["reflect", "clip", "resample"] = "reflect"
@@ -239,6 +247,7 @@ class Settings:
     sigma_floor: float
     eval_path: str
     inner_loop: str
+    estimator_choice: str = ""
 
 
 def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
@@ -246,6 +255,15 @@ def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
     plant's) and check the values: Table 2 on the paper's problems, the rules of
     :mod:`nmpcbench.controllers.cacc.defaults` on every other plant."""
     values = {f.name: getattr(config, f.name) for f in fields(config)}
+    values["estimator_choice"] = "given"
+    if values["estimator"] is None:
+        if has_paper_row(plant.problem_id):
+            values["estimator"], values["estimator_choice"] = "colony", "the paper's problem"
+        elif values["mode"] == "joint":
+            values["estimator"], values["estimator_choice"] = "colony", "mode = 'joint'"
+        else:
+            values["estimator"], values["estimator_choice"] = colony_estimator(
+                plant, plant.dt if dt is None else dt)
     mode, external = values["mode"], values["estimator"] != "colony"
     if external and mode == "joint":
         raise ConfigError(f"cacc: estimator = {values['estimator']!r} estimates the state, so "

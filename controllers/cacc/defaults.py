@@ -24,6 +24,22 @@ On any other plant, every Table 2 parameter left at ``None`` follows from the pl
   with the prior, the more the innovation counts (on the CSTR this gives 2 w_TE, the ratio of
   Table 2). With a noise-free measurement of the full state (``control_only``) w_EE is unused.
 
+Not a Table 2 parameter, where the paper has no row: the estimator (``estimator = None``,
+:func:`colony_estimator`). The colony's estimate ranks each ant's state by eq. 14's innovation,
+which compares the current measurement only (a window of :data:`COLONY_WINDOW` sample), plus
+the arrival cost towards the prediction of the previous estimate (``w_prior``, the robust
+variants). A window of one sample sees every state only where the measurement Jacobian C (at
+x_hat0) has rank n: the rank test of the window's observability matrix ``[C; C A; ...]`` with
+one block row (columns scaled by the plausible box). Where it has not (an unmeasured velocity,
+heat flow or level), the unmeasured states are fixed by the arrival cost's fixed prior weight
+and the search's spread alone, and the colony's estimate drifts: measured on the test-only
+plants (``tests/plants_testonly.py``, held-out seeds 10000-10004,
+``benchmarks/defaults_any_plant.py``), the colony's estimate gave 0 to 1 of 5 successes on the
+oscillator, 0 of 5 on the inverted pendulum and 0 of 5 on the hot process in each variant,
+against 5 of 5 for NMPC+EKF. There the default falls back to :data:`FALLBACK_ESTIMATOR`
+(control-only search from its estimate), and ``describe()["estimator_choice"]`` says why.
+``estimator = "colony"`` keeps the colony's own estimate on any plant.
+
 Not a Table 2 parameter, on every plant: the control horizon ``T_c = "auto"``
 (:func:`control_horizon`), at most :data:`CONTROL_DIMS` searched inputs, i.e. about a quarter
 of Table 2's smallest colony (20 ants); the ``robust_blocked`` variant uses it.
@@ -47,6 +63,10 @@ W_TE = 10.0
 W_CS = 0.1
 W_CE = 0.0
 W_EE_RATIO = (1.0, 100.0)
+#: measurements compared by the colony's innovation (eq. 14: the current one)
+COLONY_WINDOW = 1
+#: the estimator of the default where the colony's window does not see every state
+FALLBACK_ESTIMATOR = "ekf"
 
 
 def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, object]:
@@ -65,6 +85,38 @@ def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, objec
         "w_TE": W_TE, "w_CS": W_CS, "w_CE": W_CE,
         "w_EE": W_TE * float(np.clip(ratio, *W_EE_RATIO)),
     }
+
+
+def window_rank(plant: Plant, dt: float, window: int = COLONY_WINDOW) -> int:
+    """Rank of the observability matrix ``[C; C A; ...; C A^(window-1)]`` of the discrete
+    model sampled every ``dt``, linearized at (x_hat0, u0), columns scaled by the plausible
+    box's half-widths."""
+    model = plant.discretize(dt)
+    A = np.asarray(model.F_jac(plant.x_hat0, plant.u0, np.zeros(model.nw))[0], dtype=float)
+    C = np.asarray(model.H_jac(plant.x_hat0), dtype=float)
+    blocks, M = [], C
+    for _ in range(int(window)):
+        blocks.append(M)
+        M = M @ A
+    scale = np.maximum((plant.x_max - plant.x_min) / 2, 1e-300)
+    return int(np.linalg.matrix_rank(np.vstack(blocks) * scale))
+
+
+def colony_estimator(plant: Plant, dt: float) -> tuple[str, str]:
+    """(estimator, why) for ``estimator = None`` on a plant without a Table 2 row: the colony
+    where its window sees every state (:func:`window_rank` = n), :data:`FALLBACK_ESTIMATOR`
+    otherwise (module docstring)."""
+    if plant.full_state:
+        return "colony", "full state measured: the colony searches the controls only"
+    rank = window_rank(plant, dt)
+    if rank == plant.n:
+        return "colony", (f"the colony's {COLONY_WINDOW}-sample innovation sees all "
+                          f"{plant.n} states")
+    return FALLBACK_ESTIMATOR, (
+        f"fallback: the colony's {COLONY_WINDOW}-sample innovation sees {rank} of {plant.n} "
+        f"states (rank of its observability matrix), so its own estimate cannot work; "
+        f"{FALLBACK_ESTIMATOR} estimates, the colony searches the controls "
+        "(estimator = 'colony' forces the colony's estimate)")
 
 
 def control_horizon(T_p: int, s: int) -> int:
