@@ -200,6 +200,10 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{res.write_s:.2f} s); outcomes: {outcomes}", file=sys.stderr)
     (out / STUDY_COPY).write_text(study_text)
     study, records, summary = summarize_dir(out)
+    from nmpcbench.study.default_check import default_warnings
+
+    for line in default_warnings(records):  # defaults that do not suit the plant
+        print(line, file=sys.stderr)
     _write_tables(out, summary)
     if not args.no_plots:
         from nmpcbench.report.study_figures import plot_study

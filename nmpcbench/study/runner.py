@@ -60,6 +60,7 @@ from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
 from nmpcbench.study.config import Study, slug
+from nmpcbench.study.default_check import saturation
 from nmpcbench.study.progress import Progress
 from nmpcbench.study.provenance import provenance, source_hash
 from nmpcbench.study.records import FORMAT, read_record, record_paths, run_arrays, write_record
@@ -271,6 +272,7 @@ def _execute(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray] | Non
         status=run.status, diverged_at=run.diverged_at, message=run.message,
         outcome=classify(run, plant, spec.band, spec.tail),
         metrics=evaluate(run, spec.convention), info_counts=_info_counts(run.info),
+        saturation=saturation(run.u, plant.u_min, plant.u_max, run.diverged_at),
         wall_time_s=wall, build_time_s=build_s, reset_time_s=run.reset_time,
         loop_time_s=run.loop_time, meta=run.meta,
     )
