@@ -121,11 +121,13 @@ class PID:
         self.estimating = Estimating("pid", c.estimator, c.estimator_params)
         self.needs_true_state = False
         self.gains_used: str | None = None
+        self.rule_details: list[dict] = []  # per loop: the rule's rate, limited or not
 
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
         out.update(kp=self.kp.tolist(), ki=self.ki.tolist(), kd=self.kd.tolist(),
-                   gains_used=self.gains_used, **self.estimating.describe())
+                   gains_used=self.gains_used, rule=self.rule_details,
+                   **self.estimating.describe())
         return out
 
     def _table_gains(self, problem: Problem) -> dict[str, np.ndarray]:
@@ -136,7 +138,8 @@ class PID:
             source = "tuned" if has_paper_row(plant.problem_id) else "rule"
         self.gains_used = source
         if source == "rule":
-            kp, ki, kd = rule_gains(plant, problem.dt)
+            self.rule_details = []
+            kp, ki, kd = rule_gains(plant, problem.dt, self.rule_details)
             return {"kp": kp, "ki": ki, "kd": kd}
         try:
             row = (tuned_pid_gains if source == "tuned" else paper_parameters)(plant.problem_id)

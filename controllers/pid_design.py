@@ -20,8 +20,21 @@ response over the first samples otherwise. The closed-loop rate is
 natural rate ``w_p = |a|`` (rho = 1) or ``sqrt(|a0|)`` (rho = 2): twice as fast as the plant,
 no slower than a time constant of 10 samples and no faster than one of 5 (faster, the one-sample
 lag of a backward-difference derivative destabilizes the loop: on the test pendulum the
-spectral radius passes 1 at w dt ~ 0.25). The input range is not part of the rule (the
-anti-windup handles saturation). The gains are then checked
+spectral radius passes 1 at w dt ~ 0.25).
+
+**Saturation.** The rate is then lowered, where needed, until the proportional answer to the
+initial error stays within the input range: ``|Kp(w) e_0| <= u_max,i - u_min,i`` with ``e_0 =
+r_0 - x_hat0[c_i]`` (the first set point against the initial estimate), i.e. ``w <= (a + d) / 2``
+(rho = 1) or ``w <= sqrt((a0 + d) / 3)`` (rho = 2) with ``d = |b| (u_max,i - u_min,i) / |e_0|``;
+but never below ``RULE_MIN_RATE / dt`` (a time constant of 10 samples; where the bound asks for
+less, the loop saturates at first and the anti-windup carries it). A loop faster than its
+input can follow is a bang-bang loop with a linear design's overshoot: on the test oscillator
+(``tests/plants_testonly.py``, |u| <= 2, e_0 = 1.2 m) the rule's w = 2 /s gives Kp = 8, a
+first demand of 9.6 against a range of 4, and the input saturated in 21 % of the steps; limited,
+w = 1.56 /s and Kp = 3.33. ``rule_gains(..., details)`` records the rate per loop and whether
+the range limited it (``PID.describe()["rule"]``). The anti-windup (``anti_windup = "clamp"``,
+:class:`~nmpcbench.controllers.pid.PID`) freezes the integral while the output saturates in the
+error's direction. The gains are then checked
 on the linearized discrete closed loop (the shared model's Jacobians, the configured discrete
 form, all loops together): a spectral radius >= 1 is an error that names kp, ki and kd.
 
@@ -98,11 +111,17 @@ def _markov(A: np.ndarray, B: np.ndarray, c: int, i: int, count: int) -> np.ndar
     return np.array(h)
 
 
-def rule_gains(plant: Plant, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(Kp, Ki, Kd) per loop by the pole-placement rule of the module docstring."""
+def rule_gains(plant: Plant, dt: float, details: list[dict] | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Kp, Ki, Kd) per loop by the pole-placement rule of the module docstring; ``details``,
+    when given, receives per loop the rate w (1/time unit) and whether the input range
+    limited it."""
     A, B = linearize(plant, *design_point(plant))
     kp, ki, kd = (np.zeros(plant.s) for _ in range(3))
+    r0 = np.asarray(plant.reference.values[0], dtype=float)
     for i, c in enumerate(plant.reference.indices):
+        e0 = abs(float(r0[i] - plant.x_hat0[c]))
+        span = float(plant.u_max[i] - plant.u_min[i])
         h = _markov(A, B, c, i, 4)
         weighted = np.abs(h) * dt ** np.arange(4)  # h_k dt^k: comparable across k
         big = weighted > 1e-9 * max(float(weighted.max()), 1e-300)
@@ -117,13 +136,24 @@ def rule_gains(plant: Plant, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndar
         if rho == 1:
             b, a = h[0], -h[1] / h[0]
             w = _rate(abs(a), dt)
-            kp[i], ki[i], kd[i] = (2 * w - a) / b, w**2 / b, 0.0
+            d = abs(b) * span / e0 if e0 > 0 else np.inf
+            w_sat = (a + d) / 2
         else:
             b = h[1]
             a1 = -h[2] / b
             a0 = a1**2 - h[3] / b
             w = _rate(np.sqrt(abs(a0)), dt)
+            d = abs(b) * span / e0 if e0 > 0 else np.inf
+            w_sat = np.sqrt(max(a0 + d, 0.0) / 3)
+        limited = bool(w_sat < w)
+        w = float(max(min(w, w_sat), RULE_MIN_RATE / dt)) if limited else w
+        if rho == 1:
+            kp[i], ki[i], kd[i] = (2 * w - a) / b, w**2 / b, 0.0
+        else:
             kp[i], ki[i], kd[i] = (3 * w**2 - a0) / b, w**3 / b, (3 * w - a1) / b
+        if details is not None:
+            details.append({"loop": name, "rate": w, "limited_by_input_range": limited,
+                            "initial_error": e0})
     return kp, ki, kd
 
 

@@ -81,12 +81,17 @@ def test_horizon_from_the_plant_and_table2_on_the_papers_problems():
 
 
 def test_pid_rule_places_the_poles_of_the_tank():
-    # G(s) = 1 / (s + 1), w = 2 w_p = 2 /s: Kp = 2 w - 1 = 3, Ki = w^2 = 4, Kd = 0
-    kp, ki, kd = rule_gains(readme_tank(), 0.1)
+    # G(s) = 1 / (s + 1), w = 2 w_p = 2 /s: Kp = 2 w - 1 = 3, Ki = w^2 = 4, Kd = 0, where the
+    # input range (0..10) allows Kp |e_0| = 3 x 1
+    kp, ki, kd = rule_gains(readme_tank().with_overrides(u_max=[10.0]), 0.1)
     np.testing.assert_allclose([kp[0], ki[0], kd[0]], [3.0, 4.0, 0.0], atol=1e-6)
+    # the README's range 0..2 allows Kp <= 2 / |e_0| = 2: w = (a + d) / 2 = (1 + 2) / 2 = 1.5,
+    # Kp = 2, Ki = 2.25 (changed with the saturation limit of the rule; was 3 and 4)
     pid = create_controller("pid")
     pid.build(make_problem(readme_tank()))
-    assert pid.gains_used == "rule" and pid.kp[0] == pytest.approx(3.0, abs=1e-6)
+    assert pid.gains_used == "rule" and pid.kp[0] == pytest.approx(2.0, abs=1e-6)
+    assert pid.ki[0] == pytest.approx(2.25, abs=1e-6)
+    assert pid.describe()["rule"][0]["limited_by_input_range"] is True
 
 
 def test_pid_rule_stabilizes_the_pendulum_linearization():
