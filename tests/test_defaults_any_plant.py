@@ -1,0 +1,154 @@
+"""Defaults on plants the project has never seen (tests/plants_testonly.py: a lightly damped
+oscillator, an inverted pendulum, an unstable process at 1e3 K), issue 17 part 5: LQR's gain
+respects the input bounds, the PID rule stays within saturation, CACC falls back to a filter
+where its own estimate cannot see every state, and a default that saturates warns.
+
+Closed-loop checks run few seeds of the test-only plants (held-out seeds 10000..); the success
+counts over more seeds are benchmarks/defaults_any_plant.py's.
+"""
+
+import numpy as np
+import pytest
+from plant_helpers import readme_tank
+from plants_testonly import TESTONLY, hot_process, inverted_pendulum, oscillator
+
+from nmpcbench.controllers.cacc.config import Config as CaccConfig
+from nmpcbench.controllers.cacc.config import resolve
+from nmpcbench.controllers.cacc.defaults import FALLBACK_ESTIMATOR, window_rank
+from nmpcbench.controllers.linearization import linearize, operating_point
+from nmpcbench.core.outcome import classify
+from nmpcbench.core.simulate import ClosedLoop, make_problem
+from nmpcbench.plugins.registry import create_controller, create_plant
+from nmpcbench.study.default_check import cell_warning, saturation
+
+
+@pytest.fixture(scope="module", params=sorted(TESTONLY))
+def plant(request):
+    return TESTONLY[request.param]()
+
+
+def test_the_testonly_plants_are_hard_in_the_ways_intended():
+    for make in (oscillator, inverted_pendulum, hot_process):
+        p = make()
+        lam = np.linalg.eigvals(linearize(p, *operating_point(p, np.array(
+            p.reference.values[0])))[0])
+        assert p.m < p.n  # a state is not measured
+        # unstable, or lightly damped (damping ratio < 0.1)
+        assert lam.real.max() > 0 or np.min(-lam.real / np.abs(lam)) < 0.1, (p.name, lam)
+    assert hot_process().x0[0] > 900  # states of order 1e3
+
+
+def _first_demand(K, plant):
+    x_ss = operating_point(plant, np.asarray(plant.reference.values[0]))[0]
+    return np.abs(K @ (plant.x_hat0 - x_ss))
+
+
+def test_lqr_default_gain_respects_the_input_range(plant):
+    lqr = create_controller("lqr")
+    lqr.build(make_problem(plant))
+    (design,) = lqr.describe()["designs"]
+    K = np.asarray(design["K"])
+    span = plant.u_max - plant.u_min
+    assert design["fits"] and np.all(_first_demand(K, plant) <= span * (1 + 1e-9))
+    off = create_controller("lqr", {"r_fit": "off"})
+    off.build(make_problem(plant))
+    K_off = np.asarray(off.describe()["designs"][0]["K"])
+    if design["r_factor"] > 1:  # the fit acted: r = 1 asked for more than the range
+        assert np.any(_first_demand(K_off, plant) > span)
+        # the last doubling before it was still too aggressive: the smallest fitting factor
+        half = create_controller("lqr", {"r": design["r_factor"] / 2, "r_fit": "off"})
+        half.build(make_problem(plant))
+        assert np.any(_first_demand(np.asarray(half.describe()["designs"][0]["K"]), plant)
+                      > span)
+    else:
+        np.testing.assert_allclose(K, K_off)
+
+
+def test_lqr_fit_is_off_with_an_explicit_r_and_on_the_papers_plants():
+    osc = oscillator()
+    given = create_controller("lqr", {"r": 1.0})
+    given.build(make_problem(osc))
+    assert given.describe()["r_fit_used"] is False
+    assert given.describe()["designs"][0]["r_factor"] == 1.0
+    cstr = create_controller("lqr")
+    cstr.build(make_problem(create_plant("cstr", "6.5min")))
+    assert cstr.describe()["r_fit_used"] is False  # the paper's plants keep r = 1
+
+
+def test_lqr_on_the_oscillator_no_longer_limit_cycles():
+    osc = oscillator()
+    for params, expected in (({"r_fit": "off"}, "off_target"), ({}, "success")):
+        loop = ClosedLoop(osc, create_controller("lqr", params))
+        for seed in (10000, 10001):
+            run = loop.run(seed)
+            assert classify(run, osc) == expected, (params, seed)
+            sat = saturation(run.u, osc.u_min, osc.u_max)
+            # r = 1 saturates in nearly every step (the issue's limit cycle); the fit does not
+            assert (sat["steps"] / sat["of"] > 0.5) == ("r_fit" in params)
+
+
+def test_pid_rule_stays_within_saturation(plant):
+    pid = create_controller("pid")
+    pid.build(make_problem(plant))  # the build checks the linearized closed loop's stability
+    (loop,) = pid.describe()["rule"]
+    e0 = loop["initial_error"]
+    assert e0 == pytest.approx(abs(plant.reference.values[0][0] - plant.x_hat0[0]))
+    span = float(plant.u_max[0] - plant.u_min[0])
+    floor = 0.1 / plant.dt  # RULE_MIN_RATE / dt: the rate is never lowered below it
+    assert abs(pid.kp[0]) * e0 <= span * (1 + 1e-9) or loop["rate"] == pytest.approx(floor)
+    if plant.name == "oscillator":  # w = sqrt((a0 + d) / 3), d = 4 / 1.2, a0 = 4
+        assert loop["limited_by_input_range"]
+        assert loop["rate"] == pytest.approx(np.sqrt((4 + 4 / 1.2) / 3), rel=1e-6)
+        assert pid.kp[0] * e0 == pytest.approx(span, rel=1e-6)
+
+
+def test_pid_defaults_regulate_the_testonly_plants(plant):
+    loop = ClosedLoop(plant, create_controller("pid"))
+    assert [classify(loop.run(s), plant) for s in (10000, 10001)] == ["success"] * 2
+
+
+def test_cacc_falls_back_where_its_window_does_not_see_every_state(plant):
+    assert window_rank(plant, plant.dt) == 1 < plant.n  # one measurement, two states
+    st = resolve(CaccConfig(), plant)
+    assert st.estimator == FALLBACK_ESTIMATOR == "ekf" and st.mode == "control_only"
+    assert st.estimator_choice.startswith("fallback: the colony's 1-sample innovation sees 1 "
+                                          "of 2 states")
+    forced = resolve(CaccConfig(estimator="colony"), plant)  # the colony's estimate, asked for
+    assert (forced.estimator, forced.mode, forced.estimator_choice) == ("colony", "joint",
+                                                                        "given")
+    joint = resolve(CaccConfig(mode="joint"), plant)
+    assert joint.estimator == "colony" and joint.estimator_choice == "mode = 'joint'"
+
+
+def test_cacc_keeps_its_colony_where_it_sees_every_state_and_on_the_papers_plants():
+    tank = readme_tank()  # the level is measured: the one-sample window sees the state
+    st = resolve(CaccConfig(), tank)
+    assert st.estimator == "colony" and st.mode == "joint" and "sees all 1" in \
+        st.estimator_choice
+    for name, case in (("cstr", "6.5min"), ("cart_spring", "6s"), ("quadrotor", "case2")):
+        p = create_plant(name, case)
+        st = resolve(CaccConfig(), p)
+        assert (st.estimator, st.estimator_choice) == ("colony", "the paper's problem")
+
+
+def test_cacc_records_its_estimator_choice():
+    cacc = create_controller("cacc", {"variant": "robust", "eval_path": "interpreted",
+                                      "inner_loop": "numpy"})
+    cacc.build(make_problem(oscillator()))
+    d = cacc.describe()
+    assert d["estimator"] == "ekf" and d["estimator_used"] == "ekf"
+    assert d["estimator_choice"].startswith("fallback")
+
+
+def test_a_saturating_default_warns_on_the_testonly_oscillator():
+    osc = oscillator()
+    recs = []  # the records a study would hold for the old default (r = 1) and the new one
+    for label, params in (("LQR r=1", {"r_fit": "off"}), ("LQR", {})):
+        loop = ClosedLoop(osc, create_controller("lqr", params))
+        run = loop.run(10000)
+        recs.append({"variant": "oscillator", "controller": label, "controller_name": "lqr",
+                     "params": {"estimator": "ekf"}, "outcome": classify(run, osc),
+                     "saturation": saturation(run.u, osc.u_min, osc.u_max)})
+    line = cell_warning([recs[0]])
+    assert line is not None and "LQR r=1 on oscillator" in line and "failed 1 of 1" in line
+    assert cell_warning([recs[1]]) is None
