@@ -29,8 +29,9 @@ restarts the estimator):
    bounds give saturates at once, and on a lightly damped plant the clipped linear law can
    limit-cycle (``tests/plants_testonly.py``'s oscillator, |u| <= 2: at r = 1, 98 % of the
    steps saturated and 0 of 5 held-out runs in the band; fitted, r x 512: 3 of 3,
-   ``benchmarks/defaults_any_plant.py``). At most :data:`R_FIT_DOUBLINGS` doublings;
-   ``describe()["designs"]`` records
+   ``benchmarks/defaults_any_plant.py``). At most :data:`R_FIT_DOUBLINGS` doublings, fewer
+   where dlqr fails on a larger r (the cart-pole swing-up, whose deviation of pi rad no linear
+   gain fits: there the last gain found is kept); ``describe()["designs"]`` records
    the factor applied (``r_factor``) and whether the bound was met (``fits``).
 
 Control law: ``u = clip(u_ss - K (x_hat - x_ss), u_min, u_max)`` with the operating point of
@@ -145,8 +146,11 @@ class LQR:
             for _ in range(R_FIT_DOUBLINGS):
                 if fits:
                     break
-                factor *= 2.0
-                K = self._dlqr(Ad, Bd, Q, R * factor, plant, x_ss)
+                try:  # a very large r can make the Riccati solve ill-conditioned
+                    K_next = self._dlqr(Ad, Bd, Q, R * factor * 2.0, plant, x_ss)
+                except NmpcbenchError:
+                    break  # keep the last gain found, recorded as not fitting
+                factor, K = factor * 2.0, K_next
                 fits = self._fits(K, deviation, plant)
         self.fits[tuple(np.asarray(r, dtype=float).tolist())] = {"r_factor": factor,
                                                                    "fits": bool(fits)}
