@@ -74,7 +74,10 @@ Options that are not in the paper (off in ``paper``, ``minimal`` and ``robust``)
   an integer, or ``"auto"`` (at most ``defaults.CONTROL_DIMS`` searched inputs).
 - ``estimator``: ``"colony"`` (the ants estimate the state, eqs. 6-19) or a registered
   estimator whose x_hat(k) the colony's controls predict from (control-only search). It
-  separates what the colony's estimate costs from what its control search does.
+  separates what the colony's estimate costs from what its control search does. Left out, it
+  is the colony on the paper's problems and wherever the colony's one-sample innovation sees
+  every state, and an EKF elsewhere (``defaults.colony_estimator``: the rank test of the
+  window's observability matrix; the reason is recorded as ``estimator_choice``).
 
 Variants (``Config.variant``): ``"paper"`` (the above, literal; the default, so the paper's
 algorithm stays reproducible); ``"minimal"``, the smallest departure the text supports: the
