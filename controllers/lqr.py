@@ -94,7 +94,9 @@ class LQR:
                 positive("lqr", "r", self.r, "give the unit-free input weight (dlqr needs R > "
                          "0; a number or one per input), or leave it out for 1 fitted to the "
                          "input bounds")
-            one_of("lqr", "r_fit", self.r_fit, ("auto", "bounds", "off"))
+            one_of("lqr", "r_fit", self.r_fit, ("auto", "bounds", "off"),
+                   "'auto' fits r to the input range on plants without a paper row when r is "
+                   "not given, 'bounds' always, 'off' never")
             one_of("lqr", "linearization", self.linearization, ("c2d", "model"))
             one_of("lqr", "c2d_method", self.c2d_method,
                    ("zoh", "foh", "tustin", "euler", "backward_diff"))
