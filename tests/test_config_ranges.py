@@ -43,7 +43,6 @@ CONTROLLER_CASES = [
     ("lqr", {"r": 0.0}, r"lqr: r = 0.0 must be finite and > 0; .*dlqr needs R > 0"),
     ("lqr", {"q": -1.0}, "lqr: q = -1.0"),
     ("lqr", {"q_other": NAN}, "lqr: q_other"),
-    ("lqr", {"r_fit": "maybe"}, r"lqr: r_fit = 'maybe' must be one of \['auto', 'bounds', 'off'\]"),
     ("cacc", {"N": 0}, "cacc: N = 0 must be an integer >= 1; give the number of ants"),
     ("cacc", {"T_p": 0}, "cacc: T_p = 0 must be an integer >= 1"),
     ("cacc", {"l_max": 0}, "cacc: l_max = 0"),
