@@ -12,6 +12,30 @@ the controller could not be built), the median fraction of steps with an input a
 forces the colony's own estimate (``estimator = "colony"``), to measure both sides of the
 default's filter fallback. Seeds start at 10000, outside every study's evaluation seeds.
 JSON is written only with ``--record NAME`` (``benchmarks/results/defaults_any_plant_NAME.json``).
+
+Recorded (``before_*``: main's code at b25c1e1 with the test-only plants, commit 9b9487b;
+``after_*``: this branch), ``--seeds 5 --testonly`` and ``--seeds 3 --plants
+cart_pole:stabilize,van_de_vusse,quadruple_tank:minphase,bioreactor:setpoint,bioreactor:unstable``.
+NMPC+EKF succeeds in 5/5 on every test-only plant. Successes before -> after:
+
+==================  ==========  =================  ===========
+controller          oscillator  inverted_pendulum  hot_process
+==================  ==========  =================  ===========
+pid                 5 -> 5      5 -> 5             5 -> 5
+lqr                 0 -> 5      5 -> 4             5 -> 5
+mppi                5 -> 5      3 -> 3             0 -> 0
+pfmpc               1 -> 1      0 -> 0             0 -> 0
+cacc/paper          0 -> 3      0 -> 4             0 -> 0
+cacc/minimal        0 -> 4      0 -> 4             0 -> 0
+cacc/robust         1 -> 5      0 -> 5             0 -> 0
+cacc/robust_blocked 1 -> 5      0 -> 5             3 -> 4
+==================  ==========  =================  ===========
+
+LQR's input saturated in 98 % of the oscillator's steps before (median), 10 % after; the
+``cacc/.../colony`` rows (the colony's own estimate, unchanged) stay at 0-1 of 5. On the shipped
+newer plants the outcomes are unchanged except CACC: paper and minimal variants on the
+bioreactor 0/3 -> 3/3 (setpoint) and 0/3 -> 3/3, 2/3 (unstable), robust_blocked 0/3 -> 1/3 on
+the quadruple tank and 2/3 -> 3/3 on the unstable bioreactor.
 """
 
 from __future__ import annotations
