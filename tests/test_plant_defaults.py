@@ -6,8 +6,9 @@ Measured with defaults (seeds 0-4; the README's tank / the pendulum, successes b
 band): NMPC 5/5 and 5/5, PID 5/5 and 5/5, LQR 5/5 and 5/5; steady 5/5 and diverged; hold
 off-target and diverged; MPPI 5/5 and 1/5; PF-MPC 5/5 and 3/5; CACC (paper variant) 0/5 and
 diverged (since its default falls back to an EKF where the colony's one-sample innovation does
-not see every state, the pendulum's rate: off target in 5/5 instead of diverged). The test requires what must hold (NMPC, PID and LQR regulate both, the baselines
-behave as their definition says) on two seeds, and that the others run.
+not see every state, the pendulum's rate: off target in 5/5 instead of diverged). The test
+requires what must hold (NMPC, PID and LQR regulate both, the baselines behave as their
+definition says) on two seeds, and that the others run.
 """
 
 import numpy as np
