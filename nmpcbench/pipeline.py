@@ -25,6 +25,7 @@ from pathlib import Path
 from nmpcbench.report.html import STUDY_COPY, write_page
 from nmpcbench.report.tables import FORMATS, render
 from nmpcbench.study.config import load_study, read_text
+from nmpcbench.study.default_check import default_warnings
 from nmpcbench.study.folder import locked
 from nmpcbench.study.results import Results
 from nmpcbench.study.runner import check_options, load_records, load_study_dir, preflight
@@ -88,6 +89,8 @@ def run_study(study: Study | str | Path, out: str | Path | None = None, *,
             study = load_study_dir(out)
         records = load_records(out, study)
         summary = summarize(study, records)
+        for line in default_warnings(records):  # defaults that do not suit the plant
+            say(line)
         write_tables(out, summary)
         if plots:
             from nmpcbench.report.study_figures import plot_study

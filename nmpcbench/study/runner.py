@@ -63,6 +63,7 @@ from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
 from nmpcbench.study import folder
 from nmpcbench.study.config import Study, Variant, slug
+from nmpcbench.study.default_check import saturation
 from nmpcbench.study.progress import Progress
 from nmpcbench.study.provenance import path_differences, provenance
 from nmpcbench.study.records import FORMAT, run_arrays, write_record
@@ -333,6 +334,7 @@ def _execute(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray] | Non
         metrics=evaluate(run, spec.convention, steady=_steady(spec.plant),
                          band=plant.success_band if spec.band is None else spec.band),
         info_counts=_info_counts(run.info),
+        saturation=saturation(run.u, plant.u_min, plant.u_max, run.diverged_at),
         wall_time_s=wall, build_time_s=build_s, reset_time_s=run.reset_time,
         loop_time_s=run.loop_time, meta=run.meta,
     )
