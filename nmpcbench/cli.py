@@ -212,7 +212,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                     workers=args.workers, scheduler=args.scheduler, progress=not args.quiet,
                     other_code=args.other_code, overwrite=args.overwrite, repair=args.repair,
                     plots=not args.no_plots, log=lambda line: print(line, file=sys.stderr))
-    print(render(res.summary, "md"))
+    print(render(res.summary, "md" if args.wide else "terminal"))
     return 0
 
 
@@ -337,6 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=_count, help="Monte Carlo runs per cell (overrides the file)")
     p.add_argument("--seed", type=_seed, help="base seed (overrides the file)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--wide", action="store_true", help="print every column (the Markdown "
+                   "tables); by default the printed summary fits 120 columns")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--other-code", choices=("refuse", "rerun", "accept"), default="refuse",
                    help="records in --out made by other code or on another evaluation path "

@@ -37,7 +37,8 @@ def test_run_table_plot(tmp_path, capsys):
     assert main(["run", str(path), "--out", str(out), "--workers", "1", "--runs", "2",
                  "--quiet"]) == 0
     cap = capsys.readouterr()
-    assert "## CSTR 1.5 min" in cap.out and "dither amplitude=2.0" in cap.out
+    assert "CSTR 1.5 min (error in" in cap.out and "dither amplitude=2.0" in cap.out
+    assert max(len(line) for line in cap.out.splitlines()) <= 120  # the terminal summary
     assert "6 runs in" in cap.err and "figure files" in cap.err
     for name in ("summary.json", "table.md", "table.tex", "table.csv", "study.json"):
         assert (out / name).stat().st_size > 0

@@ -51,7 +51,7 @@ def test_python_and_the_command_line_write_the_same_artifacts(results, tmp_path,
 
     out = tmp_path / "cli"
     assert main(["run", str(results.path.parent / "s.toml"), "--out", str(out), "--workers", "1",
-                 "--quiet", "--no-plots"]) == 0
+                 "--quiet", "--no-plots", "--wide"]) == 0
     printed = capsys.readouterr().out
     for name in ("summary.json", "table.md", "table.tex", "table.csv", "study.toml",
                  "index.html"):

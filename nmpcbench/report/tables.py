@@ -459,5 +459,10 @@ def csv_table(s: Summary) -> str:
 
 
 def render(s: Summary, fmt: str = "md") -> str:
-    """The tables in ``fmt`` (``md``, ``tex`` or ``csv``)."""
+    """The tables in ``fmt`` (``md``, ``tex`` or ``csv``; ``terminal``: the 120-column summary
+    of :mod:`nmpcbench.report.terminal`)."""
+    if fmt == "terminal":
+        from nmpcbench.report.terminal import terminal
+
+        return terminal(s)
     return {"md": markdown, "tex": latex, "csv": csv_table}[fmt](s)
