@@ -35,6 +35,7 @@ from nmpcbench.plugins.registry import (
     register_plant,
 )
 from nmpcbench.study.config import load_study
+from nmpcbench.study.spec import Study
 
 if TYPE_CHECKING:  # imported on first use: they need pandas, which takes a while to import
     from nmpcbench.pipeline import run_study
@@ -75,6 +76,7 @@ __all__ = [
     "RunResult",
     "Signal",
     "Step",
+    "Study",
     "__version__",
     "classify",
     "create_controller",

@@ -169,3 +169,40 @@ def test_shipped_studies_run_by_name(tmp_path):
     assert resolve_study(own) == own
     with pytest.raises(ConfigError, match="shipped study.*quick"):
         resolve_study("no_such_study")
+
+
+def test_a_study_built_in_python_is_validated_like_a_file(tmp_path):
+    import nmpcbench as nb
+
+    study = nb.Study.build({"name": "mine", "runs": 2},
+                           [{"label": "CSTR", "plant": "cstr", "duration": 1.0}],
+                           [{"label": "PID", "name": "pid"}, {"label": "hold", "name": "hold"}])
+    assert study.name == "mine" and study.runs == 2 and len(study.controllers) == 2
+    path = tmp_path / "mine.toml"
+    path.write_text(textwrap.dedent("""
+        [study]
+        name = "mine"
+        runs = 2
+        [[variant]]
+        label = "CSTR"
+        plant = "cstr"
+        duration = 1.0
+        [[controller]]
+        label = "PID"
+        name = "pid"
+        [[controller]]
+        label = "hold"
+        name = "hold"
+    """))
+    from_file = load_study(path)
+    assert study.variants == from_file.variants and study.controllers == from_file.controllers
+    with pytest.raises(ConfigError, match="runs"):
+        nb.Study.build({"name": "bad", "runs": 1.5}, [{"plant": "cstr", "label": "C"}],
+                       [{"name": "pid"}])
+    with pytest.raises(ConfigError, match="name"):
+        nb.Study.build({"runs": 1}, [{"plant": "cstr", "label": "C"}], [{"name": "pid"}])
+    with pytest.raises(ConfigError, match="unknown|no plant|plant"):
+        nb.Study.build({"name": "x"}, [{"plant": "no_such_plant", "label": "C"}],
+                       [{"name": "pid"}])
+    res = nb.run_study(study, tmp_path / "out", workers=1, plots=False)
+    assert len(res.runs) == 4 and (tmp_path / "out" / "table.md").is_file()

@@ -72,7 +72,7 @@ from __future__ import annotations
 
 import csv
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -444,8 +444,36 @@ def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = 
     ``bootstrap``) must be integers, a ``paper_values`` file must exist.
     """
     path = resolve_study(path)
+    return _from_tables(_read(path, force), path, runs=runs, seed=seed, build=build,
+                        force=force)
+
+
+def study_from_tables(study: Mapping[str, Any], variants: Sequence[Mapping[str, Any]],
+                      controllers: Sequence[Mapping[str, Any]], *, base: str | Path = ".",
+                      build: bool = True, force: bool = False) -> Study:
+    """A study built in Python, validated exactly as a study file is (``nb.Study.build``).
+
+    Args:
+        study: the ``[study]`` table (``name`` is required here: there is no file stem).
+        variants: the ``[[variant]]`` tables; ``controllers``: the ``[[controller]]`` tables.
+        base: the folder relative paths (``paper_values``) resolve against.
+        build, force: as in :func:`load_study`.
+    """
+    if not isinstance(study, Mapping) or not study.get("name"):
+        raise ConfigError("study: give the study a name, e.g. {'name': 'mine', 'runs': 10}")
+    raw = {"study": dict(study), "variant": list(variants), "controller": list(controllers)}
+    for key, what in (("variant", "variants"), ("controller", "controllers")):
+        if not raw[key]:
+            raise ConfigError(f"study {study['name']!r}: no {what}; give at least one")
+    where = Path(base) / f"<study {study['name']!r} built in Python>"
+    return _from_tables(raw, where, build=build, force=force)
+
+
+def _from_tables(raw: dict[str, Any], path: Path, *, runs: int | None = None,
+                 seed: int | None = None, build: bool = True, force: bool = False) -> Study:
+    """The validated study of the tables ``raw`` (``path`` names it in errors; its folder is
+    where relative paths resolve)."""
     f = _File(path)
-    raw = _read(path, force)
     overrides = {k: v for k, v in (("runs", runs), ("seed", seed)) if v is not None}
     study_raw = raw.get("study", {})
     tuning_raw = None

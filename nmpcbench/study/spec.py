@@ -7,8 +7,9 @@ figures can be made from the folder alone.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 
@@ -130,6 +131,19 @@ class Study:
 
     def controller(self, label: str) -> ControllerSpec:
         return next(c for c in self.controllers if c.label == label)
+
+    @staticmethod
+    def build(study: Mapping[str, Any], variants: Sequence[Mapping[str, Any]],
+              controllers: Sequence[Mapping[str, Any]], *, base: str | Path = ".",
+              build: bool = True, force: bool = False) -> Study:
+        """A study built in Python from the tables a study file holds, validated as a file is
+        (:func:`nmpcbench.study.config.study_from_tables`), e.g.
+        ``nb.Study.build({"name": "mine", "runs": 10}, [{"label": "CSTR", "plant": "cstr"}],
+        [{"label": "PID", "name": "pid"}])``."""
+        from nmpcbench.study.config import study_from_tables
+
+        return study_from_tables(study, variants, controllers, base=base, build=build,
+                                 force=force)
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-friendly copy, written beside the results so that a folder is self-contained."""
