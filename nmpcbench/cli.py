@@ -125,7 +125,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         ctrl_params["estimator"] = args.estimator
     plant = registry.create_plant(args.plant, args.case, args.noise, **plant_over)
     controller = registry.create_controller(args.controller, ctrl_params)
-    result = simulate(plant, controller, args.seed, duration=args.duration)
+    from nmpcbench.core.simulate import prediction_model
+
+    model = prediction_model(plant, args.model)
+    result = simulate(plant, controller, args.seed, duration=args.duration, model=model)
     from nmpcbench.core.steady import SteadyInputs
 
     metrics = evaluate(result, args.convention, steady=SteadyInputs.of(plant),
@@ -427,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive,
                    help="simulated time in the plant's time unit")
     p.add_argument("--convention", choices=CONVENTIONS, default="sum")
+    p.add_argument("--model", type=_model, metavar="METHOD[:SUBSTEPS]",
+                   help="the controller's prediction model, e.g. rk4:2 (default: the plant's "
+                        "own discretization; the true plant keeps the scenario's)")
     p.add_argument("--plot", metavar="FILE.png", help="write the trajectories figure")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.set_defaults(func=cmd_simulate)
@@ -460,6 +466,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _terminated(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
+
+
+def _model(text: str) -> dict[str, Any]:
+    """``--model rk4:2`` -> ``{"method": "rk4", "substeps": 2}`` (validated)."""
+    from nmpcbench.study.schema import model_choice
+
+    method, _, sub = text.partition(":")
+    try:
+        return model_choice({"method": method, "substeps": int(sub) if sub else 1})
+    except (ValueError, NmpcbenchError) as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
 
 
 def _import_option(p: argparse.ArgumentParser) -> None:

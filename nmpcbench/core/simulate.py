@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -106,6 +106,15 @@ def noise_realization(plant: Plant, seed: int, n_steps: int) -> tuple[np.ndarray
 def controller_rng(seed: int) -> np.random.Generator:
     """The controller's own random stream for ``seed`` (independent of the plant noise)."""
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(1,)))
+
+
+def prediction_model(plant: Plant, model: Mapping[str, Any] | None) -> DiscreteModel | None:
+    """The controller's discrete model for a ``{"method", "substeps"}`` choice (None: the
+    plant's default discretization)."""
+    if not model:
+        return None
+    return plant.discretize(None, str(model.get("method", "euler")),
+                            int(model.get("substeps", 1)))
 
 
 def make_problem(

@@ -84,7 +84,7 @@ from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.core.mismatch import ParameterLaw
 from nmpcbench.core.model import Plant
 from nmpcbench.core.outcome import check_windows
-from nmpcbench.core.simulate import ClosedLoop
+from nmpcbench.core.simulate import ClosedLoop, prediction_model
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.params import build, suggest
 from nmpcbench.study.schema import (
@@ -199,7 +199,8 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
     tune = (tune_space(str(f.path), where, c.name, c.tune, params, c.sweep)
             if c.tune is not None else ())
     if not c.sweep:
-        return [ControllerSpec(label, c.name, params, base_label=label, tune=tune)]
+        return [ControllerSpec(label, c.name, params, base_label=label, tune=tune,
+                               model=dict(c.model))]
     out = []
     for key, values in c.sweep.items():
         if not isinstance(values, list) or not values:
@@ -210,7 +211,8 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
                           f"of {MAX_SWEEP_VALUES} (each is a controller built at load)",
                           "sweep fewer values, or pass --force (force=True)")
         out += [ControllerSpec(f"{label} {key}={v}", c.name, {**params, key: v}, sweep_key=key,
-                               sweep_value=v, base_label=label, tune=tune) for v in values]
+                               sweep_value=v, base_label=label, tune=tune,
+                               model=dict(c.model)) for v in values]
     return out
 
 
@@ -410,7 +412,7 @@ def _build_each(f: _File, variants: list[Variant], specs: list[ControllerSpec]) 
                                                        **v.controller_params.get(lab, {})},
                                               where=where)
             try:
-                ClosedLoop(plant, ctrl)
+                ClosedLoop(plant, ctrl, model=prediction_model(plant, c.model))
             except ConfigError as exc:
                 raise ConfigError(f"{where}: {exc}") from None
             except Exception as exc:  # a cell that cannot be built cannot run either

@@ -57,7 +57,7 @@ from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.model import Plant, measured_states
 from nmpcbench.core.outcome import classify
-from nmpcbench.core.simulate import ClosedLoop
+from nmpcbench.core.simulate import ClosedLoop, prediction_model
 from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
@@ -87,6 +87,7 @@ class RunSpec:
     convention: str
     imports: tuple[str, ...] = ()
     scenario: str = ""  # JSON {"mismatch", "disturbances"} of the variant, "" without them
+    model: str = ""  # JSON {"method", "substeps"} of the controller's prediction model, "": default
 
     @property
     def key(self) -> str:
@@ -98,8 +99,9 @@ class RunSpec:
         """Digest of what determines the run's numbers (a changed study re-runs the cell)."""
         d = asdict(self)
         d.pop("index")
-        if not d["scenario"]:  # runs without a scenario keep the digests they always had
-            d.pop("scenario")
+        for key in ("scenario", "model"):  # runs without them keep the digests they had
+            if not d[key]:
+                d.pop(key)
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -120,6 +122,7 @@ class _Cell:
     band: tuple[float, ...] | None
     tail: float
     scenario: str
+    model: str = ""
 
 
 def _cell(study: Study, v: Variant, label: str, extra: dict[str, Any] | None = None) -> _Cell:
@@ -128,8 +131,9 @@ def _cell(study: Study, v: Variant, label: str, extra: dict[str, Any] | None = N
     scenario = (json.dumps({"mismatch": v.mismatch, "disturbances": list(v.disturbances)},
                            sort_keys=True) if v.mismatch or v.disturbances else "")
     params = {**cell_params(study, v, label), **(extra or {})}
-    return _Cell(v.label, label, plant, study.controller(label).name,
-                 json.dumps(params, sort_keys=True), v.band, v.tail, scenario)
+    c = study.controller(label)
+    return _Cell(v.label, label, plant, c.name, json.dumps(params, sort_keys=True), v.band,
+                 v.tail, scenario, json.dumps(c.model, sort_keys=True) if c.model else "")
 
 
 def _cells(study: Study) -> list[_Cell]:
@@ -141,7 +145,8 @@ def _spec(study: Study, cell: _Cell, i: int, seed: int | None = None) -> RunSpec
                    seed=study.seed + i if seed is None else seed,
                    index=i, plant=cell.plant, controller_name=cell.controller_name,
                    params=cell.params, band=cell.band, tail=cell.tail,
-                   convention=study.convention, imports=study.imports, scenario=cell.scenario)
+                   convention=study.convention, imports=study.imports, scenario=cell.scenario,
+                   model=cell.model)
 
 
 def cell_run(study: Study, v: Variant, label: str, seed: int, index: int,
@@ -208,17 +213,19 @@ def closed_loop(spec: RunSpec) -> ClosedLoop:
 
 def _cached_loop(spec: RunSpec) -> tuple[ClosedLoop, float]:
     """The cell's closed loop and the seconds spent building it now (0 if it was cached)."""
-    cache: OrderedDict[tuple[str, str, str], ClosedLoop] | None = getattr(_local, "loops", None)
+    cache: OrderedDict[tuple[str, ...], ClosedLoop] | None = getattr(_local, "loops", None)
     if cache is None:
         cache = _local.loops = OrderedDict()
-    key = (spec.plant, spec.controller_name, spec.params)
+    key = (spec.plant, spec.controller_name, spec.params, spec.model)
     loop = cache.get(key)
     if loop is not None:
         cache.move_to_end(key)
         return loop, 0.0
     t0 = time.perf_counter()
     controller = registry.create_controller(spec.controller_name, json.loads(spec.params))
-    loop = ClosedLoop(plant_of(spec), controller)
+    plant = plant_of(spec)
+    model = prediction_model(plant, json.loads(spec.model)) if spec.model else None
+    loop = ClosedLoop(plant, controller, model=model)
     cache[key] = loop
     while len(cache) > LOOP_CACHE_SIZE:
         cache.popitem(last=False)

@@ -206,6 +206,30 @@ class ControllerTable:
     params: dict[str, Any] = field(default_factory=dict)
     sweep: dict[str, Any] = field(default_factory=dict)
     tune: str | dict[str, Any] | None = None  # "default" or name -> range (plugins.space)
+    model: dict[str, Any] = field(default_factory=dict)  # the prediction model (model_choice)
 
     def __post_init__(self) -> None:
         _text("label", self.label, MAX_LABEL)
+        model_choice(self.model)
+
+
+#: the keys of a controller's ``model`` table
+MODEL_KEYS = ("method", "substeps")
+
+
+def model_choice(model: dict[str, Any]) -> dict[str, Any]:
+    """A controller's prediction model, ``{"method": "euler" | "rk4", "substeps": n}``: the
+    discretization of the plant its controller and estimator predict with (the true plant
+    keeps the scenario's). Empty: the plant's default (its own ``discretize()``)."""
+    from nmpcbench.core.model import METHODS
+
+    for key in model:
+        if key not in MODEL_KEYS:
+            raise FieldError("model", model, f"unknown key {key!r}; use {list(MODEL_KEYS)}")
+    method = model.get("method", "euler")
+    if method not in METHODS:
+        raise FieldError("model.method", method, f"use one of {list(METHODS)}")
+    sub = model.get("substeps", 1)
+    if isinstance(sub, bool) or not isinstance(sub, int) or sub < 1:
+        raise FieldError("model.substeps", sub, "give an integer >= 1")
+    return dict(model)

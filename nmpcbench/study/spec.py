@@ -25,6 +25,7 @@ class ControllerSpec:
     sweep_value: Any = None
     base_label: str = ""
     tune: tuple[dict[str, Any], ...] = ()  # searched parameters (plugins.space.Dimension)
+    model: dict[str, Any] = field(default_factory=dict)  # prediction model (schema.model_choice)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,71 @@
+"""The prediction model chosen in the study file (``[[controller]] model = {...}``) and on the
+command line (``simulate --model rk4:2``): the controller predicts with it, the true plant keeps
+the scenario's, the run records it, and a study without it keeps its run digests."""
+
+import json
+import textwrap
+
+import pytest
+
+import nmpcbench as nb
+from nmpcbench.cli import main
+from nmpcbench.study.runner import expand
+
+STUDY = """
+[study]
+name = "pm"
+runs = 1
+[[variant]]
+label = "CSTR"
+plant = "cstr"
+duration = 0.5
+[[controller]]
+label = "NMPC euler"
+name = "nmpc"
+estimator = "true"
+[[controller]]
+label = "NMPC rk4"
+name = "nmpc"
+estimator = "true"
+model = { method = "rk4", substeps = 2 }
+"""
+
+
+def test_the_study_file_chooses_the_prediction_model(tmp_path):
+    (tmp_path / "s.toml").write_text(textwrap.dedent(STUDY))
+    study = nb.load_study(tmp_path / "s.toml")
+    specs = {s.controller: s for s in expand(study)}
+    assert specs["NMPC euler"].model == ""
+    assert json.loads(specs["NMPC rk4"].model) == {"method": "rk4", "substeps": 2}
+    assert specs["NMPC euler"].hash != specs["NMPC rk4"].hash
+    res = nb.run_study(study, tmp_path / "out", workers=1, plots=False)
+    rec = {r["controller"]: r for r in res.records}
+    flat = json.dumps(rec["NMPC rk4"])
+    assert '"method": "rk4"' in flat and '"substeps": 2' in flat
+    assert '"method": "rk4"' not in json.dumps(rec["NMPC euler"])
+    # the same plant and noise, another prediction model: other inputs
+    u = [res.trajectories("CSTR", k, 0).filter(like="qc").to_numpy() for k in specs]
+    assert abs(u[0] - u[1])[:-1].max() > 1.0  # the last sample holds no input (NaN)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ("{ method = 'collocation' }", "model.method"),
+    ("{ substeps = 0 }", "model.substeps"),
+    ("{ steps = 2 }", "unknown key 'steps'"),
+])
+def test_a_bad_model_is_refused_at_load(tmp_path, capsys, bad, match):
+    text = textwrap.dedent(STUDY).replace('model = { method = "rk4", substeps = 2 }',
+                                          f"model = {bad}")
+    (tmp_path / "s.toml").write_text(text)
+    assert main(["run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert match in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_simulate_takes_the_model_on_the_command_line(capsys):
+    assert main(["simulate", "--plant", "cstr", "--controller", "nmpc", "--estimator", "true",
+                 "--duration", "0.3", "--model", "rk4:2"]) == 0
+    assert "status: ok" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["simulate", "--plant", "cstr", "--controller", "nmpc", "--model", "rk5"])
