@@ -1,0 +1,230 @@
+"""NMPC on every shipped case: SQP iterations, failures, IPOPT retries and step times per step.
+
+    python benchmarks/bench_nmpc_cases.py [--seeds 3] [--first-seed 10000]
+        [--configs default,gn] [--cases cstr-6.5,...] [--record [PATH]]
+
+Cases: the paper's five NMPC cases (CSTR 6.5 and 15 min, cart and spring 16 s, quadrotor case 1
+with the true state and case 2, as ``studies/paper_table5.toml``) and the seven cases of
+``studies/benchmarks.toml`` with that study's horizons (cart-pole stabilize 50 and swing-up 75
+steps, quadruple tank non-minimum phase 80; elsewhere the controller's default). NMPC with the
+EKF (quadrotor case 1: the true state), on held-out seeds 10000.. (the studies evaluate seeds
+0..~6000, so nothing here is chosen on them).
+
+Configurations (``--configs``, :data:`CONFIGS`): NMPC parameters on top of the case's; they run
+interleaved (for each seed, every configuration in turn) in one process, so their times are
+taken under the same load: compare times as ratios within one run of this script.
+
+Per case and configuration (over all steps of all seeds, the first step of each run left out
+of the times: it includes CasADi's first-call setup):
+- ``iter``: SQP iterations per step (the screening solve's plus the full problem's, where both
+  ran), median, p95 and max; ``iter_fail``: steps where the primary solver failed;
+- ``retry``: steps where the IPOPT retry ran, ``unrecovered``: steps whose input came from no
+  converged solve (plan fallback or hold);
+- statuses of the primary solver, counted;
+- step time (``controller.step``, estimator included): median, p95, max (ms) and p95/median;
+- ``solver_share``: time inside the NLP solvers (primary, screening and retry ``nlpsol``
+  calls) over the step time, summed over steps;
+- ISE (``sum`` convention) mean over seeds and, for every configuration after the first, its
+  paired mean difference to the first relative to the first's mean (same OCP within
+  tolerance: ~0).
+
+The JSON result is written only with ``--record`` (default path
+``benchmarks/results/bench_nmpc_cases.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from _results import write_results
+
+from nmpcbench.controllers.nmpc import chain
+from nmpcbench.core.metrics import evaluate
+from nmpcbench.core.simulate import ClosedLoop
+from nmpcbench.plugins.registry import create_controller, create_plant
+
+HERE = Path(__file__).parent
+CASES = {  # label: (plant, case, estimator, NMPC parameters of the study)
+    "cstr-6.5": ("cstr", "6.5min", "ekf", {}),
+    "cstr-15": ("cstr", "15min", "ekf", {}),
+    "cart-16": ("cart_spring", "16s", "ekf", {}),
+    "quad-1": ("quadrotor", "case1", "true", {}),
+    "quad-2": ("quadrotor", "case2", "ekf", {}),
+    "cartpole-stab": ("cart_pole", "stabilize", "ekf", {"horizon": 50}),
+    "cartpole-swing": ("cart_pole", "swingup", "ekf", {"horizon": 75}),
+    "vdv": ("van_de_vusse", "setpoint", "ekf", {}),
+    "qt-min": ("quadruple_tank", "minphase", "ekf", {}),
+    "qt-nonmin": ("quadruple_tank", "nonminphase", "ekf", {"horizon": 80}),
+    "bio-set": ("bioreactor", "setpoint", "ekf", {}),
+    "bio-unst": ("bioreactor", "unstable", "ekf", {}),
+}
+CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
+    "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact"},
+    "default": {"solver": "sqp", "qp_solver": "hpipm"},
+    "gn": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton"},
+    "ipopt": {"solver": "ipopt"},
+    "fatrop": {"solver": "fatrop"},
+}
+
+
+class _Timer:
+    """Wraps ``chain._Bound.run``: time inside the solvers and the SQP iterations per step."""
+
+    def __init__(self) -> None:
+        self.solver_s = 0.0
+        self.iters = 0
+        self._orig = chain._Bound.run
+        timer = self
+
+        def run(bound):  # noqa: ANN001, ANN202 - a method patched in
+            t0 = time.perf_counter()
+            out = timer._orig(bound)
+            timer.solver_s += time.perf_counter() - t0
+            if bound.solver.name != "ipopt" or not timer._primary_is_sqp:
+                timer.iters += max(out[2], 0)
+            return out
+
+        self._run = run
+        self._primary_is_sqp = True
+
+    def __enter__(self) -> _Timer:
+        chain._Bound.run = self._run
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        chain._Bound.run = self._orig
+
+    def take(self) -> tuple[float, int]:
+        out = (self.solver_s, self.iters)
+        self.solver_s, self.iters = 0.0, 0
+        return out
+
+
+def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]:
+    """Every configuration on every seed of ``case``, interleaved by seed."""
+    name, plant_case, est, params = CASES[case]
+    plant = create_plant(name, plant_case)
+    loops = {}
+    for c in configs:
+        ctrl = create_controller("nmpc", {**params, **CONFIGS[c], "estimator": est,
+                                          "stats": "always"})
+        loops[c] = ClosedLoop(plant, ctrl)
+    per = {c: {"iter": [], "fail": 0, "retry": 0, "unrec": 0, "status": Counter(),
+               "step": [], "solver": [], "ise": []} for c in configs}
+    timer = _Timer()
+    for seed in seeds:
+        for c in configs:
+            loop, acc = loops[c], per[c]
+            timer._primary_is_sqp = CONFIGS[c]["solver"] != "ipopt"
+            ctrl = loop.controller
+            orig_step = ctrl.step
+            solver_t: list[float] = []
+            iters: list[int] = []
+
+            def step(k, y, _orig=orig_step, _st=solver_t, _it=iters):  # noqa: ANN001, ANN202
+                timer.take()
+                out = _orig(k, y)
+                s, i = timer.take()
+                _st.append(s)
+                _it.append(i)
+                return out
+
+            ctrl.step = step
+            with timer:
+                run = loop.run(seed)
+            del ctrl.step
+            infos = run.info
+            acc["iter"] += iters[1:]
+            acc["fail"] += sum(bool(i["fallback"]) for i in infos)
+            acc["retry"] += sum("retry_status" in i for i in infos)
+            acc["unrec"] += sum(i["source"] in ("plan_fallback", "hold") for i in infos)
+            acc["status"].update(str(i["status"]) for i in infos)
+            acc["step"] += run.step_time[1:].tolist()
+            acc["solver"] += solver_t[1:]
+            acc["ise"].append(evaluate(run, "sum")["ISE"] if run.status == "ok" else np.nan)
+    out = {}
+    first = configs[0]
+    for c in configs:
+        a = per[c]
+        st, it = np.array(a["step"]) * 1e3, np.array(a["iter"])
+        ise = np.array(a["ise"])
+        row = {
+            "steps": int(st.size + len(seeds)),
+            "iter_median": float(np.median(it)), "iter_p95": float(np.percentile(it, 95)),
+            "iter_max": int(it.max()), "iter_mean": float(it.mean()),
+            "iter_fail": a["fail"], "retry": a["retry"], "unrecovered": a["unrec"],
+            "status": dict(a["status"].most_common()),
+            "step_ms_median": float(np.median(st)), "step_ms_p95": float(np.percentile(st, 95)),
+            "step_ms_max": float(st.max()),
+            "p95_over_median": float(np.percentile(st, 95) / np.median(st)),
+            "solver_share": float(np.sum(a["solver"]) * 1e3 / np.sum(st)),
+            "ise_mean": float(np.nanmean(ise)),
+        }
+        if c != first:
+            ref = np.array(per[first]["ise"])
+            row["ise_rel_diff_to_" + first] = float(np.nanmean(ise - ref) / np.nanmean(ref))
+        out[c] = row
+    return out
+
+
+def print_table(case: str, rows: dict[str, dict]) -> None:
+    print(f"\n{case}:")
+    print(f"  {'config':8s} {'steps':>6s} {'it med':>6s} {'it p95':>6s} {'it max':>6s} "
+          f"{'fail':>5s} {'retry':>5s} {'unrec':>5s} {'med ms':>7s} {'p95 ms':>7s} "
+          f"{'max ms':>8s} {'p95/med':>7s} {'solver':>6s} {'ISE mean':>10s} {'dISE':>8s}  status")
+    for c, r in rows.items():
+        d = next((v for k, v in r.items() if k.startswith("ise_rel_diff")), np.nan)
+        print(f"  {c:8s} {r['steps']:6d} {r['iter_median']:6.1f} {r['iter_p95']:6.1f} "
+              f"{r['iter_max']:6d} {r['iter_fail']:5d} {r['retry']:5d} {r['unrecovered']:5d} "
+              f"{r['step_ms_median']:7.3f} {r['step_ms_p95']:7.3f} {r['step_ms_max']:8.2f} "
+              f"{r['p95_over_median']:7.2f} {r['solver_share']:6.1%} {r['ise_mean']:10.5g} "
+              f"{d:+8.1e}  {r['status']}", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=10000)
+    ap.add_argument("--configs", default="exact,gn")
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--record", nargs="?", const=str(HERE / "results" /
+                                                    "bench_nmpc_cases.json"), default=None)
+    args = ap.parse_args(argv)
+    configs, cases = args.configs.split(","), args.cases.split(",")
+    bad = [c for c in configs if c not in CONFIGS] + [c for c in cases if c not in CASES]
+    if bad or args.seeds < 1:
+        print(f"bench_nmpc_cases: unknown {bad} or --seeds < 1; configs: {list(CONFIGS)}, "
+              f"cases: {list(CASES)}", file=sys.stderr)
+        return 2
+    if args.first_seed < 10000:
+        print("bench_nmpc_cases: --first-seed must be >= 10000 (the studies evaluate seeds "
+              "below; tune on held-out seeds)", file=sys.stderr)
+        return 2
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    t0 = time.perf_counter()
+    table = {}
+    for case in cases:
+        table[case] = run_case(case, configs, seeds)
+        print_table(case, table[case])
+    print(f"\n({time.perf_counter() - t0:.0f} s)")
+    if args.record:
+        write_results(args.record, {
+            "machine": platform.platform(), "python": sys.version.split()[0],
+            "casadi": ca.__version__, "seeds": seeds,
+            "cases": {c: dict(zip(("plant", "case", "estimator", "params"), CASES[c],
+                                  strict=True)) for c in cases},
+            "configs": {c: CONFIGS[c] for c in configs}, "table": table,
+            "command": "python benchmarks/bench_nmpc_cases.py " + " ".join(
+                argv if argv is not None else sys.argv[1:])})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
