@@ -68,7 +68,11 @@ CASES = {  # label: (plant, case, estimator, NMPC parameters of the study)
 CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
     "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact"},
     "default": {"solver": "sqp", "qp_solver": "hpipm"},
+    "exact-ls0": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
+                  "solver_options": {"max_iter_ls": 0}},
     "gn": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton"},
+    "gn-ls0": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
+               "solver_options": {"max_iter_ls": 0}},
     "ipopt": {"solver": "ipopt"},
     "fatrop": {"solver": "fatrop"},
 }
@@ -83,7 +87,7 @@ class _Timer:
         self._orig = chain._Bound.run
         timer = self
 
-        def run(bound):  # noqa: ANN001, ANN202 - a method patched in
+        def run(bound):
             t0 = time.perf_counter()
             out = timer._orig(bound)
             timer.solver_s += time.perf_counter() - t0
@@ -128,7 +132,7 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
             solver_t: list[float] = []
             iters: list[int] = []
 
-            def step(k, y, _orig=orig_step, _st=solver_t, _it=iters):  # noqa: ANN001, ANN202
+            def step(k, y, _orig=orig_step, _st=solver_t, _it=iters):
                 timer.take()
                 out = _orig(k, y)
                 s, i = timer.take()

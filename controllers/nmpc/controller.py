@@ -71,7 +71,7 @@ from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizo
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.nmpc.chain import SolverChain
 from nmpcbench.controllers.nmpc.ocp import CONSTRAINT_MODES, OcpSpec, build_ocp, build_screen
-from nmpcbench.controllers.nmpc.solvers import QP_SOLVERS, SOLVERS, make_solver
+from nmpcbench.controllers.nmpc.solvers import HESSIANS, QP_SOLVERS, SOLVERS, make_solver
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.interfaces import Problem, Step
@@ -109,6 +109,8 @@ class NMPC:
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
         max_iter: int | None = None
+        hessian: Literal["exact", "gauss-newton"] = "exact"
+        scaling: Literal["box", "none"] = "box"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "none"] = "ipopt"
@@ -141,6 +143,8 @@ class NMPC:
                      "(1e-6 by default)")
             one_of("nmpc", "solver", self.solver, SOLVERS)
             one_of("nmpc", "qp_solver", self.qp_solver, QP_SOLVERS)
+            one_of("nmpc", "hessian", self.hessian, HESSIANS)
+            one_of("nmpc", "scaling", self.scaling, ("box", "none"))
             one_of("nmpc", "effort_ref", self.effort_ref, ("u0", "zero"))
             one_of("nmpc", "warm_start", self.warm_start, ("shift", "none"))
             one_of("nmpc", "fallback", self.fallback, ("plan", "hold"))
@@ -172,20 +176,20 @@ class NMPC:
             box_weight=float(c.box_weight), bound_margin=float(c.bound_margin),
             du_max=None if c.du_max is None else per_component(c.du_max, s, "nmpc: du_max"),
             constraints=c.constraints, constraint_weight=float(c.constraint_weight),
-            constraint_weight_sq=float(c.constraint_weight_sq),
+            constraint_weight_sq=float(c.constraint_weight_sq), scaling=c.scaling,
         )
         self.ocp = ocp = build_ocp(model, problem, spec)
         warm = c.warm_start == "shift"
         max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats)
+                              c.solver_options, c.stats, c.hessian)
         retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
         red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
         screen = None if red is None else (red, make_solver(
             red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
-            c.stats))
+            c.stats, c.hessian))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state

@@ -89,6 +89,7 @@ class OcpSpec:
     constraints: str = "soft"  # how the plant's constraints enter (module docstring)
     constraint_weight: float = 1e4  # rho of the L1 penalty per scale and step
     constraint_weight_sq: float = 1.0  # quadratic slack weight (strict convexity)
+    scaling: str = "box"  # decision variables scaled to O(1) ("box") or physical ("none")
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +112,9 @@ class Ocp:
         u_scale, u_offset: the same for u alone.
         structure: the stage sizes ``N, nx, nu, ng`` (HPIPM's and fatrop's options).
         Q, R, S: physical weights (for records).
+        residual: the least-squares part of the cost, ``f = ||residual(V, p)||^2 + c' V``
+            (the L1 slack penalty is the linear part), an SX of the NLP's ``x`` and ``p``:
+            the Gauss-Newton Hessian ``2 J' J`` of :func:`gauss_newton_hessian`.
     """
 
     nlp: dict
@@ -136,6 +140,7 @@ class Ocp:
     Q: np.ndarray
     R: np.ndarray
     S: np.ndarray
+    residual: ca.SX | None = None
 
     @property
     def n_var(self) -> int:
@@ -185,7 +190,12 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     if np.any(u_sc <= 0):
         raise ConfigError("nmpc: every input needs u_max > u_min (a fixed input cannot be "
                           "optimized); widen the bounds")
-    z_off, z_sc = np.concatenate([x_off, u_off]), np.concatenate([x_sc, u_sc])
+    if spec.scaling == "box":  # decision variables scaled by the plausible box and inputs
+        vx_off, vx_sc, vu_off, vu_sc = x_off, x_sc, u_off, u_sc
+    else:  # physical units (for comparison: the same OCP, other numbers)
+        vx_off, vx_sc = np.zeros(n), np.ones(n)
+        vu_off, vu_sc = np.zeros(s), np.ones(s)
+    z_off, z_sc = np.concatenate([vx_off, vu_off]), np.concatenate([vx_sc, vu_sc])
 
     e_c = error_scale(plant)  # the normalization of controllers.weights
     du_c = 2 * u_sc
@@ -195,37 +205,47 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     zs, ws_ = ca.SX.sym("z", nz), ca.SX.sym("w", nw)
     z = z_off + z_sc * zs
     x, u_prev = z[:n], z[n:]
-    u = u_prev + 2 * u_sc * ws_[:s]  # w scaled by the input range
+    u = u_prev + 2 * vu_sc * ws_[:s]  # w scaled by the input range
     x_next = model.F(x, u, ca.DM.zeros(model.nw))
     z_next = (ca.vertcat(x_next, u) - z_off) / z_sc
     du = (u - u_prev) / du_c
     eff = (u - spec.u_ref) / du_c
     stage_l = ca.sumsqr(np.sqrt(spec.r) * du) + ca.sumsqr(np.sqrt(spec.s_effort) * eff)
+    res_l = [np.sqrt(spec.r) * du, np.sqrt(spec.s_effort) * eff]  # stage_l's squares
     sigma = ws_[s:]
     if soft:  # exact L1 penalty of the slacks (+ a small quadratic term)
         stage_l += spec.constraint_weight * ca.sum1(sigma)
         stage_l += spec.constraint_weight_sq * ca.sumsqr(sigma)
+        res_l.append(np.sqrt(spec.constraint_weight_sq) * sigma)
+    res_l = ca.vertcat(*res_l)
     rows, lbr, ubr = _rows(plant, rows_c, soft, x_next, sigma, spec)
     stage = ca.Function("nmpc_stage", [zs, ws_], [z_next, stage_l, rows])
+    stage_res = ca.Function("nmpc_stage_res", [zs, ws_], [res_l])
 
     # tracking + soft box on z_1..z_N (scaled states), reference as a parameter
     ref = ca.SX.sym("ref", nc)
     xt = zs[:n]
-    track = ca.sumsqr(np.sqrt(Q) * (ref - (x_off[idx] + x_sc[idx] * xt[idx.tolist()])))
-    box = ca.sumsqr(ca.fmax(0, xt - 1)) + ca.sumsqr(ca.fmax(0, -1 - xt))
+    xb = xt if spec.scaling == "box" else (vx_off + vx_sc * xt - x_off) / x_sc  # box-scaled
+    track = ca.sumsqr(np.sqrt(Q) * (ref - (vx_off[idx] + vx_sc[idx] * xt[idx.tolist()])))
+    box = ca.sumsqr(ca.fmax(0, xb - 1)) + ca.sumsqr(ca.fmax(0, -1 - xb))
     stage_x = ca.Function("nmpc_track", [zs, ref], [track + spec.box_weight * box])
+    rho_b = np.sqrt(spec.box_weight)
+    stage_x_res = ca.Function("nmpc_track_res", [zs, ref], [ca.vertcat(
+        np.sqrt(Q) * (ref - (vx_off[idx] + vx_sc[idx] * xt[idx.tolist()])),
+        rho_b * ca.fmax(0, xb - 1), rho_b * ca.fmax(0, -1 - xb))])
 
     V = ca.SX.sym("V", N * (nz + nw) + nz)
     stride = nz + nw
     Z = [V[i * stride: i * stride + nz] for i in range(N + 1)]
     W = [V[i * stride + nz: (i + 1) * stride] for i in range(N)]
     P = ca.SX.sym("ref_window", nc, N)  # reference at k+1..k+N
-    J, g = 0, []
+    J, g, res = 0, [], []
     for i in range(N):
         zn, li, ri = stage(Z[i], W[i])
         g.append(Z[i + 1] - zn)  # gap constraint z_{i+1} - phi(z_i, w_i) = 0 (HPIPM's +I)
         g.append(ri)  # the stage's constraint rows, after its gap
         J += li + stage_x(Z[i + 1], P[:, i])
+        res += [stage_res(Z[i], W[i]), stage_x_res(Z[i + 1], P[:, i])]
     nlp = {"x": V, "p": ca.vec(P), "f": J, "g": ca.vertcat(*g)}
     nr = lbr.size
     lbg = np.tile(np.concatenate([np.zeros(nz), lbr]), N)
@@ -238,12 +258,15 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     for i in range(1, N + 1):
         sl = i * stride + n + np.arange(s)
         lim = 1.0 - 2 * spec.bound_margin  # u_min <= u_{i-1} <= u_max (scaled), see margin
-        lbx[sl], ubx[sl] = -lim, lim
+        if spec.scaling == "box":
+            lbx[sl], ubx[sl] = -lim, lim
+        else:
+            lbx[sl], ubx[sl] = u_off - lim * u_sc, u_off + lim * u_sc
         u_idx[i - 1] = sl
     if spec.du_max is not None:
         for i in range(N):
             sl = i * stride + nz + np.arange(s)
-            lbx[sl], ubx[sl] = -spec.du_max / du_c, spec.du_max / du_c
+            lbx[sl], ubx[sl] = -spec.du_max / (2 * vu_sc), spec.du_max / (2 * vu_sc)
     for i in range(N):  # slacks >= 0
         lbx[i * stride + nz + s: (i + 1) * stride] = 0.0
     states = [sig.name for sig in plant.states]
@@ -251,8 +274,8 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
         j = states.index(c.signal)
         for i in range(1, N + 1):
             k = i * stride + j
-            lbx[k] = max(lbx[k], (c.lower - x_off[j]) / x_sc[j])
-            ubx[k] = min(ubx[k], (c.upper - x_off[j]) / x_sc[j])
+            lbx[k] = max(lbx[k], (c.lower - vx_off[j]) / vx_sc[j])
+            ubx[k] = min(ubx[k], (c.upper - vx_off[j]) / vx_sc[j])
 
     # shift by one stage: z_i <- z_{i+1}, w_i <- w_{i+1}; the last w is zero (hold the
     # input), z_N repeats
@@ -270,9 +293,29 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
         nlp=nlp, nz=nz, nw=nw, N=N, lbx=lbx, ubx=ubx, z0_idx=np.arange(nz), u_idx=u_idx,
         up_idx=up_idx, w_idx=w_idx,
         shift_idx=shift_idx, shift_keep=keep, shift_g_idx=shift_g, lbg=lbg, ubg=ubg,
-        z_scale=z_sc, z_offset=z_off, u_scale=u_sc, u_offset=u_off, structure=structure,
-        Q=Q, R=R, S=S,
+        z_scale=z_sc, z_offset=z_off, u_scale=vu_sc, u_offset=vu_off, structure=structure,
+        Q=Q, R=R, S=S, residual=ca.vertcat(*res),
     )
+
+
+def gauss_newton_hessian(ocp: Ocp) -> ca.Function:
+    """The Gauss-Newton Hessian of the Lagrangian as an ``nlpsol`` ``hess_lag`` Function
+    ``(x, p, lam_f, lam_g) -> triu(lam_f 2 J' J)``, ``J`` the Jacobian of ``ocp.residual``.
+
+    The cost is ``||residual||^2`` plus a linear term, and every residual is linear in the
+    scaled decision variables but the soft box's ``max(0, .)`` (piecewise linear), so this is
+    the exact Hessian of the cost; what it leaves out is the curvature of the dynamics and of
+    the constraint rows (their multipliers' term). It is positive semi-definite, constant
+    between changes of the soft box's active set, and block-diagonal by stage (each residual
+    depends on one stage's variables), so every QP of the SQP is convex with the stage
+    structure."""
+    V, P = ocp.nlp["x"], ocp.nlp["p"]
+    Jr = ca.jacobian(ocp.residual, V)
+    lam_f = ca.SX.sym("lam_f")
+    lam_g = ca.SX.sym("lam_g", ocp.lbg.size)
+    H = ca.triu(lam_f * 2 * ca.mtimes(Jr.T, Jr))
+    return ca.Function("nlp_hess_l", [V, P, lam_f, lam_g], [H],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
 @dataclass(frozen=True, eq=False)

@@ -48,10 +48,11 @@ from typing import Any
 
 import casadi as ca
 
-from nmpcbench.controllers.nmpc.ocp import Ocp
+from nmpcbench.controllers.nmpc.ocp import Ocp, gauss_newton_hessian
 
 SOLVERS = ("ipopt", "sqp", "rti", "fatrop")
 QP_SOLVERS = ("qrqp", "osqp", "qpoases", "hpipm")
+HESSIANS = ("exact", "gauss-newton")
 
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 _RTI_OK = {"Solve_Succeeded", "Maximum_Iterations_Exceeded"}
@@ -96,7 +97,7 @@ def _qp_options(qp_solver: str, ocp: Ocp) -> dict[str, Any]:
 
 def make_solver(
     ocp: Ocp, solver: str, qp_solver: str, max_iter: int, tol: float, warm: bool,
-    extra: dict[str, Any] | None = None, stats: str = "always",
+    extra: dict[str, Any] | None = None, stats: str = "always", hessian: str = "exact",
 ) -> NlpSolver:
     """The CasADi ``nlpsol`` ``solver`` for ``ocp`` (see the module docstring).
 
@@ -108,10 +109,13 @@ def make_solver(
         extra: further ``nlpsol`` options; a dict under the key ``"ipopt"`` or ``"fatrop"``
             goes to that solver's own options.
         stats: ``"always"`` or ``"on_failure"`` (module docstring).
+        hessian: ``"exact"`` or ``"gauss-newton"`` (sqp, rti and fatrop; module docstring).
     """
     extra = dict(extra or {})
     raises = stats == "on_failure" and solver in ("sqp", "fatrop")
-    base = {"print_time": False, "error_on_fail": raises}
+    base: dict[str, Any] = {"print_time": False, "error_on_fail": raises}
+    if hessian == "gauss-newton" and solver != "ipopt":
+        base["hess_lag"] = gauss_newton_hessian(ocp)
     if solver == "ipopt":
         ipopt: dict[str, Any] = {"print_level": 0, "sb": "yes", "max_iter": int(max_iter),
                                  "tol": tol, "acceptable_tol": 1e3 * tol}
