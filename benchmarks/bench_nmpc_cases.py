@@ -73,6 +73,9 @@ CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
     "gn": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton"},
     "gn-ls0": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
                "solver_options": {"max_iter_ls": 0}},
+    "gn-rel": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
+               "dual_tol": "scaled"},
+    "exact-rel": {"solver": "sqp", "qp_solver": "hpipm", "dual_tol": "scaled"},
     "ipopt": {"solver": "ipopt"},
     "fatrop": {"solver": "fatrop"},
 }

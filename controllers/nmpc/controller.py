@@ -111,6 +111,7 @@ class NMPC:
         max_iter: int | None = None
         hessian: Literal["exact", "gauss-newton"] = "exact"
         scaling: Literal["box", "none"] = "box"
+        dual_tol: Literal["absolute", "scaled"] = "absolute"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "none"] = "ipopt"
@@ -145,6 +146,7 @@ class NMPC:
             one_of("nmpc", "qp_solver", self.qp_solver, QP_SOLVERS)
             one_of("nmpc", "hessian", self.hessian, HESSIANS)
             one_of("nmpc", "scaling", self.scaling, ("box", "none"))
+            one_of("nmpc", "dual_tol", self.dual_tol, ("absolute", "scaled"))
             one_of("nmpc", "effort_ref", self.effort_ref, ("u0", "zero"))
             one_of("nmpc", "warm_start", self.warm_start, ("shift", "none"))
             one_of("nmpc", "fallback", self.fallback, ("plan", "hold"))
@@ -182,14 +184,14 @@ class NMPC:
         warm = c.warm_start == "shift"
         max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats, c.hessian)
+                              c.solver_options, c.stats, c.hessian, c.dual_tol)
         retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
         red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
         screen = None if red is None else (red, make_solver(
             red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
-            c.stats, c.hessian))
+            c.stats, c.hessian, c.dual_tol))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state

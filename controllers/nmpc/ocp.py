@@ -115,6 +115,11 @@ class Ocp:
         residual: the least-squares part of the cost, ``f = ||residual(V, p)||^2 + c' V``
             (the L1 slack penalty is the linear part), an SX of the NLP's ``x`` and ``p``:
             the Gauss-Newton Hessian ``2 J' J`` of :func:`gauss_newton_hessian`.
+        cost_scale: the largest curvature of the cost's squares in the scaled decision
+            variables (tracking ``2 Q_c z_scale_c^2``, rate, effort and slack terms), at
+            least 1. ``NMPC.Config.dual_tol = "scaled"`` multiplies SQP's dual tolerance by
+            it: a gradient of ``tol * cost_scale`` moves the optimum by about ``tol`` in the
+            scaled variables.
     """
 
     nlp: dict
@@ -141,6 +146,7 @@ class Ocp:
     R: np.ndarray
     S: np.ndarray
     residual: ca.SX | None = None
+    cost_scale: float = 1.0
 
     @property
     def n_var(self) -> int:
@@ -294,7 +300,9 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
         up_idx=up_idx, w_idx=w_idx,
         shift_idx=shift_idx, shift_keep=keep, shift_g_idx=shift_g, lbg=lbg, ubg=ubg,
         z_scale=z_sc, z_offset=z_off, u_scale=vu_sc, u_offset=vu_off, structure=structure,
-        Q=Q, R=R, S=S, residual=ca.vertcat(*res),
+        Q=Q, R=R, S=S, residual=ca.vertcat(*res), cost_scale=max(1.0, float(np.max(
+            np.concatenate([2 * Q * vx_sc[idx] ** 2, 2 * (spec.r + spec.s_effort) * (
+                2 * vu_sc / du_c) ** 2, [2 * spec.constraint_weight_sq if soft else 0.0]])))),
     )
 
 

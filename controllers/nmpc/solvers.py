@@ -98,6 +98,7 @@ def _qp_options(qp_solver: str, ocp: Ocp) -> dict[str, Any]:
 def make_solver(
     ocp: Ocp, solver: str, qp_solver: str, max_iter: int, tol: float, warm: bool,
     extra: dict[str, Any] | None = None, stats: str = "always", hessian: str = "exact",
+    dual_tol: str = "absolute",
 ) -> NlpSolver:
     """The CasADi ``nlpsol`` ``solver`` for ``ocp`` (see the module docstring).
 
@@ -109,12 +110,14 @@ def make_solver(
         extra: further ``nlpsol`` options; a dict under the key ``"ipopt"`` or ``"fatrop"``
             goes to that solver's own options.
         stats: ``"always"`` or ``"on_failure"`` (module docstring).
-        hessian: ``"exact"`` or ``"gauss-newton"`` (sqp, rti and fatrop; module docstring).
+        hessian: ``"exact"`` or ``"gauss-newton"`` (sqp and rti; module docstring).
+        dual_tol: ``"absolute"`` (sqp's ``tol_du = tol``) or ``"scaled"`` (``tol *
+            ocp.cost_scale``; module docstring).
     """
     extra = dict(extra or {})
     raises = stats == "on_failure" and solver in ("sqp", "fatrop")
     base: dict[str, Any] = {"print_time": False, "error_on_fail": raises}
-    if hessian == "gauss-newton" and solver != "ipopt":
+    if hessian == "gauss-newton" and solver in ("sqp", "rti"):  # fatrop takes no hess_lag
         base["hess_lag"] = gauss_newton_hessian(ocp)
     if solver == "ipopt":
         ipopt: dict[str, Any] = {"print_level": 0, "sb": "yes", "max_iter": int(max_iter),
@@ -137,7 +140,8 @@ def make_solver(
         return NlpSolver("fatrop", fn, lambda st: bool(st.get("success")), raises)
     opts = {
         **base, "qpsol": qp_solver, "qpsol_options": _qp_options(qp_solver, ocp),
-        "max_iter": 1 if solver == "rti" else int(max_iter), "tol_pr": tol, "tol_du": tol,
+        "max_iter": 1 if solver == "rti" else int(max_iter), "tol_pr": tol,
+        "tol_du": tol * ocp.cost_scale if dual_tol == "scaled" else tol,
         "print_header": False, "print_iteration": False, "print_status": False,
         "convexify_strategy": "none",
         **extra,
