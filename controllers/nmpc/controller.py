@@ -35,6 +35,22 @@ iterations per step). IPOPT stays an option (``solver = "ipopt"``). The benchmar
 the OCP without the plant's constraints; with ``screening`` (below) that is the problem solved
 in every step where no constraint binds (in the Table 5 cells none ever does).
 
+Formulation options (``benchmarks/bench_nmpc_cases.py``, every shipped case, held-out seeds
+10000..): ``hessian = "gauss-newton"`` gives SQP the cost's Hessian ``2 J' J`` of its
+least-squares residuals (:func:`.ocp.gauss_newton_hessian`: convex QPs, no curvature of the
+dynamics); it removes the exact Hessian's 30-iteration failures on the bioreactor's unstable
+case and halves them on the cart-pole swing-up, but converges only linearly, so it needs more
+iterations where the exact Hessian converges (default ``"exact"``). ``dual_tol = "scaled"``
+multiplies SQP's dual tolerance by the cost's curvature in the scaled variables
+(``Ocp.cost_scale``, 3e3..2e5 on the shipped plants, where the absolute 1e-6 asks for a
+gradient 1e-10 of the curvature); with Gauss-Newton it cuts the linear tail (17 -> 9
+iterations on a quadruple-tank step; default ``"absolute"``). ``scaling = "none"`` solves in
+physical units instead of the plausible box (the same OCP, for comparison: the plans agree to
+the tolerance; Newton steps do not depend on the scaling, the tolerances do). On the hard cases
+(cart-pole swing-up, quadruple tank non-minimum phase, bioreactor unstable) ``solver =
+"fatrop"`` needed no IPOPT retry and had the smallest median and p95 step time; SQP's failures
+there are QPs of an indefinite exact Hessian whose full steps the line search rejects.
+
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
 (:func:`nmpcbench.controllers.linearization.default_horizon`); weights ``q = 1``, ``r = 1``

@@ -23,6 +23,11 @@
   same as IPOPT's warm start; smaller barriers cut iterations further but leave less room
   when the active set changes).
 
+``hessian = "gauss-newton"`` (sqp, rti): the ``hess_lag`` of :func:`.ocp.gauss_newton_hessian`
+instead of the exact Hessian (positive semi-definite, so osqp works too); fatrop accepts no
+``hess_lag`` and keeps its exact Hessian. ``dual_tol = "scaled"`` (sqp, rti): ``tol_du = tol *
+ocp.cost_scale`` (``tol_pr`` stays ``tol``).
+
 A solve is *accepted* when the solver reports success (IPOPT: also "solved to acceptable
 level"; RTI: its single QP step succeeded) and the result is finite; otherwise the controller
 falls back (see :mod:`nmpcbench.controllers.nmpc.chain`). SQP's
