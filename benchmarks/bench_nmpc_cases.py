@@ -24,6 +24,8 @@ of the times: it includes CasADi's first-call setup):
 - step time (``controller.step``, estimator included): median, p95, max (ms) and p95/median;
 - ``solver_share``: time inside the NLP solvers (primary, screening and retry ``nlpsol``
   calls) over the step time, summed over steps;
+- ``cpu``: the step's CPU time of this thread (``time.thread_time``): median, p95 and
+  p95/median, which a loaded machine's preemption does not inflate as it does wall times;
 - ISE (``sum`` convention) mean over seeds and, for every configuration after the first, its
   paired mean difference to the first relative to the first's mean (same OCP within
   tolerance: ~0).
@@ -124,7 +126,7 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
                                           "stats": "always"})
         loops[c] = ClosedLoop(plant, ctrl)
     per = {c: {"iter": [], "fail": 0, "retry": 0, "unrec": 0, "status": Counter(),
-               "step": [], "solver": [], "ise": []} for c in configs}
+               "step": [], "solver": [], "cpu": [], "ise": []} for c in configs}
     timer = _Timer()
     for seed in seeds:
         for c in configs:
@@ -134,10 +136,13 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
             orig_step = ctrl.step
             solver_t: list[float] = []
             iters: list[int] = []
+            cpu: list[float] = []
 
-            def step(k, y, _orig=orig_step, _st=solver_t, _it=iters):
+            def step(k, y, _orig=orig_step, _st=solver_t, _it=iters, _cpu=cpu):
                 timer.take()
+                c0 = time.thread_time()
                 out = _orig(k, y)
+                _cpu.append(time.thread_time() - c0)
                 s, i = timer.take()
                 _st.append(s)
                 _it.append(i)
@@ -155,12 +160,14 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
             acc["status"].update(str(i["status"]) for i in infos)
             acc["step"] += run.step_time[1:].tolist()
             acc["solver"] += solver_t[1:]
+            acc["cpu"] += cpu[1:]
             acc["ise"].append(evaluate(run, "sum")["ISE"] if run.status == "ok" else np.nan)
     out = {}
     first = configs[0]
     for c in configs:
         a = per[c]
         st, it = np.array(a["step"]) * 1e3, np.array(a["iter"])
+        cp = np.array(a["cpu"]) * 1e3
         ise = np.array(a["ise"])
         row = {
             "steps": int(st.size + len(seeds)),
@@ -172,6 +179,8 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
             "step_ms_max": float(st.max()),
             "p95_over_median": float(np.percentile(st, 95) / np.median(st)),
             "solver_share": float(np.sum(a["solver"]) * 1e3 / np.sum(st)),
+            "cpu_ms_median": float(np.median(cp)), "cpu_ms_p95": float(np.percentile(cp, 95)),
+            "cpu_p95_over_median": float(np.percentile(cp, 95) / np.median(cp)),
             "ise_mean": float(np.nanmean(ise)),
         }
         if c != first:
@@ -185,13 +194,15 @@ def print_table(case: str, rows: dict[str, dict]) -> None:
     print(f"\n{case}:")
     print(f"  {'config':8s} {'steps':>6s} {'it med':>6s} {'it p95':>6s} {'it max':>6s} "
           f"{'fail':>5s} {'retry':>5s} {'unrec':>5s} {'med ms':>7s} {'p95 ms':>7s} "
-          f"{'max ms':>8s} {'p95/med':>7s} {'solver':>6s} {'ISE mean':>10s} {'dISE':>8s}  status")
+          f"{'max ms':>8s} {'p95/med':>7s} {'solver':>6s} {'cpu med':>7s} {'cpu p95':>7s} "
+          f"{'cpu p/m':>7s} {'ISE mean':>10s} {'dISE':>8s}  status")
     for c, r in rows.items():
         d = next((v for k, v in r.items() if k.startswith("ise_rel_diff")), np.nan)
         print(f"  {c:8s} {r['steps']:6d} {r['iter_median']:6.1f} {r['iter_p95']:6.1f} "
               f"{r['iter_max']:6d} {r['iter_fail']:5d} {r['retry']:5d} {r['unrecovered']:5d} "
               f"{r['step_ms_median']:7.3f} {r['step_ms_p95']:7.3f} {r['step_ms_max']:8.2f} "
-              f"{r['p95_over_median']:7.2f} {r['solver_share']:6.1%} {r['ise_mean']:10.5g} "
+              f"{r['p95_over_median']:7.2f} {r['solver_share']:6.1%} {r['cpu_ms_median']:7.3f} "
+              f"{r['cpu_ms_p95']:7.3f} {r['cpu_p95_over_median']:7.2f} {r['ise_mean']:10.5g} "
               f"{d:+8.1e}  {r['status']}", flush=True)
 
 
