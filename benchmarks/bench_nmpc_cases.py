@@ -68,16 +68,21 @@ CASES = {  # label: (plant, case, estimator, NMPC parameters of the study)
     "bio-unst": ("bioreactor", "unstable", "ekf", {}),
 }
 CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
-    "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact"},
+    "before": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
+               "dual_tol": "absolute"},  # the defaults before this benchmark
     "default": {"solver": "sqp", "qp_solver": "hpipm"},
+    "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
+              "dual_tol": "absolute"},
     "exact-ls0": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
-                  "solver_options": {"max_iter_ls": 0}},
-    "gn": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton"},
+                  "dual_tol": "absolute", "solver_options": {"max_iter_ls": 0}},
+    "gn": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
+           "dual_tol": "absolute"},
     "gn-ls0": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
-               "solver_options": {"max_iter_ls": 0}},
+               "dual_tol": "absolute", "solver_options": {"max_iter_ls": 0}},
     "gn-rel": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
                "dual_tol": "scaled"},
-    "exact-rel": {"solver": "sqp", "qp_solver": "hpipm", "dual_tol": "scaled"},
+    "exact-rel": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
+                  "dual_tol": "scaled"},
     "ipopt": {"solver": "ipopt"},
     "fatrop": {"solver": "fatrop"},
 }
@@ -210,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=10000)
-    ap.add_argument("--configs", default="exact,gn")
+    ap.add_argument("--configs", default="before,default,fatrop")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--record", nargs="?", const=str(HERE / "results" /
                                                     "bench_nmpc_cases.json"), default=None)

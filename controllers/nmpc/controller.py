@@ -125,9 +125,9 @@ class NMPC:
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
         max_iter: int | None = None
-        hessian: Literal["exact", "gauss-newton"] = "exact"
+        hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
         scaling: Literal["box", "none"] = "box"
-        dual_tol: Literal["absolute", "scaled"] = "absolute"
+        dual_tol: Literal["absolute", "scaled"] = "scaled"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "none"] = "ipopt"
