@@ -16,7 +16,7 @@ One control step (``NMPC.step``):
    applied input (``primary``, ``ipopt_fallback``, ``plan_fallback`` or ``hold``);
 5. apply the first planned input u(k).
 
-The default solver is ``sqp`` (CasADi's ``sqpmethod``, exact Hessian) with the ``hpipm`` QP
+The default solver is ``sqp`` (CasADi's ``sqpmethod``, Gauss-Newton Hessian) with the ``hpipm`` QP
 solver (Riccati recursion on the stage structure), warm-started, with IPOPT as the retry.
 It was chosen by ``benchmarks/bench_nmpc_solvers.py`` (results in
 ``benchmarks/results/bench_nmpc_solvers.json``): on the five NMPC cases of the Table 5 study
@@ -35,21 +35,26 @@ iterations per step). IPOPT stays an option (``solver = "ipopt"``). The benchmar
 the OCP without the plant's constraints; with ``screening`` (below) that is the problem solved
 in every step where no constraint binds (in the Table 5 cells none ever does).
 
-Formulation options (``benchmarks/bench_nmpc_cases.py``, every shipped case, held-out seeds
-10000..): ``hessian = "gauss-newton"`` gives SQP the cost's Hessian ``2 J' J`` of its
-least-squares residuals (:func:`.ocp.gauss_newton_hessian`: convex QPs, no curvature of the
-dynamics); it removes the exact Hessian's 30-iteration failures on the bioreactor's unstable
-case and halves them on the cart-pole swing-up, but converges only linearly, so it needs more
-iterations where the exact Hessian converges (default ``"exact"``). ``dual_tol = "scaled"``
-multiplies SQP's dual tolerance by the cost's curvature in the scaled variables
-(``Ocp.cost_scale``, 3e3..2e5 on the shipped plants, where the absolute 1e-6 asks for a
-gradient 1e-10 of the curvature); with Gauss-Newton it cuts the linear tail (17 -> 9
-iterations on a quadruple-tank step; default ``"absolute"``). ``scaling = "none"`` solves in
-physical units instead of the plausible box (the same OCP, for comparison: the plans agree to
-the tolerance; Newton steps do not depend on the scaling, the tolerances do). On the hard cases
-(cart-pole swing-up, quadruple tank non-minimum phase, bioreactor unstable) ``solver =
-"fatrop"`` needed no IPOPT retry and had the smallest median and p95 step time; SQP's failures
-there are QPs of an indefinite exact Hessian whose full steps the line search rejects.
+Formulation (``benchmarks/bench_nmpc_cases.py``: every shipped case, held-out seed 10000,
+results in ``benchmarks/results/bench_nmpc_cases.json``). ``hessian = "gauss-newton"``
+(default) gives SQP the cost's Hessian ``2 J' J`` of its least-squares residuals
+(:func:`.ocp.gauss_newton_hessian`: convex QPs, no curvature of the dynamics); ``"exact"``
+(the default before) is the Lagrangian's. ``dual_tol = "scaled"`` (default) multiplies SQP's
+dual tolerance by the cost's curvature in the scaled variables (``Ocp.cost_scale``, 3e3..2e5 on
+the shipped plants, where the absolute 1e-6 of ``"absolute"``, the default before, asks for a
+gradient 1e-10 of the curvature, i.e. steps of 1e-10 in the scaled variables); Gauss-Newton
+converges linearly, and the absolute tolerance made it iterate on a tail that moves nothing
+(17 -> 9 iterations on a quadruple-tank step). Together, against the exact Hessian with the
+absolute tolerance: the same or fewer SQP iterations per step on all 12 cases (median 1 on
+most), the IPOPT retries down from 9 to 2 on the cart-pole swing-up, 3 to 0 on the unstable
+bioreactor, 14 to 10 on the non-minimum-phase quadruple tank, none elsewhere before or after;
+closed-loop ISE within 2e-6 relative (1.6e-5 on the quadruple tank). SQP's failures there were
+QPs of an indefinite exact Hessian whose steps the line search rejected (``3F`` in its log).
+``scaling = "none"`` solves in physical units instead of the plausible box (the same OCP, for
+comparison: the plans agree to the tolerance; Newton steps do not depend on the scaling, the
+tolerances do). On those three hard cases ``solver = "fatrop"`` needed no IPOPT retry at all
+and had the smallest p95 step time; on the others SQP is faster (one or two iterations against
+fatrop's three to five).
 
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
