@@ -68,8 +68,6 @@ CASES = {  # label: (plant, case, estimator, NMPC parameters of the study)
     "bio-unst": ("bioreactor", "unstable", "ekf", {}),
 }
 CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
-    "before": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
-               "dual_tol": "absolute"},  # the defaults before this benchmark
     "default": {"solver": "sqp", "qp_solver": "hpipm"},
     "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
               "dual_tol": "absolute"},
@@ -215,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=10000)
-    ap.add_argument("--configs", default="before,default,fatrop")
+    ap.add_argument("--configs", default="exact,gn-rel,fatrop")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--record", nargs="?", const=str(HERE / "results" /
                                                     "bench_nmpc_cases.json"), default=None)

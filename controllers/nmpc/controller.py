@@ -16,7 +16,7 @@ One control step (``NMPC.step``):
    applied input (``primary``, ``ipopt_fallback``, ``plan_fallback`` or ``hold``);
 5. apply the first planned input u(k).
 
-The default solver is ``sqp`` (CasADi's ``sqpmethod``, Gauss-Newton Hessian) with the ``hpipm`` QP
+The default solver is ``sqp`` (CasADi's ``sqpmethod``, exact Hessian) with the ``hpipm`` QP
 solver (Riccati recursion on the stage structure), warm-started, with IPOPT as the retry.
 It was chosen by ``benchmarks/bench_nmpc_solvers.py`` (results in
 ``benchmarks/results/bench_nmpc_solvers.json``): on the five NMPC cases of the Table 5 study
@@ -36,13 +36,13 @@ the OCP without the plant's constraints; with ``screening`` (below) that is the 
 in every step where no constraint binds (in the Table 5 cells none ever does).
 
 Formulation (``benchmarks/bench_nmpc_cases.py``: every shipped case, held-out seed 10000,
-results in ``benchmarks/results/bench_nmpc_cases.json``). ``hessian = "gauss-newton"``
-(default) gives SQP the cost's Hessian ``2 J' J`` of its least-squares residuals
+results in ``benchmarks/results/bench_nmpc_cases.json``). ``hessian = "gauss-newton"`` gives
+SQP the cost's Hessian ``2 J' J`` of its least-squares residuals
 (:func:`.ocp.gauss_newton_hessian`: convex QPs, no curvature of the dynamics); ``"exact"``
-(the default before) is the Lagrangian's. ``dual_tol = "scaled"`` (default) multiplies SQP's
-dual tolerance by the cost's curvature in the scaled variables (``Ocp.cost_scale``, 3e3..2e5 on
-the shipped plants, where the absolute 1e-6 of ``"absolute"``, the default before, asks for a
-gradient 1e-10 of the curvature, i.e. steps of 1e-10 in the scaled variables); Gauss-Newton
+(default) is the Lagrangian's. ``dual_tol = "scaled"`` multiplies SQP's dual tolerance by the
+cost's curvature in the scaled variables (``Ocp.cost_scale``, 3e3..2e5 on the shipped plants,
+where the absolute 1e-6 of ``"absolute"``, the default, asks for a gradient 1e-10 of the
+curvature, i.e. steps of 1e-10 in the scaled variables); Gauss-Newton
 converges linearly, and the absolute tolerance made it iterate on a tail that moves nothing
 (17 -> 9 iterations on a quadruple-tank step). Together, against the exact Hessian with the
 absolute tolerance: the same or fewer SQP iterations per step on all 12 cases (median 1 on
@@ -54,7 +54,11 @@ QPs of an indefinite exact Hessian whose steps the line search rejected (``3F`` 
 comparison: the plans agree to the tolerance; Newton steps do not depend on the scaling, the
 tolerances do). On those three hard cases ``solver = "fatrop"`` needed no IPOPT retry at all
 and had the smallest p95 step time; on the others SQP is faster (one or two iterations against
-fatrop's three to five).
+fatrop's three to five). The defaults stay ``"exact"`` and ``"absolute"`` for now: with
+``"gauss-newton"`` and ``"scaled"`` the quick study's CSTR NMPC+EKF cell moves beyond the
+regression baseline's 1e-6 floor (mean IAE +6.4e-6, ITAE +1.8e-4, smoothness -1.7e-6 relative:
+the same optimum to the looser tolerance, in a tail whose errors are ~1e-6), so switching them
+needs the baseline regenerated.
 
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
@@ -130,9 +134,9 @@ class NMPC:
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
         max_iter: int | None = None
-        hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
+        hessian: Literal["exact", "gauss-newton"] = "exact"
         scaling: Literal["box", "none"] = "box"
-        dual_tol: Literal["absolute", "scaled"] = "scaled"
+        dual_tol: Literal["absolute", "scaled"] = "absolute"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "none"] = "ipopt"
