@@ -92,3 +92,22 @@ def test_formulation_options_are_checked(cstr):
     for key, value in (("hessian", "bfgs"), ("scaling", "auto"), ("dual_tol", "relative")):
         with pytest.raises(ConfigError, match=key):
             create_controller("nmpc", {key: value})
+
+
+def test_scaled_dual_tolerance_cuts_gauss_newton_iterations_not_the_plan(cstr):
+    """Gauss-Newton converges linearly; the absolute 1e-6 on a gradient whose curvature is
+    cost_scale = 2e4 (CSTR) asks for steps of 5e-11: the scaled tolerance stops earlier, at
+    closed loops that agree to the tolerance (measured, seed 10000: 197 -> 75 iterations in
+    130 steps, applied inputs within 1.2e-3 l/min, 3e-5 of the input range; asserted half the
+    iterations and 1e-4 of the range)."""
+    runs = {}
+    for dual_tol in ("absolute", "scaled"):
+        ctrl = create_controller("nmpc", {"solver": "sqp", "hessian": "gauss-newton",
+                                          "dual_tol": dual_tol, "stats": "always"})
+        runs[dual_tol] = ClosedLoop(cstr, ctrl).run(10000)
+        assert ctrl.ocp.cost_scale == pytest.approx(2e4)
+        assert not any(i["fallback"] for i in runs[dual_tol].info)
+    iters = {k: sum(i["iter"] for i in r.info) for k, r in runs.items()}
+    assert iters["scaled"] < 0.5 * iters["absolute"]
+    span = float(np.max(cstr.u_max - cstr.u_min))
+    assert np.max(np.abs(runs["scaled"].u - runs["absolute"].u)) < 1e-4 * span
