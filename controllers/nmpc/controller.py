@@ -45,10 +45,12 @@ where the absolute 1e-6 of ``"absolute"``, the default, asks for a gradient 1e-1
 curvature, i.e. steps of 1e-10 in the scaled variables); Gauss-Newton
 converges linearly, and the absolute tolerance made it iterate on a tail that moves nothing
 (17 -> 9 iterations on a quadruple-tank step). Together, against the exact Hessian with the
-absolute tolerance: the same or fewer SQP iterations per step on all 12 cases (median 1 on
-most), the IPOPT retries down from 9 to 2 on the cart-pole swing-up, 3 to 0 on the unstable
-bioreactor, 14 to 10 on the non-minimum-phase quadruple tank, none elsewhere before or after;
-closed-loop ISE within 2e-6 relative (1.6e-5 on the quadruple tank). SQP's failures there were
+absolute tolerance (seeds 10000 and 10001): the same or a smaller median of SQP iterations
+per step on all 12 cases (0-1 on most, 5-6 on the non-minimum-phase quadruple tank), a larger
+p95 on the cart-pole swing-up only (7-8 against 4), the IPOPT retries down from 9 to 1-2 per
+run on the swing-up, 1-3 to 0 on the unstable bioreactor, 11-14 to 10 on the quadruple tank,
+none elsewhere before or after; closed-loop ISE within 4e-6 relative (1.6e-5 on the quadruple
+tank). SQP's failures there were
 QPs of an indefinite exact Hessian whose steps the line search rejected (``3F`` in its log).
 ``scaling = "none"`` solves in physical units instead of the plausible box (the same OCP, for
 comparison: the plans agree to the tolerance; Newton steps do not depend on the scaling, the
