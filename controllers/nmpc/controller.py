@@ -35,6 +35,33 @@ iterations per step). IPOPT stays an option (``solver = "ipopt"``). The benchmar
 the OCP without the plant's constraints; with ``screening`` (below) that is the problem solved
 in every step where no constraint binds (in the Table 5 cells none ever does).
 
+Formulation (``benchmarks/bench_nmpc_cases.py``: every shipped case, held-out seed 10000,
+results in ``benchmarks/results/bench_nmpc_cases.json``). ``hessian = "gauss-newton"`` gives
+SQP the cost's Hessian ``2 J' J`` of its least-squares residuals
+(:func:`.ocp.gauss_newton_hessian`: convex QPs, no curvature of the dynamics); ``"exact"``
+(default) is the Lagrangian's. ``dual_tol = "scaled"`` multiplies SQP's dual tolerance by the
+cost's curvature in the scaled variables (``Ocp.cost_scale``, 3e3..2e5 on the shipped plants,
+where the absolute 1e-6 of ``"absolute"``, the default, asks for a gradient 1e-10 of the
+curvature, i.e. steps of 1e-10 in the scaled variables); Gauss-Newton
+converges linearly, and the absolute tolerance made it iterate on a tail that moves nothing
+(17 -> 9 iterations on a quadruple-tank step). Together, against the exact Hessian with the
+absolute tolerance (seeds 10000 and 10001): the same or a smaller median of SQP iterations
+per step on all 12 cases (0-1 on most, 5-6 on the non-minimum-phase quadruple tank), a larger
+p95 on the cart-pole swing-up only (7-8 against 4), the IPOPT retries down from 9 to 1-2 per
+run on the swing-up, 1-3 to 0 on the unstable bioreactor, 11-14 to 10 on the quadruple tank,
+none elsewhere before or after; closed-loop ISE within 4e-6 relative (1.6e-5 on the quadruple
+tank). SQP's failures there were
+QPs of an indefinite exact Hessian whose steps the line search rejected (``3F`` in its log).
+``scaling = "none"`` solves in physical units instead of the plausible box (the same OCP, for
+comparison: the plans agree to the tolerance; Newton steps do not depend on the scaling, the
+tolerances do). On those three hard cases ``solver = "fatrop"`` needed no IPOPT retry at all
+and had the smallest p95 step time; on the others SQP is faster (one or two iterations against
+fatrop's three to five). The defaults stay ``"exact"`` and ``"absolute"`` for now: with
+``"gauss-newton"`` and ``"scaled"`` the quick study's CSTR NMPC+EKF cell moves beyond the
+regression baseline's 1e-6 floor (mean IAE +6.4e-6, ITAE +1.8e-4, smoothness -1.7e-6 relative:
+the same optimum to the looser tolerance, in a tail whose errors are ~1e-6), so switching them
+needs the baseline regenerated.
+
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
 (:func:`nmpcbench.controllers.linearization.default_horizon`); weights ``q = 1``, ``r = 1``
@@ -71,7 +98,7 @@ from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizo
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.nmpc.chain import SolverChain
 from nmpcbench.controllers.nmpc.ocp import CONSTRAINT_MODES, OcpSpec, build_ocp, build_screen
-from nmpcbench.controllers.nmpc.solvers import QP_SOLVERS, SOLVERS, make_solver
+from nmpcbench.controllers.nmpc.solvers import HESSIANS, QP_SOLVERS, SOLVERS, make_solver
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.interfaces import Problem, Step
@@ -113,6 +140,9 @@ class NMPC:
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
         max_iter: int | None = None
+        hessian: Literal["exact", "gauss-newton"] = "exact"
+        scaling: Literal["box", "none"] = "box"
+        dual_tol: Literal["absolute", "scaled"] = "absolute"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "none"] = "ipopt"
@@ -145,6 +175,9 @@ class NMPC:
                      "(1e-6 by default)")
             one_of("nmpc", "solver", self.solver, SOLVERS)
             one_of("nmpc", "qp_solver", self.qp_solver, QP_SOLVERS)
+            one_of("nmpc", "hessian", self.hessian, HESSIANS)
+            one_of("nmpc", "scaling", self.scaling, ("box", "none"))
+            one_of("nmpc", "dual_tol", self.dual_tol, ("absolute", "scaled"))
             one_of("nmpc", "effort_ref", self.effort_ref, ("u0", "zero"))
             one_of("nmpc", "warm_start", self.warm_start, ("shift", "none"))
             one_of("nmpc", "fallback", self.fallback, ("plan", "hold"))
@@ -176,20 +209,20 @@ class NMPC:
             box_weight=float(c.box_weight), bound_margin=float(c.bound_margin),
             du_max=None if c.du_max is None else per_component(c.du_max, s, "nmpc: du_max"),
             constraints=c.constraints, constraint_weight=float(c.constraint_weight),
-            constraint_weight_sq=float(c.constraint_weight_sq),
+            constraint_weight_sq=float(c.constraint_weight_sq), scaling=c.scaling,
         )
         self.ocp = ocp = build_ocp(model, problem, spec)
         warm = c.warm_start == "shift"
         max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats)
+                              c.solver_options, c.stats, c.hessian, c.dual_tol)
         retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
         red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
         screen = None if red is None else (red, make_solver(
             red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
-            c.stats))
+            c.stats, c.hessian, c.dual_tol))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state

@@ -23,6 +23,11 @@
   same as IPOPT's warm start; smaller barriers cut iterations further but leave less room
   when the active set changes).
 
+``hessian = "gauss-newton"`` (sqp, rti): the ``hess_lag`` of :func:`.ocp.gauss_newton_hessian`
+instead of the exact Hessian (positive semi-definite, so osqp works too); fatrop accepts no
+``hess_lag`` and keeps its exact Hessian. ``dual_tol = "scaled"`` (sqp, rti): ``tol_du = tol *
+ocp.cost_scale`` (``tol_pr`` stays ``tol``).
+
 A solve is *accepted* when the solver reports success (IPOPT: also "solved to acceptable
 level"; RTI: its single QP step succeeded) and the result is finite; otherwise the controller
 falls back (see :mod:`nmpcbench.controllers.nmpc.chain`). SQP's
@@ -48,10 +53,11 @@ from typing import Any
 
 import casadi as ca
 
-from nmpcbench.controllers.nmpc.ocp import Ocp
+from nmpcbench.controllers.nmpc.ocp import Ocp, gauss_newton_hessian
 
 SOLVERS = ("ipopt", "sqp", "rti", "fatrop")
 QP_SOLVERS = ("qrqp", "osqp", "qpoases", "hpipm")
+HESSIANS = ("exact", "gauss-newton")
 
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 _RTI_OK = {"Solve_Succeeded", "Maximum_Iterations_Exceeded"}
@@ -96,7 +102,8 @@ def _qp_options(qp_solver: str, ocp: Ocp) -> dict[str, Any]:
 
 def make_solver(
     ocp: Ocp, solver: str, qp_solver: str, max_iter: int, tol: float, warm: bool,
-    extra: dict[str, Any] | None = None, stats: str = "always",
+    extra: dict[str, Any] | None = None, stats: str = "always", hessian: str = "exact",
+    dual_tol: str = "absolute",
 ) -> NlpSolver:
     """The CasADi ``nlpsol`` ``solver`` for ``ocp`` (see the module docstring).
 
@@ -108,10 +115,15 @@ def make_solver(
         extra: further ``nlpsol`` options; a dict under the key ``"ipopt"`` or ``"fatrop"``
             goes to that solver's own options.
         stats: ``"always"`` or ``"on_failure"`` (module docstring).
+        hessian: ``"exact"`` or ``"gauss-newton"`` (sqp and rti; module docstring).
+        dual_tol: ``"absolute"`` (sqp's ``tol_du = tol``) or ``"scaled"`` (``tol *
+            ocp.cost_scale``; module docstring).
     """
     extra = dict(extra or {})
     raises = stats == "on_failure" and solver in ("sqp", "fatrop")
-    base = {"print_time": False, "error_on_fail": raises}
+    base: dict[str, Any] = {"print_time": False, "error_on_fail": raises}
+    if hessian == "gauss-newton" and solver in ("sqp", "rti"):  # fatrop takes no hess_lag
+        base["hess_lag"] = gauss_newton_hessian(ocp)
     if solver == "ipopt":
         ipopt: dict[str, Any] = {"print_level": 0, "sb": "yes", "max_iter": int(max_iter),
                                  "tol": tol, "acceptable_tol": 1e3 * tol}
@@ -133,7 +145,8 @@ def make_solver(
         return NlpSolver("fatrop", fn, lambda st: bool(st.get("success")), raises)
     opts = {
         **base, "qpsol": qp_solver, "qpsol_options": _qp_options(qp_solver, ocp),
-        "max_iter": 1 if solver == "rti" else int(max_iter), "tol_pr": tol, "tol_du": tol,
+        "max_iter": 1 if solver == "rti" else int(max_iter), "tol_pr": tol,
+        "tol_du": tol * ocp.cost_scale if dual_tol == "scaled" else tol,
         "print_header": False, "print_iteration": False, "print_status": False,
         "convexify_strategy": "none",
         **extra,
