@@ -16,51 +16,20 @@ One control step (``NMPC.step``):
    applied input (``primary``, ``ipopt_fallback``, ``plan_fallback`` or ``hold``);
 5. apply the first planned input u(k).
 
-The default solver is ``sqp`` (CasADi's ``sqpmethod``, exact Hessian) with the ``hpipm`` QP
-solver (Riccati recursion on the stage structure), warm-started, with IPOPT as the retry.
-It was chosen by ``benchmarks/bench_nmpc_solvers.py`` (results in
-``benchmarks/results/bench_nmpc_solvers.json``): on the five NMPC cases of the Table 5 study
-(CSTR 6.5 and 15 min, cart and spring 16 s with the EKF, quadrotor case 1 with the true state,
-case 2 with the EKF), 100 paired seeds each, every solver (ipopt, sqp with qrqp and hpipm,
-rti with qrqp and hpipm, fatrop) gave the same closed-loop criteria as IPOPT (the same success
-counts and paired mean ISE differences within 0.5 % of IPOPT's mean, the benchmark's
-definition) and none failed a solve; sqp-hpipm had the smallest median step time over the
-five cases (geometric mean relative to IPOPT). It converges to the same optimum as IPOPT,
-usually in one iteration from the shifted warm start; ``rti`` is as fast on the CSTR but
-slower on the quadrotor, where SQP's converged warm start needs no iteration and RTI always
-does one, and RTI's unconverged iterate moves the criteria slightly; hpipm exploits the stage
-structure, so it scales with horizon and state size better than qrqp's sparse active set.
-``fatrop`` works on every case (a primal warm start only, so it needs a few interior-point
-iterations per step). IPOPT stays an option (``solver = "ipopt"``). The benchmark was run on
-the OCP without the plant's constraints; with ``screening`` (below) that is the problem solved
-in every step where no constraint binds (in the Table 5 cells none ever does).
-
-Formulation (``benchmarks/bench_nmpc_cases.py``: every shipped case, held-out seed 10000,
-results in ``benchmarks/results/bench_nmpc_cases.json``). ``hessian = "gauss-newton"`` gives
-SQP the cost's Hessian ``2 J' J`` of its least-squares residuals
-(:func:`.ocp.gauss_newton_hessian`: convex QPs, no curvature of the dynamics); ``"exact"``
-(default) is the Lagrangian's. ``dual_tol = "scaled"`` multiplies SQP's dual tolerance by the
-cost's curvature in the scaled variables (``Ocp.cost_scale``, 3e3..2e5 on the shipped plants,
-where the absolute 1e-6 of ``"absolute"``, the default, asks for a gradient 1e-10 of the
-curvature, i.e. steps of 1e-10 in the scaled variables); Gauss-Newton
-converges linearly, and the absolute tolerance made it iterate on a tail that moves nothing
-(17 -> 9 iterations on a quadruple-tank step). Together, against the exact Hessian with the
-absolute tolerance (seeds 10000 and 10001): the same or a smaller median of SQP iterations
-per step on all 12 cases (0-1 on most, 5-6 on the non-minimum-phase quadruple tank), a larger
-p95 on the cart-pole swing-up only (7-8 against 4), the IPOPT retries down from 9 to 1-2 per
-run on the swing-up, 1-3 to 0 on the unstable bioreactor, 11-14 to 10 on the quadruple tank,
-none elsewhere before or after; closed-loop ISE within 4e-6 relative (1.6e-5 on the quadruple
-tank). SQP's failures there were
-QPs of an indefinite exact Hessian whose steps the line search rejected (``3F`` in its log).
-``scaling = "none"`` solves in physical units instead of the plausible box (the same OCP, for
-comparison: the plans agree to the tolerance; Newton steps do not depend on the scaling, the
-tolerances do). On those three hard cases ``solver = "fatrop"`` needed no IPOPT retry at all
-and had the smallest p95 step time; on the others SQP is faster (one or two iterations against
-fatrop's three to five). The defaults stay ``"exact"`` and ``"absolute"`` for now: with
-``"gauss-newton"`` and ``"scaled"`` the quick study's CSTR NMPC+EKF cell moves beyond the
-regression baseline's 1e-6 floor (mean IAE +6.4e-6, ITAE +1.8e-4, smoothness -1.7e-6 relative:
-the same optimum to the looser tolerance, in a tail whose errors are ~1e-6), so switching them
-needs the baseline regenerated.
+The default solver is ``sqp`` (CasADi's ``sqpmethod``) with the Gauss-Newton Hessian of the
+cost's least-squares residuals (``hessian = "gauss-newton"``, :func:`.ocp.gauss_newton_hessian`:
+convex QPs with the stage structure), a dual tolerance scaled by the cost's curvature
+(``dual_tol = "scaled"``: the absolute 1e-6 asked for steps of 1e-10 in the scaled variables),
+the ``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started, with IPOPT as
+the retry. Why: the exact Hessian is indefinite on the harder plants, where the line search
+rejected its steps until the iteration limit and IPOPT retried; Gauss-Newton converges where
+it did not, in the same or fewer iterations everywhere, to the same closed loop within the
+tolerance. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
+"none"`` solves in physical units (the same OCP, for comparison). ``fatrop`` has the smallest
+p95 step time on the long-horizon cases (a primal warm start, a few interior-point iterations
+each step), SQP the smallest median elsewhere; ``rti`` one iteration per step; IPOPT stays an
+option. The measurements: ``benchmarks/bench_nmpc_solvers.py``, ``bench_nmpc_cases.py``
+and ``benchmarks/results/nmpc_notes.md``.
 
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
@@ -140,9 +109,9 @@ class NMPC:
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
         max_iter: int | None = None
-        hessian: Literal["exact", "gauss-newton"] = "exact"
+        hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
         scaling: Literal["box", "none"] = "box"
-        dual_tol: Literal["absolute", "scaled"] = "absolute"
+        dual_tol: Literal["absolute", "scaled"] = "scaled"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "none"] = "ipopt"
