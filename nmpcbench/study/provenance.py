@@ -11,7 +11,8 @@ The hash covers file contents (sorted by path relative to each package root; cac
 libraries excluded), not file times: reinstalling the same code gives the same hash. Where the
 roots lie in a git checkout, the record also names its commit and whether files under the roots
 differ from it (``commit``, ``commit_dirty``; both None outside a checkout): the hash says whether
-two runs had the same code, the commit where to find it. ``platform`` and ``cpu`` name the
+two runs had the same code, the commit where to find it. ``platform``, ``cpu`` and
+``cpu_flags`` name the
 machine (figures and the study page print them; timings depend on them).
 """
 
@@ -126,6 +127,33 @@ def cpu() -> str:
     return platform.processor() or "unknown"
 
 
+@cache
+def cpu_flags() -> str:
+    """Digest (16 hex digits) of the processor's feature flags (``flags`` in ``/proc/cpuinfo``
+    on Linux; "unknown" elsewhere): two machines with the same digest offer the same
+    instructions to a ``-march=native`` build and to numpy's dispatch."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith(("flags", "Features")):
+                words = " ".join(sorted(line.split(":", 1)[1].split()))
+                return hashlib.sha256(words.encode()).hexdigest()[:16]
+    except OSError:
+        pass
+    return "unknown"
+
+
+@cache
+def compiler_version(compiler: str | None) -> str:
+    """The first line of ``COMPILER --version`` ("none" without a compiler)."""
+    if not compiler:
+        return "none"
+    try:
+        res = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (res.stdout.strip().splitlines() or ["unknown"])[0]
+
+
 def provenance(imports: tuple[str, ...] = ()) -> dict[str, Any]:
     """What a record says about the code and the machine that made it."""
     head, dirty = commit(tuple(imports))
@@ -135,8 +163,10 @@ def provenance(imports: tuple[str, ...] = ()) -> dict[str, Any]:
         "commit": head, "commit_dirty": dirty,
         "eval_path": os.environ.get("NMPCBENCH_EVAL_PATH", "auto"),
         "compiler": find_compiler() or "none",
+        "compiler_version": compiler_version(find_compiler()),
         "cflags": os.environ.get("NMPCBENCH_CFLAGS", ""),
         "casadi": getattr(ca, "__version__", "?"), "numpy": np.__version__,
         "python": platform.python_version(), "machine": platform.machine(),
-        "platform": platform.platform(), "cpu": cpu(), "cores": os.cpu_count(),
+        "platform": platform.platform(), "cpu": cpu(), "cpu_flags": cpu_flags(),
+        "cores": os.cpu_count(),
     }
