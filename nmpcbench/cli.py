@@ -278,21 +278,46 @@ def _plot_paper(args: argparse.Namespace) -> int:
 
 def cmd_check(args: argparse.Namespace) -> int:
     from nmpcbench.study import baseline
+    from nmpcbench.study import baseline_runs as tiers
     from nmpcbench.study.summary import summarize_dir
 
-    _, _, summary = summarize_dir(args.dir)
-    fails, n, notes = baseline.check(summary, baseline.load(args.baseline))
+    base = baseline.load(args.baseline)
+    _, records, summary = summarize_dir(args.dir)
+    fails, n, notes = baseline.check(summary, base)
+    tier, why = baseline.select_tier(tiers.path_of(records), base)
+    print(f"tier: {tier} ({why})")
+    if fails and n == 0:
+        for f in fails:
+            print(f"FAIL {f}")
+        print(f"the results are not those of the baseline's study and seeds ({args.baseline})")
+        return 1
+    now = tiers.run_values(records)
+    moved: list = []
+    if tier == "exact":
+        moved = tiers.exact(now, base.runs_recorded, base.exact_tolerance)
+    elif tier == "statistical":
+        for (comp, ctrl), text in base.detects.items():
+            print(f"cell {comp} / {ctrl}: {text}")
+        paired, k = tiers.paired(now, base.runs_recorded, base.alpha)
+        fails, n = fails + paired, n + k
     for f in fails:
         print(f"FAIL {f}")
     for note in notes:
         print(f"note {note}")
-    if fails and n == 0:
-        print(f"the results are not those of the baseline's study and seeds ({args.baseline})")
-        return 1
+    for m in moved[:tiers.LISTED]:
+        print(f"MOVED {m}")
+    runs_moved = len({(m.comparison, m.controller, m.seed) for m in moved})
+    if len(moved) > tiers.LISTED:
+        print(f"MOVED ... and {len(moved) - tiers.LISTED} more changes")
+    if moved:
+        print(f"{runs_moved} of {len(base.runs_recorded)} runs moved ({len(moved)} changes "
+              f"beyond the relative tolerance {base.exact_tolerance:g}; {args.baseline})")
     if fails:
         print(f"{len(fails)} of {n} checks failed ({args.baseline})")
+    if fails or moved:
         return 1
-    print(f"all {n} checks passed ({args.baseline})")
+    extra = f" and all {len(base.runs_recorded)} runs reproduced" if tier == "exact" else ""
+    print(f"all {n} checks passed{extra} ({args.baseline})")
     return 0
 
 

@@ -279,3 +279,97 @@ def test_quick_study_rerun_passes_and_a_changed_controller_fails(tmp_path, capsy
     assert main(["check", str(tmp_path / "changed"), "--baseline", str(SHIPPED)]) == 1
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("FAIL")]
     assert lines and all(" / PID / " in ln for ln in lines)
+
+
+# ----------------------------------------------------------------------------- the two tiers
+def copy_recorded(measured, tmp_path) -> Path:
+    out = tmp_path / "copy"
+    shutil.copytree(measured[2], out)
+    return out
+
+
+def edit_record(path: Path, change) -> dict:
+    rec = json.loads(path.read_text())
+    new = change(rec)
+    path.write_text(json.dumps(new))
+    return new
+
+
+def test_exact_tier_names_a_run_moved_by_one_part_in_a_million(measured, tmp_path, capsys):
+    out = copy_recorded(measured, tmp_path)
+    f = sorted((out / "runs" / "cstr-1.5-min" / "pid").glob("seed_*.json"))[3]
+    old = json.loads(f.read_text())["metrics"]["ISE"]
+
+    def nudge(rec):
+        rec["metrics"]["ISE"] = old * (1 + 1e-6)
+        return rec
+
+    seed = edit_record(f, nudge)["seed"]
+    # the bands do not see it (the mean moves by 1e-6 / 8): only the exact tier does
+    assert failures(out, measured) == []
+    assert main(["check", str(out), "--baseline", str(measured[1])]) == 1
+    text = capsys.readouterr().out
+    assert text.startswith("tier: exact")
+    moved = [ln for ln in text.splitlines() if ln.startswith("MOVED")]
+    assert moved == [f"MOVED CSTR 1.5 min / PID / seed {seed} / ISE: {old:.10g} -> "
+                     f"{old * (1 + 1e-6):.10g} (+1e-06 relative)"]
+    assert "1 of 32 runs moved" in text
+
+
+def test_exact_tier_names_a_flipped_outcome(measured, tmp_path, capsys):
+    out = copy_recorded(measured, tmp_path)
+    f = sorted((out / "runs" / "cstr-1.5-min" / "cacc-robust").glob("seed_*.json"))[0]
+    before = json.loads(f.read_text())["outcome"]
+    flipped = "off_target" if before != "off_target" else "success"
+    seed = edit_record(f, lambda r: {**r, "outcome": flipped})["seed"]
+    assert main(["check", str(out), "--baseline", str(measured[1])]) == 1
+    text = capsys.readouterr().out
+    assert f"MOVED CSTR 1.5 min / CACC (robust) / seed {seed} / outcome: {before} -> " \
+           f"{flipped}" in text
+
+
+def test_tier_follows_the_evaluation_path(measured, tmp_path, capsys):
+    recorded = measured[2]
+    assert main(["check", str(recorded), "--baseline", str(measured[1])]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("tier: exact") and "all 32 runs reproduced" in text
+    out = copy_recorded(measured, tmp_path)
+    for f in out.glob("runs/*/*/seed_*.json"):  # as if another compiler flag had made them
+        edit_record(f, lambda r: {**r, "provenance": {**r["provenance"], "cflags": "-O3"}})
+    assert main(["check", str(out), "--baseline", str(measured[1])]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("tier: statistical (the evaluation path differs: cflags '-O3' here")
+    assert "cell CSTR 1.5 min / PID: paired signed-rank detects a" in text
+    # a format-1 baseline (no runs): bands only, said so
+    old = tmp_path / "old.toml"
+    old.write_text(measured[1].read_text().split("[[run]]")[0].replace("format = 2\n", ""))
+    assert main(["check", str(recorded), "--baseline", str(old)]) == 0
+    assert capsys.readouterr().out.startswith("tier: bands (the baseline records no runs")
+
+
+def test_paired_tests_catch_a_five_percent_shift_of_a_heavy_tailed_cell():
+    from nmpcbench.study.baseline_runs import RunValue, detectable_shift, paired
+
+    rng = np.random.default_rng(10000)  # held-out seeds, never a study's
+    ise = np.exp(rng.normal(0.0, 1.5, 20)) * np.where(rng.random(20) < 0.15, 200.0, 1.0)
+    base = [RunValue("c", "k", s, "success", {"ISE": float(v)}) for s, v in enumerate(ise)]
+    alpha = 0.01 / 24  # as for the quick study's 24 cells of one paired test
+    noise = rng.normal(0.0, 0.02, 200)  # per-run log moves of another path
+
+    def shifted(d, e):
+        return {rv.key: RunValue("c", "k", rv.seed, "success",
+                                 {"ISE": rv.values["ISE"] * (1 + d) * float(np.exp(x))})
+                for rv, x in zip(base, e, strict=True)}
+
+    hits = sum(bool(paired(shifted(0.05, rng.choice(noise, 20)), base, alpha)[0])
+               for _ in range(50))
+    nulls = sum(bool(paired(shifted(0.0, rng.choice(noise, 20)), base, alpha)[0])
+                for _ in range(50))
+    assert hits >= 48 and nulls <= 1
+    # an unpaired comparison of the same cell sees nothing: the run-to-run spread hides it
+    new = np.asarray([v.values["ISE"] for v in shifted(0.05, rng.choice(noise, 20)).values()])
+    from scipy import stats
+    assert stats.mannwhitneyu(ise, new).pvalue > 0.5
+    d = detectable_shift(ise, noise, alpha, rng=rng, reps=200)
+    assert 0.005 < d <= 0.05
+    assert detectable_shift(ise, np.zeros(0), alpha, rng=rng, reps=50) < 1e-5  # no noise

@@ -14,17 +14,25 @@ A baseline (TOML, recorded by ``nmpcbench baseline``, :mod:`.baseline_record`) h
   it passes only if the statistic is NaN here too; a number against NaN fails either way.
 
 How each band was obtained is in the baseline file's header and in each row's ``basis``.
+
+A baseline of format 2 also holds every recorded run (``[[run]]``: comparison, controller,
+seed, outcome and ``values``, its per-run quantities), the evaluation path that made them
+(``[path]``), the exact tier's relative tolerance (``exact_tolerance``), the paired tests'
+per-test level (``alpha``) and per cell the smallest shift of the median ISE they detect
+(``[[cell]]``); :func:`select_tier` and :mod:`.baseline_runs` use them. A baseline without runs
+(format 1) is checked by its bands alone.
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from nmpcbench.core.errors import ConfigError
+from nmpcbench.study.baseline_runs import RunValue, path_difference
 from nmpcbench.study.summary import Cell, Summary
 
 KINDS = ("recorded", "outcome", "finite", "mean", "median")
@@ -74,6 +82,12 @@ class Baseline:
     seed: int
     convention: str
     rows: tuple[Row, ...]
+    format: int = 1
+    path: dict[str, str] = field(default_factory=dict)  # the recorded runs' evaluation path
+    runs_recorded: tuple[RunValue, ...] = ()
+    exact_tolerance: float = math.nan  # relative
+    alpha: float = math.nan  # per paired test
+    detects: dict[tuple[str, str], str] = field(default_factory=dict)  # cell -> what it detects
 
     def cells(self) -> list[tuple[str, str]]:
         return list(dict.fromkeys((r.comparison, r.controller) for r in self.rows))
@@ -103,8 +117,36 @@ def load(path: str | Path) -> Baseline:
             raise ConfigError(f"{path}: check[{i}].kind {row.kind!r} is not one of {KINDS}; "
                               f"{fix}")
         rows.append(row)
-    return Baseline(str(data["study"]), int(data["runs"]), int(data["seed"]),
+    base = Baseline(str(data["study"]), int(data["runs"]), int(data["seed"]),
                     str(data["convention"]), tuple(rows))
+    if "run" not in data:
+        return base
+    try:
+        runs = tuple(RunValue(str(r["comparison"]), str(r["controller"]), int(r["seed"]),
+                              str(r["outcome"]), {str(k): float(v) for k, v in
+                                                  r["values"].items()}) for r in data["run"])
+        detects = {(str(c["comparison"]), str(c["controller"])): str(c["detects"])
+                   for c in data.get("cell", [])}
+        return Baseline(base.study, base.runs, base.seed, base.convention, base.rows,
+                        int(data["format"]), {str(k): str(v) for k, v in data["path"].items()},
+                        runs, float(data["exact_tolerance"]), float(data["alpha"]), detects)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ConfigError(f"{path}: its runs, path or tolerances are malformed ({exc!r}); "
+                          f"{fix}") from None
+
+
+def select_tier(here: dict[str, str], baseline: Baseline) -> tuple[str, str]:
+    """``("exact" | "statistical" | "bands", why)``: exact when the results' evaluation path
+    ``here`` is the baseline's, statistical on another path, bands for a baseline without
+    runs."""
+    if not baseline.runs_recorded:
+        return "bands", "the baseline records no runs (format 1): bands only; re-record it " \
+            "with `nmpcbench baseline` for the exact and paired tiers"
+    diff = path_difference(here, baseline.path)
+    if diff:
+        return "statistical", "the evaluation path differs: " + "; ".join(diff)
+    return "exact", "the results were made on the baseline's evaluation path (" + ", ".join(
+        f"{k} {v}" for k, v in baseline.path.items()) + ")"
 
 
 def observed(cell: Cell, kind: str, quantity: str) -> float:

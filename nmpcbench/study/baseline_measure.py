@@ -5,6 +5,7 @@ Each measurement is a complete run of the study into its own folder, in its own 
 one measurement to the next), ``workers`` of them at once:
 
 - **recorded**: the study's seeds on the default path (the values);
+- **repeat**: the same again, in another process (the exact tier's tolerance);
 - **path**: the same seeds on one alternative path: ``interpreted`` / ``compiled`` / ``auto``
   (``NMPCBENCH_EVAL_PATH``), ``cflags=FLAGS`` (``NMPCBENCH_CFLAGS``, see
   :mod:`nmpcbench.compute.codegen`), or ``ulp=K``: every variant's initial state moved by K
@@ -82,7 +83,7 @@ def _job(study_file: str, seed: int, runs: int | None, path: str, out: str) -> s
 
 @dataclass(frozen=True)
 class Measurement:
-    """One run of the study: ``role`` is ``recorded``, ``path`` or ``seed``."""
+    """One run of the study: ``role`` is ``recorded``, ``repeat``, ``path`` or ``seed``."""
 
     role: str
     label: str
@@ -105,7 +106,7 @@ def measure(study_file: str | Path, *, seed: int | None = None, runs: int | None
         raise ConfigError(f"--path {list(paths)} / --seeds {list(seeds)}: each at most once")
     if base.seed in seeds:
         raise ConfigError(f"--seeds must differ from the recorded base seed {base.seed}")
-    jobs = [("recorded", "recorded", base.seed, "auto")]
+    jobs = [("recorded", "recorded", base.seed, "auto"), ("repeat", "repeat", base.seed, "auto")]
     jobs += [("path", f"path {p}", base.seed, p) for p in paths]
     jobs += [("seed", f"seed {s}", int(s), "auto") for s in seeds]
     with tempfile.TemporaryDirectory(prefix="nmpcbench-baseline-") as tmp:

@@ -67,6 +67,7 @@ from nmpcbench.study.baseline_measure import (
     check_path,
     measure,
 )
+from nmpcbench.study.baseline_tiers import Tiers, derive_tiers, render_tiers
 from nmpcbench.study.summary import Cell, Comparison, value
 
 __all__ = ["ALPHA", "DEFAULT_PATHS", "DEFAULT_SEEDS", "FLOOR", "SMOOTH", "check_path",
@@ -274,12 +275,15 @@ def derive(measurements: Sequence[Measurement]) -> tuple[list[Row], dict[tuple, 
 
 # ----------------------------------------------------------------------------- writing
 def render(measurements: Sequence[Measurement], rows: Sequence[Row],
-           measures: dict[tuple, CellMeasure], *, study_file: str, command: str) -> str:
-    """The baseline file: a header that says how every band was obtained, then the rows."""
+           measures: dict[tuple, CellMeasure], *, study_file: str, command: str,
+           tiers: Tiers) -> str:
+    """The baseline file: a header that says how every band and tolerance was obtained, the
+    path and cells, the rows, then the runs."""
     rec = next(m for m in measurements if m.role == "recorded")
     paths = [m.path for m in measurements if m.role == "path"]
     seeds = [m.seed for m in measurements if m.role == "seed"]
     s = rec.summary
+    t_head, t_top, t_body = render_tiers(tiers)
     chaotic = [f"{c} / {k}" for (c, k), cm in measures.items() if not cm.smooth]
     changed = {p: sum(p in cm.changed_by for cm in measures.values()) for p in paths}
     effect = ", ".join(f"{p} {n}" for p, n in changed.items())
@@ -334,14 +338,16 @@ def render(measurements: Sequence[Measurement], rows: Sequence[Row],
         f"# Chaotic cells here: {', '.join(chaotic) or 'none'}.",
         "# Rows: " + ", ".join(f"{k} {n}" for k, n in n_by_kind.items()) + "; each row's "
         "basis says how its band was obtained.",
+        *t_head,
         "",
+        "format = 2",
         f"study = {toml_value(s.study)}",
         f"runs = {s.runs}",
         f"seed = {s.seed}",
         f"convention = {toml_value(s.convention)}",
         f"paths = {toml_value(list(paths))}",
         f"seeds = {toml_value(list(seeds))}",
-        "",
+        *t_top,
     ]
     body = []
     for r in rows:
@@ -350,13 +356,15 @@ def render(measurements: Sequence[Measurement], rows: Sequence[Row],
                  f"quantity = {toml_value(r.quantity)}", f"value = {toml_value(r.value)}",
                  f"lo = {toml_value(r.lo)}", f"hi = {toml_value(r.hi)}",
                  f"basis = {toml_value(r.basis)}", ""]
-    return "\n".join(head + body)
+    return "\n".join(head + body + t_body)
 
 
 def record(study_file: str | Path, out: str | Path, *, command: str, **kwargs) -> list[Row]:
     """Measure, derive and write the baseline ``out``; return its rows."""
     ms = measure(study_file, **kwargs)
     rows, measures = derive(ms)
-    text = render(ms, rows, measures, study_file=str(study_file), command=command)
+    tiers = derive_tiers(ms, log=kwargs.get("log", print))
+    text = render(ms, rows, measures, study_file=str(study_file), command=command,
+                  tiers=tiers)
     Path(out).write_text(text)
     return rows
