@@ -339,7 +339,9 @@ def test_tier_follows_the_evaluation_path(measured, tmp_path, capsys):
     assert main(["check", str(out), "--baseline", str(measured[1])]) == 0
     text = capsys.readouterr().out
     assert text.startswith("tier: statistical (the evaluation path differs: cflags '-O3' here")
-    assert "cell CSTR 1.5 min / PID: paired signed-rank detects a" in text
+    # 8 runs cannot reach the level of 36 tests (2/2^8 > 0.01/36): the cell says so
+    assert "cell CSTR 1.5 min / PID: paired signed-rank detects no shift up to x5" in text
+    assert "8 pairs cannot reach alpha" in text
     # a format-1 baseline (no runs): bands only, said so
     old = tmp_path / "old.toml"
     old.write_text(measured[1].read_text().split("[[run]]")[0].replace("format = 2\n", ""))

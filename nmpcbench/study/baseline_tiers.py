@@ -123,14 +123,22 @@ def derive_tiers(measurements: Sequence[Measurement], log=print) -> Tiers:
                  moved, detects, noise)
 
 
+def _why_missed(t: Tiers, key) -> str:
+    runs = sum(1 for r in t.runs if (r.comparison, r.controller) == key)
+    if 2.0 / 2**runs >= t.alpha:
+        return f"{runs} pairs cannot reach alpha: the smallest two-sided p is 2/2^{runs}"
+    return "the paths redraw its runs: the paired noise is about the run-to-run spread"
+
+
 def detect_text(t: Tiers, key) -> str:
     d = t.detects[key]
     n, n_paths, rms = t.noise[key]
     what = "no shift up to x5" if math.isnan(d) else f"a {d:.3g} relative shift"
-    goal = "meets" if d <= GOAL else "misses"
+    goal = "meets" if d <= GOAL else f"misses: {_why_missed(t, key)}"
     return (f"paired signed-rank detects {what} of every run's ISE (its median) with >= 95 % "
-            f"probability at alpha {t.alpha:.3g} ({goal} the {GOAL:g} goal); simulated noise: "
-            f"{n} per-run log moves of ISE on {n_paths} paths that moved the cell (rms {rms:.3g})")
+            f"probability at alpha {t.alpha:.3g} ({goal}; the goal is {GOAL:g}); simulated "
+            f"noise: {n} per-run log moves of ISE on {n_paths} paths that moved the cell "
+            f"(rms {rms:.3g})")
 
 
 def render_tiers(t: Tiers) -> tuple[list[str], list[str], list[str]]:
@@ -140,7 +148,8 @@ def render_tiers(t: Tiers) -> tuple[list[str], list[str], list[str]]:
               f"largest relative move {t.repeat_move:.3g}")
     alarms = sum(t.false_alarms.values())
     how = f"the floor {EXACT_FLOOR:g}" if t.repeat_move == 0 else f"{REPEAT_MARGIN:g} x that move"
-    misses = [f"{k[0]} / {k[1]}" for k, d in t.detects.items() if not d <= GOAL]
+    misses = [f"{k[0]} / {k[1]} ({_why_missed(t, k)})" for k, d in t.detects.items()
+              if not d <= GOAL]
     head = [
         "# Exact tier (results made on the path below, [path]): every run must keep its outcome "
         "and every",
@@ -162,9 +171,7 @@ def render_tiers(t: Tiers) -> tuple[list[str], list[str], list[str]]:
         "#   (" + ", ".join(f"{p} {n}" for p, n in t.false_alarms.items()) + ").",
         "#   Smallest shift of every run's ISE detected with >= 95 % probability, by "
         "simulation: [[cell]] detects;",
-        f"#   cells missing the {GOAL:g} goal: {', '.join(misses) or 'none'}"
-        + (" (the paths redraw their runs: the paired noise is the run-to-run spread)"
-           if misses else "") + ".",
+        f"#   cells missing the {GOAL:g} goal: {'; '.join(misses) or 'none'}.",
     ]
     top = [f"exact_tolerance = {toml_value(t.tolerance)}", f"alpha = {toml_value(t.alpha)}", "",
            "[path]", *(f"{k} = {toml_value(v)}" for k, v in t.path.items()), ""]
