@@ -331,9 +331,10 @@ def cmd_baseline(args: argparse.Namespace) -> int:
     if any(s < 0 for s in seeds) or len(set(seeds)) < len(seeds) or len(seeds) < 2:
         raise ConfigError(f"--seeds {seeds}: give at least two distinct base seeds >= 0")
     workers = args.workers or os.cpu_count() or 1
-    n = 1 + len(paths) + len(seeds)
-    print(f"baseline of {args.study}: {n} runs of the study ({len(paths)} paths, "
-          f"{len(seeds)} other seeds) on {min(workers, n)} processes", file=sys.stderr)
+    n = 2 + len(paths) + len(seeds)
+    print(f"baseline of {args.study}: {n} runs of the study (recorded, its repeat, "
+          f"{len(paths)} paths, {len(seeds)} other seeds) on {min(workers, n)} processes",
+          file=sys.stderr)
     words = ["baseline", args.study, "--out", args.out]  # what decides the baseline's numbers
     words += ["--seed", str(args.seed)] if args.seed is not None else []
     words += ["--runs", str(args.runs)] if args.runs is not None else []

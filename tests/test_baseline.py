@@ -260,6 +260,14 @@ def test_shipped_baseline_covers_the_quick_study():
     pid = [r for r in data.rows if r.controller == "PID" and r.kind == "mean"
            and np.isfinite(r.value)]
     assert pid and all(r.hi / r.value - 1 < 2 * FLOOR for r in pid)
+    # format 2: every run of the study, its path, the exact tolerance and the paired level
+    assert data.format == 2 and data.path["eval_path"] == "auto"
+    assert {(r.comparison, r.controller, r.seed) for r in data.runs_recorded} == {
+        (*cell, study.seed + i) for cell in cells for i in range(study.runs)}
+    assert all("ISE" in r.values for r in data.runs_recorded)
+    assert 0 < data.exact_tolerance <= 1e-6 and 0 < data.alpha < 0.01
+    assert set(data.detects) == cells
+    assert "Exact tier" in header and "Statistical tier" in header
 
 
 @pytest.mark.slow
@@ -375,3 +383,22 @@ def test_paired_tests_catch_a_five_percent_shift_of_a_heavy_tailed_cell():
     d = detectable_shift(ise, noise, alpha, rng=rng, reps=200)
     assert 0.005 < d <= 0.05
     assert detectable_shift(ise, np.zeros(0), alpha, rng=rng, reps=50) < 1e-5  # no noise
+
+
+@pytest.mark.slow
+def test_mutation_harness_catches_real_source_mutations(capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("mutation_harness",
+                                                  ROOT / "benchmarks" / "mutation_harness.py")
+    harness = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(harness)
+    assert len(harness.MUTATIONS) >= 12
+    assert {m.area for m in harness.MUTATIONS} >= {"controller", "estimator", "plant",
+                                                   "metrics", "simulator"}
+    few = ["cacc_sigma_v_cstr_halved", "pid_derivative_sign", "cstr_k0_plus_1pct",
+           "itae_weighted_by_t_plus_dt"]
+    assert harness.main(["--runs", "2", "--workers", "2", "--only", *few]) == 0
+    out = capsys.readouterr().out
+    assert "4 of 4 mutations failed the exact check" in out
+    assert "the unmutated copy reproduced every run" in out

@@ -46,6 +46,10 @@ How a band is derived (:func:`derive`; the file header says it again, with the n
   or outcomes flip;
   a statistic undefined (NaN) in every measurement must stay NaN; one that is NaN in some
   measurements and a number in others is not checked (its cell's counts are).
+
+Beside the bands, the file holds every recorded run, its evaluation path, the exact tier's
+tolerance (measured on a ``repeat`` of the recorded seeds) and the paired tests' level, derived
+by :mod:`.baseline_tiers` (format 2; the check's two tiers are :mod:`.baseline_runs`).
 """
 
 from __future__ import annotations
