@@ -283,7 +283,8 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     base = baseline.load(args.baseline)
     _, records, summary = summarize_dir(args.dir)
-    fails, n, notes = baseline.check(summary, base)
+    bands, n, notes = baseline.check(summary, base)
+    fails: list[baseline.Failure | tiers.PairedFailure] = list(bands)
     tier, why = baseline.select_tier(tiers.path_of(records), base)
     print(f"tier: {tier} ({why})")
     if fails and n == 0:
@@ -299,7 +300,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         for (comp, ctrl), text in base.detects.items():
             print(f"cell {comp} / {ctrl}: {text}")
         paired, k = tiers.paired(now, base.runs_recorded, base.alpha)
-        fails, n = fails + paired, n + k
+        fails, n = [*fails, *paired], n + k
     for f in fails:
         print(f"FAIL {f}")
     for note in notes:
