@@ -242,8 +242,9 @@ def paired(now: Mapping[tuple, RunValue], base: Sequence[RunValue],
 
 def detectable_shift(old: np.ndarray, noise: np.ndarray, alpha: float, *,
                      rng: np.random.Generator, reps: int = 400, power: float = 0.95,
-                     grid: Sequence[float] = tuple(np.geomspace(1e-6, 4.0, 67))) -> float:
-    """The smallest relative shift ``d`` of the grid that the signed-rank test at ``alpha``
+                     grid: Sequence[float] = tuple(np.geomspace(1e-6, 4.0, 305))) -> float:
+    """The smallest relative shift ``d`` of the grid (1e-6 to 4, 5 % steps) that the
+    signed-rank test at ``alpha``
     detects with probability >= ``power``: new runs ``old * (1 + d) * exp(e)``, ``e`` drawn
     with replacement from ``noise`` (measured per-run log moves of the path changes; none:
     no noise). NaN if no shift of the grid is detected so often."""

@@ -59,7 +59,8 @@ class Tiers:
     false_alarms: dict[str, int]  # path -> paired tests failed on its measurement
     moved_on_paths: dict[str, int]  # path -> runs the exact tier would name
     detects: dict[tuple[str, str], float]  # cell -> smallest detected relative ISE shift
-    noise: dict[tuple[str, str], tuple[int, int, float]]  # cell -> (moves, paths, rms log)
+    # cell -> (moves, paths, rms, median |move|) of the per-run log moves of ISE on the paths
+    noise: dict[tuple[str, str], tuple[int, int, float, float]]
 
 
 def _records(m: Measurement) -> list[dict]:
@@ -116,7 +117,8 @@ def derive_tiers(measurements: Sequence[Measurement], log=print) -> Tiers:
         old = np.asarray([r.values.get("ISE", math.nan) for r in runs], float)
         e, n_paths = _noise(key, rec, list(paths.values()))
         noise[key] = (int(e.size), n_paths,
-                      float(np.sqrt(np.mean(np.square(e)))) if e.size else 0.0)
+                      float(np.sqrt(np.mean(np.square(e)))) if e.size else 0.0,
+                      float(np.median(np.abs(e))) if e.size else 0.0)
         detects[key] = detectable_shift(old, e, alpha, rng=rng)
         log(f"  {key[0]} / {key[1]}: detects a {detects[key]:.3g} shift of median ISE")
     return Tiers(base, path_of(_records(rec_m)), tol, worst, n_values, alpha, tests, alarms,
@@ -127,16 +129,22 @@ def _why_missed(t: Tiers, key) -> str:
     runs = sum(1 for r in t.runs if (r.comparison, r.controller) == key)
     if 2.0 / 2**runs >= t.alpha:
         return f"{runs} pairs cannot reach alpha: the smallest two-sided p is 2/2^{runs}"
-    return "the paths redraw its runs: the paired noise is about the run-to-run spread"
+    rms, med = t.noise[key][2:]
+    return (f"the paths move its runs' log ISE by {rms:.3g} rms, median |move| {med:.3g}: "
+            "the paired noise hides smaller shifts")
 
 
 def detect_text(t: Tiers, key) -> str:
     d = t.detects[key]
-    n, n_paths, rms = t.noise[key]
+    n, n_paths, rms, _ = t.noise[key]
     what = "no shift up to x5" if math.isnan(d) else f"a {d:.3g} relative shift"
-    goal = "meets" if d <= GOAL else f"misses: {_why_missed(t, key)}"
+    if not d <= GOAL:
+        return (f"paired signed-rank detects {what} of every run's ISE (its median) with >= 95 % "
+                f"probability at alpha {t.alpha:.3g} (misses the goal {GOAL:g}: "
+                f"{_why_missed(t, key)}); simulated noise: {n} per-run log moves of ISE on "
+                f"{n_paths} paths that moved the cell")
     return (f"paired signed-rank detects {what} of every run's ISE (its median) with >= 95 % "
-            f"probability at alpha {t.alpha:.3g} ({goal}; the goal is {GOAL:g}); simulated "
+            f"probability at alpha {t.alpha:.3g} (meets the goal {GOAL:g}); simulated "
             f"noise: {n} per-run log moves of ISE on {n_paths} paths that moved the cell "
             f"(rms {rms:.3g})")
 
