@@ -141,6 +141,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--record", action="store_true", help="write benchmarks/results/"
                     "mutation_harness.json")
     args = ap.parse_args(argv)
+    for flag, v in (("--runs", args.runs), ("--workers", args.workers)):
+        if v is not None and v < 1:
+            print(f"{flag} {v}: give 1 or more", file=sys.stderr)
+            return 2
+    if not args.baseline.is_file():
+        print(f"--baseline {args.baseline}: no such file; record it with `nmpcbench baseline "
+              "studies/quick.toml --out FILE`", file=sys.stderr)
+        return 2
     names = {m.name for m in MUTATIONS}
     unknown = sorted(set(args.only or ()) - names)
     if unknown:
