@@ -132,6 +132,18 @@ def check_exact(out: Path, baseline_file: Path, subset: bool) -> dict:
             "first": [str(m) for m in moved[:5]], "source_hash": sorted(hashes)}
 
 
+def _write(args: argparse.Namespace, argv: list[str] | None, results: list[dict],
+           complete: bool) -> None:
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _results import write_results
+
+    words = argv if argv is not None else sys.argv[1:]
+    write_results(ROOT / "benchmarks" / "results" / "mutation_harness.json",
+                  {"command": " ".join(["python", "benchmarks/mutation_harness.py", *words]),
+                   "baseline": str(args.baseline), "runs": args.runs, "complete": complete,
+                   "mutations": results})
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, help="first N seeds only (default: the study's)")
@@ -181,18 +193,11 @@ def main(argv: list[str] | None = None) -> int:
               f"  ({res['seconds']} s)", flush=True)
         for line in res["first"][:3]:
             print(f"    {line}", flush=True)
+        if args.record:  # after every mutation: a run cut short keeps what it measured
+            _write(args, argv, results, complete=m is chosen[-1])
     caught = sum(r.get("caught", False) for r in results[1:])
     print(f"\n{caught} of {len(chosen)} mutations failed the exact check; the unmutated copy "
           f"{'reproduced every run' if results[0]['reproduced'] else 'DID NOT reproduce'}")
-    if args.record:
-        sys.path.insert(0, str(Path(__file__).parent))
-        from _results import write_results
-
-        write_results(ROOT / "benchmarks" / "results" / "mutation_harness.json",
-                      {"command": " ".join(["python", "benchmarks/mutation_harness.py",
-                                            *(argv if argv is not None else sys.argv[1:])]),
-                       "baseline": str(args.baseline),
-                       "runs": args.runs, "mutations": results})
     return 0 if ok else 1
 
 
