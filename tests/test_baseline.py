@@ -386,12 +386,14 @@ def test_paired_tests_catch_a_five_percent_shift_of_a_heavy_tailed_cell():
 
 
 @pytest.mark.slow
-def test_mutation_harness_catches_real_source_mutations(capsys):
+def test_mutation_harness_catches_real_source_mutations(capsys, monkeypatch):
     import importlib.util
+    import sys
 
     spec = importlib.util.spec_from_file_location("mutation_harness",
                                                   ROOT / "benchmarks" / "mutation_harness.py")
     harness = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "mutation_harness", harness)  # its dataclasses need it
     spec.loader.exec_module(harness)
     assert len(harness.MUTATIONS) >= 12
     assert {m.area for m in harness.MUTATIONS} >= {"controller", "estimator", "plant",
