@@ -5,15 +5,16 @@ Usage: ``python benchmarks/mutation_harness.py [--runs N] [--only NAME ...] [--w
 
 Each mutation changes one line of the source (controllers, estimators, plants, metrics, the
 simulator). For each, the source tree is staged into a temporary folder in the layout of the
-install (``nmpcbench/`` with ``plants/`` and ``controllers/`` inside it, as ``pyproject.toml``
-maps them), the line is patched there, and the quick study runs in a fresh interpreter whose
-``PYTHONPATH`` puts the staged tree first (ahead of the editable install's finder, which
-Python consults last; the installed entry points name modules, so they resolve into the
-staged tree) and whose working directory is the temporary folder. The records' source hash
-(another than the unmutated staged copy's) proves that the patched tree ran. The run is then
-checked against the baseline (``studies/baselines/quick.toml``) in the exact tier: every
-mutation must move at least one run. First an unmutated staged copy (``none``) must reproduce
-every run: the harness itself moves nothing.
+install (``nmpcbench/`` with ``plants/`` and ``controllers/`` inside it, as the
+``package-dir`` of ``pyproject.toml`` maps them), the line is patched there, and the quick
+study runs in a fresh interpreter whose ``PYTHONPATH`` puts the staged tree first (ahead of
+the editable install's finder, which Python consults last; the installed entry points name
+modules, so they resolve into the staged tree) and whose working directory is the temporary
+folder. The records' source hash (another than the unmutated staged copy's) proves that the
+patched tree ran. The run is then checked against the baseline
+(``studies/baselines/quick.toml``) in the exact tier: every mutation must move at least one
+run. First an unmutated staged copy (``none``) must reproduce every run: the harness itself
+moves nothing.
 
 ``--runs N`` runs the first N seeds only (the exact tier then compares those runs; default:
 the study's 20). Prints mutation -> runs moved, changes, first rows; with ``--record`` writes
@@ -29,14 +30,24 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = ROOT / "studies" / "quick.toml"
 BASELINE = ROOT / "studies" / "baselines" / "quick.toml"
-LAYOUT = {"nmpcbench": "nmpcbench", "plants": "nmpcbench/plants",
-          "controllers": "nmpcbench/controllers"}  # source folder -> staged package folder
+
+def _layout() -> dict[str, str]:
+    """Source folder -> staged package folder, from ``pyproject.toml``'s ``package-dir`` (e.g.
+    ``plants`` -> ``nmpcbench/plants``), outer packages first."""
+    dirs = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-dir"]
+    return {src: pkg.replace(".", "/") for pkg, src in sorted(dirs.items(),
+                                                              key=lambda kv: kv[0].count("."))}
+
+
+LAYOUT = _layout()
 
 
 @dataclass(frozen=True)
@@ -87,7 +98,7 @@ def stage(tmp: Path, mutation: Mutation | None) -> Path:
     pkg = tmp / "pkg"
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "*.egg-info")
     for src, dst in LAYOUT.items():
-        shutil.copytree(ROOT / src, pkg / dst, ignore=ignore)
+        shutil.copytree(ROOT / src, pkg / dst, ignore=ignore, dirs_exist_ok=True)
     if mutation is not None:
         src = mutation.file.split("/", 1)
         target = pkg / LAYOUT[src[0]] / src[1]
