@@ -17,7 +17,8 @@ run. First an unmutated staged copy (``none``) must reproduce every run: the har
 moves nothing.
 
 ``--runs N`` runs the first N seeds only (the exact tier then compares those runs; default:
-the study's 20). Prints mutation -> runs moved, changes, first rows; with ``--record`` writes
+the study's 20). Prints mutation -> runs moved, changes, first rows (and, with every run, how
+many band rows fail: what the bands alone would say); with ``--record`` writes
 ``benchmarks/results/mutation_harness.json``.
 """
 
@@ -130,7 +131,7 @@ def check_exact(out: Path, baseline_file: Path, subset: bool) -> dict:
     from nmpcbench.study.summary import summarize_dir
 
     base = baseline.load(baseline_file)
-    _, records, _ = summarize_dir(out)
+    _, records, summary = summarize_dir(out)
     tier, why = baseline.select_tier(tiers.path_of(records), base)
     if tier != "exact":
         raise RuntimeError(f"the staged run is not on the baseline's path: {why}")
@@ -138,7 +139,10 @@ def check_exact(out: Path, baseline_file: Path, subset: bool) -> dict:
     moved = tiers.exact(tiers.run_values(records), base.runs_recorded, base.exact_tolerance,
                         subset=subset)
     runs = sorted({(m.comparison, m.controller, m.seed) for m in moved})
+    # what the bands alone (the statistical tier's first half) say; not with a subset of runs
+    bands = None if subset else len(baseline.check(summary, base)[0])
     return {"runs": len(records), "runs_moved": len(runs), "changes": len(moved),
+            "band_failures": bands,
             "cells_moved": sorted({f"{c} / {k}" for c, k, _ in runs}),
             "first": [str(m) for m in moved[:5]], "source_hash": sorted(hashes)}
 
@@ -199,9 +203,11 @@ def main(argv: list[str] | None = None) -> int:
         ok &= good
         results.append(res)
         flag = "ok" if good else "FAILED"
+        bands = "" if res["band_failures"] is None else f"; bands alone: {res['band_failures']} " \
+            "rows fail"
         print(f"{name:40s} {res['area']:10s} {res['runs_moved']:4d} of {res['runs']} runs "
               f"moved, {res['changes']:5d} changes, {len(res['cells_moved'])} cells  {flag}"
-              f"  ({res['seconds']} s)", flush=True)
+              f"  ({res['seconds']} s){bands}", flush=True)
         for line in res["first"][:3]:
             print(f"    {line}", flush=True)
         if args.record:  # after every mutation: a run cut short keeps what it measured
