@@ -12,8 +12,9 @@ libraries excluded), not file times: reinstalling the same code gives the same h
 roots lie in a git checkout, the record also names its commit and whether files under the roots
 differ from it (``commit``, ``commit_dirty``; both None outside a checkout): the hash says whether
 two runs had the same code, the commit where to find it. ``platform``, ``cpu`` and
-``cpu_flags`` name the
-machine (figures and the study page print them; timings depend on them).
+``cpu_flags`` name the machine (figures and the study page print them; timings depend on them;
+``nmpcbench check`` compares the evaluation path: compiler and its version, flags, casadi,
+numpy, CPU flags).
 """
 
 from __future__ import annotations
