@@ -183,5 +183,6 @@ def provenance(imports: tuple[str, ...] = ()) -> dict[str, Any]:
         "cflags": os.environ.get("NMPCBENCH_CFLAGS", ""),
         "casadi": getattr(ca, "__version__", "?"), "numpy": np.__version__,
         "python": platform.python_version(), "machine": platform.machine(),
-        "platform": platform.platform(), "cpu": cpu(), "cores": os.cpu_count(),
+        "platform": platform.platform(), "cpu": cpu(),
+        "cores": os.cpu_count(),
     }
