@@ -59,8 +59,8 @@ def _fit(head: Sequence[str], rows: list[list[str]], width: int) -> list[str]:
 def terminal(s: Summary, width: int = WIDTH) -> str:
     """The summary of every comparison within ``width`` columns (module docstring)."""
     unit = "" if s.convention == "sum" else " × dt"
-    out = [f"Study {s.study!r}: means over the finite runs ({s.convention} convention{unit}); "
-           "full tables with std, medians and paired differences: table.md (or --wide)"[:width]]
+    out = [f"Study {s.study!r}: means over the finite runs ({s.convention} convention{unit})"
+           [:width], "(std, medians, paired differences, every column: table.md, or --wide)"]
     for comp in s.comparisons:
         head = ["controller", "runs", "success", *CRITERIA, "t med [ms]"]
         out += ["", f"{comp.label} (error in {comp.report_unit}, time in {comp.time_unit})"
