@@ -1,7 +1,7 @@
 """The smallest change a regression baseline catches, per row kind, measured two ways.
 
 Usage: ``python benchmarks/baseline_sensitivity.py --dir RESULTS [--baseline FILE]
-[--out results.json]`` where RESULTS is a results folder of the baseline's study and seeds
+[--out PATH | --record]`` where RESULTS is a results folder of the baseline's study and seeds
 (e.g. the ``recorded`` folder of ``nmpcbench baseline ... --keep DIR``; it is not modified).
 
 1. Records: for every row of the baseline, the row's quantity is scaled in every run of its
@@ -13,14 +13,14 @@ Usage: ``python benchmarks/baseline_sensitivity.py --dir RESULTS [--baseline FIL
    controller's runs re-run, into a copy of RESULTS): the relative move of its mean ISE and
    whether the check fails.
 
-Prints tables and writes JSON (default ``benchmarks/results/baseline_sensitivity.json``).
+Prints tables and writes JSON (default ``results/benchmarks/baseline_sensitivity.json``; the
+committed ``benchmarks/results/baseline_sensitivity.json`` only with ``--record``).
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
-import json
 import math
 import shutil
 import tempfile
@@ -28,6 +28,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.study import baseline
 from nmpcbench.study.config import load_study
@@ -108,8 +109,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", required=True)
     ap.add_argument("--baseline", default=str(ROOT / "studies" / "baselines" / "quick.toml"))
-    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"
-                                         / "baseline_sensitivity.json"))
+    add_output_args(ap, "baseline_sensitivity.json")
     ap.add_argument("--no-runs", action="store_true", help="skip the parameter perturbations")
     args = ap.parse_args()
     base = baseline.load(args.baseline)
@@ -156,8 +156,7 @@ def main() -> None:
     report["named"] = named
     if not args.no_runs:
         report["parameters"] = perturbations(args.dir, study, records, base)
-    Path(args.out).write_text(json.dumps(report, indent=1, default=str))
-    print(f"written to {args.out}")
+    write_results(output_path(args), report, default=str)
 
 
 def perturbations(folder, study, records, base) -> list[dict]:

@@ -1,6 +1,6 @@
 """Step time of CACC (median, p95 per control step) and its scaling in N and T_p.
 
-Usage: ``python benchmarks/bench_cacc.py [--out results.json] [--quick]
+Usage: ``python benchmarks/bench_cacc.py [--out PATH | --record] [--quick]
 [--inner-loop numpy|fused|both]``
 
 Measured with ``simulate`` (each ``controller.step`` is timed by the simulator), on the
@@ -18,14 +18,13 @@ and cart <= 0.5 ms, quadrotor case 1 <= 2 ms.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.compute.rollout import Rollout
 from nmpcbench.core.simulate import simulate
@@ -106,7 +105,7 @@ def rollout_calls(repeat: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_cacc.json"))
+    add_output_args(ap, "bench_cacc.json")
     ap.add_argument("--quick", action="store_true", help="fewer seeds and steps (smoke test)")
     ap.add_argument("--inner-loop", default="both", choices=("numpy", "fused", "both"))
     args = ap.parse_args()
@@ -153,9 +152,7 @@ def main() -> None:
             print(f"{N:5d} {il:6s} " + " ".join(f"{c:>15s}" for c in cells[il]))
     print("\nOne 20 x 10 CSTR rollout call (us): " + ", ".join(
         f"{k} {v:.1f}" for k, v in res["rollout_call"].items()))
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=2))
-    print(f"written to {args.out}")
+    write_results(output_path(args), res, indent=2)
 
 
 if __name__ == "__main__":

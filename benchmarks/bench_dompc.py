@@ -2,7 +2,7 @@
 
     pip install -e '.[bench]'          # do-mpc (never a runtime dependency of nmpcbench)
     python benchmarks/bench_dompc.py [--seeds 5] [--case 6.5min] [--alternate run|step|both]
-        [--out benchmarks/results/bench_dompc.json]
+        [--out PATH | --record]
 
 What each side runs, on the CSTR of ``plants/cstr.py`` (the 6.5 min case by default):
 
@@ -52,16 +52,13 @@ import platform
 import sys
 import time
 import warnings
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from _results import write_results
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.simulate import controller_rng, make_problem, noise_realization
 from nmpcbench.plugins.registry import create_controller, create_plant
-
-HERE = Path(__file__).parent
 
 
 def build_dompc(problem, nmpc):
@@ -226,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--case", default="6.5min")
     ap.add_argument("--alternate", choices=["run", "step", "both"], default="both",
                     help="interleave the loops per run, per step, or measure both (default)")
-    ap.add_argument("--out", default=str(HERE / "results" / "bench_dompc.json"))
+    add_output_args(ap, "bench_dompc.json")
     args = ap.parse_args(argv)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -241,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": "python benchmarks/bench_dompc.py " + " ".join(
             argv if argv is not None else sys.argv[1:]),
     }
-    write_results(args.out, result)
+    write_results(output_path(args), result)
     return 0
 
 

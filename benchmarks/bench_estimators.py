@@ -1,7 +1,7 @@
 """Estimators side by side: EKF, UKF, particle filter and MHE on the same data, one process.
 
     python benchmarks/bench_estimators.py [--seeds 20] [--only shadow|cacc|loop]
-                                          [--out benchmarks/results/bench_estimators.json]
+                                          [--out PATH | --record]
 
 1. ``shadow``: update time and accuracy. Per plant case and seed, the data (y(k), u(k-1)) come
    from one closed-loop run of NMPC on the true state (``estimator = "true"``): a realistic
@@ -36,10 +36,9 @@ import os
 import platform
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-from _results import write_results
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.metrics import rmse
 from nmpcbench.core.model import measured_states
@@ -47,7 +46,6 @@ from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop, controller_rng, make_problem
 from nmpcbench.plugins.registry import create_controller, create_estimator, create_plant
 
-HERE = Path(__file__).parent
 #: (label, estimator, params); the MHE variants show what each design choice costs or buys
 ESTIMATORS = [
     ("ekf", "ekf", {}), ("ukf", "ukf", {}), ("pf", "pf", {"n_particles": 500}),
@@ -250,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--only", choices=["shadow", "cacc", "loop"])
-    ap.add_argument("--out", default=str(HERE / "results" / "bench_estimators.json"))
+    add_output_args(ap, "bench_estimators.json")
     args = ap.parse_args(argv)
     result = {"machine": platform.platform(), "python": sys.version.split()[0],
               "seeds": args.seeds, "load_start": list(os.getloadavg())}
@@ -264,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\nNMPC with each estimator in the loop:")
         result["loop"] = bench_loop(args.seeds)
     result["load_end"] = list(os.getloadavg())
-    write_results(args.out, result)
+    write_results(output_path(args), result)
     return 0
 
 

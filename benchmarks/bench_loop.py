@@ -7,7 +7,8 @@ reductions for the divergence check), interleaved run by run in one process. Ove
 = (run wall time - the controller's step times) / steps. Also: the cost of one run of a built
 loop (``run``) against building and running (``simulate``) for a CSTR MPPI.
 
-Prints the numbers and writes ``benchmarks/results/bench_loop.json``.
+Prints the numbers and writes ``results/benchmarks/bench_loop.json`` (``--out PATH``; the
+committed ``benchmarks/results/bench_loop.json`` only with ``--record``).
 
     python benchmarks/bench_loop.py [--runs 40]
 """
@@ -15,12 +16,11 @@ Prints the numbers and writes ``benchmarks/results/bench_loop.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.interfaces import Step
 from nmpcbench.core.simulate import ClosedLoop, controller_rng, noise_realization, simulate
@@ -124,16 +124,14 @@ def run_vs_simulate(runs: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=40)
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_loop.json"))
+    add_output_args(ap, "bench_loop.json")
     args = ap.parse_args()
     rows = overhead(args.runs)
     mppi = run_vs_simulate(max(5, args.runs // 4))
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({
+    write_results(output_path(args), {
         "benchmark": "bench_loop", "machine": platform.platform(),
         "python": platform.python_version(), "runs": args.runs, "overhead": rows,
-        "cstr_mppi_run_vs_simulate": mppi}, indent=1))
-    print(f"wrote {args.out}")
+        "cstr_mppi_run_vs_simulate": mppi})
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@ number of particles, and the closed-loop criteria of NMPC with each estimator be
 Table 5. Prints tables and writes JSON.
 
     python benchmarks/bench_nmpc.py [--repeats 3] [--seeds 5]
-                                    [--out benchmarks/results/bench_nmpc.json]
+                                    [--out PATH | --record]
                                     [--only timing|estimators|criteria]
 
 Timing: wall time of ``controller.step`` in closed loop (median and 95th percentile over all
@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _results import write_results
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.metrics import CRITERIA, evaluate
 from nmpcbench.core.outcome import classify
@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--criteria-solver", default="sqp",
                     help="NMPC solver for the criteria (all converge to the same optimum)")
     ap.add_argument("--only", choices=["timing", "estimators", "criteria"])
-    ap.add_argument("--out", default=str(HERE / "results" / "bench_nmpc.json"))
+    add_output_args(ap, "bench_nmpc.json")
     args = ap.parse_args(argv)
     result = {"machine": platform.platform(), "python": sys.version.split()[0],
               "repeats": args.repeats, "seeds": args.seeds}
@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only in (None, "criteria"):
         print("\nClosed-loop criteria (mean ± std over seeds) beside the paper's Table 5:")
         result["criteria"] = bench_criteria(args.seeds, args.criteria_solver)
-    write_results(args.out, result)
+    write_results(output_path(args), result)
     return 0
 
 

@@ -3,7 +3,7 @@ five NMPC cases of the Table 5 study, paired by seed against IPOPT. Picks the de
 
     python benchmarks/bench_nmpc_solvers.py [--seeds 100] [--retry ipopt|none]
         [--solvers ipopt,sqp-qrqp,...] [--cases cstr-6.5,...]
-        [--out benchmarks/results/bench_nmpc_solvers.json]
+        [--out PATH | --record]
 
 Cases (the plant defaults of ``studies/paper_table5.toml``): CSTR 6.5 min and 15 min with the
 EKF, cart and spring 16 s with the EKF, quadrotor case 1 with the true state, quadrotor case 2
@@ -40,11 +40,10 @@ import argparse
 import platform
 import sys
 import time
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from _results import write_results
+from _results import add_output_args, output_path, write_results
 from scipy import stats
 
 from nmpcbench.core.metrics import evaluate
@@ -52,7 +51,6 @@ from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import simulate
 from nmpcbench.plugins.registry import create_controller, create_plant
 
-HERE = Path(__file__).parent
 CASES = {  # label: (plant, case, estimator)
     "cstr-6.5": ("cstr", "6.5min", "ekf"),
     "cstr-15": ("cstr", "15min", "ekf"),
@@ -199,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--retry", choices=["ipopt", "none"], default="ipopt")
     ap.add_argument("--solvers", default=",".join(SOLVERS))
     ap.add_argument("--cases", default=",".join(CASES))
-    ap.add_argument("--out", default=str(HERE / "results" / "bench_nmpc_solvers.json"))
+    add_output_args(ap, "bench_nmpc_solvers.json")
     args = ap.parse_args(argv)
     solvers, cases = args.solvers.split(","), args.cases.split(",")
     if "ipopt" not in solvers:
@@ -228,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
               "table": table, "choice": choice,
               "command": "python benchmarks/bench_nmpc_solvers.py " + " ".join(
                   argv if argv is not None else sys.argv[1:])}
-    write_results(args.out, result)
+    write_results(output_path(args), result)
     return 0
 
 

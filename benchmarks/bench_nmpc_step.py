@@ -1,7 +1,7 @@
 """Where an NMPC+EKF step's time goes on the CSTR, now and at an earlier commit, interleaved.
 
     python benchmarks/bench_nmpc_step.py [--before REF] [--rounds 5] [--seeds 4]
-        [--solvers ipopt,sqp-qrqp,...] [--out benchmarks/results/bench_nmpc_step.json]
+        [--solvers ipopt,sqp-qrqp,...] [--out PATH | --record]
 
 Each round runs the closed loop (CSTR 6.5 min, EKF, ``--seeds`` seeds) once with this checkout
 and, if ``--before`` is given, once with the code of that git commit (exported with ``git
@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _results import write_results
+from _results import add_output_args, output_path, write_results
 
 HERE = Path(__file__).parent
 ROOT = HERE.parent
@@ -174,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--solvers", default="ipopt,sqp-qrqp,sqp-hpipm,rti-qrqp")
     ap.add_argument("--child", help=argparse.SUPPRESS)
-    ap.add_argument("--out", default=str(HERE / "results" / "bench_nmpc_step.json"))
+    add_output_args(ap, "bench_nmpc_step.json")
     args = ap.parse_args(argv)
     if args.child:
         print(json.dumps(measure(args.child, args.seeds)))
@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
                     for r in rows["ratio_before_over_now"].values()), flush=True)
     result["command"] = "python benchmarks/bench_nmpc_step.py " + " ".join(
         argv if argv is not None else sys.argv[1:])
-    write_results(args.out, result)
+    write_results(output_path(args), result)
     return 0
 
 

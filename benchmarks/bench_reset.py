@@ -12,7 +12,8 @@ model; quadrotor case 1: control-only CACC and the true state; case 2: the stabi
 - reset: median and maximum milliseconds of ``reset(rng)`` of one built instance, resets 2 to
   ``--resets`` (the first may touch memory for the first time).
 
-Prints a table and writes ``benchmarks/results/bench_reset.json``. Timings on a shared machine
+Prints a table and writes ``results/benchmarks/bench_reset.json`` (``--out PATH``; the committed
+``benchmarks/results/bench_reset.json`` only with ``--record``). Timings on a shared machine
 are noisy; the medians are what to read.
 
     python benchmarks/bench_reset.py [--builds 5] [--resets 50] [--quick]
@@ -24,9 +25,9 @@ import argparse
 import json
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.simulate import controller_rng, make_problem
 from nmpcbench.plugins.registry import create_controller, create_estimator, create_plant
@@ -80,7 +81,7 @@ def main() -> None:
     ap.add_argument("--builds", type=int, default=5)
     ap.add_argument("--resets", type=int, default=50)
     ap.add_argument("--quick", action="store_true", help="CSTR only, fewer repetitions")
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "bench_reset.json"))
+    add_output_args(ap, "bench_reset.json")
     args = ap.parse_args()
     builds, resets = (2, 10) if args.quick else (args.builds, args.resets)
     rows = []
@@ -101,12 +102,10 @@ def main() -> None:
                   f"{res['reset_median_ms']:9.4f} {res['reset_max_ms']:8.4f}{flag}", flush=True)
     over = [r for r in rows if r["reset_median_ms"] > 1.0]
     print(f"resets above 1 ms (median): {len(over)} of {len(rows)}")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps({
+    write_results(output_path(args), {
         "benchmark": "bench_reset", "machine": platform.platform(),
         "python": platform.python_version(), "builds": builds, "resets": resets,
-        "rows": rows}, indent=1))
-    print(f"wrote {args.out}")
+        "rows": rows})
 
 
 if __name__ == "__main__":

@@ -1,14 +1,16 @@
 """Sampling-based MPC against gradient NMPC: step time at comparable sample budgets, and the
 closed-loop ISE against compute time per step (the trade-off figure).
 
-Usage: ``python benchmarks/bench_sampling.py [--out DIR] [--quick]``
+Usage: ``python benchmarks/bench_sampling.py [--out PATH.json | --record] [--quick]``
 
 Budgets: CACC evaluates N ants in each of l_max iterations (N x l_max rollouts per step; Table 2
 values per problem); MPPI samples K = N x l_max sequences once; PF-MPC carries the same number
 of control particles (plus its state particle filter). NMPC (IPOPT, SQP with qrqp, RTI) is the
 gradient reference. Each configuration runs over several seeds; step times are the median and
 p95 of all steps but the first (k = 0 builds the Functions), criteria the mean over seeds (sum
-convention). Writes ``bench_sampling.json`` and ``tradeoff.png``/``.pdf`` into ``--out``.
+convention). Writes ``bench_sampling.json`` and ``tradeoff.png``/``.pdf`` beside it: into
+``results/benchmarks/`` by default, beside ``--out``, or into the committed ``benchmarks/results/``
+with ``--record``.
 Target (real time with margin): MPPI with K = 200, T_p = 10 on the CSTR <= 0.5 ms per step.
 """
 
@@ -20,6 +22,7 @@ import platform
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, atomic_path, output_path, write_results
 
 from nmpcbench.controllers.paper import paper_parameters
 from nmpcbench.core.metrics import evaluate
@@ -95,17 +98,16 @@ def plot(rows: list[dict], path: Path, title: str) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     for suffix in (".png", ".pdf"):
-        fig.savefig(path.with_suffix(suffix), dpi=130)
+        with atomic_path(path.with_suffix(suffix)) as tmp:
+            fig.savefig(tmp, dpi=130)
     plt.close(fig)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    add_output_args(ap, "bench_sampling.json")
     ap.add_argument("--quick", action="store_true", help="fewer seeds and configurations")
     args = ap.parse_args()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     seeds = range(2 if args.quick else 5)
     res: dict = {"machine": platform.processor() or platform.machine(),
                  "python": platform.python_version(), "budgets": {}}
@@ -122,10 +124,10 @@ def main() -> None:
     plant = registry.create_plant("cstr", "15min")
     print("CSTR 15 min: ISE against compute time")
     res["tradeoff_cstr_15min"] = tradeoff(plant, seeds, args.quick)
-    plot(res["tradeoff_cstr_15min"], out / "tradeoff", "CSTR 15 min: closed-loop ISE vs "
-         "compute time per step")
-    (out / "bench_sampling.json").write_text(json.dumps(res, indent=2))
-    print(f"written to {out / 'bench_sampling.json'} and {out / 'tradeoff.png'}")
+    plot(res["tradeoff_cstr_15min"], output_path(args, "tradeoff.png"),
+         "CSTR 15 min: closed-loop ISE vs compute time per step")
+    write_results(output_path(args), res, indent=2)
+    print(f"and {output_path(args, 'tradeoff.png')} (.pdf)")
 
 
 if __name__ == "__main__":

@@ -7,16 +7,20 @@ builds the true plant, the loop binds its interpreted step), and with disturbanc
 plant, interleaved; the median wall time of each kind and of building one true plant alone.
 The machine is shared: compare the rows of one run with each other, not across runs.
 
-    python benchmarks/bench_scenario.py        # prints, writes results/bench_scenario.json
+    python benchmarks/bench_scenario.py [--out PATH | --record]
+
+Prints the rows and writes ``results/benchmarks/bench_scenario.json`` (``--out PATH``; the
+committed ``benchmarks/results/bench_scenario.json`` only with ``--record``).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core import mismatch
 from nmpcbench.core.disturbance import Disturbance
@@ -37,6 +41,9 @@ REPEATS = 15
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_output_args(ap, "bench_scenario.json")
+    args = ap.parse_args()
     rows = []
     for (name, case), (laws, dist) in CASES.items():
         plant = create_plant(name, case)
@@ -62,10 +69,8 @@ def main() -> None:
                    **{f"{k} median ms": float(np.median(v) * 1e3) for k, v in times.items()}}
             print(json.dumps(row), flush=True)
             rows.append(row)
-    path = Path(__file__).parent / "results" / "bench_scenario.json"
-    path.write_text(json.dumps({"note": "shared 2-core machine; medians of "
-                                f"{REPEATS} interleaved repeats", "rows": rows}, indent=1))
-    print(f"wrote {path}")
+    write_results(output_path(args), {"note": "shared 2-core machine; medians of "
+                                       f"{REPEATS} interleaved repeats", "rows": rows})
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
     python benchmarks/bench_study.py                       # Table 5, 1 and 2 workers
     python benchmarks/bench_study.py --runs 10 --workers 2 # a quicker look
-    python benchmarks/bench_study.py --before 6f49c13 --rounds 2
+    python benchmarks/bench_study.py --before 6f49c13 --rounds 2 [--out PATH | --record]
 
 What it does:
 
@@ -21,7 +21,8 @@ What it does:
    record writing and the summary with its tables; for the earlier version what its records
    allow: controller steps and the rest of each run (build, reset and simulator together).
 
-Prints a table and writes ``benchmarks/results/bench_study.json``. Run it on a quiet machine:
+Prints a table and writes ``results/benchmarks/bench_study.json`` (``--out PATH``; the committed
+``benchmarks/results/bench_study.json`` only with ``--record``). Run it on a quiet machine:
 the ratio is taken side by side, but two workers on two cores are disturbed by anything else.
 """
 
@@ -40,6 +41,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_BEFORE = "6f49c13"  # the recorded Table 5 run's commit, before build/reset
@@ -137,7 +139,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=1, help="timed rounds per setting")
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()),
                     help="where the earlier commit's checkout and venv are kept")
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/bench_study.json")
+    add_output_args(ap, "bench_study.json")
     args = ap.parse_args()
 
     before_dir = prepare_before(args.before, args.cache)
@@ -188,9 +190,7 @@ def main() -> None:
             print("  " + f"{label:18s}" + "".join(f"{p.get(k, 0.0):12.2f}" for k in keys))
         print(f"  in the parent: records written {t['records_written_s']} s, summary and "
               f"tables {t['summary_tables_s']:.2f} s")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=1))
-    print(f"\nwritten to {args.out}")
+    write_results(output_path(args), results)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """How many pairs does a paired BCa bootstrap interval need to mean what it says?
 
-Usage: ``python benchmarks/bootstrap_coverage.py [--reps 1000] [--out results.json]``
+Usage: ``python benchmarks/bootstrap_coverage.py [--reps 1000] [--out PATH | --record]``
 
 The summary's paired differences (``nmpcbench.study.statistics.paired_difference``) give a
 95 % BCa interval of the mean difference only from ``MIN_PAIRS`` pairs on. This script measures
@@ -19,10 +19,9 @@ caption's "95 %" would be a claim the numbers do not back. Prints a table and wr
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.study.statistics import paired_difference
 
@@ -61,8 +60,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results"
-                                         / "bootstrap_coverage.json"))
+    add_output_args(ap, "bootstrap_coverage.json")
     args = ap.parse_args()
     results = {kind: [coverage(kind, n, args.reps, args.seed) for n in SIZES]
                for kind in TRUE_MEAN}
@@ -70,9 +68,8 @@ def main() -> None:
     print("   n  " + "  ".join(f"{k:>10s}" for k in results))
     for i, n in enumerate(SIZES):
         print(f"{n:4d}  " + "  ".join(f"{results[k][i]['coverage']:10.3f}" for k in results))
-    Path(args.out).write_text(json.dumps({"reps": args.reps, "seed": args.seed,
-                                          "confidence": 0.95, "results": results}, indent=1))
-    print(f"written to {args.out}")
+    write_results(output_path(args), {"reps": args.reps, "seed": args.seed,
+                                      "confidence": 0.95, "results": results})
 
 
 if __name__ == "__main__":

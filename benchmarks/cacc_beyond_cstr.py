@@ -1,7 +1,8 @@
 """CACC beyond the CSTR: cart and spring 16 s and quadrotor case 1, what fails and what fixes it.
 
 Usage: ``python benchmarks/cacc_beyond_cstr.py [--seeds 50] [--study-seeds 100]
-[--sections before_after,budget,control_horizon,estimate,mppi] [--out results.json]``
+[--sections before_after,budget,control_horizon,estimate,mppi] [--out PATH | --record]
+[--plot-only]``
 
 Sections (tuning and diagnosis on seeds 20000.. that no shipped study runs; the before/after
 comparison on the study seeds 0..99):
@@ -25,8 +26,10 @@ comparison on the study seeds 0..99):
 - ``mppi``: MPPI (one iteration of K samples, its defaults otherwise) against K = 50 .. 3200 on
   both cases; on the cart with its default EKF and with the particle filter.
 
-Writes every number to ``benchmarks/results/cacc_beyond_cstr.json`` (sections run again replace
-their entry) and the curves to ``cacc_beyond_cstr.png`` (``--plot-only`` redraws them).
+Writes every number to ``results/benchmarks/cacc_beyond_cstr.json`` (``--out PATH``; the committed
+``benchmarks/results/cacc_beyond_cstr.json`` only with ``--record``; sections run again replace
+their entry) and the curves to ``cacc_beyond_cstr.png`` beside it (``--plot-only`` redraws them,
+from the recorded numbers if there are none at the output path).
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, atomic_path, default_path, output_path, write_results
 
 from nmpcbench.controllers.paper import paper_parameters
 from nmpcbench.core.metrics import evaluate, rmse
@@ -230,7 +234,8 @@ def plot(res: dict, path: Path) -> None:
         axes[2].set(title="quadrotor case1, robust, Table 2 colony", xlabel="T_c (T_p = 8)",
                     ylabel="success [%]", ylim=(-3, 105))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     print(f"figure: {path}")
 
 
@@ -243,13 +248,16 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=50, help="tuning/diagnosis seeds from 20000")
     ap.add_argument("--study-seeds", type=int, default=100, help="seeds 0.. for before_after")
     ap.add_argument("--sections", default=",".join(SECTIONS))
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results" /
-                                         "cacc_beyond_cstr.json"))
-    ap.add_argument("--plot-only", action="store_true", help="only draw the figure from --out")
+    add_output_args(ap, "cacc_beyond_cstr.json")
+    ap.add_argument("--plot-only", action="store_true",
+                    help="only draw the figure from the output's (else the recorded) numbers")
     args = ap.parse_args()
-    path = Path(args.out)
+    path = output_path(args)
     res = json.loads(path.read_text()) if path.exists() else {}
     if args.plot_only:
+        recorded = default_path(args.output_name, record=True)
+        if not res and recorded.exists():
+            res = json.loads(recorded.read_text())
         plot(res, path.with_suffix(".png"))
         return
     res.update(machine=platform.processor() or platform.machine(), python=platform.python_version(),
@@ -258,9 +266,7 @@ def main() -> None:
     for name in args.sections.split(","):
         seeds = range(args.study_seeds) if name == "before_after" else tuning
         res[name] = SECTIONS[name](seeds)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(res, indent=2))  # after every section: a partial run counts
-    print(f"written to {path}")
+        write_results(path, res, indent=2)  # after every section: a partial run counts
     plot(res, path.with_suffix(".png"))
 
 

@@ -1,6 +1,6 @@
 """CACC closed loop with the numpy and the fused inner loop: do their statistics agree?
 
-Usage: ``python benchmarks/compare_inner_loops.py [--seeds 20] [--out results.json]``
+Usage: ``python benchmarks/compare_inner_loops.py [--seeds 20] [--out PATH | --record]``
 
 The two inner loops (``Config.inner_loop``) consume the same random numbers and agree to
 rounding on one step (``tests/test_cacc_fused.py``), but the colony amplifies rounding (a
@@ -16,10 +16,9 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
-from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.outcome import classify
@@ -75,8 +74,7 @@ def main() -> None:
     ap.add_argument("--cases", default="", help="only these plant/case, comma separated "
                     "(e.g. quadrotor/case1)")
     ap.add_argument("--variants", default="paper,robust")
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results" /
-                                         "compare_inner_loops.json"))
+    add_output_args(ap, "compare_inner_loops.json")
     args = ap.parse_args()
     res = {"seeds": args.seeds, "convention": "sum", "cases": []}
     print(f"CACC, numpy vs fused inner loop, seeds 0..{args.seeds - 1}: success counts, mean "
@@ -94,9 +92,7 @@ def main() -> None:
             print(f"{name:11s} {case:6s} {variant:6s} " + " | ".join(cells)
                   + f" | paired diff {fmt(r['paired_ise_diff_in_se'], '+.2f')} SE, identical runs "
                     f"{r['runs_identical_to_1e-6']}", flush=True)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=2))
-    print(f"written to {args.out}")
+    write_results(output_path(args), res, indent=2)
 
 
 if __name__ == "__main__":

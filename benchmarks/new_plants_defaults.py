@@ -2,7 +2,7 @@
 settings the plant docstrings recommend). Prints a table and writes JSON.
 
     python benchmarks/new_plants_defaults.py [--seeds 5]
-                                             [--out benchmarks/results/new_plants_defaults.json]
+                                             [--out PATH | --record]
 
 For each plant case and controller: the outcome of runs with seeds 0..seeds-1 (success and each
 failure kind, ``error`` with the message where the controller could not be built or raised),
@@ -21,6 +21,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.outcome import classify, plateau_errors
 from nmpcbench.core.simulate import simulate
@@ -59,7 +60,7 @@ def run_cell(plant, name: str, params: dict, seeds: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--out", default=str(HERE / "results" / "new_plants_defaults.json"))
+    add_output_args(ap, "new_plants_defaults.json")
     args = ap.parse_args()
     rows = []
     for plant_name, case in CASES:
@@ -74,8 +75,7 @@ def main() -> None:
                   f"tail {np.round(tail, 2).tolist() if tail else '-'} "
                   f"{cell['seconds_per_run'] or 0:.2f} s  {cell['message'][:60]}", flush=True)
     out = {"seeds": args.seeds, "machine": platform.platform(), "rows": rows}
-    Path(args.out).write_text(json.dumps(out, indent=1))
-    print(f"wrote {args.out}")
+    write_results(output_path(args), out)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """CACC over many seeds: success rates, mean criteria beside the paper's Table 5, N_t effect.
 
-Usage: ``python benchmarks/study_cacc.py [--seeds 50] [--out results.json] [--nt-seeds 20]``
+Usage: ``python benchmarks/study_cacc.py [--seeds 50] [--out PATH | --record] [--nt-seeds 20]``
 
 For every case of the paper (CSTR 6.5 and 15 min with Gaussian and uniform noise, cart and
 spring 6 and 16 s, quadrotor cases 1 and 2) and both variants, runs seeds 0..S-1 and reports
@@ -15,10 +15,10 @@ from __future__ import annotations
 import argparse
 import collections
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.metrics import CRITERIA, evaluate
 from nmpcbench.core.outcome import classify
@@ -78,7 +78,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=50)
     ap.add_argument("--nt-seeds", type=int, default=20)
-    ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "study_cacc.json"))
+    add_output_args(ap, "study_cacc.json")
     args = ap.parse_args()
     paper = table5()
     res = {"convention": "sum", "seeds": args.seeds, "cases": [], "N_t": []}
@@ -103,9 +103,7 @@ def main() -> None:
             print(f"  {variant:6s} N_t {nt:2d}: success {r['success_rate']:.0%}  mean ISE "
                   f"{fmt(r['mean']['ISE'])}  ITAE {fmt(r['mean']['ITAE'])}  rmse C "
                   f"{r['rmse_mean']['C']:.3g}")
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(res, indent=2))
-    print(f"written to {args.out}")
+    write_results(output_path(args), res, indent=2)
 
 
 if __name__ == "__main__":

@@ -8,18 +8,21 @@ seeds that no shipped study evaluates (10000-10002), with the EKF feeding the un
 as in the study. A run that diverges or ends in a failure costs a penalty. The cart-pole has
 one input for two controlled states, which a multi-loop PID cannot pair: it has no row.
 
-    python benchmarks/tune_benchmark_pid.py           # prints the gains, writes the JSON
+    python benchmarks/tune_benchmark_pid.py [--out PATH | --record]  # prints gains, writes JSON
 
-Results: benchmarks/results/tune_benchmark_pid.json (gains, mean ISE, evaluations, time).
+Results (gains, mean ISE, evaluations, time): ``results/benchmarks/tune_benchmark_pid.json``
+(``--out PATH``; the committed ``benchmarks/results/tune_benchmark_pid.json`` only with
+``--record``).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import time
-from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 from scipy.optimize import differential_evolution
 
 from nmpcbench.core.metrics import evaluate
@@ -70,14 +73,15 @@ def tune(name: str, case: str, maxiter: int = 20, popsize: int = 10) -> dict:
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_output_args(ap, "tune_benchmark_pid.json")
+    args = ap.parse_args()
     out = []
     for name, case in CASES:
         row = tune(name, case)
         print(json.dumps(row), flush=True)
         out.append(row)
-    path = Path(__file__).parent / "results" / "tune_benchmark_pid.json"
-    path.write_text(json.dumps({"method": __doc__.split("\n\n")[1], "rows": out}, indent=1))
-    print(f"wrote {path}")
+    write_results(output_path(args), {"method": __doc__.split("\n\n")[1], "rows": out})
 
 
 if __name__ == "__main__":
