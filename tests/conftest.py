@@ -5,6 +5,42 @@ import pytest
 
 from nmpcbench.plugins.registry import create_plant
 
+#: ``NMPCBENCH_EVAL_PATH`` as the session started: when set (``auto``, ``compiled``,
+#: ``interpreted``), every test uses it, e.g. ``NMPCBENCH_EVAL_PATH=auto pytest`` compiles
+#: wherever the code would outside the tests.
+SESSION_EVAL_PATH = os.environ.get("NMPCBENCH_EVAL_PATH")
+
+#: test modules whose subject is compiled code or the difference the evaluation path makes,
+#: marked ``compiled`` here (other tests may carry the marker themselves)
+COMPILED_MODULES = {
+    # measures how far results move between the compiled and the interpreted path
+    "test_baseline.py",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in COMPILED_MODULES:
+            item.add_marker(pytest.mark.compiled)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """Where a test (its fixtures included, and the workers and command lines it starts) asks
+    for the ``"auto"`` evaluation path it gets the interpreted one: no test waits for gcc to
+    build code it does not test. Tests marked ``compiled`` keep ``"auto"`` (compiled where a C
+    compiler works); an explicit ``"compiled"`` or ``"interpreted"`` is always kept
+    (:func:`nmpcbench.compute.codegen.compile_function`). Set before the test's fixtures are
+    built, so a fixture of a wider scope gets the path of the first test that needs it."""
+    if SESSION_EVAL_PATH is None:
+        compiled = item.get_closest_marker("compiled") is not None
+        os.environ["NMPCBENCH_EVAL_PATH"] = "auto" if compiled else "interpreted"
+
+
+def pytest_unconfigure(config):
+    if SESSION_EVAL_PATH is None:
+        os.environ.pop("NMPCBENCH_EVAL_PATH", None)
+
 
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_code_cache(tmp_path_factory):
