@@ -28,12 +28,13 @@ def pytest_collection_modifyitems(config, items):
 def pytest_runtest_setup(item):
     """Where a test (its fixtures included, and the workers and command lines it starts) asks
     for the ``"auto"`` evaluation path it gets the interpreted one: no test waits for gcc to
-    build code it does not test. Tests marked ``compiled`` keep ``"auto"`` (compiled where a C
-    compiler works); an explicit ``"compiled"`` or ``"interpreted"`` is always kept
+    build code it does not test. Tests marked ``compiled`` or ``slow`` keep ``"auto"``
+    (compiled where a C compiler works; the slow tier's long runs repay the compiler and run as
+    users run); an explicit ``"compiled"`` or ``"interpreted"`` is always kept
     (:func:`nmpcbench.compute.codegen.compile_function`). Set before the test's fixtures are
     built, so a fixture of a wider scope gets the path of the first test that needs it."""
     if SESSION_EVAL_PATH is None:
-        compiled = item.get_closest_marker("compiled") is not None
+        compiled = any(item.get_closest_marker(m) is not None for m in ("compiled", "slow"))
         os.environ["NMPCBENCH_EVAL_PATH"] = "auto" if compiled else "interpreted"
 
 
