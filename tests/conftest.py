@@ -15,6 +15,8 @@ SESSION_EVAL_PATH = os.environ.get("NMPCBENCH_EVAL_PATH")
 COMPILED_MODULES = {
     # measures how far results move between the compiled and the interpreted path
     "test_baseline.py",
+    # code generation itself: "auto" compiles, falls back, caches
+    "test_rollout.py",
 }
 
 

@@ -4,6 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from nmpcbench.compute import codegen
 from nmpcbench.controllers.cacc import colony
 from nmpcbench.controllers.cacc import fused_graph as fg
 from nmpcbench.core.errors import ConfigError
@@ -121,8 +122,22 @@ def test_one_step_matches_numpy(name, case, params):
     """Same random numbers, same colony: the first step (initial colony) and, from the numpy
     controller's state, a propagated one (carry_best included) agree to 1e-8 of the search
     range. (The colony amplifies rounding: a 1-ulp perturbation of J alone moves a 10-iteration
-    step by up to ~1e-9, so this is rounding, not a tolerance for differences in logic.)"""
-    plant, (a, b) = _pair(name, case, params)
+    step by up to ~1e-9, so this is rounding, not a tolerance for differences in logic.)
+    The path is the session's (interpreted in the tests, tests/conftest.py)."""
+    _check_one_step(name, case, params, "auto")
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+def test_one_step_matches_numpy_compiled():
+    """The same on the compiled path (the optimized library, all l_max iterations), for the
+    CSTR robust variant."""
+    _check_one_step("cstr", "6.5min", {"variant": "robust"}, "compiled")
+
+
+def _check_one_step(name, case, params, path):
+    plant, (a, b) = _pair(name, case, params, path=path)
+    if path != "auto":
+        assert a.eval_path == b.eval_path == path
     y = plant.x0 if plant.full_state else np.asarray(plant.h(plant.x0)).ravel()
     _assert_same_step(plant, (a, b), 0, y, 1e-8)
     # continue from the numpy controller's state exactly
