@@ -1,7 +1,7 @@
 """NMPC on every shipped case: SQP iterations, failures, IPOPT retries and step times per step.
 
     python benchmarks/bench_nmpc_cases.py [--seeds 3] [--first-seed 10000]
-        [--configs default,gn] [--cases cstr-6.5,...] [--record [PATH]]
+        [--configs default,gn] [--cases cstr-6.5,...] [--record | --out PATH]
 
 Cases: the paper's five NMPC cases (CSTR 6.5 and 15 min, cart and spring 16 s, quadrotor case 1
 with the true state and case 2, as ``studies/paper_table5.toml``) and the seven cases of
@@ -30,8 +30,8 @@ of the times: it includes CasADi's first-call setup):
   paired mean difference to the first relative to the first's mean (same OCP within
   tolerance: ~0).
 
-The JSON result is written only with ``--record`` (default path
-``benchmarks/results/bench_nmpc_cases.json``).
+The JSON result goes to the committed ``benchmarks/results/bench_nmpc_cases.json`` only with
+``--record`` (else ``--out PATH`` or ``results/benchmarks/``).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from _results import write_results
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.controllers.nmpc import chain
 from nmpcbench.core.metrics import evaluate
@@ -215,8 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=10000)
     ap.add_argument("--configs", default="exact,gn-rel,fatrop")
     ap.add_argument("--cases", default=",".join(CASES))
-    ap.add_argument("--record", nargs="?", const=str(HERE / "results" /
-                                                    "bench_nmpc_cases.json"), default=None)
+    add_output_args(ap, "bench_nmpc_cases.json")
     args = ap.parse_args(argv)
     configs, cases = args.configs.split(","), args.cases.split(",")
     bad = [c for c in configs if c not in CONFIGS] + [c for c in cases if c not in CASES]
@@ -235,8 +234,8 @@ def main(argv: list[str] | None = None) -> int:
         table[case] = run_case(case, configs, seeds)
         print_table(case, table[case])
     print(f"\n({time.perf_counter() - t0:.0f} s)")
-    if args.record:
-        write_results(args.record, {
+    if True:  # the JSON: --record (committed), --out, or results/benchmarks
+        write_results(output_path(args), {
             "machine": platform.platform(), "python": sys.version.split()[0],
             "casadi": ca.__version__, "seeds": seeds,
             "cases": {c: dict(zip(("plant", "case", "estimator", "params"), CASES[c],

@@ -3,7 +3,7 @@ test-only plants of ``tests/plants_testonly.py``) and on the shipped newer plant
 counts on held-out seeds 10000.. (issue 17, part 5).
 
     python benchmarks/defaults_any_plant.py [--seeds 5] [--plants oscillator,cart_pole:stabilize]
-                                            [--controllers nmpc,lqr] [--testonly] [--record NAME]
+                                     [--controllers nmpc,lqr] [--testonly] [--name N] [--record]
 
 Per plant case and controller: successes out of the runs, the failure kinds (``error`` where
 the controller could not be built), the median fraction of steps with an input at a bound
@@ -11,7 +11,8 @@ the controller could not be built), the median fraction of steps with an input a
 >= 80 % of them). ``cacc/...`` rows are the variants with their defaults; ``cacc/.../colony``
 forces the colony's own estimate (``estimator = "colony"``), to measure both sides of the
 default's filter fallback. Seeds start at 10000, outside every study's evaluation seeds.
-JSON is written only with ``--record NAME`` (``benchmarks/results/defaults_any_plant_NAME.json``).
+The JSON ``defaults_any_plant_NAME.json`` (``--name``) goes to the committed
+``benchmarks/results/`` only with ``--record`` (else ``--out`` or ``results/benchmarks/``).
 
 Recorded (``before_*``: main's code at b25c1e1 with the test-only plants, commit 9b9487b;
 ``after_*``: this branch), ``--seeds 5 --testonly`` and ``--seeds 3 --plants
@@ -50,6 +51,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_text
 
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop
@@ -124,8 +126,8 @@ def main() -> None:
     ap.add_argument("--plants", default="", help="comma-separated names or name:case")
     ap.add_argument("--controllers", default="", help="comma-separated row labels")
     ap.add_argument("--testonly", action="store_true", help="the test-only plants only")
-    ap.add_argument("--record", default="", help="write benchmarks/results/"
-                    "defaults_any_plant_NAME.json")
+    ap.add_argument("--name", default="run", help="the JSON is defaults_any_plant_NAME.json")
+    add_output_args(ap, "defaults_any_plant.json")
     args = ap.parse_args()
     seeds = list(range(SEED0, SEED0 + args.seeds))
     chosen = [c for c in args.controllers.split(",") if c]
@@ -149,12 +151,12 @@ def main() -> None:
                   f"{vs}/{len(nmpc_ok or ())}  sat {sat:5s} "
                   f"{json.dumps(cell['outcomes']):34s} {cell['seconds']:6.1f} s "
                   f"{json.dumps(cell['describe'])[:60]} {cell['message'][:70]}", flush=True)
-    if args.record:
+    if True:  # --record: the committed benchmarks/results; else --out or results/benchmarks
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, cwd=HERE).stdout.strip()
         out = {"seeds": seeds, "commit": commit, "machine": platform.platform(), "rows": rows}
-        path = HERE / "results" / f"defaults_any_plant_{args.record}.json"
-        path.write_text(json.dumps(out, indent=1))
+        path = output_path(args, f"defaults_any_plant_{args.name}.json")
+        write_text(path, json.dumps(out, indent=1))
         print(f"wrote {path}")
 
 

@@ -150,10 +150,10 @@ def check_exact(out: Path, baseline_file: Path, subset: bool) -> dict:
 def _write(args: argparse.Namespace, argv: list[str] | None, results: list[dict],
            complete: bool) -> None:
     sys.path.insert(0, str(Path(__file__).parent))
-    from _results import write_results
+    from _results import output_path, write_results
 
     words = argv if argv is not None else sys.argv[1:]
-    write_results(ROOT / "benchmarks" / "results" / "mutation_harness.json",
+    write_results(output_path(args),
                   {"command": " ".join(["python", "benchmarks/mutation_harness.py", *words]),
                    "baseline": str(args.baseline), "runs": args.runs, "complete": complete,
                    "mutations": results})
@@ -165,8 +165,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="+", metavar="NAME", help="these mutations only")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--baseline", type=Path, default=BASELINE)
-    ap.add_argument("--record", action="store_true", help="write benchmarks/results/"
-                    "mutation_harness.json")
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _results import add_output_args
+
+    add_output_args(ap, "mutation_harness.json")
     args = ap.parse_args(argv)
     for flag, v in (("--runs", args.runs), ("--workers", args.workers)):
         if v is not None and v < 1:
@@ -210,7 +212,8 @@ def main(argv: list[str] | None = None) -> int:
               f"  ({res['seconds']} s){bands}", flush=True)
         for line in res["first"][:3]:
             print(f"    {line}", flush=True)
-        if args.record:  # after every mutation: a run cut short keeps what it measured
+        if True:  # after every mutation (a run cut short keeps what it measured); the
+            # committed benchmarks/results only with --record
             _write(args, argv, results, complete=m is chosen[-1])
     caught = sum(r.get("caught", False) for r in results[1:])
     print(f"\n{caught} of {len(chosen)} mutations failed the exact check; the unmutated copy "

@@ -32,7 +32,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--keep", type=Path, required=True)
     ap.add_argument("--baseline", type=Path, default=ROOT / "studies/baselines/quick.toml")
-    ap.add_argument("--record", action="store_true")
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _results import add_output_args, output_path, write_results
+
+    add_output_args(ap, "paired_power.json")
     args = ap.parse_args(argv)
     folders = sorted(args.keep.glob("path_*"))
     if not folders:
@@ -61,11 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     for cell, row in table.items():
         print(f"{cell:40s} {row['false_alarms']:>8d}/{n:<3d} " + " ".join(
             f"{row[str(d)]:>8d}/{n:<3d}" for d in SHIFTS))
-    if args.record:
-        sys.path.insert(0, str(Path(__file__).parent))
-        from _results import write_results
-
-        write_results(ROOT / "benchmarks" / "results" / "paired_power.json",
+    if True:  # the committed benchmarks/results only with --record
+        write_results(output_path(args),
                       {"command": "python benchmarks/paired_power.py " + " ".join(
                           argv if argv is not None else sys.argv[1:]),
                        "paths": [f.name for f in folders], "alpha": base.alpha,

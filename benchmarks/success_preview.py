@@ -16,15 +16,15 @@ fixed from Table 2, never from these seeds' outcomes.
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import tempfile
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
+from nmpcbench.pipeline import run_study
 from nmpcbench.study.config import load_study
-from nmpcbench.study.results import run_study
 
 ROOT = Path(__file__).resolve().parents[1]
 PREVIEW = 10  # samples: Table 2's T_p of the CSTR
@@ -51,7 +51,7 @@ def compare(study: str, runs: int, tmp: Path) -> list[dict]:
     for mode, preview in (("before", None), ("after", PREVIEW)):
         path = _cstr15_only(src, preview, tmp / f"{src.stem}_{mode}.toml")
         res[mode] = run_study(load_study(path, runs=runs), tmp / f"{src.stem}_{mode}",
-                              workers=1, progress=False).runs
+                              workers=1, progress=False, plots=False).runs
     m = res["before"].merge(res["after"], on=["variant", "controller", "seed"],
                             suffixes=("_before", "_after"))
     same = bool(np.array_equal(m["ISE_before"], m["ISE_after"], equal_nan=True))
@@ -70,6 +70,7 @@ def compare(study: str, runs: int, tmp: Path) -> list[dict]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=10)
+    add_output_args(ap, "success_preview.json")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -78,9 +79,8 @@ def main() -> None:
     for r in rows:
         print(f"{r['study']:18s} {r['variant']:28s} {r['controller']:22s} before {r['before']}"
               f"  after {r['after']}  changed {r['changed']}/{r['runs']}")
-    out = ROOT / "benchmarks" / "results" / "success_preview.json"
-    out.write_text(json.dumps({"preview_samples": PREVIEW, "runs": args.runs, "seed": 0,
-                               "cells": rows}, indent=1))
+    out = write_results(output_path(args), {"preview_samples": PREVIEW, "runs": args.runs,
+                                            "seed": 0, "cells": rows})
     print(f"written {out}")
 
 

@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _results import write_results
+from _results import add_output_args, default_path, output_path, write_results
 
 from nmpcbench.study.config import load_study
 from nmpcbench.study.runner import cell_run
@@ -45,7 +45,6 @@ CASES = {
                                      'name = "cacc"\nparams = { variant = "robust" }'),
 }
 HELD_OUT_FIRST = 20_000
-RESULT = Path(__file__).parent / "results" / "tuning_optimizers.json"
 
 
 def _study_text(variant: str, controller: str, sampler: str, seed: int, budget: int,
@@ -63,11 +62,12 @@ def main() -> None:
     ap.add_argument("--held-out", type=int, default=10, help="held-out runs of the best")
     ap.add_argument("--repeats", type=int, default=3, help="sampler seeds per sampler")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--record", action="store_true", help="write the JSON result")
+    add_output_args(ap, "tuning_optimizers.json")
     ap.add_argument("--show", action="store_true", help="summarize the recorded JSON only")
     args = ap.parse_args()
     if args.show:
-        show(summarize(json.loads(RESULT.read_text())["rows"]))
+        show(summarize(json.loads(default_path("tuning_optimizers.json", True)
+                                  .read_text())["rows"]))
         return
     rows = []
     held = tuple(range(HELD_OUT_FIRST, HELD_OUT_FIRST + args.held_out))
@@ -100,8 +100,9 @@ def main() -> None:
           f"runs, {args.seeds} tuning seeds, {args.held_out} held-out seeds from "
           f"{HELD_OUT_FIRST}); in parentheses the ratio to the best sampler of the case:")
     show(summary)
-    if args.record:
-        write_results(RESULT, {"settings": vars(args), "rows": rows, "summary": summary})
+    write_results(output_path(args), {"settings": {k: (str(v) if isinstance(v, Path) else v)
+                                                   for k, v in vars(args).items()},
+                                      "rows": rows, "summary": summary})
 
 
 def summarize(rows: list[dict]) -> dict:
