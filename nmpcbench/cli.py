@@ -288,7 +288,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     base = baseline.load(args.baseline)
     _, records, summary = summarize_dir(args.dir)
     bands, n, notes = baseline.check(summary, base)
-    fails: list[baseline.Failure | tiers.PairedFailure] = list(bands)
+    fails: list[baseline.Failure] = list(bands)
     tier, why = baseline.select_tier(tiers.path_of(records), base)
     print(f"tier: {tier} ({why})")
     if fails and n == 0:

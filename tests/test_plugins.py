@@ -121,3 +121,13 @@ def test_results_of_a_runtime_plugin_read_after_its_registration_is_gone(tmp_pat
         assert len(traj) > 1 and "tank" in registry.names("plant")
     finally:
         registry._extra["plant"].pop("tank", None)
+
+
+def test_readme_study_built_in_python_runs(tmp_path):
+    import nmpcbench as nb
+
+    block = next(b for b in _python_blocks() if "nb.Study.build(" in b)
+    block = block.replace('"results/mine"', repr(str(tmp_path / "mine")))
+    ns: dict = {"nb": nb}
+    exec(block, ns)
+    assert len(ns["res"].runs) == 20 and (tmp_path / "mine" / "index.html").is_file()

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.study.baseline_runs import RunValue, path_difference
+from nmpcbench.study.baseline_runs import Failure, RunValue, path_difference
 from nmpcbench.study.summary import Cell, Summary
 
 KINDS = ("recorded", "outcome", "finite", "mean", "median")
@@ -60,17 +60,6 @@ class Row:
         if math.isnan(self.value):
             return math.isnan(v)
         return math.isfinite(v) and self.lo <= v <= self.hi
-
-
-@dataclass(frozen=True)
-class Failure:
-    comparison: str
-    controller: str
-    what: str
-    message: str
-
-    def __str__(self) -> str:
-        return f"{self.comparison} / {self.controller} / {self.what}: {self.message}"
 
 
 @dataclass(frozen=True)

@@ -71,8 +71,9 @@ class Moved:
 
 
 @dataclass(frozen=True)
-class PairedFailure:
-    """A paired test that rejected "no change" (statistical tier)."""
+class Failure:
+    """A check that failed: a band row, or a paired test that rejected "no change"
+    (statistical tier)."""
 
     comparison: str
     controller: str
@@ -211,7 +212,7 @@ def n_tests(base: Sequence[RunValue]) -> int:
 
 
 def paired(now: Mapping[tuple, RunValue], base: Sequence[RunValue],
-           alpha: float) -> tuple[list[PairedFailure], int]:
+           alpha: float) -> tuple[list[Failure], int]:
     """The paired tests of ``now`` against the baseline's runs, each at level ``alpha``:
     failures and the number of tests made."""
     fails, n = [], 0
@@ -222,7 +223,7 @@ def paired(now: Mapping[tuple, RunValue], base: Sequence[RunValue],
         n += 1
         p, lost, won = flip_p([o.outcome for o, _ in pairs], [w.outcome for _, w in pairs])
         if p < alpha:
-            fails.append(PairedFailure(comp, ctrl, "paired outcome", f"{lost} runs lost and "
+            fails.append(Failure(comp, ctrl, "paired outcome", f"{lost} runs lost and "
                                        f"{won} gained success (exact binomial p {p:.3g} < "
                                        f"{alpha:.3g})"))
         for q in stat_quantities(runs[0].values):
@@ -233,7 +234,7 @@ def paired(now: Mapping[tuple, RunValue], base: Sequence[RunValue],
             p = signed_rank_p(d)
             if p < alpha:
                 scale = " (log)" if np.all(old[np.isfinite(old)] > 0) else ""
-                fails.append(PairedFailure(comp, ctrl, f"paired {q}", f"Wilcoxon signed-rank p "
+                fails.append(Failure(comp, ctrl, f"paired {q}", f"Wilcoxon signed-rank p "
                                            f"{p:.3g} < {alpha:.3g} ({int(np.sum(d != 0))} of "
                                            f"{d.size} pairs moved, median change "
                                            f"{float(np.median(d)):+.3g}{scale})"))
