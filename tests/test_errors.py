@@ -42,7 +42,6 @@ def test_unknown_parameter_lists_valid_ones():
 @pytest.mark.parametrize("key,value,match", [
     ("x0", [0.1], "x0 has 1 entries but needs 2"),
     ("u0", [1.0, 2.0], "u0 has 2 entries but needs 1"),
-    ("u0", [200.0], "outside the input bounds"),
     ("x0", [0.1, 700.0], "outside the plausible state box"),
     ("x0", [np.nan, 440.0], "NaN"),
 ])
@@ -97,3 +96,18 @@ def test_cli_reports_errors_with_exit_code_2(capsys):
     assert "unknown plant 'nope'" in capsys.readouterr().err
     assert main(["simulate", "--plant", "cstr", "--controller", "pid", "--set", "kp"]) == 2
     assert "KEY=VALUE" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, params", [("nmpc", {"solver": "sqp"}), ("pid", {}),
+                                          ("hold", {}), ("mppi", {}), ("lqr", {}),
+                                          ("pfmpc", {}), ("cacc", {"variant": "robust"})])
+def test_an_initial_input_outside_the_bounds_is_history(name, params):
+    """u0 = 0 l/min below the CSTR's 80 l/min bound (do-mpc's examples start so): every
+    controller runs, and every applied input lies inside the bounds."""
+    from nmpcbench.core.simulate import simulate
+    from nmpcbench.plugins.registry import create_controller
+
+    plant = create_plant("cstr", "6.5min", u0=[0.0], duration=0.5)
+    run = simulate(plant, create_controller(name, params), seed=10_000)
+    assert run.status == "ok"
+    assert np.all(run.u >= plant.u_min - 1e-12) and np.all(run.u <= plant.u_max + 1e-12)

@@ -73,7 +73,9 @@ class Plant:
         u_min, u_max: hard input bounds. x_min, x_max: the plausible state box (where estimators
             and ants may search; leaving it marks a simulated run as diverged).
         dt: default sampling time in ``time_unit``. duration: default simulated time.
-        x0, u0: true initial state and the input applied before t = 0.
+        x0, u0: true initial state and the input applied before t = 0 (history, not a
+            decision: it may lie outside the input bounds, e.g. do-mpc's u0 = 0; every input the
+            loop applies from t = 0 on is clipped into them).
         x_hat0, P0: initial estimate and its covariance, for estimators.
         reference: the set-point schedule of the controlled states.
         stabilizer: optional CasADi Function ``(x, u_prev) -> u_st`` that controllers may add to
@@ -178,13 +180,6 @@ class Plant:
             raise ConfigError(f"{self.name}: dt = {self.dt} must be a positive number")
         if not (np.isfinite(self.duration) and self.duration >= self.dt):
             raise ConfigError(f"{self.name}: duration = {self.duration} must be >= dt = {self.dt}")
-        for key in ("u0",):
-            val = getattr(self, key)
-            if np.any(val < self.u_min) or np.any(val > self.u_max):
-                raise ConfigError(
-                    f"{self.name}: {key} = {val.tolist()} lies outside the input bounds "
-                    f"[{self.u_min.tolist()}, {self.u_max.tolist()}]; move it inside"
-                )
         for key in ("x0", "x_hat0"):
             val = getattr(self, key)
             if np.any(val < self.x_min) or np.any(val > self.x_max):
