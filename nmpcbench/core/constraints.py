@@ -271,3 +271,59 @@ def hard_violated(v: np.ndarray, constraints: Sequence[Constraint] | Sequence[di
         return False
     vh = np.asarray(v, float)[:, hard]
     return bool(np.any(np.nan_to_num(vh, nan=0.0) > 0))
+
+
+#: the keys of one constraint in a study file's ``constraints`` override
+OVERRIDE_KEYS = ("min", "max", "kind", "on", "scale")
+
+
+def overridden(plant: Plant, spec: Any) -> tuple[Constraint, ...]:
+    """``plant``'s constraints with a study file's changes (``overrides = { constraints = {
+    T = { max = 140, kind = "soft" } } }``): per signal, a table changes the plant's constraint
+    on it (the fields given; ``min``/``max`` the bounds in the signal's unit) or adds one
+    (``on`` from the signal's name: a state, else an output), and ``"none"`` removes the
+    signal's constraints. Validated as the plant's own are."""
+    if not isinstance(spec, dict):
+        raise ConfigError(f"constraints = {spec!r}: give a table of signal -> {{ min, max, kind "
+                          "}} or 'none'")
+    states = [s.name for s in plant.states]
+    outputs = [s.name for s in plant.outputs]
+    out = list(plant.constraints)
+    for signal, change in spec.items():
+        if signal not in states and signal not in outputs:
+            raise ConfigError(f"constraints.{signal}: plant {plant.name} has no state or output "
+                              f"{signal!r}; its states are {states}, its outputs {outputs}")
+        if change == "none":
+            out = [c for c in out if c.signal != signal]
+            continue
+        if not isinstance(change, dict) or not change:
+            raise ConfigError(f"constraints.{signal} = {change!r}: give a table with some of "
+                              f"{list(OVERRIDE_KEYS)}, or 'none'")
+        unknown = sorted(set(change) - set(OVERRIDE_KEYS))
+        if unknown:
+            raise ConfigError(f"constraints.{signal}: unknown keys {unknown}; use "
+                              f"{list(OVERRIDE_KEYS)}")
+        fields: dict[str, Any] = {k: change[k] for k in ("kind", "on") if k in change}
+        if "min" in change:
+            fields["lower"] = float(change["min"])
+        if "max" in change:
+            fields["upper"] = float(change["max"])
+        if "scale" in change:
+            fields["scale"] = float(change["scale"])
+        kind = fields.get("kind")
+        mine = [i for i, c in enumerate(out) if c.signal == signal
+                and (kind is None or c.kind == kind)]
+        if mine:
+            i = mine[0]
+            base = out[i]
+            if ("lower" in fields or "upper" in fields) and "scale" not in fields:
+                fields["scale"] = None  # resolved anew for the new bounds
+            out[i] = replace(base, **fields, reason=f"{base.reason} (changed by the study)"
+                             .strip())
+        else:
+            on = fields.pop("on", "state" if signal in states else "output")
+            unit = (plant.states[states.index(signal)].unit if on == "state"
+                    else plant.outputs[outputs.index(signal)].unit)
+            out.append(Constraint(signal, on=on, unit=unit, reason="set by the study",
+                                  **fields))
+    return tuple(out)

@@ -174,7 +174,9 @@ def create_plant(
     """Build plant ``name`` (case, noise kind) and apply overrides.
 
     Overrides whose key is a scenario field of :class:`Plant` (``Plant.OVERRIDABLE``: dt,
-    duration, x0, ...) replace that field; all others go to the plant's own parameters.
+    duration, x0, ...) replace that field; ``constraints`` changes the plant's state and output
+    constraints (:func:`nmpcbench.core.constraints.overridden`); all others go to the plant's
+    own parameters.
     """
     entry = plant_entry(name)
     case = entry.default_case if case is None else str(case)
@@ -184,10 +186,15 @@ def create_plant(
         )
     if noise not in KINDS:
         raise ConfigError(f"noise {noise!r} is unknown; use one of {list(KINDS)}")
+    changes = overrides.pop("constraints", None)  # the plant's constraints, changed
     scenario = {k: v for k, v in overrides.items() if k in Plant.OVERRIDABLE}
     physical = {k: v for k, v in overrides.items() if k not in Plant.OVERRIDABLE}
-    plant = entry.make(case=case, noise=noise, **physical)
-    return plant.with_overrides(**scenario)
+    plant = entry.make(case=case, noise=noise, **physical).with_overrides(**scenario)
+    if changes is None:
+        return plant
+    from nmpcbench.core.constraints import overridden
+
+    return plant.with_constraints(overridden(plant, changes))
 
 
 def create_controller(name: str, params: Mapping[str, Any] | None = None, *,
