@@ -85,9 +85,10 @@ class PID:
 
     summary = "discrete PID per channel, anti-windup; tuned, rule-based or Table 4 gains"
     #: default search space of ``tune = "default"`` and ``nmpcbench tune pid`` (log-scaled;
-    #: gains in the plant's units)
-    tune_space: ClassVar[DeclaredSpace] = {"kp": (1e-3, 1e3), "ki": (1e-3, 1e3),
-                                           "kd": (1e-3, 1e2)}
+    #: gains in the plant's units: the CSTR's tuned kp is 1.6e3 (l/min)/(mol/l), so the box
+    #: reaches 1e4 to hold the gains the project ships)
+    tune_space: ClassVar[DeclaredSpace] = {"kp": (1e-3, 1e4), "ki": (1e-3, 1e4),
+                                           "kd": (1e-3, 1e3)}
 
     @dataclass(frozen=True)
     class Config:

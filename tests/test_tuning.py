@@ -180,3 +180,37 @@ def test_tuned_toml_is_reused_on_resume_and_reaches_tables_summary_frames(tmp_pa
     other = _tiny(tmp_path, "sobol")
     with pytest.raises(AssertionError, match="must not be tuned again"):
         nb.run_study(other, out, workers=1, progress=False)
+
+
+def test_the_untuned_point_is_a_candidate_so_tuning_never_scores_worse():
+    """``start`` is evaluated first, counts against the budget, and wins where nothing the
+    sampler tries beats it; TPE learns from it."""
+    from nmpcbench.study.samplers import search
+
+    dims = [Dimension("a", "float", 1e-3, 1e3, log=True)]
+    seen: list[float] = []
+
+    def objective(batch):
+        seen.extend(p["a"] for p in batch)
+        return [0.0 if p["a"] == 0.123 else 1.0 + abs(p["a"]) for p in batch]
+
+    for sampler in ("tpe", "de", "sobol"):
+        seen.clear()
+        found = search(dims, objective, 6, sampler=sampler, seed=10_000, start={"a": 0.123})
+        assert seen[0] == 0.123 and len(seen) == 6
+        assert found.params == {"a": 0.123} and found.value == 0.0
+
+
+def test_untuned_point_reads_the_built_controllers_defaults():
+    import nmpcbench as nb
+    from nmpcbench.study.tuning import untuned_point
+
+    study = nb.Study.build({"name": "t", "runs": 1, "tuning": {"budget": 6}},
+                           [{"label": "C", "plant": "cstr", "duration": 0.5}],
+                           [{"label": "MPPI", "name": "mppi", "tune": "default"},
+                            {"label": "NMPC", "name": "nmpc", "tune": "default"}], build=False)
+    v = study.variants[0]
+    dims = [Dimension.from_json(d) for d in study.controller("MPPI").tune]
+    assert untuned_point(study, v, "MPPI", dims) == {"temperature": 0.1, "sigma": 0.1}
+    dims = [Dimension.from_json(d) for d in study.controller("NMPC").tune]
+    assert untuned_point(study, v, "NMPC", dims) is None  # its horizon is automatic (None)

@@ -102,6 +102,12 @@ def _tpe(dims: Sequence[Dimension], log: _Log, seed: int, batch: int) -> None:
     sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=min(10, max(2, log.left
                                                                                  // 4)))
     study = optuna.create_study(direction="minimize", sampler=sampler)
+    for params, value in log.history:  # the start point, evaluated before the search
+        try:
+            study.add_trial(optuna.trial.create_trial(params=params, distributions=dist,
+                                                      value=value))
+        except ValueError:  # outside the space: TPE is not told, the result still compares
+            pass
     while log.left > 0:
         trials = [study.ask(dist) for _ in range(min(batch, log.left))]
         values = log([dict(t.params) for t in trials])
@@ -126,8 +132,8 @@ def _de(dims: Sequence[Dimension], log: _Log, seed: int, batch: int) -> None:
 
     try:
         differential_evolution(cost, [(0.0, 1.0)] * d, popsize=popsize, maxiter=10**6,
-                               seed=seed, polish=False, tol=0.0, atol=0.0,
-                               updating="deferred", workers=batch_map)
+                               seed=seed, polish=False, tol=-1.0, atol=0.0,  # never
+                               updating="deferred", workers=batch_map)  # "converged": spend it all
     except _Spent:
         pass
 
@@ -147,7 +153,8 @@ _RUN = {"tpe": _tpe, "de": _de, "sobol": _sobol}
 
 def search(dims: Sequence[Dimension], objective: Objective, candidates: int, *,
            sampler: str = DEFAULT_SAMPLER, seed: int = 0, batch: int = 8,
-           progress: Callable[[int, float], None] | None = None) -> Search:
+           progress: Callable[[int, float], None] | None = None,
+           start: Params | None = None) -> Search:
     """Minimize ``objective`` over ``dims`` with ``candidates`` evaluations.
 
     Args:
@@ -158,13 +165,19 @@ def search(dims: Sequence[Dimension], objective: Objective, candidates: int, *,
         seed: the sampler's seed.
         batch: candidates asked per batch (``tpe``, ``sobol``; ``de`` asks a generation).
         progress: called with (candidates evaluated, best score) after each batch.
+        start: the controller's untuned parameters, evaluated first as one of the
+            ``candidates`` (so tuning never returns worse than them on the tuning seeds); TPE
+            is told its score, the others only compare against it.
     """
     if sampler not in _RUN:
         raise ConfigError(f"sampler {sampler!r}: use one of {list(SAMPLERS)}")
     if candidates < 1 or batch < 1:
         raise ConfigError(f"tuning: candidates = {candidates}, batch = {batch}: give >= 1")
     log = _Log(objective, candidates, progress)
-    _RUN[sampler](dims, log, seed, batch)
+    if start is not None and log.left > 0:
+        log([dict(start)])
+    if log.left > 0:
+        _RUN[sampler](dims, log, seed, batch)
     return log.result()
 
 

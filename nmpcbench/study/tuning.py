@@ -102,8 +102,45 @@ def tune_cell(study: Study, v: Variant, label: str, evaluate: Evaluate,
                            t.penalty) for j in range(len(batch))]
 
     found = search(dims, objective, t.candidates, sampler=t.sampler, seed=t.sampler_seed,
-                   batch=t.batch, progress=progress)
+                   batch=t.batch, progress=progress, start=untuned_point(study, v, label, dims))
     return Tuned(v.label, label, found.params, found.value, found.evaluated)
+
+
+def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension]
+                  ) -> Params | None:
+    """The cell's parameters as they would run untuned, for the searched keys: the study's
+    value, else what the built controller reports (``describe()``: its plant-derived or
+    table defaults). None where a key has no single value inside its range (an automatic
+    choice such as a horizon of None, a vector of per-channel gains): then the search starts
+    without it."""
+    from nmpcbench.compute import codegen
+    from nmpcbench.core.simulate import ClosedLoop
+
+    spec = runner.cell_run(study, v, label, 0, 0)
+    params = json.loads(spec.params)
+    try:
+        with codegen.interpreted():  # construction only: nothing to compile for this
+            from nmpcbench.plugins import registry
+
+            loop = ClosedLoop(runner.plant_of(spec),
+                              registry.create_controller(spec.controller_name, params))
+        described = dict(getattr(loop.controller, "describe", dict)() or {})
+    except Exception:  # a cell that cannot be built fails its runs, and says so there
+        return None
+    point: Params = {}
+    for d in dims:
+        value = params.get(d.name, described.get(d.name))
+        if isinstance(value, list | tuple) and len(value) == 1:
+            value = value[0]
+        if d.kind == "choice":
+            if value not in d.choices:
+                return None
+        elif isinstance(value, bool) or not isinstance(value, int | float):
+            return None
+        elif not d.low <= value <= d.high or (d.kind == "int" and value != int(value)):
+            return None
+        point[d.name] = int(value) if d.kind == "int" else value
+    return point
 
 
 def _criterion(score: dict[str, Any], metric: str) -> float:
