@@ -51,6 +51,14 @@ def test_cstr_pid_feeds_back_the_ekf_estimate(cstr):
     # C is not measured: the estimate starts at x_hat0 and converges to the truth
     assert run.x_hat[0, 0] != pytest.approx(run.x[0, 0], abs=1e-3)
     assert np.max(np.abs(run.x_hat[-20:, 0] - run.x[-21:-1, 0])) < 2e-3
+    # the PID acts on the estimate: moving only the initial estimate x_hat0 (the true plant,
+    # noise and seed unchanged) moves its first input; fed the true state it does not
+    other = cstr.with_overrides(x_hat0=cstr.x_hat0 + np.array([0.01, 0.0]))
+    u_ekf = [simulate(p, create_controller("pid"), 0).u[0, 0] for p in (cstr, other)]
+    u_true = [simulate(p, create_controller("pid", {"estimator": "true"}), 0).u[0, 0]
+              for p in (cstr, other)]
+    assert abs(u_ekf[0] - u_ekf[1]) > 1e-3
+    assert u_true[0] == u_true[1]
 
 
 def test_anti_windup_limits_integral_under_saturation(cart):

@@ -83,3 +83,26 @@ def test_step_times_and_lengths(quad1):
     K = run.n_steps
     assert K == 100 and run.x.shape == (K + 1, 6) and run.u.shape == (K, 3)
     assert np.all(run.step_time > 0)
+
+
+def test_step_time_is_the_controllers_own_time(cstr):
+    """A controller that takes 3 ms per step is timed at >= 3 ms per step, and the loop's own
+    bookkeeping is not charged to it (the same controller without the wait: well below)."""
+    import time
+
+    def slowed(ctrl, wait):
+        step = ctrl.step
+
+        def slow_step(k, y):
+            if wait:
+                time.sleep(wait)
+            return step(k, y)
+
+        ctrl.step = slow_step
+        return ctrl
+
+    plant = cstr.with_overrides(duration=0.5)
+    slow = simulate(plant, slowed(create_controller("hold"), 3e-3), seed=0)
+    fast = simulate(plant, slowed(create_controller("hold"), 0.0), seed=0)
+    assert np.all(slow.step_time >= 3e-3)
+    assert np.median(fast.step_time) < 1e-3
