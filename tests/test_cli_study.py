@@ -67,3 +67,25 @@ def test_cli_errors_exit_2(tmp_path, capsys):
     assert "bad.toml: study.rnus: unknown key" in capsys.readouterr().err
     assert main(["table", str(tmp_path)]) == 2
     assert "no study.json" in capsys.readouterr().err
+
+
+def test_trajectory_figures_render_in_parallel_as_serially(tmp_path, monkeypatch, capsys):
+    """The trajectory figures render on every core; the same files, in the same order, as
+    one process writes them."""
+    import nmpcbench.report.study_figures as sf
+    from nmpcbench.study.summary import summarize_dir
+
+    path = tmp_path / "tiny.toml"
+    path.write_text(textwrap.dedent(STUDY))
+    out = tmp_path / "res"
+    assert main(["run", str(path), "--out", str(out), "--workers", "1", "--runs", "1",
+                 "--quiet", "--no-plots"]) == 0
+    study, records, summary = summarize_dir(out)
+    monkeypatch.setattr(sf.os, "cpu_count", lambda: 2)
+    parallel = sf.trajectories(out, study, records, summary)
+    names = [p.read_bytes()[:8] for p in parallel if p.suffix == ".png"]
+    monkeypatch.setattr(sf.os, "cpu_count", lambda: 1)
+    serial = sf.trajectories(out, study, records, summary)
+    cells = {(r["variant"], r["controller"]) for r in records}
+    assert parallel == serial and len(parallel) == 2 * len(cells)  # PNG and PDF each
+    assert all(n == b"\x89PNG\r\n\x1a\n" for n in names)

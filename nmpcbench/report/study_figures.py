@@ -16,7 +16,10 @@ the writers use (the study page embeds them in this order).
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from itertools import islice
 from pathlib import Path
 from typing import Any
@@ -123,21 +126,32 @@ def _first_specs(study: Study) -> dict[tuple[str, str], RunSpec]:
     return out
 
 
+def _trajectory_figure(job: tuple[Path, dict, RunSpec, list[Path], str]) -> list[Path]:
+    out, rec, spec, paths, title = job
+    paths[0].parent.mkdir(parents=True, exist_ok=True)
+    plot_run(load_run(out, rec), plant_of(spec), paths, title)
+    return paths
+
+
 def trajectories(out: Path, study: Study, records: Sequence[dict],
                  summary: Summary | None = None) -> list[Path]:
-    """One figure per comparison and controller: the run of its first recorded seed."""
-    specs, written = _first_specs(study), []
+    """One figure per comparison and controller: the run of its first recorded seed. The
+    figures are independent, so they render on every core (local processes, forked: the
+    records are not copied), in a fixed order of files."""
+    specs = _first_specs(study)
+    jobs = []
     for (variant, ctrl), recs in _cells(records).items():
         rec = next((r for r in recs if r.get("trajectories")), None)
         if rec is None:
             continue
-        plant = plant_of(specs[(variant, ctrl)])
         base = _trajectory_dir(out, variant) / f"{slug(ctrl)}_seed{rec['seed']}"
-        paths = _paths(base)
-        plot_run(load_run(out, rec), plant, paths, f"{ctrl} on {variant}, seed {rec['seed']} "
-                 f"({rec['outcome']})")
-        written += paths
-    return written
+        jobs.append((out, rec, specs[(variant, ctrl)], _paths(base),
+                     f"{ctrl} on {variant}, seed {rec['seed']} ({rec['outcome']})"))
+    workers = min(len(jobs), os.cpu_count() or 1)
+    if workers < 2 or "fork" not in mp.get_all_start_methods():
+        return [p for job in jobs for p in _trajectory_figure(job)]
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+        return [p for paths in pool.map(_trajectory_figure, jobs, chunksize=2) for p in paths]
 
 
 def sensitivity(out: Path, study: Study, records: Sequence[dict],
