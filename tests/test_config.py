@@ -206,3 +206,14 @@ def test_a_study_built_in_python_is_validated_like_a_file(tmp_path):
                        [{"name": "pid"}])
     res = nb.run_study(study, tmp_path / "out", workers=1, plots=False)
     assert len(res.runs) == 4 and (tmp_path / "out" / "table.md").is_file()
+
+
+def test_a_folder_named_like_a_shipped_study_does_not_shadow_it(tmp_path, monkeypatch):
+    from nmpcbench.study.shipped import resolve_study, shipped_studies
+
+    (tmp_path / "quick").mkdir()  # e.g. `nmpcbench run quick --out quick`, then again
+    monkeypatch.chdir(tmp_path)
+    assert resolve_study("quick") == shipped_studies()["quick"]
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(ConfigError, match="is a folder"):
+        resolve_study("folder")

@@ -61,3 +61,14 @@ def test_from_a_study_file(tmp_path, capsys):
     assert main(["run", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "o2")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no state or output 'Tq'" in err[0]
+
+
+def test_constraints_and_scenario_fields_are_validated_together():
+    # the initial state moved above the shipped hard bound, which the same override relaxes
+    p = nb.create_plant("cstr", x0=[0.06, 475.0], constraints={"T": {"max": 480.0,
+                                                                      "kind": "hard"}})
+    assert p.x0[1] == 475.0
+    with pytest.raises(ConfigError, match=r"constraints\.T\.max = 'abc': give a number"):
+        nb.create_plant("cstr", constraints={"T": {"max": "abc"}})
+    with pytest.raises(ConfigError, match=r"constraints\.T\.max = True"):
+        nb.create_plant("cstr", constraints={"T": {"max": True}})

@@ -69,3 +69,16 @@ def test_simulate_takes_the_model_on_the_command_line(capsys):
     assert "status: ok" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["simulate", "--plant", "cstr", "--controller", "nmpc", "--model", "rk5"])
+
+
+def test_one_model_one_digest(tmp_path):
+    """{method = "rk4"} and {method = "rk4", substeps = 1} are the same model: one digest."""
+    a = textwrap.dedent(STUDY).replace('model = { method = "rk4", substeps = 2 }',
+                                       'model = { method = "rk4" }')
+    b = textwrap.dedent(STUDY).replace('model = { method = "rk4", substeps = 2 }',
+                                       'model = { method = "rk4", substeps = 1 }')
+    (tmp_path / "a.toml").write_text(a)
+    (tmp_path / "b.toml").write_text(b)
+    ha = {s.controller: s.hash for s in expand(nb.load_study(tmp_path / "a.toml"))}
+    hb = {s.controller: s.hash for s in expand(nb.load_study(tmp_path / "b.toml"))}
+    assert ha == hb

@@ -304,12 +304,13 @@ def overridden(plant: Plant, spec: Any) -> tuple[Constraint, ...]:
             raise ConfigError(f"constraints.{signal}: unknown keys {unknown}; use "
                               f"{list(OVERRIDE_KEYS)}")
         fields: dict[str, Any] = {k: change[k] for k in ("kind", "on") if k in change}
-        if "min" in change:
-            fields["lower"] = float(change["min"])
-        if "max" in change:
-            fields["upper"] = float(change["max"])
-        if "scale" in change:
-            fields["scale"] = float(change["scale"])
+        for key, field in (("min", "lower"), ("max", "upper"), ("scale", "scale")):
+            if key in change:
+                v = change[key]
+                if isinstance(v, bool) or not isinstance(v, int | float):
+                    raise ConfigError(f"constraints.{signal}.{key} = {v!r}: give a number in "
+                                      "the signal's unit")
+                fields[field] = float(v)
         kind = fields.get("kind")
         mine = [i for i, c in enumerate(out) if c.signal == signal
                 and (kind is None or c.kind == kind)]

@@ -263,14 +263,18 @@ class Plant:
         return int(round(self.duration / self.dt))
 
     # derived objects -----------------------------------------------------------------------
-    def with_overrides(self, **overrides: Any) -> Plant:
-        """A copy with some scenario fields replaced (see ``OVERRIDABLE``); validated."""
+    def with_overrides(self, constraints: tuple[Constraint, ...] | None = None,
+                       **overrides: Any) -> Plant:
+        """A copy with some scenario fields replaced (see ``OVERRIDABLE``) and, if given, other
+        ``constraints``; validated once, together."""
         unknown = sorted(set(overrides) - set(self.OVERRIDABLE))
         if unknown:
             raise ConfigError(
                 f"plant {self.name}: cannot override {unknown}; overridable fields are "
                 f"{list(self.OVERRIDABLE)}"
             )
+        if constraints is not None:
+            overrides["constraints"] = tuple(constraints)
         return replace(self, _cache={}, **overrides) if overrides else self
 
     def with_constraints(self, constraints: tuple[Constraint, ...]) -> Plant:

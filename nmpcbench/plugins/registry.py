@@ -189,12 +189,13 @@ def create_plant(
     changes = overrides.pop("constraints", None)  # the plant's constraints, changed
     scenario = {k: v for k, v in overrides.items() if k in Plant.OVERRIDABLE}
     physical = {k: v for k, v in overrides.items() if k not in Plant.OVERRIDABLE}
-    plant = entry.make(case=case, noise=noise, **physical).with_overrides(**scenario)
+    plant = entry.make(case=case, noise=noise, **physical)
     if changes is None:
-        return plant
+        return plant.with_overrides(**scenario)
     from nmpcbench.core.constraints import overridden
 
-    return plant.with_constraints(overridden(plant, changes))
+    # the new constraints and the scenario fields together: validated against each other
+    return plant.with_overrides(overridden(plant, changes), **scenario)
 
 
 def create_controller(name: str, params: Mapping[str, Any] | None = None, *,

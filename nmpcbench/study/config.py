@@ -93,6 +93,7 @@ from nmpcbench.study.schema import (
     PaperTable,
     StudyTable,
     VariantTable,
+    model_choice,
 )
 from nmpcbench.study.shipped import resolve_study
 from nmpcbench.study.spec import ControllerSpec, PaperRows, Study, Variant, slug
@@ -200,7 +201,7 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
             if c.tune is not None else ())
     if not c.sweep:
         return [ControllerSpec(label, c.name, params, base_label=label, tune=tune,
-                               model=dict(c.model))]
+                               model=model_choice(c.model))]
     out = []
     for key, values in c.sweep.items():
         if not isinstance(values, list) or not values:
@@ -212,7 +213,7 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
                           "sweep fewer values, or pass --force (force=True)")
         out += [ControllerSpec(f"{label} {key}={v}", c.name, {**params, key: v}, sweep_key=key,
                                sweep_value=v, base_label=label, tune=tune,
-                               model=dict(c.model)) for v in values]
+                               model=model_choice(c.model)) for v in values]
     return out
 
 

@@ -232,4 +232,4 @@ def model_choice(model: dict[str, Any]) -> dict[str, Any]:
     sub = model.get("substeps", 1)
     if isinstance(sub, bool) or not isinstance(sub, int) or sub < 1:
         raise FieldError("model.substeps", sub, "give an integer >= 1")
-    return dict(model)
+    return {"method": method, "substeps": sub} if model else {}  # one spelling per model

@@ -29,12 +29,15 @@ def resolve_study(study: str | Path) -> Path:
     ``paper_table5``, ... (the file name without ``.toml``; ``quick.toml`` works too).
     """
     path = Path(study)
-    if path.exists():
+    if path.is_file():
         return path
     name = path.name.removesuffix(".toml")
     shipped = shipped_studies()
     if path.parent == Path(".") and name in shipped:
         return shipped[name]
+    if path.exists():
+        raise ConfigError(f"study {str(study)!r} is a folder, not a study file, nor a shipped "
+                          "study's name; give the path of a .toml file")
     names = ", ".join(shipped) or "none found"
     raise ConfigError(f"study {str(study)!r}: no such file, nor a shipped study of that name; "
                       f"give a study file's path or one of: {names}")

@@ -130,8 +130,8 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
     point: Params = {}
     for d in dims:
         value = params.get(d.name, described.get(d.name))
-        if isinstance(value, list | tuple) and len(value) == 1:
-            value = value[0]
+        if isinstance(value, list | tuple) and len(value) >= 1 and len(set(value)) == 1:
+            value = value[0]  # one value for every channel
         if d.kind == "choice":
             if value not in d.choices:
                 return None
