@@ -22,7 +22,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from nmpcbench.report.html import STUDY_COPY, write_page
 from nmpcbench.report.tables import FORMATS, render
 from nmpcbench.study.config import load_study, read_text
 from nmpcbench.study.default_check import default_warnings
@@ -64,6 +63,10 @@ def run_study(study: Study | str | Path, out: str | Path | None = None, *,
         runs, seed, force: as in :func:`~nmpcbench.study.config.load_study` (file or name).
         log: receives the pipeline's one-line reports (none by default).
     """
+    # imported here: the page's figure module selects matplotlib's Agg backend, which must not
+    # happen to a notebook that only looks up nb.run_study
+    from nmpcbench.report.html import STUDY_COPY, write_page
+
     say = log or (lambda _line: None)
     if isinstance(study, Study):
         text = _study_text(study)

@@ -82,9 +82,11 @@ def test_trajectory_figures_render_in_parallel_as_serially(tmp_path, monkeypatch
                  "--quiet", "--no-plots"]) == 0
     study, records, summary = summarize_dir(out)
     monkeypatch.setattr(sf.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(sf.os, "sched_getaffinity", lambda _pid: {0, 1}, raising=False)
     parallel = sf.trajectories(out, study, records, summary)
     names = [p.read_bytes()[:8] for p in parallel if p.suffix == ".png"]
     monkeypatch.setattr(sf.os, "cpu_count", lambda: 1)
+    monkeypatch.setattr(sf.os, "sched_getaffinity", lambda _pid: {0}, raising=False)
     serial = sf.trajectories(out, study, records, summary)
     cells = {(r["variant"], r["controller"]) for r in records}
     assert parallel == serial and len(parallel) == 2 * len(cells)  # PNG and PDF each

@@ -147,7 +147,8 @@ def trajectories(out: Path, study: Study, records: Sequence[dict],
         base = _trajectory_dir(out, variant) / f"{slug(ctrl)}_seed{rec['seed']}"
         jobs.append((out, rec, specs[(variant, ctrl)], _paths(base),
                      f"{ctrl} on {variant}, seed {rec['seed']} ({rec['outcome']})"))
-    workers = min(len(jobs), os.cpu_count() or 1)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    workers = min(len(jobs), cores or 1)
     if workers < 2 or "fork" not in mp.get_all_start_methods():
         return [p for job in jobs for p in _trajectory_figure(job)]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
