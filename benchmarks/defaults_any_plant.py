@@ -1,6 +1,6 @@
 """Every controller with its default parameters on plants the project has never seen (the
 test-only plants of ``tests/plants_testonly.py``) and on the shipped newer plants: success
-counts on held-out seeds 10000.. (issue 17, part 5).
+counts on held-out seeds 10000.., so a default that fails on a new plant shows.
 
     python benchmarks/defaults_any_plant.py [--seeds 5] [--plants oscillator,cart_pole:stabilize]
                                      [--controllers nmpc,lqr] [--testonly] [--name N] [--record]

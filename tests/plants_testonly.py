@@ -1,5 +1,5 @@
 """Plants written for the tests only (never shipped, never registered): what a user brings, on
-which every controller's defaults must work or say they don't (issue 17, part 5).
+which every controller's defaults must work or say they don't.
 
 Each is open-loop unstable or lightly damped, has an unmeasured state and a saturating input:
 

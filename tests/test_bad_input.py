@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bad_input_helpers import assert_refused_at_load
 
 import nmpcbench as nb
 from nmpcbench.cli import main
@@ -92,14 +93,7 @@ BAD_CONTROLLERS = [
 @pytest.mark.parametrize("variant,controller,match", BAD_STUDIES)
 def test_bad_study_fails_at_load_with_one_line(tmp_path, capsys, variant, controller, match):
     path = _study(tmp_path, variant, controller)
-    out = tmp_path / "out"
-    with pytest.raises(nb.ConfigError, match=match):
-        nb.load_study(path)
-    assert main(["run", str(path), "--out", str(out), "--quiet", "--no-plots"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: ") and str(path) in err[0], err
-    assert "Traceback" not in err[0]
-    assert not out.exists(), "nothing may be written before the input is checked"
+    assert_refused_at_load(path, tmp_path / "out", capsys, match)
 
 
 @pytest.mark.parametrize("controller,match", BAD_CONTROLLERS)

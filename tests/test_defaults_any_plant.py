@@ -1,5 +1,5 @@
 """Defaults on plants the project has never seen (tests/plants_testonly.py: a lightly damped
-oscillator, an inverted pendulum, an unstable process at 1e3 K), issue 17 part 5: LQR's gain
+oscillator, an inverted pendulum, an unstable process at 1e3 K): LQR's gain
 respects the input bounds, the PID rule stays within saturation, CACC falls back to a filter
 where its own estimate cannot see every state, and a default that saturates warns.
 

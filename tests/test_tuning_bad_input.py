@@ -5,9 +5,9 @@ budget, ``tune`` without ``[study.tuning]``, and their relatives)."""
 import textwrap
 
 import pytest
+from bad_input_helpers import assert_refused_at_load
 
 import nmpcbench as nb
-from nmpcbench.cli import main
 
 STUDY = """
 [study]
@@ -64,13 +64,7 @@ BAD = [
 def test_bad_tuning_fails_at_load_with_one_line(tmp_path, capsys, tuning, controller, match):
     path = tmp_path / "bad.toml"
     path.write_text(textwrap.dedent(STUDY.format(tuning=tuning, controller=controller)))
-    out = tmp_path / "out"
-    with pytest.raises(nb.ConfigError, match=match):
-        nb.load_study(path)
-    assert main(["run", str(path), "--out", str(out), "--quiet", "--no-plots"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: ") and str(path) in err[0], err
-    assert not out.exists(), "nothing may be written before the input is checked"
+    assert_refused_at_load(path, tmp_path / "out", capsys, match)
 
 
 def test_a_controller_without_a_declared_space_says_so(tmp_path):

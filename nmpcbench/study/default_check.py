@@ -1,6 +1,7 @@
 """Defaults that do not suit a plant: one warning per cell whose controller runs with its
 default parameters and saturates its input in more than half of its steps or fails in half of
-its runs (issue 17, part 5). ``nmpcbench run`` prints them; they point to tuning.
+its runs: a default chosen for other plants should say so, not fail silently. ``nmpcbench run``
+prints them; they point to tuning.
 
 - :func:`saturation`: per run, the steps with some input at (within 1e-9 of the input range of)
   a bound, and the steps run (up to a divergence), stored in the run's record as
