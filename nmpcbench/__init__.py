@@ -23,6 +23,7 @@ from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.model import DiscreteModel, Plant, Signal
 from nmpcbench.core.noise import NoiseModel
 from nmpcbench.core.outcome import FailureMode, classify
+from nmpcbench.core.plant_info import PlantInfo
 from nmpcbench.core.reference import Reference
 from nmpcbench.core.simulate import ClosedLoop, RunResult, simulate
 from nmpcbench.plugins.registry import (
@@ -70,6 +71,7 @@ __all__ = [
     "NoiseModel",
     "Plant",
     "PlantEntry",
+    "PlantInfo",
     "Problem",
     "Reference",
     "Results",

@@ -55,7 +55,7 @@ def test_from_a_study_file(tmp_path, capsys):
     (tmp_path / "s.toml").write_text(study)
     res = nb.run_study(tmp_path / "s.toml", tmp_path / "out", workers=1, plots=False)
     assert res.runs.shape[0] == 1
-    recorded = {c["key"]: c for c in res.records[0]["meta"]["constraints"]}
+    recorded = {c["key"]: c for c in res.records[0]["plant"]["constraints"]}
     assert recorded["T_hard"]["upper"] == 135.0  # the run used the changed constraint
     (tmp_path / "bad.toml").write_text(study.replace('T = { max', 'Tq = { max'))
     assert main(["run", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "o2")]) == 2

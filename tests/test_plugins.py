@@ -87,24 +87,18 @@ def test_public_api_lists_what_it_exports():
     assert all(hasattr(nb, name) for name in nb.__all__)
 
 
-def test_results_of_a_runtime_plugin_read_after_its_registration_is_gone(tmp_path, monkeypatch):
-    """load_results imports the study's ``imports``: a fresh session that never imported the
-    plugin still reads its trajectories (the plant is rebuilt from the registry)."""
-    import sys
+def _tank_study(tmp_path, module: str):
     import textwrap
 
-    import nmpcbench as nb
-
-    (tmp_path / "tank_results_mod.py").write_text(
+    (tmp_path / f"{module}.py").write_text(
         _python_blocks()[0]
         + "\nfrom nmpcbench.plugins.registry import register_plant as _r\n_r(ENTRY)\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
     study = tmp_path / "s.toml"
-    study.write_text(textwrap.dedent("""
+    study.write_text(textwrap.dedent(f"""
         [study]
         name = "tankres"
-        runs = 1
-        imports = ["tank_results_mod"]
+        runs = 2
+        imports = ["{module}"]
         [[variant]]
         label = "tank"
         plant = "tank"
@@ -112,13 +106,88 @@ def test_results_of_a_runtime_plugin_read_after_its_registration_is_gone(tmp_pat
         label = "hold"
         name = "hold"
     """))
+    return study
+
+
+def test_results_of_a_runtime_plugin_read_where_the_plugin_is_absent(tmp_path, monkeypatch):
+    """The records carry their plant's typed description: a process that cannot import the
+    plugin that registered the plant reads the folder -- the trajectories with their units,
+    the summary with the input units -- and never tries to import it."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    import nmpcbench as nb
+
+    (tmp_path / "src").mkdir()
+    study = _tank_study(tmp_path / "src", "tank_absent_mod")
+    monkeypatch.syspath_prepend(str(tmp_path / "src"))
     try:
         nb.run_study(study, tmp_path / "res", workers=1, progress=False, plots=False)
+    finally:
+        registry._extra["plant"].pop("tank", None)
+        sys.modules.pop("tank_absent_mod", None)
+    (tmp_path / "src" / "tank_absent_mod.py").unlink()  # the plugin is gone
+    script = f"""
+import importlib.util, json, sys
+import nmpcbench as nb
+from nmpcbench.plugins import registry
+assert importlib.util.find_spec("tank_absent_mod") is None
+res = nb.load_results({str(tmp_path / "res")!r})
+traj = res.trajectories("tank", "hold", 1)
+comp = res.summary.comparison("tank")
+print(json.dumps({{"columns": list(traj.columns), "index": traj.index.name, "rows": len(traj),
+                  "level0": float(traj["level [m]"].iloc[0]),
+                  "input_units": list(comp.input_units), "dt": comp.dt,
+                  "time_unit": comp.time_unit, "ise": res.runs["ISE"].tolist(),
+                  "registered": "tank" in registry.names("plant"),
+                  "imported": "tank_absent_mod" in sys.modules}}))
+"""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          cwd=tmp_path, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    assert got["columns"] == ["level [m]", "level_hat [m]", "level_meas [m]", "q [m/s]",
+                              "level_ref [m]"]
+    assert got["index"] == "t [s]" and got["rows"] == 51 and got["level0"] == 0.0
+    assert got["input_units"] == ["m/s"] and got["dt"] == 0.1 and got["time_unit"] == "s"
+    here = nb.load_results(tmp_path / "res")  # the same numbers as read in this process
+    assert got["ise"] == here.runs["ISE"].tolist() and len(got["ise"]) == 2
+    assert not got["registered"] and not got["imported"]
+
+
+def test_results_written_before_records_carried_the_plant_read_through_the_registry(
+        tmp_path, monkeypatch):
+    """An older folder (records without ``plant``) still reads: the plant is rebuilt from the
+    registry after importing the study's ``imports``, with the same units and numbers."""
+    import json
+    import sys
+
+    import nmpcbench as nb
+
+    study = _tank_study(tmp_path, "tank_old_mod")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        nb.run_study(study, tmp_path / "res", workers=1, progress=False, plots=False)
+        new = nb.load_results(tmp_path / "res")
+        for js in (tmp_path / "res" / "runs").rglob("*.json"):  # as an older version wrote
+            rec = json.loads(js.read_text())
+            plant = rec.pop("plant")
+            rec.update(state_names=[s["name"] for s in plant["states"]],
+                       state_units=[s["unit"] for s in plant["states"]],
+                       report_unit=plant["report_unit"], time_unit=plant["time_unit"],
+                       unmeasured=plant["unmeasured"])
+            rec["meta"]["plant"] = {"constraints": plant["constraints"], "u0": plant["u0"]}
+            js.write_text(json.dumps(rec))
         registry._extra["plant"].pop("tank", None)  # as in a new session
-        sys.modules.pop("tank_results_mod", None)
-        res = nb.load_results(tmp_path / "res")
-        traj = res.trajectories("tank", "hold", 0)
-        assert len(traj) > 1 and "tank" in registry.names("plant")
+        sys.modules.pop("tank_old_mod", None)
+        old = nb.load_results(tmp_path / "res")
+        traj = old.trajectories("tank", "hold", 0)
+        assert "tank" in registry.names("plant")  # the fallback imported the plugin
+        assert traj.equals(new.trajectories("tank", "hold", 0))
+        assert old.summary.to_json() == new.summary.to_json()
     finally:
         registry._extra["plant"].pop("tank", None)
 

@@ -177,5 +177,5 @@ def test_records_carry_what_the_tables_need(tmp_path):
     run_study(study, tmp_path / "out", workers=1, progress=False)
     rec = next(r for r in load_records(tmp_path / "out", study) if r["controller"] == "dither")
     assert rec["info_counts"]["status"]["ok"] > 0 and rec["info_counts"]["status"]["slow"] > 0
-    assert rec["unmeasured"] in ([0], [])
+    assert rec["plant"]["unmeasured"] in ([0], [])
     assert len(rec["step_time_ms"]) > 0 and rec["meta"]["seed"] == rec["seed"]

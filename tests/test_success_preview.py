@@ -246,7 +246,7 @@ def test_a_study_declares_preview_and_allowance_and_reports_step_quantities(tmp_
             "unsettled_steps"} <= set(runs.columns)
     assert set(runs["steps"]) == {3}  # the initial approach from C(0) = 0.06, two switches
     for rec in res.records:
-        assert rec["meta"]["plant"]["preview"] == 10
+        assert rec["plant"]["preview"] == 10
         m = rec["metrics"]
         if rec["outcome"] == "success":  # the band held from 70 % of each 5 min plateau on
             assert m["settling_time"] <= 0.7 * 5.0 + 1e-9 and m["unsettled_steps"] == 0

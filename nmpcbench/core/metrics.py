@@ -27,7 +27,7 @@ convention) are those of :func:`nmpcbench.core.constraints.violation_metrics`.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,6 +35,9 @@ from nmpcbench.core.constraints import violation_metrics
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.core.steps import aggregate, step_responses
+
+if TYPE_CHECKING:
+    from nmpcbench.core.simulate import RunResult
 
 CONVENTIONS = ("sum", "integral")
 CRITERIA = ("ISE", "IAE", "ITSE", "ITAE")
@@ -94,13 +97,24 @@ def timing(step_time: np.ndarray) -> dict[str, float]:
             "time_max_ms": float(np.max(ms))}
 
 
-def evaluate(result: Any, convention: str = "sum", *, steady: SteadyInputs | None = None,
+def evaluate(result: RunResult, convention: str = "sum", *, steady: SteadyInputs | None = None,
              band: np.ndarray | tuple[float, ...] | float | None = None) -> dict[str, Any]:
     """All metrics of a :class:`~nmpcbench.core.simulate.RunResult` as a flat dict.
 
+    The plant's facts come from the run's typed description (``result.plant``, a
+    :class:`~nmpcbench.core.plant_info.PlantInfo`): the controlled states, the report scale,
+    the state names, u0 (the smoothness' first difference), the preview and the constraints.
     ``steady``: the model's steady-state inputs of the run's set points (for ``effort``; NaN
     without them). ``band``: the success band per controlled state (for the step-response
-    quantities; NaN without it). The preview is the plant's (``meta["plant"]["preview"]``).
+    quantities; NaN without it).
+
+    Keys (``convention``: ``sum`` or ``integral``, module docstring): ``status``,
+    ``convention``; ``ISE``, ``IAE`` (report unit squared / report unit), ``ITSE``, ``ITAE``
+    (the same times the time unit); ``rmse_<state>`` (state unit); ``effort``, ``effort_abs``,
+    ``smoothness`` (input units squared); ``settling_time``, ``rise_time`` (time unit),
+    ``overshoot_pct`` (%), ``steps``, ``unsettled_steps``; ``viol_steps``, ``viol_max``,
+    ``viol_integral`` and ``viol_<key>_<steps|max|integral>`` where the plant has
+    constraints; ``time_median_ms``, ``time_p95_ms``, ``time_max_ms``; ``n_clipped``.
 
     A run that did not end ``ok`` (diverged: its state left the plausible box or became
     non-finite, at whichever sample) has every criterion, every RMSE, the effort and the
@@ -108,18 +122,18 @@ def evaluate(result: Any, convention: str = "sum", *, steady: SteadyInputs | Non
     failure is counted by the caller, never hidden (its constraint violations too). Its
     timing is kept.
     """
-    plant = result.meta.get("plant", {})
-    idx = list(result.meta.get("controlled", []))
+    plant = result.plant
+    idx = list(plant.controlled)
     dt = float(result.t[1] - result.t[0])
-    scale = np.asarray(result.meta.get("report_scale", [1.0] * result.r.shape[1]))
+    scale = np.asarray(plant.report_scale)
     if not idx:
-        raise ConfigError("evaluate: the run record lacks the controlled-state indices")
+        raise ConfigError("evaluate: the run's plant has no controlled-state indices")
     e = (result.r - result.x[:, idx]) * scale
     out: dict[str, Any] = {"status": result.status, "convention": convention}
     out.update(criteria(e, result.t, dt, convention))
     K = result.n_steps
     err = rmse(result.x[:K], result.x_hat)
-    for i, name in enumerate(result.meta.get("state_names", range(len(err)))):
+    for i, name in enumerate(plant.state_names):
         out[f"rmse_{name}"] = float(err[i])
     K_u = len(result.u)
     out["effort"] = (float("nan") if steady is None else
@@ -129,9 +143,9 @@ def evaluate(result: Any, convention: str = "sum", *, steady: SteadyInputs | Non
         out.update({k: float("nan") for k in ("settling_time", "overshoot_pct", "rise_time")})
     else:
         out.update(aggregate(step_responses(result.t, result.x[:, idx], result.r, band,
-                                            int(plant.get("preview", 0) or 0))))
-    out["smoothness"] = smoothness(result.u, plant.get("u0", result.u[0]), convention, dt)
-    cons = result.meta.get("constraints", [])
+                                            int(plant.preview or 0))))
+    out["smoothness"] = smoothness(result.u, np.asarray(plant.u0), convention, dt)
+    cons = list(plant.constraints)
     if cons and result.violation is not None:
         out.update(violation_metrics(result.violation, cons, dt, convention))
     if result.status != "ok":

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -32,6 +32,9 @@ from nmpcbench.core.constraints import Constraint
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.noise import NoiseModel
 from nmpcbench.core.reference import Reference
+
+if TYPE_CHECKING:
+    from nmpcbench.core.plant_info import PlantInfo
 
 METHODS = ("euler", "rk4")
 
@@ -263,6 +266,16 @@ class Plant:
         return int(round(self.duration / self.dt))
 
     # derived objects -----------------------------------------------------------------------
+    @property
+    def info(self) -> PlantInfo:
+        """The plant's typed description for run records
+        (:class:`~nmpcbench.core.plant_info.PlantInfo`), built once."""
+        if "info" not in self._cache:
+            from nmpcbench.core.plant_info import PlantInfo
+
+            self._cache["info"] = PlantInfo.of(self)
+        return self._cache["info"]
+
     def with_overrides(self, constraints: tuple[Constraint, ...] | None = None,
                        **overrides: Any) -> Plant:
         """A copy with some scenario fields replaced (see ``OVERRIDABLE``) and, if given, other

@@ -42,6 +42,7 @@ from nmpcbench.core.disturbance import Disturbance
 from nmpcbench.core.errors import ConfigError, NmpcbenchError
 from nmpcbench.core.interfaces import Controller, Problem
 from nmpcbench.core.model import DiscreteModel, Plant
+from nmpcbench.core.plant_info import PlantInfo
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,7 +61,11 @@ class RunResult:
         diverged_at: index of the first bad state sample, or None.
         n_clipped: steps at which the controller's input violated the bounds and was clipped.
         info: per-step ``Step.info`` dicts.
-        meta: plant, controller and seed description.
+        plant: the typed description of the loop's plant (names, units, controlled states,
+            scale, band, u0, constraints: :class:`~nmpcbench.core.plant_info.PlantInfo`).
+        meta: the run's other facts: controller (class and ``describe()``), seed, the
+            prediction and true models, the true parameters of a model-mismatch run and the
+            disturbances.
         reset_time: wall time of ``controller.reset``, seconds.
         loop_time: wall time of the whole episode (reset, steps and the simulator), seconds.
         violation: (K+1, n_constraints) violation of each of the plant's constraints at t
@@ -80,6 +85,7 @@ class RunResult:
     diverged_at: int | None
     n_clipped: int
     info: tuple[dict, ...]
+    plant: PlantInfo
     meta: dict = field(default_factory=dict)
     message: str = ""
     reset_time: float = float("nan")
@@ -189,16 +195,10 @@ class ClosedLoop:
         self._truths: dict[tuple[Plant | None, bool], _Truth] = {}
         self.t = np.arange(K + 1) * model.dt
         self.r = plant.reference.at(self.t)
-        self._plant_meta = plant.describe()  # the plant is frozen: described once, per loop
         self._meta: dict[str, Any] = {
             "controller": type(controller).__name__,
             "true_model": {"method": true_model.method, "substeps": true_model.substeps},
             "model": {"method": model.method, "substeps": model.substeps},
-            "controlled": list(plant.reference.indices),
-            "report_scale": list(plant.reference.report_scale),
-            "report_unit": plant.reference.report_unit,
-            "state_names": [sig.name for sig in plant.states], "time_unit": plant.time_unit,
-            "constraints": [c.describe() for c in plant.constraints],
         }
 
     def _signals(self, h: ca.Function) -> BufferedFunction:
@@ -332,7 +332,7 @@ class ClosedLoop:
                 break
             if progress is not None:
                 progress(k + 1, K)
-        meta: dict[str, Any] = {"plant": dict(self._plant_meta), "seed": int(seed), **self._meta}
+        meta: dict[str, Any] = {"seed": int(seed), **self._meta}
         if true_plant is not None:  # the parameters in which the true plant differs
             meta["true_params"] = {k: v for k, v in true_plant.describe()["params"].items()
                                    if plant.params.get(k) != v}
@@ -351,7 +351,7 @@ class ClosedLoop:
         return RunResult(
             t=t.copy(), x=x, x_hat=x_hat, y=y, u=u, r=self.r.copy(), step_time=step_time,
             status=status, diverged_at=diverged_at, n_clipped=n_clipped, info=tuple(infos),
-            meta=meta, message=message, reset_time=reset_time,
+            plant=plant.info, meta=meta, message=message, reset_time=reset_time,
             loop_time=time.perf_counter() - t_start, violation=violation, d_u=D_u, d_x=D_x,
         )
 

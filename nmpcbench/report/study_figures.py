@@ -33,6 +33,7 @@ import numpy as np
 
 from nmpcbench.report.figures import plot_run
 from nmpcbench.study.config import Study, slug
+from nmpcbench.study.plants import record_plant
 from nmpcbench.study.records import load_run
 from nmpcbench.study.runner import RunSpec, iter_runs, plant_of
 from nmpcbench.study.summary import Summary, summarize, value
@@ -129,7 +130,8 @@ def _first_specs(study: Study) -> dict[tuple[str, str], RunSpec]:
 def _trajectory_figure(job: tuple[Path, dict, RunSpec, list[Path], str]) -> list[Path]:
     out, rec, spec, paths, title = job
     paths[0].parent.mkdir(parents=True, exist_ok=True)
-    plot_run(load_run(out, rec), plant_of(spec), paths, title)
+    plant = plant_of(spec)
+    plot_run(load_run(out, rec, plant.info), plant, paths, title)
     return paths
 
 
@@ -175,7 +177,7 @@ def sensitivity(out: Path, study: Study, records: Sequence[dict],
                 ise.append((c.sweep_value, st.mean, st.std))  # std NaN from one run: no bar
                 if not recs:
                     continue
-                run = load_run(out, recs[0])
+                run = load_run(out, recs[0], plant.info)
                 col = plt.cm.viridis(j / max(len(members) - 1, 1))
                 for i, xi in enumerate(idx):
                     axes[i].plot(run.t, run.x[:, xi], color=col, lw=1.1,
@@ -212,10 +214,12 @@ def rmse_runs(out: Path, study: Study, records: Sequence[dict],
     cells, written = _cells(records), []
     for v in study.variants:
         recs0 = next((cells[(v.label, c)] for c in v.controllers if (v.label, c) in cells), [])
-        if not recs0 or len(recs0) < 2 or not recs0[0].get("unmeasured"):
+        if not recs0 or len(recs0) < 2:
             continue
-        states = recs0[0]["unmeasured"]
-        names, units = recs0[0]["state_names"], recs0[0]["state_units"]
+        info = record_plant(study, recs0[0])
+        states, names, units = info.unmeasured, info.state_names, info.state_units
+        if not states:
+            continue
         fig, axes = plt.subplots(len(states), 1, figsize=(6.5, 2.4 * len(states) + 0.6),
                                  squeeze=False)
         for lab in v.controllers:

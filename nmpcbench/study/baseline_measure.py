@@ -31,6 +31,7 @@ import numpy as np
 from nmpcbench.compute.codegen import PATHS
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.study.config import Study, load_study
+from nmpcbench.study.plants import variant_plant
 from nmpcbench.study.summary import Summary, summarize_dir
 
 DEFAULT_PATHS = ("interpreted", "cflags=-O0", "cflags=-O3 -march=native", "cflags=-O2 -mfma",
@@ -51,12 +52,11 @@ def check_path(path: str) -> str:
 
 
 def _nudged(study: Study, k: int) -> Study:
-    """``study`` with every variant's initial state moved by ``k`` units in the last place."""
-    from nmpcbench.plugins import registry
-
+    """``study`` with every variant's initial state moved by ``k`` units in the last place
+    (the x0 of its plant's typed description: the same plant, built once, its runs use)."""
     variants = []
     for v in study.variants:
-        x0 = np.asarray(registry.create_plant(v.plant, v.case, v.noise, **v.overrides).x0, float)
+        x0 = np.asarray(variant_plant(v).info.x0, float)
         for _ in range(abs(k)):
             x0 = np.nextafter(x0, math.copysign(math.inf, k))
         variants.append(replace(v, overrides={**v.overrides, "x0": [float(x) for x in x0]}))

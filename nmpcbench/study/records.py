@@ -7,7 +7,8 @@ Layout of a results folder::
                                                      violation (K+1, n_constraints) with
                                                      constraints, d_u (K, s) and d_x (K, n)
                                                      with disturbances
-    DIR/runs/<variant>/<controller>/seed_000007.json the record; written last
+    DIR/runs/<variant>/<controller>/seed_000007.json the record (with its plant's typed
+                                                     description, "plant"); written last
 
 Both files are written to a temporary name and renamed into place (``os.replace``), the NPZ
 first: a JSON record exists only once its run is complete, so an interrupted study resumes
@@ -25,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from nmpcbench.core.errors import ConfigError
+from nmpcbench.core.plant_info import PlantInfo
 from nmpcbench.core.simulate import RunResult
 
 ARRAYS = ("t", "x", "x_hat", "y", "u", "r", "step_time")
@@ -103,15 +106,32 @@ def check_record(path: Path) -> tuple[dict[str, Any] | None, str]:
     return rec, ""
 
 
-def load_run(out: Path, record: dict[str, Any]) -> RunResult:
-    """The trajectories of a record as a :class:`RunResult` (for figures)."""
-    _, npz = record_paths(out, record["key"])
+def read_arrays(npz: Path) -> dict[str, Any]:
+    """The arrays of a run's NPZ: :data:`ARRAYS` and those of :data:`OPTIONAL_ARRAYS` it
+    holds."""
     with np.load(npz) as data:
         arr = {k: data[k] for k in ARRAYS}
         arr.update({k: data[k] for k in OPTIONAL_ARRAYS if k in data.files})
-    return RunResult(**arr, status=record["status"], diverged_at=record.get("diverged_at"),
+    return arr
+
+
+def load_run(out: Path, record: dict[str, Any], plant: PlantInfo | None = None) -> RunResult:
+    """The trajectories of a record as a :class:`RunResult` (the one reader of a run's NPZ).
+
+    ``plant``: the run's plant description; default the one the record carries (a record
+    written before records carried it needs it given:
+    :func:`nmpcbench.study.plants.record_plant`)."""
+    if plant is None:
+        if record.get("plant") is None:
+            raise ConfigError(f"run {record['key']}: the record carries no plant description; "
+                              "pass plant=nmpcbench.study.plants.record_plant(study, record)")
+        plant = PlantInfo.from_json(record["plant"])
+    _, npz = record_paths(out, record["key"])
+    return RunResult(**read_arrays(npz), status=record["status"],
+                     diverged_at=record.get("diverged_at"),
                      n_clipped=int(record["metrics"].get("n_clipped", 0)), info=(),
-                     meta=record.get("meta", {}), message=record.get("message", ""))
+                     plant=plant, meta=record.get("meta", {}),
+                     message=record.get("message", ""))
 
 
 def run_arrays(run: RunResult) -> dict[str, np.ndarray]:

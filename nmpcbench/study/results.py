@@ -35,10 +35,10 @@ import pandas as pd
 
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import CRITERIA
-from nmpcbench.plugins.registry import import_modules
 from nmpcbench.study.config import Study
-from nmpcbench.study.records import ARRAYS, record_paths
-from nmpcbench.study.runner import StudyRun, iter_runs, load_records, load_study_dir, plant_of
+from nmpcbench.study.plants import record_plant
+from nmpcbench.study.records import load_run
+from nmpcbench.study.runner import StudyRun, load_records, load_study_dir
 from nmpcbench.study.summary import STEP_QUANTITIES, Summary, summarize
 
 _RUN_COLUMNS = ("variant", "controller", "controller_name", "seed", "index", "status",
@@ -109,13 +109,9 @@ class Results:
         if not rec.get("trajectories"):
             raise ConfigError(f"{self.path}: run {rec['key']} has no trajectories (status "
                               f"{rec['status']}: {rec.get('message', '')})")
-        spec = next(s for s in iter_runs(self.study) if s.key == rec["key"])
-        plant = plant_of(spec)
-        with np.load(record_paths(self.path, rec["key"])[1]) as data:
-            arr = {k: data[k] for k in ARRAYS}
-            arr.update({k: data[k] for k in ("d_u", "d_x") if k in data.files})
-        t = arr["t"]
-        K = arr["u"].shape[0]
+        plant = record_plant(self.study, rec)
+        run = load_run(self.path, rec, plant)
+        t, K = run.t, run.n_steps
 
         def padded(a: np.ndarray) -> np.ndarray:  # K-sample series, NaN at the final instant
             out = np.full((t.size, a.shape[1]), np.nan)
@@ -124,22 +120,22 @@ class Results:
 
         cols: dict[str, np.ndarray] = {}
         for i, s in enumerate(plant.states):
-            cols[f"{s.name} [{s.unit}]"] = arr["x"][:, i]
+            cols[f"{s.name} [{s.unit}]"] = run.x[:, i]
         for i, s in enumerate(plant.states):
-            cols[f"{s.name}_hat [{s.unit}]"] = padded(arr["x_hat"])[:, i]
+            cols[f"{s.name}_hat [{s.unit}]"] = padded(run.x_hat)[:, i]
         for i, s in enumerate(plant.outputs):
-            cols[f"{s.name} [{s.unit}]" if s.name not in {x.name for x in plant.states}
-                 else f"{s.name}_meas [{s.unit}]"] = padded(arr["y"])[:, i]
+            cols[f"{s.name} [{s.unit}]" if s.name not in plant.state_names
+                 else f"{s.name}_meas [{s.unit}]"] = padded(run.y)[:, i]
         for i, s in enumerate(plant.inputs):
-            cols[f"{s.name} [{s.unit}]"] = padded(arr["u"])[:, i]
-        for j, i in enumerate(plant.reference.indices):
+            cols[f"{s.name} [{s.unit}]"] = padded(run.u)[:, i]
+        for j, i in enumerate(plant.controlled):
             s = plant.states[i]
-            cols[f"{s.name}_ref [{s.unit}]"] = arr["r"][:, j]
-        if "d_u" in arr:  # disturbances: on the inputs, and in the drift of the states
+            cols[f"{s.name}_ref [{s.unit}]"] = run.r[:, j]
+        if run.d_u is not None and run.d_x is not None:  # on the inputs, in the drift
             for i, s in enumerate(plant.inputs):
-                cols[f"d_{s.name} [{s.unit}]"] = padded(arr["d_u"])[:, i]
+                cols[f"d_{s.name} [{s.unit}]"] = padded(run.d_u)[:, i]
             for i, s in enumerate(plant.states):
-                cols[f"d_{s.name} [{s.unit}/{plant.time_unit}]"] = padded(arr["d_x"])[:, i]
+                cols[f"d_{s.name} [{s.unit}/{plant.time_unit}]"] = padded(run.d_x)[:, i]
         index = pd.Index(t, name=f"t [{plant.time_unit}]")
         return pd.DataFrame(cols, index=index)
 
@@ -181,8 +177,7 @@ def _cell_rows(summary: Summary) -> list[dict[str, Any]]:
 def load_results(out: str | Path) -> Results:
     """The results folder ``out`` (written by ``nmpcbench run`` or :func:`run_study`)."""
     out = Path(out)
-    study = load_study_dir(out)
-    import_modules(study.imports, f"{out}: study.imports")  # its plugins, for trajectories
+    study = load_study_dir(out)  # no plugin needed: the records describe their plants
     records = load_records(out, study)
     if not records:
         raise ConfigError(f"{out}: no run records of study {study.name!r} here; run it with "

@@ -55,7 +55,7 @@ import numpy as np
 
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import evaluate
-from nmpcbench.core.model import Plant, measured_states
+from nmpcbench.core.model import Plant
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop, prediction_model
 from nmpcbench.core.steady import SteadyInputs
@@ -64,6 +64,7 @@ from nmpcbench.plugins.registry import UnknownNameError
 from nmpcbench.study import folder
 from nmpcbench.study.config import Study, Variant, slug
 from nmpcbench.study.default_check import saturation
+from nmpcbench.study.plants import plant_from_json, variant_json
 from nmpcbench.study.progress import Progress
 from nmpcbench.study.provenance import path_differences, provenance
 from nmpcbench.study.records import FORMAT, run_arrays, write_record
@@ -126,8 +127,7 @@ class _Cell:
 
 
 def _cell(study: Study, v: Variant, label: str, extra: dict[str, Any] | None = None) -> _Cell:
-    plant = json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
-                        "overrides": v.overrides}, sort_keys=True)
+    plant = variant_json(v)
     scenario = (json.dumps({"mismatch": v.mismatch, "disturbances": list(v.disturbances)},
                            sort_keys=True) if v.mismatch or v.disturbances else "")
     params = {**cell_params(study, v, label), **(extra or {})}
@@ -181,22 +181,16 @@ def _run_order(study: Study) -> dict[tuple[str, str], tuple[int, _Cell]]:
     return {(c.variant, c.controller): (n, c) for n, c in enumerate(_cells(study))}
 
 
-@cache
-def _plant(plant_json: str) -> Plant:
-    """The plant of a variant, built once per process (its discretization is cached on it)."""
-    p = json.loads(plant_json)
-    return registry.create_plant(p["name"], p["case"], p["noise"], **p["overrides"])
-
-
 def plant_of(spec: RunSpec) -> Plant:
-    return _plant(spec.plant)
+    """The run's nominal plant (built once per process)."""
+    return plant_from_json(spec.plant)
 
 
 @cache
 def _steady(plant_json: str) -> SteadyInputs:
     """The model's steady-state input of every set point of a variant's plant, solved once per
     process (for the effort as a deviation, :mod:`nmpcbench.core.metrics`)."""
-    return SteadyInputs.of(_plant(plant_json))
+    return SteadyInputs.of(plant_from_json(plant_json))
 
 
 #: cells whose built closed loops a worker thread keeps (least recently used dropped first).
@@ -288,11 +282,8 @@ def _base_record(spec: RunSpec, plant: Plant | None) -> dict[str, Any]:
         "params": json.loads(spec.params), "seed": spec.seed, "index": spec.index,
         "provenance": provenance(spec.imports),
     }
-    if plant is not None:
-        record.update(unmeasured=unmeasured_states(plant),
-                      state_names=[s.name for s in plant.states],
-                      state_units=[s.unit for s in plant.states],
-                      report_unit=plant.reference.report_unit, time_unit=plant.time_unit)
+    if plant is not None:  # the plant's typed description (a folder reads without plugins)
+        record["plant"] = plant.info.to_json()
     return record
 
 
@@ -302,7 +293,7 @@ def error_record(spec: RunSpec, message: str, tb: str = "", wall_time_s: float =
     plant = plant_of(spec)
     return {**_base_record(spec, plant), "status": "error", "outcome": "error", "metrics": {},
             "info_counts": {}, "message": message, "traceback": tb,
-            "wall_time_s": wall_time_s, "meta": {"plant": plant.describe()}}
+            "wall_time_s": wall_time_s, "meta": {}}
 
 
 def _execute(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray] | None]:
@@ -346,15 +337,6 @@ def _execute(spec: RunSpec) -> tuple[dict[str, Any], dict[str, np.ndarray] | Non
         loop_time_s=run.loop_time, meta=run.meta,
     )
     return record, run_arrays(run)
-
-
-def unmeasured_states(plant: Plant) -> list[int]:
-    """Indices of the states no output measures directly (their estimate is the filter's
-    work); none when the full state is measured."""
-    if plant.full_state:
-        return []
-    seen = measured_states(plant)
-    return [i for i in range(plant.n) if i not in seen]
 
 
 # ----------------------------------------------------------------------------- executors

@@ -47,8 +47,10 @@ import numpy as np
 
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import CRITERIA
+from nmpcbench.core.plant_info import PlantInfo
 from nmpcbench.study.config import Study
-from nmpcbench.study.spec import Tuning
+from nmpcbench.study.plants import variant_plant
+from nmpcbench.study.spec import Tuning, Variant
 from nmpcbench.study.statistics import MIN_PAIRS, Difference, Stat, describe, paired_difference
 
 FORMAT = 2
@@ -275,8 +277,7 @@ def _cell(study: Study, label: str, recs: list[dict], names: Sequence[str],
 def _violations(recs: list[dict]) -> tuple[Violation, ...]:
     """The cell's :class:`Violation` statistics (all constraints, then each), from the
     constraints its records describe."""
-    cons = next((r.get("meta", {}).get("plant", {}).get("constraints") for r in recs
-                 if r.get("meta", {}).get("plant", {}).get("constraints")), None)
+    cons = next((c for c in map(_constraints_of, recs) if c), None)
     if not cons:
         return ()
 
@@ -289,6 +290,13 @@ def _violations(recs: list[dict]) -> tuple[Violation, ...]:
     out += [stats(c["key"], c["label"], c["kind"], c.get("unit", ""), f"viol_{c['key']}_")
             for c in cons]
     return tuple(out)
+
+
+def _constraints_of(record: dict) -> list[dict]:
+    """The constraint descriptions of a record's plant (records before the typed plant
+    description kept them in ``meta.plant``)."""
+    plant = record.get("plant") or record.get("meta", {}).get("plant", {})
+    return list(plant.get("constraints") or [])
 
 
 def _rng(study: Study, *labels: str) -> np.random.Generator:
@@ -317,16 +325,27 @@ def _paired(study: Study, comp: str, cells: dict[str, list[dict]],
     return tuple(blocks)
 
 
-def _plant_facts(v) -> tuple[tuple[str, ...], float]:
-    """Units of the plant's inputs (for the effort's caption) and its sampling time (for the
-    preview's); empty and NaN if it cannot be built."""
-    from nmpcbench.plugins import registry
-
+def _plant_facts(v: Variant, sample: dict[str, Any]) -> dict[str, Any]:
+    """The comparison's plant facts (names, units, unmeasured states, sampling time) from its
+    records' plant description (no plugin needed). Records written before they carried one
+    (or none yet): the names from their own keys, the input units and the sampling time from
+    the variant's plant built from the registry (none and NaN if it cannot be built: a summary
+    must not fail for want of a unit)."""
+    if sample.get("plant") is not None:
+        info = PlantInfo.from_json(sample["plant"])
+        return dict(report_unit=info.report_unit, time_unit=info.time_unit,
+                    state_names=info.state_names, state_units=info.state_units,
+                    input_units=info.input_units, unmeasured=info.unmeasured, dt=info.dt)
     try:
-        plant = registry.create_plant(v.plant, v.case, v.noise, **v.overrides)
-    except Exception:  # a summary must not fail for want of a unit
-        return (), math.nan
-    return tuple(s.unit for s in plant.inputs), float(plant.dt)
+        plant = variant_plant(v)
+        units, dt = plant.info.input_units, float(plant.dt)
+    except Exception:
+        units, dt = (), math.nan
+    return dict(report_unit=sample.get("report_unit", ""),
+                time_unit=sample.get("time_unit", ""),
+                state_names=tuple(sample.get("state_names", [])),
+                state_units=tuple(sample.get("state_units", [])), input_units=units,
+                unmeasured=tuple(sample.get("unmeasured", [])), dt=dt)
 
 
 def summarize(study: Study, records: Sequence[dict[str, Any]], *,
@@ -340,22 +359,19 @@ def summarize(study: Study, records: Sequence[dict[str, Any]], *,
         cells = {lab: sorted(by_cell.get((v.label, lab), []), key=lambda r: r["seed"])
                  for lab in v.controllers}
         sample = next((r for rs in cells.values() for r in rs), {})
-        names = tuple(sample.get("state_names", []))
+        facts = _plant_facts(v, sample)
+        names = facts["state_names"]
         ours = dict(v.paper.ours) if v.paper else {}
         by_paper = {name: lab for lab, name in ours.items()}
-        units, dt = _plant_facts(v)
         comparisons.append(Comparison(
-            label=v.label, plant=v.plant, case=v.case, noise=v.noise,
-            report_unit=sample.get("report_unit", ""), time_unit=sample.get("time_unit", ""),
-            state_names=names, state_units=tuple(sample.get("state_units", [])),
-            input_units=units, unmeasured=tuple(sample.get("unmeasured", [])),
+            label=v.label, plant=v.plant, case=v.case, noise=v.noise, **facts,
             cells=tuple(_cell(study, lab, recs, names, ours.get(lab), v.label)
                         for lab, recs in cells.items()),
             paired=_paired(study, v.label, cells, min_pairs),
             paper=tuple(PaperRow(nm, dict(vals), by_paper.get(nm))
                         for nm, vals in v.paper.rows.items()) if v.paper else (),
             paper_source=v.paper.source if v.paper else None,
-            allowance=v.allowance, preview=v.preview, dt=dt,
+            allowance=v.allowance, preview=v.preview,
         ))
     return Summary(
         format=FORMAT, study=study.name, description=study.description, runs=study.runs,
