@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from nmpcbench.core.errors import ConfigError, NmpcbenchError
+from nmpcbench.core.interfaces import declared_space_of
 from nmpcbench.core.metrics import CONVENTIONS, CRITERIA, evaluate
 from nmpcbench.core.noise import KINDS
 from nmpcbench.plugins import registry
@@ -161,7 +162,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     where = f"tune {args.controller}"
     if args.range:
         dims = parse_space(cls.Config, {k: list(v) for k, v in args.range}, f"{where} --range")
-    elif getattr(cls, "tune_space", None):
+    elif declared_space_of(cls):
         dims = declared_space(cls, where)
     else:
         raise ConfigError(f"tune: controller {args.controller!r} declares no default search "

@@ -74,8 +74,7 @@ class _Mutable:
     (_variant(step=None), r"controller 'bad' \(.*Bad\) has no step\(k, y\) method"),
     (_variant(build=None), r"has no build\(problem\) method"),
     (_variant(reset=None), r"has no reset\(rng\) method"),
-    (OldStyle, r"\(.*OldStyle\) has no build\(problem\) method; split its reset\(model, "
-               r"problem, rng\) into build\(problem\) and reset\(rng\)"),
+    (OldStyle, r"\(.*OldStyle\) has no build\(problem\) method"),
     (_variant(Config=None), "no nested frozen dataclass Config"),
     (_variant(Config=_Mutable), "no nested frozen dataclass Config"),
     (_variant(summary="two\nlines"), "no one-line summary"),
@@ -88,10 +87,95 @@ def test_a_controller_that_breaks_the_protocol_is_refused(cls, match):
     assert "bad" not in registry.names("controller")
 
 
-def test_old_reset_signature_is_refused_even_with_build():
+def test_a_method_that_cannot_take_the_protocols_arguments_is_refused():
     cls = _variant(reset=lambda self, model, problem, rng: None)
-    with pytest.raises(ConfigError, match=r"old reset\(model, problem, rng\); split it"):
+    with pytest.raises(ConfigError, match=r"its reset cannot be called as reset\(rng\)"):
         register_controller("bad", cls)
+    register_controller("kw", _variant(step=lambda self, k, y, extra=None: None))  # optional
+    registry._extra["controller"].pop("kw")
+
+
+def test_check_plugin_checks_exactly_what_the_protocols_declare(monkeypatch):
+    """The members come from the Protocols (nothing restated): a Protocol that declares one
+    more method makes check_plugin require it."""
+    from typing import Protocol, runtime_checkable
+
+    from nmpcbench.core import interfaces
+
+    ctrl = registry.members(Controller)
+    assert ctrl.class_attributes == ("Config", "summary")
+    assert ctrl.instance_attributes == ("needs_true_state",)
+    assert ctrl.methods == {"build": ("problem",), "reset": ("rng",), "step": ("k", "y")}
+    est = registry.members(Estimator)
+    assert est.instance_attributes == ("needs_true_state", "P")
+    assert est.methods["update"] == ("k", "y", "u_prev") and "step" not in est.methods
+
+    @runtime_checkable
+    class Wider(Controller, Protocol):
+        def close(self) -> None: ...
+
+    monkeypatch.setitem(interfaces.PROTOCOLS, "controller", Wider)
+    with pytest.raises(ConfigError, match=r"has no close\(\) method"):
+        check_plugin("controller", "good", Good)
+    check_plugin("controller", "good", _variant(close=lambda self: None))
+
+
+def test_instance_attributes_of_the_protocol_are_checked_on_the_object():
+    cls = type("NoFlag", (), {k: v for k, v in vars(Good).items()
+                              if k not in ("needs_true_state", "__dict__", "__weakref__")})
+    register_controller("noflag", cls)  # a class may set it in __init__: not checkable here
+    try:
+        with pytest.raises(ConfigError, match=r"makes objects without \['needs_true_state'\]"):
+            registry.create_controller("noflag")
+    finally:
+        registry._extra["controller"].pop("noflag")
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"describe": "not a method"}, r"its describe must be a method describe\(\)"),
+    ({"describe": lambda self, extra: {}}, r"its describe must be a method describe\(\)"),
+    ({"tune_space": [("kp", 1, 2)]}, "declares tune_space as something other than a mapping"),
+])
+def test_optional_members_are_checked_when_present(changes, match):
+    with pytest.raises(ConfigError, match=match):
+        register_controller("bad", _variant(**changes))
+
+
+def test_describe_and_tune_space_are_read_through_their_protocols():
+    from nmpcbench.core.interfaces import declared_space_of, described
+
+    assert described(Good()) == {}
+    assert described(_variant(describe=lambda self: {"a": 1})()) == {"a": 1}
+    assert declared_space_of(Good) is None
+    assert declared_space_of(_variant(tune_space={"kp": (1.0, 2.0)})) == {"kp": (1.0, 2.0)}
+    assert declared_space_of(controller_class("pid")) == controller_class("pid").tune_space
+
+
+def _entry(**changes):
+    from nmpcbench.plugins.registry import PlantEntry
+
+    base = {"name": "tank2", "make": lambda case, noise, **p: None,
+            "cases": {"default": "step"}, "summary": "a tank"}
+    return PlantEntry(**{**base, **changes})
+
+
+@pytest.mark.parametrize(("entry", "match"), [
+    ("not an entry", r"register_plant: 'not an entry' is a str, not a PlantEntry"),
+    (_entry(name=""), "name must be a non-empty word"),
+    (_entry(name="two words"), "name must be a non-empty word"),
+    (_entry(make="make"), "make must be callable"),
+    (_entry(cases={}), "cases must map at least one case"),
+    (_entry(cases=["default"]), "cases must map at least one case"),
+    (_entry(summary="two\nlines"), "summary must be one line"),
+    (_entry(make=None, summary=""), r"make must be callable.*; summary must be one line"),
+])
+def test_register_plant_refuses_a_bad_entry_in_one_line(entry, match):
+    from nmpcbench.plugins.registry import register_plant
+
+    with pytest.raises(ConfigError, match=match) as err:
+        register_plant(entry)
+    assert "\n" not in str(err.value)
+    assert "tank2" not in registry.names("plant")
 
 
 def test_an_estimator_needs_update():

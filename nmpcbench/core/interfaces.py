@@ -11,13 +11,23 @@ Construction apart from execution, in three calls:
   for bit the run of a freshly built object, and a reset is cheap (well below a millisecond
   for the shipped controllers).
 - ``step(k, y)`` / ``update(k, y, u_prev)``: only evaluate.
+
+The plugin contract is these Protocols and nothing else: a controller or estimator class
+declares its parameters (``Config``, a frozen dataclass), a one-line ``summary`` and the
+methods of its protocol; its instances hold the attributes the protocol annotates
+(``needs_true_state``; ``P`` for an estimator). Two capabilities are optional, each its own
+Protocol: :class:`Describes` (``describe()``, facts recorded with every run) and
+:class:`DeclaresSpace` (``tune_space``, the default search space of tuning); read them with
+:func:`described` and :func:`declared_space_of`. The registry's ``check_plugin`` checks a
+class against exactly these declarations.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -106,6 +116,10 @@ class Controller(Protocol):
     ``true`` estimator).
     """
 
+    #: its parameters: a frozen dataclass (validated from a study's table or ``--set``)
+    Config: ClassVar[type]
+    #: one line for ``nmpcbench list``
+    summary: ClassVar[str]
     needs_true_state: bool
 
     def build(self, problem: Problem) -> None:
@@ -129,6 +143,10 @@ class Estimator(Protocol):
     step (u(k-1); ``u0`` at k = 0) and returns x_hat(k|k). ``P`` is its covariance, or None.
     """
 
+    #: its parameters: a frozen dataclass
+    Config: ClassVar[type]
+    #: one line for ``nmpcbench list``
+    summary: ClassVar[str]
     needs_true_state: bool
     P: np.ndarray | None
 
@@ -140,6 +158,40 @@ class Estimator(Protocol):
 
     def update(self, k: int, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         ...
+
+
+@runtime_checkable
+class Describes(Protocol):
+    """Optional: a controller or estimator that reports facts about itself (its configuration,
+    defaults it derived from the plant at build), recorded with every run."""
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-friendly facts, valid after ``build``."""
+        ...
+
+
+@runtime_checkable
+class DeclaresSpace(Protocol):
+    """Optional: a controller class that declares its default tuning search space,
+    ``parameter -> (low, high)`` or ``parameter -> {"low", "high", "log", ...}``
+    (:mod:`nmpcbench.plugins.space`)."""
+
+    tune_space: ClassVar[Mapping[str, Any]]
+
+
+#: the protocol a plugin of each kind follows, and the optional ones any plugin may
+PROTOCOLS: dict[str, type] = {"controller": Controller, "estimator": Estimator}
+OPTIONAL: tuple[type, ...] = (Describes, DeclaresSpace)
+
+
+def described(plugin: Any) -> dict[str, Any]:
+    """What a built controller or estimator reports (:class:`Describes`), or ``{}``."""
+    return dict(plugin.describe() or {}) if isinstance(plugin, Describes) else {}
+
+
+def declared_space_of(cls: Any) -> Mapping[str, Any] | None:
+    """The search space a controller class declares (:class:`DeclaresSpace`), or None."""
+    return (cls.tune_space or None) if isinstance(cls, DeclaresSpace) else None
 
 
 @dataclass(frozen=True, eq=False)

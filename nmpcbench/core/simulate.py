@@ -40,7 +40,7 @@ from nmpcbench.core import disturbance as _disturbance
 from nmpcbench.core.buffers import BufferedFunction, densified
 from nmpcbench.core.disturbance import Disturbance
 from nmpcbench.core.errors import ConfigError, NmpcbenchError
-from nmpcbench.core.interfaces import Controller, Problem
+from nmpcbench.core.interfaces import Controller, Describes, Problem
 from nmpcbench.core.model import DiscreteModel, Plant
 from nmpcbench.core.plant_info import PlantInfo
 
@@ -338,9 +338,8 @@ class ClosedLoop:
                                    if plant.params.get(k) != v}
         if disturbances:
             meta["disturbances"] = [d.describe() for d in disturbances]
-        describe = getattr(controller, "describe", None)
-        if callable(describe):
-            meta["controller_config"] = describe()
+        if isinstance(controller, Describes):
+            meta["controller_config"] = controller.describe()
         if truth.signals is not None:
             lo, hi, _ = _constraints.bounds(plant.constraints)
             truth.signals.inputs[0][...] = x

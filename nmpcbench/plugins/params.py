@@ -46,7 +46,6 @@ def suggest(name: str, options: list[str]) -> str:
     return f" (did you mean {close[0]!r}?)" if close else ""
 
 
-_suggest = suggest  # the old private name, kept for plugins that used it
 
 
 def _finite(value: float, key: str, where: str) -> float:

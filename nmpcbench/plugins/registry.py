@@ -17,12 +17,14 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any
+from typing import Any, ClassVar
 
 from nmpcbench.core.errors import ConfigError
+from nmpcbench.core.interfaces import OPTIONAL, PROTOCOLS
 from nmpcbench.core.model import Plant
 from nmpcbench.core.noise import KINDS
 from nmpcbench.plugins import params as _params
@@ -77,62 +79,121 @@ def _load(kind: str, name: str) -> Any:
     if not hasattr(obj, "load"):
         return obj  # registered at run time: checked then
     cls = obj.load()
-    if kind in _METHODS:
+    if kind in PROTOCOLS:
         check_plugin(kind, name, cls)
     return cls
 
 
-#: the methods each plugin kind must have, with the arguments they take after ``self``
-_METHODS = {
-    "controller": (("build", "problem"), ("reset", "rng"), ("step", "k, y")),
-    "estimator": (("build", "problem"), ("reset", "rng"), ("update", "k, y, u_prev")),
+@dataclass(frozen=True)
+class Members:
+    """What a protocol declares: class attributes (``ClassVar``), instance attributes and
+    methods (name -> the arguments they take after ``self``)."""
+
+    class_attributes: tuple[str, ...]
+    instance_attributes: tuple[str, ...]
+    methods: dict[str, tuple[str, ...]]
+
+
+def members(protocol: type) -> Members:
+    """The members ``protocol`` (and the protocols it extends) declares."""
+    hints = typing.get_type_hints(protocol)
+    cls_attrs = tuple(k for k, v in hints.items() if typing.get_origin(v) is ClassVar)
+    inst_attrs = tuple(k for k in hints if k not in cls_attrs)
+    methods: dict[str, tuple[str, ...]] = {}
+    for base in reversed(protocol.__mro__):
+        if base in (object, typing.Protocol, typing.Generic) or not getattr(
+                base, "_is_protocol", False):
+            continue
+        for k, v in vars(base).items():
+            if inspect.isfunction(v) and not k.startswith("_"):
+                methods[k] = tuple(inspect.signature(v).parameters)[1:]
+    return Members(cls_attrs, inst_attrs, methods)
+
+
+def _where(kind: str, name: str, cls: Any) -> str:
+    return (f"{kind} {name!r} ({getattr(cls, '__module__', '?')}."
+            f"{getattr(cls, '__qualname__', repr(cls))})")
+
+
+def _frozen_dataclass(v: Any) -> bool:
+    return (inspect.isclass(v) and dataclasses.is_dataclass(v)
+            and v.__dataclass_params__.frozen)  # type: ignore[attr-defined]
+
+
+def _one_line(v: Any) -> bool:
+    return isinstance(v, str) and bool(v.strip()) and "\n" not in v.strip()
+
+
+#: what each class attribute a protocol declares must be, and the fix when it is not
+_CLASS_ATTRIBUTES: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "Config": (_frozen_dataclass, "has no nested frozen dataclass Config; declare its "
+               "parameters as `@dataclass(frozen=True) class Config: ...` (an empty one if it "
+               "has none)"),
+    "summary": (_one_line, "has no one-line summary; set the class attribute "
+                "`summary = \"...\"` (shown by `nmpcbench list`)"),
+    "tune_space": (lambda v: v is None or isinstance(v, Mapping),
+                   "declares tune_space as something other than a mapping; give "
+                   "`tune_space = {\"param\": (low, high)}`"),
 }
 
 
+def _takes(fn: Any, args: tuple[str, ...]) -> bool:
+    """Whether method ``fn`` (of a class, ``self`` first) can be called with ``args``."""
+    try:
+        inspect.signature(fn).bind(None, *args)
+    except TypeError:
+        return False
+    except ValueError:  # no signature (a builtin): cannot tell
+        return True
+    return True
+
+
 def check_plugin(kind: str, name: str, cls: Any) -> None:
-    """Check a controller or estimator class against its protocol, or raise a ConfigError
-    naming the class and what is missing (see the module docstring)."""
-    where = (f"{kind} {name!r} ({getattr(cls, '__module__', '?')}."
-             f"{getattr(cls, '__qualname__', repr(cls))})")
+    """Check a controller or estimator class against exactly what its protocol declares
+    (:data:`nmpcbench.core.interfaces.PROTOCOLS`): every class attribute (``Config`` a frozen
+    dataclass, ``summary`` one line), every method, callable with the protocol's arguments;
+    of the optional protocols (:data:`~nmpcbench.core.interfaces.OPTIONAL`), the members it
+    has. Instance attributes (``needs_true_state``, ``P``) are checked on the object
+    :func:`create_controller` / :func:`create_estimator` make. A ConfigError names the class
+    and what is missing."""
+    where = _where(kind, name, cls)
     if not inspect.isclass(cls):
         raise ConfigError(f"{where} is not a class; register the class itself")
-    config = getattr(cls, "Config", None)
-    if not (inspect.isclass(config) and dataclasses.is_dataclass(config)
-            and config.__dataclass_params__.frozen):  # type: ignore[attr-defined]
-        raise ConfigError(f"{where} has no nested frozen dataclass Config; declare its "
-                          "parameters as `@dataclass(frozen=True) class Config: ...` (an empty "
-                          "one if it has none)")
-    summary = getattr(cls, "summary", None)
-    if not (isinstance(summary, str) and summary.strip() and "\n" not in summary.strip()):
-        raise ConfigError(f"{where} has no one-line summary; set the class attribute "
-                          "`summary = \"...\"` (shown by `nmpcbench list`)")
-    for method, args in _METHODS[kind]:
-        if not callable(getattr(cls, method, None)):
-            raise ConfigError(f"{where} has no {method}({args}) method{_hint(cls, method)}")
-    old = _positional_count(getattr(cls, "reset", None))
-    if old is not None and old >= 3:
-        raise ConfigError(f"{where} has the old reset(model, problem, rng); split it into "
-                          "build(problem) (construction, once per plant variant) and reset(rng) "
-                          "(one episode)")
+    declared = members(PROTOCOLS[kind])
+    for attr in declared.class_attributes:
+        ok, fix = _CLASS_ATTRIBUTES.get(attr, (lambda v: True, f"has no {attr}"))
+        if not hasattr(cls, attr) or not ok(getattr(cls, attr)):
+            raise ConfigError(f"{where} {fix}")
+    for method, args in declared.methods.items():
+        fn = getattr(cls, method, None)
+        call = f"{method}({', '.join(args)})"
+        if not callable(fn):
+            raise ConfigError(f"{where} has no {call} method")
+        if not _takes(fn, args):
+            raise ConfigError(f"{where}: its {method} cannot be called as {call}, the "
+                              f"{kind} protocol's signature (nmpcbench.core.interfaces)")
+    for optional in OPTIONAL:
+        extra = members(optional)
+        for attr in extra.class_attributes:
+            ok, fix = _CLASS_ATTRIBUTES[attr]
+            if hasattr(cls, attr) and not ok(getattr(cls, attr)):
+                raise ConfigError(f"{where} {fix}")
+        for method, args in extra.methods.items():
+            fn = getattr(cls, method, None)
+            if fn is not None and not (callable(fn) and _takes(fn, args)):
+                raise ConfigError(f"{where}: its {method} must be a method "
+                                  f"{method}({', '.join(args)}) ({optional.__name__})")
 
 
-def _hint(cls: Any, method: str) -> str:
-    if method == "build" and _positional_count(getattr(cls, "reset", None)) == 3:
-        return ("; split its reset(model, problem, rng) into build(problem) and reset(rng) "
-                "(problem.model is the model)")
-    return ""
-
-
-def _positional_count(fn: Any) -> int | None:
-    """Positional parameters of a method, ``self`` excluded (None if unknown)."""
-    if not callable(fn):
-        return None
-    try:
-        params = list(inspect.signature(fn).parameters.values())
-    except (TypeError, ValueError):
-        return None
-    pos = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
-    return max(len(pos) - 1, 0)
+def _check_instance(kind: str, name: str, obj: Any) -> Any:
+    """``obj`` if it holds the instance attributes its protocol declares, else a ConfigError
+    naming them (set them in ``__init__``; ``build`` may change them)."""
+    missing = [a for a in members(PROTOCOLS[kind]).instance_attributes if not hasattr(obj, a)]
+    if missing:
+        raise ConfigError(f"{_where(kind, name, type(obj))} makes objects without "
+                          f"{missing}; set them in __init__ (the {kind} protocol, "
+                          "nmpcbench.core.interfaces)")
+    return obj
 
 
 def names(kind: str) -> list[str]:
@@ -140,7 +201,33 @@ def names(kind: str) -> list[str]:
     return sorted(_available(kind))
 
 
+def check_plant_entry(entry: Any) -> None:
+    """Check a plant entry (:class:`PlantEntry`: a name, a callable ``make``, at least one
+    case, a one-line summary), or raise one ConfigError naming what is wrong."""
+    if not isinstance(entry, PlantEntry):
+        raise ConfigError(f"register_plant: {entry!r} is a {type(entry).__name__}, not a "
+                          "PlantEntry; give nb.PlantEntry(name=..., make=..., cases={...}, "
+                          "summary=...)")
+    where = f"plant entry {entry.name!r}"
+    problems = []
+    if not (isinstance(entry.name, str) and entry.name
+            and not any(c.isspace() for c in entry.name)):
+        problems.append("name must be a non-empty word (no spaces)")
+    if not callable(entry.make):
+        problems.append("make must be callable as make(case, noise, **params) -> Plant")
+    if not (isinstance(entry.cases, Mapping) and entry.cases and all(
+            isinstance(k, str) and k and isinstance(v, str) for k, v in entry.cases.items())):
+        problems.append("cases must map at least one case name to a one-line description")
+    if not _one_line(entry.summary):
+        problems.append("summary must be one line (shown by `nmpcbench list`)")
+    if problems:
+        raise ConfigError(f"{where}: {'; '.join(problems)}")
+
+
 def register_plant(entry: PlantEntry) -> None:
+    """Make plant ``entry`` available under ``entry.name`` (checked:
+    :func:`check_plant_entry`)."""
+    check_plant_entry(entry)
     _extra["plant"][entry.name] = entry
 
 
@@ -206,14 +293,16 @@ def create_controller(name: str, params: Mapping[str, Any] | None = None, *,
     ``controller 'name'``), e.g. the study file and the controller's label.
     """
     cls: Any = controller_class(name)  # a plugin class with a nested Config
-    return cls(_params.build(cls.Config, params, where or f"controller {name!r}"))
+    return _check_instance("controller", name,
+                           cls(_params.build(cls.Config, params, where or f"controller {name!r}")))
 
 
 def create_estimator(name: str, params: Mapping[str, Any] | None = None, *,
                      where: str | None = None) -> Any:
     """Instantiate estimator ``name`` from a parameter mapping (validated by its ``Config``)."""
     cls: Any = estimator_class(name)
-    return cls(_params.build(cls.Config, params, where or f"estimator {name!r}"))
+    return _check_instance("estimator", name,
+                           cls(_params.build(cls.Config, params, where or f"estimator {name!r}")))
 
 
 def import_modules(modules: Sequence[str], where: str) -> None:

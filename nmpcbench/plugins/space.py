@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from nmpcbench.core.errors import ConfigError
+from nmpcbench.core.interfaces import declared_space_of
 from nmpcbench.plugins.params import suggest
 
 #: a controller's declared search space: name -> (low, high) or a tuple of string choices
@@ -139,7 +140,7 @@ def parse_space(config: type, raw: Mapping[str, Any], where: str) -> tuple[Dimen
 
 def declared_space(cls: type, where: str) -> tuple[Dimension, ...]:
     """The space a controller class declares (``tune_space``), checked like a study's."""
-    space = getattr(cls, "tune_space", None)
+    space = declared_space_of(cls)
     if not space:
         raise ConfigError(f"{where}: the controller declares no search space (tune_space); "
                           "give the ranges, e.g. tune = { kp = [0.5, 50] }")

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from nmpcbench.core.errors import ConfigError
+from nmpcbench.core.interfaces import described
 from nmpcbench.plugins.space import Dimension
 from nmpcbench.study import runner
 from nmpcbench.study.samplers import Params, mean_score, search
@@ -124,12 +125,12 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
 
             loop = ClosedLoop(runner.plant_of(spec),
                               registry.create_controller(spec.controller_name, params))
-        described = dict(getattr(loop.controller, "describe", dict)() or {})
+        reported = described(loop.controller)
     except Exception:  # a cell that cannot be built fails its runs, and says so there
         return None
     point: Params = {}
     for d in dims:
-        value = params.get(d.name, described.get(d.name))
+        value = params.get(d.name, reported.get(d.name))
         if isinstance(value, list | tuple) and len(value) >= 1 and len(set(value)) == 1:
             value = value[0]  # one value for every channel
         if d.kind == "choice":
