@@ -1,10 +1,12 @@
 """nmpcbench: reproducible comparison of non-linear MPC on stochastic plants.
 
 ``import nmpcbench as nb`` gives the public API: define a plant (:class:`Plant`,
-:class:`Signal`, :class:`NoiseModel`, :class:`Reference`, :class:`PlantEntry`), write a controller
-or estimator against the :class:`Controller` / :class:`Estimator` protocols (they receive a
-:class:`Problem` and answer with a :class:`Step`), register it, simulate one closed loop, or load
-and run a study.
+:class:`Signal`, :class:`NoiseModel`, :class:`Reference`, :class:`Constraint`,
+:class:`FailureMode`, :class:`PlantEntry`), write a controller or estimator against the
+:class:`Controller` / :class:`Estimator` protocols (they receive a :class:`Problem` and answer
+with a :class:`Step`; :class:`Estimating` composes an estimator by name), register it, simulate
+one closed loop (:class:`Disturbance` on the true plant; the run's :class:`PlantInfo` describes
+its plant), or load and run a study (:class:`Study`, :class:`Summary`, :func:`load_results`).
 
 Layers (each imports only those before it): :mod:`nmpcbench.core` (model, noise, set points,
 protocols, closed loop, metrics, outcomes) <- :mod:`nmpcbench.compute` (compiled evaluation, the
@@ -17,8 +19,19 @@ framework names no plant or controller; the shipped ones live in :mod:`nmpcbench
 
 from typing import TYPE_CHECKING, Any
 
+from nmpcbench.core.constraints import Constraint
+from nmpcbench.core.disturbance import Disturbance
 from nmpcbench.core.errors import ConfigError, MeasurementError, NmpcbenchError
-from nmpcbench.core.interfaces import Controller, Estimator, Problem, Step
+from nmpcbench.core.interfaces import (
+    Controller,
+    DeclaresSpace,
+    Describes,
+    Estimator,
+    ParticleEstimator,
+    Problem,
+    Step,
+    WeightedCloud,
+)
 from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.model import DiscreteModel, Plant, Signal
 from nmpcbench.core.noise import NoiseModel
@@ -26,6 +39,7 @@ from nmpcbench.core.outcome import FailureMode, classify
 from nmpcbench.core.plant_info import PlantInfo
 from nmpcbench.core.reference import Reference
 from nmpcbench.core.simulate import ClosedLoop, RunResult, simulate
+from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.registry import (
     PlantEntry,
     create_controller,
@@ -37,6 +51,7 @@ from nmpcbench.plugins.registry import (
 )
 from nmpcbench.study.config import load_study
 from nmpcbench.study.spec import Study
+from nmpcbench.study.summary import Summary
 
 if TYPE_CHECKING:  # imported on first use: they need pandas, which takes a while to import
     from nmpcbench.pipeline import run_study
@@ -62,13 +77,19 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "ClosedLoop",
     "ConfigError",
+    "Constraint",
     "Controller",
+    "DeclaresSpace",
+    "Describes",
     "DiscreteModel",
+    "Disturbance",
+    "Estimating",
     "Estimator",
     "FailureMode",
     "MeasurementError",
     "NmpcbenchError",
     "NoiseModel",
+    "ParticleEstimator",
     "Plant",
     "PlantEntry",
     "PlantInfo",
@@ -79,6 +100,8 @@ __all__ = [
     "Signal",
     "Step",
     "Study",
+    "Summary",
+    "WeightedCloud",
     "__version__",
     "classify",
     "create_controller",

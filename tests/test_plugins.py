@@ -87,6 +87,34 @@ def test_public_api_lists_what_it_exports():
     assert all(hasattr(nb, name) for name in nb.__all__)
 
 
+def test_the_framework_exports_what_third_party_plugins_need():
+    """Plugins import the shared pieces from nmpcbench; the old homes in the shipped plugin
+    package still give the same objects."""
+    import importlib
+
+    import nmpcbench as nb
+    from nmpcbench.core.constraints import Constraint
+    from nmpcbench.core.disturbance import Disturbance
+    from nmpcbench.core.outcome import FailureMode
+    from nmpcbench.study.results import load_results
+    from nmpcbench.study.spec import Study
+    from nmpcbench.study.summary import Summary
+
+    assert (nb.Constraint, nb.FailureMode, nb.Disturbance, nb.Study, nb.Summary) == (
+        Constraint, FailureMode, Disturbance, Study, Summary)
+    assert nb.load_results is load_results
+    assert {"Constraint", "FailureMode", "Disturbance", "Study", "Summary", "load_results",
+            "Estimating", "PlantInfo"} <= set(dir(nb)) == set(nb.__all__)
+    moved = {"estimating": ("nmpcbench.plugins.estimating", "Estimating"),
+             "validation": ("nmpcbench.plugins.validation", "in_range"),
+             "weights": ("nmpcbench.plugins.weights", "physical_weights"),
+             "limits": ("nmpcbench.compute.limits", "check_horizon")}
+    for old, (new, name) in moved.items():
+        shim = importlib.import_module(f"nmpcbench.controllers.{old}")
+        assert getattr(shim, name) is getattr(importlib.import_module(new), name)
+        assert set(shim.__all__) <= set(vars(importlib.import_module(new)))
+
+
 def _tank_study(tmp_path, module: str):
     import textwrap
 
