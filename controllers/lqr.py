@@ -55,12 +55,13 @@ import numpy as np
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.linearization import operating_point
 from nmpcbench.controllers.paper import has_paper_row
-from nmpcbench.controllers.validation import nonnegative, one_of, positive
+from nmpcbench.controllers.validation import nonnegative, positive
 from nmpcbench.controllers.weights import physical_weights
 from nmpcbench.core.errors import NmpcbenchError
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.core.model import DiscreteModel, Plant
 from nmpcbench.plugins.space import DeclaredSpace
+from nmpcbench.plugins.validation import check_choices
 
 __all__ = ["LQR", "operating_point"]
 
@@ -97,12 +98,9 @@ class LQR:
                 positive("lqr", "r", self.r, "give the unit-free input weight (dlqr needs R > "
                          "0; a number or one per input), or leave it out for 1 fitted to the "
                          "input bounds")
-            one_of("lqr", "r_fit", self.r_fit, ("auto", "bounds", "off"),
-                   "'auto' fits r to the input range on plants without a paper row when r is "
-                   "not given, 'bounds' always, 'off' never")
-            one_of("lqr", "linearization", self.linearization, ("c2d", "model"))
-            one_of("lqr", "c2d_method", self.c2d_method,
-                   ("zoh", "foh", "tustin", "euler", "backward_diff"))
+            check_choices(self, "lqr", {
+                "r_fit": "'auto' fits r to the input range on plants without a paper row when "
+                         "r is not given, 'bounds' always, 'off' never"})
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()

@@ -38,10 +38,11 @@ keeps them.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 import numpy as np
 
+from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
@@ -53,11 +54,12 @@ from nmpcbench.controllers.sampling import (
     softmin_weights,
     weighted_mean,
 )
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
+from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.plugins.space import DeclaredSpace
+from nmpcbench.plugins.validation import check_choices
 
 
 class MPPI:
@@ -91,7 +93,7 @@ class MPPI:
         constraint_weight: float = 1e3
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
-        eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+        eval_path: EvalPath = "auto"
 
         def __post_init__(self) -> None:
             integer("mppi", "samples", self.samples, "give the number of sampled sequences K "
@@ -115,7 +117,7 @@ class MPPI:
                         "the constraints)")
             integer("mppi", "iterations", self.iterations, "give the sample-weight-update "
                     "passes per control step")
-            one_of("mppi", "eval_path", self.eval_path, ("auto", "compiled", "interpreted"))
+            check_choices(self, "mppi")
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()

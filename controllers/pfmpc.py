@@ -49,6 +49,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
@@ -62,10 +63,11 @@ from nmpcbench.controllers.sampling import (
     weighted_indices,
     weighted_mean,
 )
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
+from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.interfaces import ParticleEstimator, Problem, Step
 from nmpcbench.plugins.space import DeclaredSpace
+from nmpcbench.plugins.validation import check_choices
 
 
 class PFMPC:
@@ -96,7 +98,7 @@ class PFMPC:
         x0: Literal["particles", "mean"] = "particles"
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
-        eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+        eval_path: EvalPath = "auto"
 
         def __post_init__(self) -> None:
             integer("pfmpc", "particles", self.particles, "give the number of control "
@@ -116,8 +118,7 @@ class PFMPC:
             in_range("pfmpc", "resample_threshold", self.resample_threshold, "give the "
                      "fraction of N below which the effective sample size triggers "
                      "resampling", 0, 1)
-            one_of("pfmpc", "x0", self.x0, ("particles", "mean"))
-            one_of("pfmpc", "eval_path", self.eval_path, ("auto", "compiled", "interpreted"))
+            check_choices(self, "pfmpc")
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()

@@ -71,11 +71,12 @@ from nmpcbench.controllers.pid_design import (
     rule_gains,
     spectral_radius,
 )
-from nmpcbench.controllers.validation import finite, nonnegative, one_of
+from nmpcbench.controllers.validation import finite, nonnegative
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.plugins.space import DeclaredSpace
+from nmpcbench.plugins.validation import check_choices
 
 GAINS = ("auto", "tuned", "rule", "paper", "paper_scaled")
 
@@ -115,10 +116,7 @@ class PID:
             finite("pid", "gain_scale", self.gain_scale, "give a factor per loop (1 = none)")
             nonnegative("pid", "tau_d", self.tau_d, "give the derivative filter's time "
                         "constant in the plant's time unit (0 = unfiltered)")
-            one_of("pid", "gains", self.gains, GAINS)
-            one_of("pid", "derivative", self.derivative, ("measurement", "error", "rate"))
-            one_of("pid", "integral", self.integral, ("backward", "forward"))
-            one_of("pid", "anti_windup", self.anti_windup, ("clamp", "none"))
+            check_choices(self, "pid")
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()

@@ -171,3 +171,26 @@ def test_effort_is_nan_with_the_reason_where_a_set_point_has_no_steady_state():
     assert np.isfinite(evaluate(run, steady=steady)["effort"])
     run = simulate(plant, create_controller("hold"), 0)
     assert np.isnan(evaluate(run, steady=steady)["effort"])
+
+
+def test_quantity_names_are_built_and_parsed_in_one_place():
+    from nmpcbench.core.constraints import violation_metrics
+    from nmpcbench.core.metrics import (
+        ALL_CONSTRAINTS,
+        parse_violation,
+        quantities,
+        violation_name,
+    )
+
+    cons = [{"key": "T_max", "scale": 1.0}, {"key": "x_1_min", "scale": 2.0}]
+    written = violation_metrics(np.zeros((3, 2)), cons, 0.1)  # the names evaluate records
+    keys = [ALL_CONSTRAINTS, "T_max", "x_1_min"]
+    names = quantities(["C", "T"], keys)
+    assert [q for q in names if q.startswith("viol_")] == list(written)
+    assert names[:6] == ["ISE", "IAE", "ITSE", "ITAE", "rmse_C", "rmse_T"]
+    for key in keys:  # underscores inside a key survive the round trip
+        for stat in ("steps", "max", "integral"):
+            assert parse_violation(violation_name(key, stat)) == (key, stat)
+    assert parse_violation("viol_T_max_mean") is None and parse_violation("ISE") is None
+    assert quantities(["C"], keys, regressed=True) == ["ISE", "IAE", "ITSE", "ITAE", "rmse_C",
+                                                       "effort", "smoothness"]

@@ -15,16 +15,18 @@ from typing import Any, Literal
 
 import numpy as np
 
+from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.controllers.cacc.defaults import (
     colony_estimator,
     control_horizon,
     plant_parameters,
 )
 from nmpcbench.controllers.paper import has_paper_row, paper_parameters
-from nmpcbench.controllers.validation import integer, nonnegative, one_of, positive
+from nmpcbench.controllers.validation import integer, nonnegative, positive
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.model import Plant
+from nmpcbench.plugins.validation import check_choices
 
 #: the algorithmic options of each variant (see the package docstring for their meaning)
 VARIANTS: dict[str, dict[str, object]] = {
@@ -179,7 +181,7 @@ class Config:
     w_prior: float | None = None
     coupling: Literal["joint", "sequential"] | None = None
     sigma_floor: float | None = None
-    eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+    eval_path: EvalPath = "auto"
     inner_loop: Literal["numpy", "fused"] = "fused"
 
     def __post_init__(self) -> None:
@@ -205,12 +207,7 @@ class Config:
         if self.init_box is not None:
             positive("cacc", "init_box", self.init_box, "give the initial box's half-width in "
                      "prior standard deviations, or leave it out for the plausible box")
-        one_of("cacc", "variant", self.variant, tuple(VARIANTS))
-        one_of("cacc", "inner_loop", self.inner_loop, INNER_LOOPS)
-        one_of("cacc", "eval_path", self.eval_path, ("auto", "compiled", "interpreted"))
-        one_of("cacc", "mode", self.mode, ("auto", "joint", "control_only"))
-        one_of("cacc", "stabilizer", self.stabilizer, ("auto", "on", "off"))
-        one_of("cacc", "bounds", self.bounds, ("reflect", "clip", "resample"))
+        check_choices(self, "cacc")
 
 
 @dataclass(frozen=True)

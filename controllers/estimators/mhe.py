@@ -83,9 +83,10 @@ from nmpcbench.compute.codegen import Buffered
 from nmpcbench.controllers.estimators.mhe_arrival import arrival_step, ekf_predict, sqrt_psd
 from nmpcbench.controllers.estimators.mhe_nlp import MheNlp, build_mhe_nlp, noise_factor
 from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
-from nmpcbench.controllers.validation import integer, nonnegative, one_of, positive
+from nmpcbench.controllers.validation import integer, nonnegative, positive
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, check_measurement
+from nmpcbench.plugins.validation import check_choices
 
 SOLVERS = ("sqp", "ipopt")
 QP_SOLVERS = ("qrqp", "qpoases", "osqp")
@@ -145,7 +146,7 @@ class MHE:
         def __post_init__(self) -> None:
             integer("mhe", "window", self.window, "give the window length N in steps (10 by "
                     "default)")
-            one_of("mhe", "arrival", self.arrival, ("filter", "smoothed"))
+            check_choices(self, "mhe")
             positive("mhe", "arrival_scale", self.arrival_scale, "give a factor on the "
                      "arrival covariance (1 = the EKF's)")
             nonnegative("mhe", "q_scale", self.q_scale, "give a factor on the plant's process "
@@ -154,20 +155,14 @@ class MHE:
                      "noise covariance (1 = the true noise)")
             nonnegative("mhe", "q_floor", self.q_floor, "give a variance in state units^2 per "
                         "step (0 = none)")
-            one_of("mhe", "state_bounds", self.state_bounds, ("soft", "hard", "none"))
             positive("mhe", "box_weight", self.box_weight, "give the soft state box's penalty "
                      "rho (1e4 by default)")
             for key in ("w_bound", "v_bound"):
                 positive("mhe", key, getattr(self, key), "give the bound in standard "
                          "deviations (e.g. 3), or leave it out for none")
-            one_of("mhe", "solver", self.solver, SOLVERS)
-            if self.qp_solver is not None:
-                one_of("mhe", "qp_solver", self.qp_solver, QP_SOLVERS)
-            one_of("mhe", "hessian", self.hessian, ("exact", "gauss-newton"))
             integer("mhe", "max_iter", self.max_iter, "give the solver's iteration limit per "
                     "update")
             positive("mhe", "tol", self.tol, "give the solver's tolerance (1e-6 by default)")
-            one_of("mhe", "covariance", self.covariance, ("laplace", "arrival"))
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = config or self.Config()

@@ -47,10 +47,11 @@ from nmpcbench.controllers.sampling import (
     full_shape,
     normalized_weights,
 )
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of
+from nmpcbench.controllers.validation import in_range, integer, nonnegative
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, WeightedCloud, check_measurement
 from nmpcbench.core.noise import NoiseModel
+from nmpcbench.plugins.validation import check_choices
 
 
 class PF:
@@ -78,8 +79,7 @@ class PF:
                      lo_open=True)
             nonnegative("pf", "roughening", self.roughening, "give Gordon's jitter constant "
                         "K (0 = off, 0.5 by default)")
-            one_of("pf", "resampler", self.resampler, tuple(RESAMPLERS))
-            one_of("pf", "likelihood", self.likelihood, ("plant", "gaussian"))
+            check_choices(self, "pf")
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = config or self.Config()

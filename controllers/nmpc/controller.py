@@ -66,12 +66,13 @@ from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.nmpc.chain import SolverChain
-from nmpcbench.controllers.nmpc.ocp import CONSTRAINT_MODES, OcpSpec, build_ocp, build_screen
-from nmpcbench.controllers.nmpc.solvers import HESSIANS, QP_SOLVERS, SOLVERS, make_solver
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
+from nmpcbench.controllers.nmpc.ocp import OcpSpec, build_ocp, build_screen
+from nmpcbench.controllers.nmpc.solvers import make_solver
+from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.plugins.space import DeclaredSpace
+from nmpcbench.plugins.validation import check_choices
 
 #: iteration limit per solve where ``max_iter`` is not given. SQP: on the five NMPC cases of
 #: the Table 5 study (10 seeds each, quadrotor case 2 also with the particle filter) every
@@ -142,16 +143,7 @@ class NMPC:
                     "step, or leave it out for the solver's default (MAX_ITER)")
             positive("nmpc", "tol", self.tol, "give the solver's convergence tolerance "
                      "(1e-6 by default)")
-            one_of("nmpc", "solver", self.solver, SOLVERS)
-            one_of("nmpc", "qp_solver", self.qp_solver, QP_SOLVERS)
-            one_of("nmpc", "hessian", self.hessian, HESSIANS)
-            one_of("nmpc", "scaling", self.scaling, ("box", "none"))
-            one_of("nmpc", "dual_tol", self.dual_tol, ("absolute", "scaled"))
-            one_of("nmpc", "effort_ref", self.effort_ref, ("u0", "zero"))
-            one_of("nmpc", "warm_start", self.warm_start, ("shift", "none"))
-            one_of("nmpc", "fallback", self.fallback, ("plan", "hold"))
-            one_of("nmpc", "constraints", self.constraints, CONSTRAINT_MODES)
-            one_of("nmpc", "screening", self.screening, ("on", "off"))
+            check_choices(self, "nmpc")
             nonnegative("nmpc", "constraint_weight", self.constraint_weight, "give the L1 "
                         "penalty rho per constraint scale and step (1e4 by default)")
             nonnegative("nmpc", "constraint_weight_sq", self.constraint_weight_sq, "give the "

@@ -44,16 +44,20 @@ import shlex
 import shutil
 import subprocess
 import tempfile
+import typing
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import casadi as ca
 
 from nmpcbench.core.buffers import BufferedFunction, densified
 from nmpcbench.core.errors import ConfigError
 
-PATHS = ("auto", "compiled", "interpreted")
+#: the evaluation paths (module docstring): annotate a Config field with it
+EvalPath = Literal["auto", "compiled", "interpreted"]
+PATHS: tuple[str, ...] = typing.get_args(EvalPath)
 DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
 
 

@@ -27,6 +27,7 @@ convention) are those of :func:`nmpcbench.core.constraints.violation_metrics`.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -41,6 +42,41 @@ if TYPE_CHECKING:
 
 CONVENTIONS = ("sum", "integral")
 CRITERIA = ("ISE", "IAE", "ITSE", "ITAE")
+#: per-run step-response quantities (:func:`nmpcbench.core.steps.aggregate`)
+STEP_QUANTITIES = ("settling_time", "overshoot_pct", "rise_time")
+#: the statistics of a constraint's violation, each the metric :func:`violation_name`
+VIOLATION_STATS = ("steps", "max", "integral")
+#: the key of the violation statistics over all constraints together
+ALL_CONSTRAINTS = "all"
+
+
+def violation_name(key: str, stat: str) -> str:
+    """The metric of violation statistic ``stat`` of constraint ``key``: ``viol_<key>_<stat>``,
+    or ``viol_<stat>`` over all constraints (:data:`ALL_CONSTRAINTS`)."""
+    return f"viol_{stat}" if key == ALL_CONSTRAINTS else f"viol_{key}_{stat}"
+
+
+def parse_violation(name: str) -> tuple[str, str] | None:
+    """``(key, stat)`` of a :func:`violation_name` (key :data:`ALL_CONSTRAINTS` for the
+    total), or None for another metric."""
+    if not name.startswith("viol_"):
+        return None
+    key, _, stat = name[5:].rpartition("_")
+    return (key or ALL_CONSTRAINTS, stat) if stat in VIOLATION_STATS else None
+
+
+def quantities(rmse: Iterable[str], constraints: Iterable[str] = (), *,
+               regressed: bool = False) -> list[str]:
+    """The quantities a cell has a statistic of, in table order: the criteria,
+    ``rmse_<state>`` of each state in ``rmse``, ``effort``, ``effort_abs``, ``smoothness``, the
+    step-response quantities and the violation statistics of each constraint key in
+    ``constraints`` (:data:`ALL_CONSTRAINTS` for the total). ``regressed``: only those a
+    baseline checks (criteria, RMSE, effort, smoothness)."""
+    rmse_q = [f"rmse_{nm}" for nm in rmse]
+    if regressed:
+        return [*CRITERIA, *rmse_q, "effort", "smoothness"]
+    return [*CRITERIA, *rmse_q, "effort", "effort_abs", "smoothness", *STEP_QUANTITIES,
+            *(violation_name(k, q) for k in constraints for q in VIOLATION_STATS)]
 
 
 def criteria(e: np.ndarray, t: np.ndarray, dt: float, convention: str = "sum") -> dict[str, float]:
@@ -140,7 +176,7 @@ def evaluate(result: RunResult, convention: str = "sum", *, steady: SteadyInputs
                      effort_deviation(result.u, steady.along(result.r[:K_u]), dt, convention))
     out["effort_abs"] = effort(result.u, dt, convention)
     if band is None:
-        out.update({k: float("nan") for k in ("settling_time", "overshoot_pct", "rise_time")})
+        out.update({k: float("nan") for k in STEP_QUANTITIES})
     else:
         out.update(aggregate(step_responses(result.t, result.x[:, idx], result.r, band,
                                             int(plant.preview or 0))))

@@ -9,11 +9,20 @@ must be and how to fix it::
 Values may be scalars or tuples (per-component weights); ``None`` means "take the default" and
 is never checked here. Non-finite numbers are refused everywhere. What needs the plant (a
 horizon cap, plant-dependent defaults) is checked when the controller is built.
+
+Choices are not restated: a field annotated ``Literal[...]`` (or ``Literal[...] | None``) says
+what it accepts, and :func:`check_choices` (one call per ``__post_init__``) checks every such
+field from the annotations, for a ``Config`` made in Python where no parser checked it.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
+import types
+import typing
+from collections.abc import Mapping
 from typing import Any
 
 from nmpcbench.core.errors import ConfigError
@@ -79,3 +88,31 @@ def one_of(who: str, key: str, value: Any, options: tuple | list, fix: str = "")
     if value not in options:
         raise ConfigError(f"{who}: {key} = {value!r} must be one of {list(options)}"
                           + (f"; {fix}" if fix else ""))
+
+
+@functools.cache
+def _choice_fields(cls: type) -> tuple[tuple[str, tuple[Any, ...], bool], ...]:
+    """(field, allowed values, whether None passes) of every field of dataclass ``cls``
+    annotated ``Literal[...]`` or ``Literal[...] | None``."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        hint = hints.get(f.name)
+        parts = (typing.get_args(hint) if typing.get_origin(hint) in (typing.Union,
+                 types.UnionType) else (hint,))
+        literal = [p for p in parts if typing.get_origin(p) is typing.Literal]
+        if literal and all(p is type(None) or p in literal for p in parts):
+            out.append((f.name, tuple(v for p in literal for v in typing.get_args(p)),
+                        type(None) in parts))
+    return tuple(out)
+
+
+def check_choices(config: Any, who: str, fixes: Mapping[str, str] | None = None) -> None:
+    """Raise a :class:`ConfigError` (as :func:`one_of`) for the first field of the dataclass
+    instance ``config`` whose value is not among its ``Literal`` annotation's; ``fixes``: a
+    hint per field, appended to its message."""
+    cls: type = type(config)
+    for name, options, optional in _choice_fields(cls):
+        value = getattr(config, name)
+        if not (optional and value is None):
+            one_of(who, name, value, options, (fixes or {}).get(name, ""))

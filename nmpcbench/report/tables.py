@@ -39,9 +39,9 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from nmpcbench.core.metrics import CRITERIA
+from nmpcbench.core.metrics import CRITERIA, quantities
 from nmpcbench.study.statistics import Difference, Stat
-from nmpcbench.study.summary import STEP_QUANTITIES, Cell, Comparison, Summary
+from nmpcbench.study.summary import Cell, Comparison, Summary
 
 FORMATS = ("md", "tex", "csv")
 
@@ -403,16 +403,12 @@ def csv_table(s: Summary) -> str:
     """Every statistic of the summary, one row per controller, paper row and paired
     difference (see the module docstring)."""
     states = list(dict.fromkeys(nm for comp in s.comparisons for nm in comp.state_names))
-    viol = list(dict.fromkeys(
-        f"viol_{v.key}_{q}" if v.key != "all" else f"viol_{q}"
-        for comp in s.comparisons for v in comp.constraints
-        for q in ("steps", "max", "integral")))
-    quantities = [*CRITERIA, *(f"rmse_{nm}" for nm in states), "effort", "effort_abs",
-                  "smoothness", *STEP_QUANTITIES, *viol]
+    keys = list(dict.fromkeys(v.key for comp in s.comparisons for v in comp.constraints))
+    columns = quantities(states, keys)
     fields = ["comparison", "kind", "controller", "reference", "paper", "convention", "unit",
               "time_unit", "allowance", "preview", "expected", "recorded", "finite",
               "success_rate", "outcomes", "stepped", "unsettled"]
-    for q in quantities:
+    for q in columns:
         fields += [f"{q}_{x}" for x in ("n", "mean", "std", "median", "q1", "q3")]
         if q in CRITERIA:
             fields += [f"{q}_lo", f"{q}_hi", f"{q}_method", f"{q}_significant"]
@@ -433,7 +429,7 @@ def csv_table(s: Summary) -> str:
                    "stepped": c.stepped, "unsettled": c.unsettled,
                    "time_median_ms": _f(c.time_median_ms), "time_p95_ms": _f(c.time_p95_ms),
                    "run_wall_s": _f(c.wall_time_s)}
-            for q in quantities:
+            for q in columns:
                 try:
                     st = c.stat(q)
                 except KeyError:

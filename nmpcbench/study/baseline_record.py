@@ -62,7 +62,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from nmpcbench.core.metrics import CRITERIA
+from nmpcbench.core.metrics import quantities as metric_quantities
 from nmpcbench.study.baseline import Row, toml_value
 from nmpcbench.study.baseline_measure import (
     DEFAULT_PATHS,
@@ -86,7 +86,7 @@ ALPHA = 1e-3
 def quantities(comp: Comparison) -> list[str]:
     """What the baseline checks per cell: criteria, RMSE of unmeasured states, effort and
     smoothness."""
-    return [*CRITERIA, *(f"rmse_{nm}" for nm in comp.estimated), "effort", "smoothness"]
+    return metric_quantities(comp.estimated, regressed=True)
 
 
 def _t(dof: int) -> float:

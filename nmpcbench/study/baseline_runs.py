@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from nmpcbench.core.metrics import CRITERIA
+from nmpcbench.core.metrics import quantities
 
 PATH_KEYS = ("eval_path", "compiler", "compiler_version", "cflags", "casadi", "numpy", "python",
              "machine", "cpu_flags")
@@ -161,8 +161,8 @@ def exact(now: Mapping[tuple, RunValue], base: Sequence[RunValue], tol: float, *
 def stat_quantities(values: Iterable[str]) -> list[str]:
     """The quantities the paired tests cover: criteria, RMSE, effort, smoothness."""
     keys = set(values)
-    return [q for q in (*CRITERIA, *sorted(k for k in keys if k.startswith("rmse_")),
-                        "effort", "smoothness") if q in keys]
+    rmse = sorted(k[len("rmse_"):] for k in keys if k.startswith("rmse_"))
+    return [q for q in quantities(rmse, regressed=True) if q in keys]
 
 
 def changes(old: np.ndarray, new: np.ndarray) -> np.ndarray:

@@ -34,12 +34,12 @@ import numpy as np
 import pandas as pd
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.core.metrics import CRITERIA
+from nmpcbench.core.metrics import CRITERIA, quantities
 from nmpcbench.study.config import Study
 from nmpcbench.study.plants import record_plant
 from nmpcbench.study.records import load_run
 from nmpcbench.study.runner import StudyRun, load_records, load_study_dir
-from nmpcbench.study.summary import STEP_QUANTITIES, Summary, summarize
+from nmpcbench.study.summary import Summary, summarize
 
 _RUN_COLUMNS = ("variant", "controller", "controller_name", "seed", "index", "status",
                 "outcome")
@@ -158,11 +158,7 @@ def _cell_rows(summary: Summary) -> list[dict[str, Any]]:
                 row[f"tuned_{k}"] = v
             if c.tuned_value is not None:
                 row["tuned_value"] = c.tuned_value
-            quantities = [*CRITERIA, *(f"rmse_{nm}" for nm in c.rmse), "effort", "effort_abs",
-                          "smoothness", *STEP_QUANTITIES,
-                          *(f"viol_{q}" if v.key == "all" else f"viol_{v.key}_{q}"
-                            for v in c.violations for q in ("steps", "max", "integral"))]
-            for q in quantities:
+            for q in quantities(c.rmse, [v.key for v in c.violations]):
                 st = c.stat(q)
                 row.update({f"{q}_mean": st.mean, f"{q}_std": st.std, f"{q}_median": st.median,
                             f"{q}_q1": st.q1, f"{q}_q3": st.q3})

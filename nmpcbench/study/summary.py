@@ -46,7 +46,14 @@ from typing import Any
 import numpy as np
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.core.metrics import CRITERIA
+from nmpcbench.core.metrics import (
+    ALL_CONSTRAINTS,
+    CRITERIA,
+    STEP_QUANTITIES,
+    VIOLATION_STATS,
+    parse_violation,
+    violation_name,
+)
 from nmpcbench.core.plant_info import PlantInfo
 from nmpcbench.study.config import Study
 from nmpcbench.study.plants import variant_plant
@@ -55,8 +62,6 @@ from nmpcbench.study.statistics import MIN_PAIRS, Difference, Stat, describe, pa
 
 FORMAT = 2
 FAILED = ("diverged", "error")  # outcomes whose numbers never enter a statistic
-#: per-run step-response quantities (nmpcbench.core.steps.aggregate), each a Stat of a cell
-STEP_QUANTITIES = ("settling_time", "overshoot_pct", "rise_time")
 
 
 @dataclass(frozen=True)
@@ -126,11 +131,11 @@ class Cell:
             return self.rmse[quantity[5:]]
         if quantity in STEP_QUANTITIES or quantity in ("effort", "effort_abs", "smoothness"):
             return getattr(self, quantity)
-        if quantity.startswith("viol_"):
-            key, _, q = quantity[5:].rpartition("_")
+        parsed = parse_violation(quantity)
+        if parsed is not None:
             for v in self.violations:
-                if v.key == (key or "all") and q in ("steps", "max", "integral"):
-                    return getattr(v, q)
+                if v.key == parsed[0]:
+                    return getattr(v, parsed[1])
         raise KeyError(quantity)
 
 
@@ -281,14 +286,13 @@ def _violations(recs: list[dict]) -> tuple[Violation, ...]:
     if not cons:
         return ()
 
-    def stats(key: str, label: str, kind: str, unit: str, prefix: str) -> Violation:
+    def stats(key: str, label: str, kind: str, unit: str) -> Violation:
         return Violation(key, label, kind, unit,
-                         *(describe([value(r, f"{prefix}{q}") for r in recs])
-                           for q in ("steps", "max", "integral")))
+                         *(describe([value(r, violation_name(key, q)) for r in recs])
+                           for q in VIOLATION_STATS))
 
-    out = [stats("all", "all constraints", "", "relative", "viol_")]
-    out += [stats(c["key"], c["label"], c["kind"], c.get("unit", ""), f"viol_{c['key']}_")
-            for c in cons]
+    out = [stats(ALL_CONSTRAINTS, "all constraints", "", "relative")]
+    out += [stats(c["key"], c["label"], c["kind"], c.get("unit", "")) for c in cons]
     return tuple(out)
 
 
