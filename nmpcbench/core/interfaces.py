@@ -184,14 +184,20 @@ PROTOCOLS: dict[str, type] = {"controller": Controller, "estimator": Estimator}
 OPTIONAL: tuple[type, ...] = (Describes, DeclaresSpace)
 
 
+def describes(plugin: Any) -> bool:
+    """Whether ``plugin`` follows :class:`Describes` (tested on its member: an ``isinstance``
+    against a runtime Protocol costs ~50 us, too much once per run)."""
+    return callable(getattr(plugin, "describe", None))
+
+
 def described(plugin: Any) -> dict[str, Any]:
     """What a built controller or estimator reports (:class:`Describes`), or ``{}``."""
-    return dict(plugin.describe() or {}) if isinstance(plugin, Describes) else {}
+    return dict(plugin.describe() or {}) if describes(plugin) else {}
 
 
 def declared_space_of(cls: Any) -> Mapping[str, Any] | None:
     """The search space a controller class declares (:class:`DeclaresSpace`), or None."""
-    return (cls.tune_space or None) if isinstance(cls, DeclaresSpace) else None
+    return getattr(cls, "tune_space", None) or None
 
 
 @dataclass(frozen=True, eq=False)

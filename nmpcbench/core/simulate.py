@@ -40,7 +40,7 @@ from nmpcbench.core import disturbance as _disturbance
 from nmpcbench.core.buffers import BufferedFunction, densified
 from nmpcbench.core.disturbance import Disturbance
 from nmpcbench.core.errors import ConfigError, NmpcbenchError
-from nmpcbench.core.interfaces import Controller, Describes, Problem
+from nmpcbench.core.interfaces import Controller, Problem, described, describes
 from nmpcbench.core.model import DiscreteModel, Plant
 from nmpcbench.core.plant_info import PlantInfo
 
@@ -146,6 +146,35 @@ class _Truth:
     signals: BufferedFunction | None
 
 
+@dataclass(frozen=True, eq=False)
+class _Episode:
+    """What a run draws before its first step: its true plant (bound to buffers), the process
+    noise W (K, nw) and measurement noise V (K, ny), the disturbances D_u (K, nu) and D_x
+    (K, nx) or None."""
+
+    truth: _Truth
+    W: np.ndarray
+    V: np.ndarray
+    D_u: np.ndarray | None
+    D_x: np.ndarray | None
+
+
+@dataclass(eq=False)
+class _Trace:
+    """What the steps of a run record (filled by :meth:`ClosedLoop._steps`)."""
+
+    x: np.ndarray
+    x_hat: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    step_time: np.ndarray
+    infos: list[dict] = field(default_factory=list)
+    status: str = "ok"
+    diverged_at: int | None = None
+    n_clipped: int = 0
+    message: str = ""
+
+
 class ClosedLoop:
     """A plant and a controller, built once, run for as many seeds as needed.
 
@@ -244,7 +273,9 @@ class ClosedLoop:
     def run(self, seed: int = 0, *, true_plant: Plant | None = None,
             disturbances: Sequence[Disturbance] = (),
             progress: Callable[[int, int], None] | None = None) -> RunResult:
-        """One episode for ``seed`` (plant noise and the controller's stream).
+        """One episode for ``seed`` (plant noise and the controller's stream): its inputs
+        (the true plant, noise and disturbances), the controller's reset, the steps, the
+        record.
 
         Args:
             seed: fixes the plant noise, the disturbances' noise and the controller's stream.
@@ -255,9 +286,27 @@ class ClosedLoop:
             disturbances: disturbances on the true plant the controller does not see.
             progress: called as ``progress(k, K)`` after each step.
         """
-        plant, controller, problem = self.plant, self.controller, self.problem
-        K, n, s, m = problem.n_steps, plant.n, plant.s, plant.m
         t_start = time.perf_counter()
+        episode = self._episode(seed, true_plant, disturbances)
+        t_reset = time.perf_counter()
+        self.controller.reset(controller_rng(seed))
+        reset_time = time.perf_counter() - t_reset
+        trace = self._steps(episode, progress)
+        meta = self._run_meta(seed, true_plant, disturbances)
+        return RunResult(
+            t=self.t.copy(), x=trace.x, x_hat=trace.x_hat, y=trace.y, u=trace.u,
+            r=self.r.copy(), step_time=trace.step_time, status=trace.status,
+            diverged_at=trace.diverged_at, n_clipped=trace.n_clipped, info=tuple(trace.infos),
+            plant=self.plant.info, meta=meta, message=trace.message, reset_time=reset_time,
+            loop_time=time.perf_counter() - t_start, violation=self._violation(episode, trace.x),
+            d_u=episode.D_u, d_x=episode.D_x,
+        )
+
+    def _episode(self, seed: int, true_plant: Plant | None,
+                 disturbances: Sequence[Disturbance]) -> _Episode:
+        """The run's inputs: its true plant and the noise and disturbances drawn for
+        ``seed``."""
+        plant, K = self.plant, self.problem.n_steps
         truth = self._truth(true_plant, bool(disturbances))
         W, V = noise_realization(truth.plant, seed, K)
         D_u = D_x = None
@@ -265,21 +314,23 @@ class ClosedLoop:
             for d in disturbances:
                 d.check(plant, float(self.t[-1]))
             D_u, D_x = _disturbance.realization(disturbances, plant, seed, self.t[:K])
-        t_reset = time.perf_counter()
-        controller.reset(controller_rng(seed))
-        reset_time = time.perf_counter() - t_reset
-        t = self.t
-        x = np.full((K + 1, n), np.nan)
-        x_hat = np.full((K, n), np.nan)
-        y = np.full((K, m), np.nan)
-        u = np.full((K, s), np.nan)
-        step_time = np.full(K, np.nan)
-        infos: list[dict] = []
+        return _Episode(truth, W, V, D_u, D_x)
+
+    def _steps(self, episode: _Episode,
+               progress: Callable[[int, int], None] | None) -> _Trace:
+        """The closed loop, step by step: measure, ``controller.step`` (timed), clip the
+        input, advance the true plant; stop where the state leaves the plausible box."""
+        plant, controller = self.plant, self.controller
+        K, n, s, m = self.problem.n_steps, plant.n, plant.s, plant.m
+        tr = _Trace(x=np.full((K + 1, n), np.nan), x_hat=np.full((K, n), np.nan),
+                    y=np.full((K, m), np.nan), u=np.full((K, s), np.nan),
+                    step_time=np.full(K, np.nan))
+        x, x_hat, y, u, step_time, infos = tr.x, tr.x_hat, tr.y, tr.u, tr.step_time, tr.infos
         x[0] = plant.x0
-        status, diverged_at, n_clipped, message = "ok", None, 0, ""
-        F, H = truth.F, truth.H
+        W, V, D_u, D_x = episode.W, episode.V, episode.D_u, episode.D_x
+        F, H = episode.truth.F, episode.truth.H
         f_x, f_u, f_w = (a.reshape(-1) for a in F.inputs[:3])
-        f_du, f_dx = ((a.reshape(-1) for a in F.inputs[3:]) if truth.disturbed
+        f_du, f_dx = ((a.reshape(-1) for a in F.inputs[3:]) if episode.truth.disturbed
                       else (None, None))
         f_next = F.outputs[0].reshape(-1)
         h_x, h_v = (a.reshape(-1) for a in H.inputs)
@@ -291,6 +342,7 @@ class ClosedLoop:
         isfinite = math.isfinite
         true_state = controller.needs_true_state
         perf = time.perf_counter
+        n_clipped = 0
         for k in range(K):
             xk, yk = x[k], y[k]
             h_x[:] = xk
@@ -304,11 +356,7 @@ class ClosedLoop:
             uk = np.asarray(st.u, dtype=float).reshape(-1)
             u_list = uk.tolist()
             if uk.size != s or not all(map(isfinite, u_list)):
-                raise NmpcbenchError(
-                    f"{type(controller).__name__}.step returned u = {u_list} at step {k}; "
-                    f"a controller must return {s} finite inputs (fall back to the last input "
-                    "on solver failure)"
-                )
+                raise self._bad_input(k, u_list)
             clipped = np.minimum(np.maximum(uk, u_min), u_max)
             n_clipped += clipped.tolist() != u_list
             u[k] = clipped
@@ -326,33 +374,44 @@ class ClosedLoop:
             xn[:] = f_next
             # the box is finite, so NaN and inf fail these comparisons too
             if not all(lo <= v <= hi for v, (lo, hi) in zip(xn.tolist(), box, strict=True)):
-                status, diverged_at = "diverged", k + 1
-                message = (f"state left the plausible box at t = {t[k + 1]:g} "
-                           f"{plant.time_unit}: x = {xn.tolist()}")
+                tr.status, tr.diverged_at = "diverged", k + 1
+                tr.message = (f"state left the plausible box at t = {self.t[k + 1]:g} "
+                              f"{plant.time_unit}: x = {xn.tolist()}")
                 break
             if progress is not None:
                 progress(k + 1, K)
+        tr.n_clipped = n_clipped
+        return tr
+
+    def _bad_input(self, k: int, u_list: list[float]) -> NmpcbenchError:
+        return NmpcbenchError(
+            f"{type(self.controller).__name__}.step returned u = {u_list} at step {k}; "
+            f"a controller must return {self.plant.s} finite inputs (fall back to the last "
+            "input on solver failure)")
+
+    def _run_meta(self, seed: int, true_plant: Plant | None,
+                  disturbances: Sequence[Disturbance]) -> dict[str, Any]:
+        """The run's facts beside its plant's description (:attr:`RunResult.meta`)."""
         meta: dict[str, Any] = {"seed": int(seed), **self._meta}
         if true_plant is not None:  # the parameters in which the true plant differs
             meta["true_params"] = {k: v for k, v in true_plant.describe()["params"].items()
-                                   if plant.params.get(k) != v}
+                                   if self.plant.params.get(k) != v}
         if disturbances:
             meta["disturbances"] = [d.describe() for d in disturbances]
-        if isinstance(controller, Describes):
-            meta["controller_config"] = controller.describe()
-        if truth.signals is not None:
-            lo, hi, _ = _constraints.bounds(plant.constraints)
-            truth.signals.inputs[0][...] = x
-            truth.signals()
-            violation = _constraints.excess(truth.signals.outputs[0], lo, hi)
-        else:
-            violation = np.zeros((K + 1, 0))
-        return RunResult(
-            t=t.copy(), x=x, x_hat=x_hat, y=y, u=u, r=self.r.copy(), step_time=step_time,
-            status=status, diverged_at=diverged_at, n_clipped=n_clipped, info=tuple(infos),
-            plant=plant.info, meta=meta, message=message, reset_time=reset_time,
-            loop_time=time.perf_counter() - t_start, violation=violation, d_u=D_u, d_x=D_x,
-        )
+        if describes(self.controller):
+            meta["controller_config"] = described(self.controller)
+        return meta
+
+    def _violation(self, episode: _Episode, x: np.ndarray) -> np.ndarray:
+        """The violation of each of the plant's constraints at every sample of the true
+        state ``x`` (K+1, n_constraints)."""
+        signals = episode.truth.signals
+        if signals is None:
+            return np.zeros((self.problem.n_steps + 1, 0))
+        lo, hi, _ = _constraints.bounds(self.plant.constraints)
+        signals.inputs[0][...] = x
+        signals()
+        return _constraints.excess(signals.outputs[0], lo, hi)
 
 
 def simulate(

@@ -16,6 +16,7 @@ a class that does not follow it, naming what is missing.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import typing
 from collections.abc import Callable, Mapping, Sequence
@@ -94,6 +95,7 @@ class Members:
     methods: dict[str, tuple[str, ...]]
 
 
+@functools.cache
 def members(protocol: type) -> Members:
     """The members ``protocol`` (and the protocols it extends) declares."""
     hints = typing.get_type_hints(protocol)
