@@ -13,7 +13,7 @@ import math
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, TypeVar, cast
 
 from nmpcbench.core.errors import ConfigError
@@ -57,60 +57,92 @@ def _finite(value: float, key: str, where: str) -> float:
 
 def _coerce(value: Any, hint: Any, key: str, where: str) -> Any:
     """``value`` converted to ``hint`` or a ConfigError; ``where`` ends with its separator
-    (``"controller 'pid': "`` or ``"study.toml: study."``)."""
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
+    (``"controller 'pid': "`` or ``"study.toml: study."``). One converter per kind of type
+    (:data:`_BY_ORIGIN`, :data:`_BY_TYPE`); other types pass unchanged."""
     if hint is Any:
         return value
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _coerce(value, arg, key, where)
-            except ConfigError as exc:
-                errors.append(str(exc))
-        finite = [e for e in errors if "finite" in e]  # the most specific complaint first
-        raise ConfigError((finite or errors or [f"{where}{key} has a bad value"])[0])
-    if origin is typing.Literal:
-        if value not in args:
-            hint_name = suggest(value, [str(a) for a in args]) if isinstance(value, str) else ""
-            raise ConfigError(f"{where}{key} = {value!r} must be one of {list(args)}{hint_name}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            value = [value]
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_coerce(v, args[0], key, where) for v in value)
-        if len(args) != len(value):
-            raise ConfigError(f"{where}{key} needs {len(args)} entries, got {len(value)}")
-        return tuple(_coerce(v, a, key, where) for v, a in zip(value, args, strict=True))
-    if origin in (dict, Mapping) or hint is dict:
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{where}{key} must be a table/dict, got {value!r}")
-        _check_finite_tree(value, key, where)
-        return dict(value)
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{where}{key} = {value!r} must be a number")
-        return _finite(float(value), key, where)
-    if hint is int:
-        if isinstance(value, bool) or not (isinstance(value, int) or
-                                           (isinstance(value, float) and value.is_integer())):
-            raise ConfigError(f"{where}{key} = {value!r} must be an integer")
-        return int(value)
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}{key} = {value!r} must be true or false")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}{key} = {value!r} must be a string")
-        return value
+    convert = _BY_ORIGIN.get(typing.get_origin(hint)) or _BY_TYPE.get(hint)
+    return value if convert is None else convert(value, hint, key, where)
+
+
+def _union(value: Any, hint: Any, key: str, where: str) -> Any:
+    """The first member of the union that takes ``value`` (None for an optional)."""
+    args = typing.get_args(hint)
+    if value is None and type(None) in args:
+        return None
+    errors = []
+    for arg in args:
+        if arg is type(None):
+            continue
+        try:
+            return _coerce(value, arg, key, where)
+        except ConfigError as exc:
+            errors.append(str(exc))
+    finite = [e for e in errors if "finite" in e]  # the most specific complaint first
+    raise ConfigError((finite or errors or [f"{where}{key} has a bad value"])[0])
+
+
+def _literal(value: Any, hint: Any, key: str, where: str) -> Any:
+    args = typing.get_args(hint)
+    if value not in args:
+        hint_name = suggest(value, [str(a) for a in args]) if isinstance(value, str) else ""
+        raise ConfigError(f"{where}{key} = {value!r} must be one of {list(args)}{hint_name}")
     return value
+
+
+def _tuple(value: Any, hint: Any, key: str, where: str) -> tuple:
+    """A tuple (a scalar is a one-entry tuple): ``tuple[X, ...]`` or fixed entries."""
+    args = typing.get_args(hint)
+    if not isinstance(value, list | tuple):
+        value = [value]
+    if len(args) == 2 and args[1] is Ellipsis:
+        return tuple(_coerce(v, args[0], key, where) for v in value)
+    if len(args) != len(value):
+        raise ConfigError(f"{where}{key} needs {len(args)} entries, got {len(value)}")
+    return tuple(_coerce(v, a, key, where) for v, a in zip(value, args, strict=True))
+
+
+def _mapping(value: Any, hint: Any, key: str, where: str) -> dict:
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{where}{key} must be a table/dict, got {value!r}")
+    _check_finite_tree(value, key, where)
+    return dict(value)
+
+
+def _float(value: Any, hint: Any, key: str, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{where}{key} = {value!r} must be a number")
+    return _finite(float(value), key, where)
+
+
+def _int(value: Any, hint: Any, key: str, where: str) -> int:
+    if isinstance(value, bool) or not (isinstance(value, int) or
+                                       (isinstance(value, float) and value.is_integer())):
+        raise ConfigError(f"{where}{key} = {value!r} must be an integer")
+    return int(value)
+
+
+def _bool(value: Any, hint: Any, key: str, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"{where}{key} = {value!r} must be true or false")
+    return value
+
+
+def _str(value: Any, hint: Any, key: str, where: str) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{where}{key} = {value!r} must be a string")
+    return value
+
+
+_Converter = Callable[[Any, Any, str, str], Any]
+#: converters by the origin of a generic hint (``X | Y``, ``Literal[...]``, ``tuple[...]``)
+_BY_ORIGIN: dict[Any, _Converter] = {
+    typing.Union: _union, types.UnionType: _union, typing.Literal: _literal,
+    tuple: _tuple, dict: _mapping, Mapping: _mapping,
+}
+#: converters by a plain type
+_BY_TYPE: dict[Any, _Converter] = {dict: _mapping, float: _float, int: _int, bool: _bool,
+                                   str: _str}
 
 
 def _check_finite_tree(value: Any, key: str, where: str) -> None:
