@@ -37,3 +37,13 @@ def test_an_overridden_plant_has_its_own_description(cstr):
     moved = cstr.with_overrides(dt=2 * cstr.dt, x0=cstr.x0 + 1e-3)
     assert moved.info.dt == 2 * cstr.dt and cstr.info.dt == cstr.dt
     assert moved.info.x0 == tuple(cstr.x0 + 1e-3)
+
+
+def test_a_plant_without_a_band_or_preview_reads_back_from_strict_json(cstr):
+    """No success band is an infinite one: written as null (strict JSON), read back as inf."""
+    from dataclasses import replace
+
+    free = replace(cstr, success_band=(), preview=None, _cache={})
+    text = json.dumps(free.info.to_json(), allow_nan=False)
+    back = PlantInfo.from_json(json.loads(text))
+    assert back.success_band == (float("inf"),) and back.preview is None and back == free.info
