@@ -293,12 +293,13 @@ class ClosedLoop:
         reset_time = time.perf_counter() - t_reset
         trace = self._steps(episode, progress)
         meta = self._run_meta(seed, true_plant, disturbances)
+        violation = self._violation(episode, trace.x)
         return RunResult(
             t=self.t.copy(), x=trace.x, x_hat=trace.x_hat, y=trace.y, u=trace.u,
             r=self.r.copy(), step_time=trace.step_time, status=trace.status,
             diverged_at=trace.diverged_at, n_clipped=trace.n_clipped, info=tuple(trace.infos),
             plant=self.plant.info, meta=meta, message=trace.message, reset_time=reset_time,
-            loop_time=time.perf_counter() - t_start, violation=self._violation(episode, trace.x),
+            loop_time=time.perf_counter() - t_start, violation=violation,
             d_u=episode.D_u, d_x=episode.D_x,
         )
 
