@@ -120,15 +120,56 @@ def test_check_plugin_checks_exactly_what_the_protocols_declare(monkeypatch):
     check_plugin("controller", "good", _variant(close=lambda self: None))
 
 
-def test_instance_attributes_of_the_protocol_are_checked_on_the_object():
+def test_instance_attributes_of_the_protocol_are_checked_once_built(cstr):
+    """``needs_true_state`` (``P`` for an estimator) is valid after build: a class may set it
+    in ``__init__`` or ``build``; one that sets it nowhere is refused when the loop is built."""
+    from nmpcbench.core.simulate import ClosedLoop
+
     cls = type("NoFlag", (), {k: v for k, v in vars(Good).items()
                               if k not in ("needs_true_state", "__dict__", "__weakref__")})
-    register_controller("noflag", cls)  # a class may set it in __init__: not checkable here
+    register_controller("noflag", cls)  # not checkable on the class
+    late = type("Late", (cls,), {"build": lambda self, problem: (
+        Good.build(self, problem), setattr(self, "needs_true_state", False))})
     try:
-        with pytest.raises(ConfigError, match=r"makes objects without \['needs_true_state'\]"):
-            registry.create_controller("noflag")
+        with pytest.raises(ConfigError, match=r"NoFlag .* has no \['needs_true_state'\] "
+                                              r"after build"):
+            ClosedLoop(cstr, registry.create_controller("noflag"))
+        assert ClosedLoop(cstr, late()).run(0).status == "ok"  # set in build: fine
     finally:
         registry._extra["controller"].pop("noflag")
+
+
+def test_an_estimator_without_its_covariance_attribute_is_refused_once_built(cstr):
+    from nmpcbench.core.simulate import make_problem
+    from nmpcbench.plugins.estimating import Estimating
+
+    class NoP:
+        summary = "no covariance"
+        needs_true_state = False
+
+        @dataclass(frozen=True)
+        class Config:
+            pass
+
+        def __init__(self, config=None):
+            pass
+
+        def build(self, problem):
+            pass
+
+        def reset(self, rng):
+            pass
+
+        def update(self, k, y, u_prev):
+            return y
+
+    register_estimator("nop", NoP)
+    try:
+        est = Estimating("demo", "nop", {})
+        with pytest.raises(ConfigError, match=r"demo's estimator 'nop' .* has no \['P'\]"):
+            est.build(make_problem(cstr))
+    finally:
+        registry._extra["estimator"].pop("nop")
 
 
 @pytest.mark.parametrize(("changes", "match"), [

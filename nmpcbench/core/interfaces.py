@@ -19,19 +19,23 @@ methods of its protocol; its instances hold the attributes the protocol annotate
 Protocol: :class:`Describes` (``describe()``, facts recorded with every run) and
 :class:`DeclaresSpace` (``tune_space``, the default search space of tuning); read them with
 :func:`described` and :func:`declared_space_of`. The registry's ``check_plugin`` checks a
-class against exactly these declarations.
+class against exactly these declarations (:func:`members`), :func:`check_built` the instance
+attributes once built.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
+import typing
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from nmpcbench.core.errors import MeasurementError
+from nmpcbench.core.errors import ConfigError, MeasurementError
 from nmpcbench.core.model import DiscreteModel, Plant
 
 
@@ -182,6 +186,42 @@ class DeclaresSpace(Protocol):
 #: the protocol a plugin of each kind follows, and the optional ones any plugin may
 PROTOCOLS: dict[str, type] = {"controller": Controller, "estimator": Estimator}
 OPTIONAL: tuple[type, ...] = (Describes, DeclaresSpace)
+
+
+@dataclass(frozen=True)
+class Members:
+    """What a protocol declares: class attributes (``ClassVar``), instance attributes and
+    methods (name -> the arguments they take after ``self``)."""
+
+    class_attributes: tuple[str, ...]
+    instance_attributes: tuple[str, ...]
+    methods: dict[str, tuple[str, ...]]
+
+
+@functools.cache
+def members(protocol: type) -> Members:
+    """The members ``protocol`` (and the protocols it extends) declares."""
+    hints = typing.get_type_hints(protocol)
+    cls_attrs = tuple(k for k, v in hints.items() if typing.get_origin(v) is ClassVar)
+    inst_attrs = tuple(k for k in hints if k not in cls_attrs)
+    methods: dict[str, tuple[str, ...]] = {}
+    for base in reversed(protocol.__mro__):
+        if base in (object, typing.Protocol, typing.Generic) or not getattr(
+                base, "_is_protocol", False):
+            continue
+        for k, v in vars(base).items():
+            if inspect.isfunction(v) and not k.startswith("_"):
+                methods[k] = tuple(inspect.signature(v).parameters)[1:]
+    return Members(cls_attrs, inst_attrs, methods)
+
+def check_built(plugin: Any, protocol: type, who: str) -> None:
+    """Raise a :class:`ConfigError` unless the built ``plugin`` holds the instance attributes
+    ``protocol`` declares (``needs_true_state``; ``P`` for an estimator)."""
+    missing = [a for a in members(protocol).instance_attributes if not hasattr(plugin, a)]
+    if missing:
+        raise ConfigError(f"{who} ({type(plugin).__module__}.{type(plugin).__qualname__}) has "
+                          f"no {missing} after build; set them in __init__ or build (the "
+                          f"{protocol.__name__} protocol, nmpcbench.core.interfaces)")
 
 
 def describes(plugin: Any) -> bool:

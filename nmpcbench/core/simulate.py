@@ -40,7 +40,7 @@ from nmpcbench.core import disturbance as _disturbance
 from nmpcbench.core.buffers import BufferedFunction, densified
 from nmpcbench.core.disturbance import Disturbance
 from nmpcbench.core.errors import ConfigError, NmpcbenchError
-from nmpcbench.core.interfaces import Controller, Problem, described, describes
+from nmpcbench.core.interfaces import Controller, Problem, check_built, described, describes
 from nmpcbench.core.model import DiscreteModel, Plant
 from nmpcbench.core.plant_info import PlantInfo
 
@@ -216,6 +216,7 @@ class ClosedLoop:
             true_model = plant.discretize(model.dt, plant.true_method, plant.true_substeps)
         self.model, self.true_model = model, true_model
         controller.build(problem)
+        check_built(controller, Controller, type(controller).__name__)
         K = problem.n_steps
         self._nominal = _Truth(
             plant, BufferedFunction(densified(true_model.F)),  # (x, u, w) -> x_next

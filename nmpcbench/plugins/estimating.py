@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from nmpcbench.core.interfaces import Estimator, Problem
+from nmpcbench.core.interfaces import Estimator, Problem, check_built
 from nmpcbench.plugins.registry import create_estimator
 
 
@@ -42,6 +42,7 @@ class Estimating:
             self.used = "true" if problem.plant.full_state else self.auto
             self.estimator = create_estimator(self.used, self.params)
         self.built.build(problem)
+        check_built(self.built, Estimator, f"{self.who}'s estimator {self.used!r}")
 
     def reset(self, rng: np.random.Generator) -> None:
         """Start the estimator's episode (its initial estimate; draws from ``rng``)."""

@@ -16,16 +16,14 @@ a class that does not follow it, naming what is missing.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import inspect
-import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any, ClassVar
+from typing import Any
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.core.interfaces import OPTIONAL, PROTOCOLS
+from nmpcbench.core.interfaces import OPTIONAL, PROTOCOLS, members
 from nmpcbench.core.model import Plant
 from nmpcbench.core.noise import KINDS
 from nmpcbench.plugins import params as _params
@@ -85,33 +83,6 @@ def _load(kind: str, name: str) -> Any:
     return cls
 
 
-@dataclass(frozen=True)
-class Members:
-    """What a protocol declares: class attributes (``ClassVar``), instance attributes and
-    methods (name -> the arguments they take after ``self``)."""
-
-    class_attributes: tuple[str, ...]
-    instance_attributes: tuple[str, ...]
-    methods: dict[str, tuple[str, ...]]
-
-
-@functools.cache
-def members(protocol: type) -> Members:
-    """The members ``protocol`` (and the protocols it extends) declares."""
-    hints = typing.get_type_hints(protocol)
-    cls_attrs = tuple(k for k, v in hints.items() if typing.get_origin(v) is ClassVar)
-    inst_attrs = tuple(k for k in hints if k not in cls_attrs)
-    methods: dict[str, tuple[str, ...]] = {}
-    for base in reversed(protocol.__mro__):
-        if base in (object, typing.Protocol, typing.Generic) or not getattr(
-                base, "_is_protocol", False):
-            continue
-        for k, v in vars(base).items():
-            if inspect.isfunction(v) and not k.startswith("_"):
-                methods[k] = tuple(inspect.signature(v).parameters)[1:]
-    return Members(cls_attrs, inst_attrs, methods)
-
-
 def _where(kind: str, name: str, cls: Any) -> str:
     return (f"{kind} {name!r} ({getattr(cls, '__module__', '?')}."
             f"{getattr(cls, '__qualname__', repr(cls))})")
@@ -155,9 +126,9 @@ def check_plugin(kind: str, name: str, cls: Any) -> None:
     (:data:`nmpcbench.core.interfaces.PROTOCOLS`): every class attribute (``Config`` a frozen
     dataclass, ``summary`` one line), every method, callable with the protocol's arguments;
     of the optional protocols (:data:`~nmpcbench.core.interfaces.OPTIONAL`), the members it
-    has. Instance attributes (``needs_true_state``, ``P``) are checked on the object
-    :func:`create_controller` / :func:`create_estimator` make. A ConfigError names the class
-    and what is missing."""
+    has. Instance attributes (``needs_true_state``, ``P``), valid after ``build``, are checked
+    then (:func:`nmpcbench.core.interfaces.check_built`). A ConfigError names the class and
+    what is missing."""
     where = _where(kind, name, cls)
     if not inspect.isclass(cls):
         raise ConfigError(f"{where} is not a class; register the class itself")
@@ -185,17 +156,6 @@ def check_plugin(kind: str, name: str, cls: Any) -> None:
             if fn is not None and not (callable(fn) and _takes(fn, args)):
                 raise ConfigError(f"{where}: its {method} must be a method "
                                   f"{method}({', '.join(args)}) ({optional.__name__})")
-
-
-def _check_instance(kind: str, name: str, obj: Any) -> Any:
-    """``obj`` if it holds the instance attributes its protocol declares, else a ConfigError
-    naming them (set them in ``__init__``; ``build`` may change them)."""
-    missing = [a for a in members(PROTOCOLS[kind]).instance_attributes if not hasattr(obj, a)]
-    if missing:
-        raise ConfigError(f"{_where(kind, name, type(obj))} makes objects without "
-                          f"{missing}; set them in __init__ (the {kind} protocol, "
-                          "nmpcbench.core.interfaces)")
-    return obj
 
 
 def names(kind: str) -> list[str]:
@@ -295,16 +255,14 @@ def create_controller(name: str, params: Mapping[str, Any] | None = None, *,
     ``controller 'name'``), e.g. the study file and the controller's label.
     """
     cls: Any = controller_class(name)  # a plugin class with a nested Config
-    return _check_instance("controller", name,
-                           cls(_params.build(cls.Config, params, where or f"controller {name!r}")))
+    return cls(_params.build(cls.Config, params, where or f"controller {name!r}"))
 
 
 def create_estimator(name: str, params: Mapping[str, Any] | None = None, *,
                      where: str | None = None) -> Any:
     """Instantiate estimator ``name`` from a parameter mapping (validated by its ``Config``)."""
     cls: Any = estimator_class(name)
-    return _check_instance("estimator", name,
-                           cls(_params.build(cls.Config, params, where or f"estimator {name!r}")))
+    return cls(_params.build(cls.Config, params, where or f"estimator {name!r}"))
 
 
 def import_modules(modules: Sequence[str], where: str) -> None:
