@@ -57,6 +57,7 @@ from nmpcbench.controllers.validation import in_range, integer, nonnegative, one
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.core.objective import Objective, resolve
 from nmpcbench.plugins.space import DeclaredSpace
 
 
@@ -92,6 +93,7 @@ class MPPI:
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
         eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+        objective: str | dict | Objective | None = None  # instead of tracking (core.objective)
 
         def __post_init__(self) -> None:
             integer("mppi", "samples", self.samples, "give the number of sampled sequences K "
@@ -125,6 +127,12 @@ class MPPI:
 
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
+        obj = getattr(self, "objective", None)
+        if self.config.objective is not None:
+            out["objective"] = (self.config.objective.describe() if isinstance(
+                self.config.objective, Objective) else self.config.objective)
+        if obj is not None:
+            out["objective_used"] = obj.describe()
         out.update(horizon_used=getattr(self, "Tp", None), eval_path_used=self.eval_path,
                    **self.estimating.describe())
         return out
@@ -143,8 +151,9 @@ class MPPI:
         self.sigma = per_component(c.sigma, model.s, "mppi: sigma") * (plant.u_max - plant.u_min)
         Q, R, S = physical_weights(plant, c.q, c.r, c.effort, "mppi")
         self.stab = plant.stabilizer if c.stabilizer else None
+        self.objective = resolve(plant, c.objective, "mppi")
         self.rollout = Rollout(model, self.Tp, self.K, shared_x0=True, stabilizer=self.stab,
-                               path=c.eval_path)
+                               path=c.eval_path, objective=self.objective)
         ro = self.ro = self.rollout.bind()
         self.eval_path = ro.path
         ro.q_track[...], ro.r_rate[...], ro.r_effort[...] = Q, R, S

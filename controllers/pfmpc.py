@@ -65,6 +65,7 @@ from nmpcbench.controllers.sampling import (
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.interfaces import ParticleEstimator, Problem, Step
+from nmpcbench.core.objective import Objective, resolve
 from nmpcbench.plugins.space import DeclaredSpace
 
 
@@ -97,6 +98,7 @@ class PFMPC:
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
         eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+        objective: str | dict | Objective | None = None  # instead of tracking (core.objective)
 
         def __post_init__(self) -> None:
             integer("pfmpc", "particles", self.particles, "give the number of control "
@@ -127,6 +129,12 @@ class PFMPC:
 
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
+        obj = getattr(self, "objective", None)
+        if self.config.objective is not None:
+            out["objective"] = (self.config.objective.describe() if isinstance(
+                self.config.objective, Objective) else self.config.objective)
+        if obj is not None:
+            out["objective_used"] = obj.describe()
         out.update(horizon_used=getattr(self, "Tp", None), eval_path_used=self.eval_path,
                    x0_used=getattr(self, "x0_mode", None), **self.estimating.describe())
         return out
@@ -147,8 +155,9 @@ class PFMPC:
         est = self.estimating.estimator
         self.cloud_of = est if isinstance(est, ParticleEstimator) else None
         self.x0_mode = "particles" if c.x0 == "particles" and self.cloud_of else "mean"
+        self.objective = resolve(plant, c.objective, "pfmpc")
         self.rollout = Rollout(model, self.Tp, self.N, shared_x0=self.x0_mode == "mean",
-                               path=c.eval_path)
+                               path=c.eval_path, objective=self.objective)
         ro = self.ro = self.rollout.bind()
         self.eval_path = ro.path
         ro.q_track[...], ro.r_rate[...], ro.r_effort[...] = Q, R, 0.0

@@ -57,8 +57,11 @@ def physical_weights(plant: Plant, q: Any, r: Any, s: Any = 0.0,
 
 
 def constraint_weights(plant: Plant, weight: float) -> np.ndarray | None:
-    """Per-constraint weights ``weight / scale_c`` of the rollout's constraint term (physical
-    1/unit), or None when the plant declares no constraints."""
+    """Per-constraint weights ``weight_c / scale_c`` of the rollout's constraint term (physical
+    1/unit; ``weight_c`` the constraint's own weight where it has one, else ``weight``), or
+    None when the plant declares no constraints."""
     if not plant.constraints:
         return None
-    return float(weight) / np.array([c.scale for c in plant.constraints], dtype=float)
+    w = np.array([float(weight) if c.weight is None else float(c.weight)
+                  for c in plant.constraints], dtype=float)
+    return w / np.array([c.scale for c in plant.constraints], dtype=float)

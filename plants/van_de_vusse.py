@@ -69,6 +69,12 @@ Natural constraints (``CONSTRAINTS``, the plant's ``constraints``; our choices):
 hard: T and TK in [50, 140] C (the safe range of the jacketed reactor, as in do-mpc's example
 of this benchmark); soft: T in [100, 125] C, the window around the operating points of both
 plateaus where a controller should keep the reactor.
+
+Objectives a controller may select instead of tracking (``OBJECTIVES``; ``objective =
+"economic"`` in a study): ``economic`` maximizes the production of B per reactor volume,
+``F/V cB`` in mol/(l h), i.e. the stage cost ``-F_V * cB`` (expression symbols:
+:mod:`nmpcbench.core.expressions`). Its optimum over the input box runs at a high flow and
+a hot reactor, so the temperature constraints decide where it settles.
 """
 
 from __future__ import annotations
@@ -82,6 +88,7 @@ from nmpcbench.core.constraints import Constraint
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.model import Plant, Signal
 from nmpcbench.core.noise import NoiseModel
+from nmpcbench.core.objective import Objective
 from nmpcbench.core.reference import Reference
 from nmpcbench.plugins.params import build
 from nmpcbench.plugins.registry import PlantEntry
@@ -125,6 +132,11 @@ class VanDeVusseParams:
 
 
 CASES = {"setpoint": "0.5 h: (cB, T) from the classic steady state to (1.0 mol/l, 110 C)"}
+
+OBJECTIVES = {
+    "economic": Objective(stage="-F_V * cB", name="economic",
+                          description="maximize the production of B, F/V cB in mol/(l h)"),
+}
 
 CONSTRAINTS = {
     "setpoint": (
@@ -181,7 +193,7 @@ def make(case: str = "setpoint", noise: str = "gaussian", **params) -> Plant:
         dt=1.0 / 180.0, duration=0.5, x0=x0, u0=list(CLASSIC_INPUT),
         x_hat0=x0 - np.array([0.14, 0.0, 0.0, 0.0]), P0=[0.2**2, 0.02**2, 0.5**2, 1.0],
         reference=ref, time_unit="h", params=asdict(p),
-        constraints=CONSTRAINTS[case], success_band=BAND,
+        constraints=CONSTRAINTS[case], success_band=BAND, objectives=dict(OBJECTIVES),
     )
 
 

@@ -181,8 +181,13 @@ class Config:
     sigma_floor: float | None = None
     eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
     inner_loop: Literal["numpy", "fused"] = "fused"
+    objective: str | dict | None = None  # only the tracking cost (refused otherwise)
 
     def __post_init__(self) -> None:
+        if self.objective not in (None, "tracking"):
+            raise ConfigError(f"cacc: objective = {self.objective!r} is not supported: CACC "
+                              "divides each cost term by the worst ant's (eqs. 13-17), which "
+                              "needs a cost >= 0; use nmpc, mppi or pfmpc for this objective")
         for key, what in (("w_EE", "estimation"), ("w_TE", "tracking"), ("w_CE", "effort"),
                           ("w_CS", "smoothness"), ("w_prior", "arrival-cost"),
                           ("w_con", "constraint")):

@@ -52,7 +52,17 @@ that plan where it satisfies every constraint: it is then the constrained proble
 too (:class:`nmpcbench.controllers.nmpc.ocp.Screen`), found on a problem without slacks or
 inequality rows, which the QP solves in a fraction of the time. Only where the plan would
 violate a constraint is the full problem solved (:mod:`nmpcbench.controllers.nmpc.chain`).
-``"off"``: always the full problem.
+``"off"``: always the full problem. A constraint's own ``weight`` (the plant's or a study's,
+``constraints = { T = { max = 140, kind = "soft", weight = 100 } }``) replaces
+``constraint_weight`` for that constraint; general path constraints ``g(x, u)`` and terminal
+constraints on x_N enter the same way (:mod:`nmpcbench.controllers.nmpc.ocp`).
+
+Objective: ``objective = "tracking"`` (default, eq. 5), the name of one of the plant's
+objectives (``"economic"``) or ``{ stage = "...", terminal = "..." }`` expressions over the
+plant's signal names (:mod:`nmpcbench.core.objective`); the custom cost replaces the tracking
+term, the rate, effort, soft-box and constraint terms stay. Such a cost is not a sum of squares,
+so ``hessian = "gauss-newton"`` falls back to the exact Hessian (``describe()["hessian_used"]``
+says which was used, and why).
 """
 
 from __future__ import annotations
@@ -71,6 +81,7 @@ from nmpcbench.controllers.nmpc.solvers import HESSIANS, QP_SOLVERS, SOLVERS, ma
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.core.objective import Objective, resolve
 from nmpcbench.plugins.space import DeclaredSpace
 
 #: iteration limit per solve where ``max_iter`` is not given. SQP: on the five NMPC cases of
@@ -121,6 +132,7 @@ class NMPC:
         constraint_weight: float = 1e4
         constraint_weight_sq: float = 1.0
         screening: Literal["on", "off"] = "on"
+        objective: str | dict | Objective | None = None
         solver_options: dict = field(default_factory=dict)
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
@@ -162,6 +174,7 @@ class NMPC:
         self.estimating = Estimating("nmpc", c.estimator, c.estimator_params)
         self.needs_true_state = False
         self.ocp = None
+        self.objective: Objective | None = None
 
     # construction ---------------------------------------------------------------------------
     def build(self, problem: Problem) -> None:
@@ -179,19 +192,23 @@ class NMPC:
             du_max=None if c.du_max is None else per_component(c.du_max, s, "nmpc: du_max"),
             constraints=c.constraints, constraint_weight=float(c.constraint_weight),
             constraint_weight_sq=float(c.constraint_weight_sq), scaling=c.scaling,
+            objective=resolve(plant, c.objective, "nmpc"),
         )
+        self.objective = spec.objective
         self.ocp = ocp = build_ocp(model, problem, spec)
+        # a custom cost is no sum of squares: its Hessian is not Gauss-Newton's
+        self.hessian = c.hessian if ocp.least_squares else "exact"
         warm = c.warm_start == "shift"
         max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats, c.hessian, c.dual_tol)
+                              c.solver_options, c.stats, self.hessian, c.dual_tol)
         retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
         red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
         screen = None if red is None else (red, make_solver(
             red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
-            c.stats, c.hessian, c.dual_tol))
+            c.stats, self.hessian, c.dual_tol))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state
@@ -212,9 +229,17 @@ class NMPC:
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
         out.update(self.estimating.describe())
+        if self.config.objective is not None:
+            out["objective"] = (self.config.objective.describe() if isinstance(
+                self.config.objective, Objective) else self.config.objective)
         if self.ocp is not None:
             out.update(horizon_used=self.ocp.N, Q=self.ocp.Q.tolist(), R=self.ocp.R.tolist(),
                        S=self.ocp.S.tolist(), n_var=self.ocp.n_var)
+            if self.objective is not None:
+                out.update(objective_used=self.objective.describe(), hessian_used=self.hessian)
+                if self.hessian != self.config.hessian:
+                    out["hessian_note"] = ("the objective is not a sum of squares: the exact "
+                                           "Hessian replaces Gauss-Newton")
         return out
 
     # one control step ----------------------------------------------------------------------

@@ -59,7 +59,7 @@ stage structure stays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -69,6 +69,7 @@ from nmpcbench.core.constraints import Constraint, signal_expression
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem
 from nmpcbench.core.model import DiscreteModel
+from nmpcbench.core.objective import Objective
 
 #: how the plant's constraints enter the OCP (module docstring)
 CONSTRAINT_MODES = ("soft", "hard", "as_declared", "none")
@@ -90,6 +91,7 @@ class OcpSpec:
     constraint_weight: float = 1e4  # rho of the L1 penalty per scale and step
     constraint_weight_sq: float = 1.0  # quadratic slack weight (strict convexity)
     scaling: str = "box"  # decision variables scaled to O(1) ("box") or physical ("none")
+    objective: Objective | None = None  # a custom cost instead of tracking (None: tracking)
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,6 +117,11 @@ class Ocp:
         residual: the least-squares part of the cost, ``f = ||residual(V, p)||^2 + c' V``
             (the L1 slack penalty is the linear part), an SX of the NLP's ``x`` and ``p``:
             the Gauss-Newton Hessian ``2 J' J`` of :func:`gauss_newton_hessian`.
+        least_squares: the cost is that sum of squares plus the linear penalty (False with a
+            custom objective: the Gauss-Newton Hessian does not apply).
+        n_terminal_rows: rows of the terminal constraints at the end of ``g`` (in the last
+            stage, after its own rows).
+        slack_weights: the L1 weight rho_c of each slack of a stage, in their order.
         cost_scale: the largest curvature of the cost's squares in the scaled decision
             variables (tracking ``2 Q_c z_scale_c^2``, rate, effort and slack terms), at
             least 1. ``NMPC.Config.dual_tol = "scaled"`` multiplies SQP's dual tolerance by
@@ -147,6 +154,9 @@ class Ocp:
     S: np.ndarray
     residual: ca.SX | None = None
     cost_scale: float = 1.0
+    least_squares: bool = True
+    n_terminal_rows: int = 0
+    slack_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n_var(self) -> int:
@@ -172,6 +182,67 @@ def _treatment(spec: OcpSpec, c: Constraint) -> str:
     return "soft"
 
 
+@dataclass(frozen=True)
+class ConstraintSplit:
+    """How the plant's constraints enter the OCP (module docstring).
+
+    Attributes:
+        simple: hard path constraints on a state: simple bounds on the x-parts of z_1..z_N.
+        rows: the other path constraints: rows of every stage on ``(x_{i+1}, u_i)``.
+        soft: the soft ones of ``rows`` (a slack each, per stage).
+        terminal: terminal constraints: rows of the last stage on x_N.
+        terminal_soft: the soft ones of ``terminal`` (a slack each, in every stage's w, fixed
+            to 0 before the last stage so that the stage sizes stay equal).
+    """
+
+    simple: tuple[Constraint, ...] = ()
+    rows: tuple[Constraint, ...] = ()
+    soft: tuple[Constraint, ...] = ()
+    terminal: tuple[Constraint, ...] = ()
+    terminal_soft: tuple[Constraint, ...] = ()
+
+    @property
+    def slacks(self) -> tuple[Constraint, ...]:
+        """The constraints with a slack, in the order of the slacks in each w_i."""
+        return self.soft + self.terminal_soft
+
+    def weights(self, default: float) -> np.ndarray:
+        """The L1 penalty weight of each slack (a constraint's own, else ``default``)."""
+        return np.array([default if c.weight is None else float(c.weight)
+                         for c in self.slacks], float)
+
+
+def split_constraints(problem: Problem, spec: OcpSpec) -> ConstraintSplit:
+    """The plant's constraints sorted into the parts of :class:`ConstraintSplit`."""
+    cons = () if spec.constraints == "none" else problem.plant.constraints
+    path = [c for c in cons if not c.terminal]
+    simple = tuple(c for c in path if c.on == "state" and _treatment(spec, c) == "hard")
+    rows = tuple(c for c in path if c not in simple)
+    terminal = tuple(c for c in cons if c.terminal)
+    return ConstraintSplit(
+        simple=simple, rows=rows, soft=tuple(c for c in rows if _treatment(spec, c) == "soft"),
+        terminal=terminal,
+        terminal_soft=tuple(c for c in terminal if _treatment(spec, c) == "soft"))
+
+
+def slack_penalty(spec: OcpSpec, split: ConstraintSplit, sigma: ca.SX) -> ca.SX:
+    """The exact L1 penalty of the slacks ``sigma`` of one stage, ``sum_c rho_c sigma_c``, plus
+    the small quadratic term ``constraint_weight_sq |sigma|^2`` (strict convexity)."""
+    if all(c.weight is None for c in split.slacks):  # one weight for all (the default form)
+        penalty = spec.constraint_weight * ca.sum1(sigma)
+    else:
+        penalty = ca.dot(ca.DM(split.weights(spec.constraint_weight)), sigma)
+    return penalty + spec.constraint_weight_sq * ca.sumsqr(sigma)
+
+
+def objective_stage(objective: Objective, problem: Problem, x_next: ca.SX, u: ca.SX,
+                    u_prev: ca.SX, ref: ca.SX) -> ca.SX:
+    """A custom objective's stage cost ``l(x_{i+1}, u_i, u_i - u_{i-1}, r_{i+1}, p)`` in
+    physical units (:mod:`nmpcbench.core.objective`)."""
+    return objective.stage_cost(problem.plant, x_next, u, u - u_prev, ref,
+                                tuple(problem.controlled))
+
+
 def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     """The multiple-shooting NLP of the module docstring for ``model`` and ``problem``."""
     plant = problem.plant
@@ -183,11 +254,11 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
                           f"{CONSTRAINT_MODES}")
     idx = np.asarray(problem.controlled)
     nc = idx.size
-    cons = () if spec.constraints == "none" else plant.constraints
-    simple = [c for c in cons if c.on == "state" and _treatment(spec, c) == "hard"]
-    rows_c = [c for c in cons if c not in simple]  # constraint rows of each stage
-    soft = [c for c in rows_c if _treatment(spec, c) == "soft"]
-    nz, nw = n + s, s + len(soft)
+    split = split_constraints(problem, spec)
+    simple, rows_c, soft = list(split.simple), list(split.rows), list(split.soft)
+    n_slack = len(split.slacks)
+    nz, nw = n + s, s + n_slack
+    obj = spec.objective
 
     x_off = (plant.x_max + plant.x_min) / 2
     x_sc = (plant.x_max - plant.x_min) / 2
@@ -219,26 +290,36 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     stage_l = ca.sumsqr(np.sqrt(spec.r) * du) + ca.sumsqr(np.sqrt(spec.s_effort) * eff)
     res_l = [np.sqrt(spec.r) * du, np.sqrt(spec.s_effort) * eff]  # stage_l's squares
     sigma = ws_[s:]
-    if soft:  # exact L1 penalty of the slacks (+ a small quadratic term)
-        stage_l += spec.constraint_weight * ca.sum1(sigma)
-        stage_l += spec.constraint_weight_sq * ca.sumsqr(sigma)
+    if n_slack:  # exact L1 penalty of the slacks (+ a small quadratic term)
+        stage_l += slack_penalty(spec, split, sigma)
         res_l.append(np.sqrt(spec.constraint_weight_sq) * sigma)
     res_l = ca.vertcat(*res_l)
-    rows, lbr, ubr = _rows(plant, rows_c, soft, x_next, sigma, spec)
+    rows, lbr, ubr = _rows(plant, rows_c, soft, x_next, sigma[:len(soft)], spec, u)
     stage = ca.Function("nmpc_stage", [zs, ws_], [z_next, stage_l, rows])
     stage_res = ca.Function("nmpc_stage_res", [zs, ws_], [res_l])
+    rows_t, lbt, ubt = _rows(plant, list(split.terminal), list(split.terminal_soft), x_next,
+                             sigma[len(soft):], spec, None)
+    stage_t = ca.Function("nmpc_terminal_rows", [zs, ws_], [rows_t])
 
-    # tracking + soft box on z_1..z_N (scaled states), reference as a parameter
+    # tracking (or none, with an objective) + soft box on z_1..z_N (scaled states), reference
+    # as a parameter
     ref = ca.SX.sym("ref", nc)
     xt = zs[:n]
     xb = xt if spec.scaling == "box" else (vx_off + vx_sc * xt - x_off) / x_sc  # box-scaled
-    track = ca.sumsqr(np.sqrt(Q) * (ref - (vx_off[idx] + vx_sc[idx] * xt[idx.tolist()])))
+    track_res = (np.sqrt(Q) * (ref - (vx_off[idx] + vx_sc[idx] * xt[idx.tolist()]))
+                 if obj is None else ca.SX.zeros(0, 1))
+    track = ca.sumsqr(track_res)
     box = ca.sumsqr(ca.fmax(0, xb - 1)) + ca.sumsqr(ca.fmax(0, -1 - xb))
     stage_x = ca.Function("nmpc_track", [zs, ref], [track + spec.box_weight * box])
     rho_b = np.sqrt(spec.box_weight)
     stage_x_res = ca.Function("nmpc_track_res", [zs, ref], [ca.vertcat(
-        np.sqrt(Q) * (ref - (vx_off[idx] + vx_sc[idx] * xt[idx.tolist()])),
-        rho_b * ca.fmax(0, xb - 1), rho_b * ca.fmax(0, -1 - xb))])
+        track_res, rho_b * ca.fmax(0, xb - 1), rho_b * ca.fmax(0, -1 - xb))])
+    if obj is not None:  # the objective's stage cost on (z_i, w_i) through x_{i+1} = F(...)
+        stage_o = ca.Function("nmpc_objective", [zs, ws_, ref], [objective_stage(
+            obj, problem, x_next, u, u_prev, ref)])
+        x_end = ca.SX.sym("x_end", nz)
+        term_o = ca.Function("nmpc_terminal_cost", [x_end, ref], [obj.terminal_cost(
+            plant, (z_off + z_sc * x_end)[:n], ref, tuple(problem.controlled))])
 
     V = ca.SX.sym("V", N * (nz + nw) + nz)
     stride = nz + nw
@@ -251,11 +332,17 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
         g.append(Z[i + 1] - zn)  # gap constraint z_{i+1} - phi(z_i, w_i) = 0 (HPIPM's +I)
         g.append(ri)  # the stage's constraint rows, after its gap
         J += li + stage_x(Z[i + 1], P[:, i])
+        if obj is not None:
+            J += stage_o(Z[i], W[i], P[:, i])
         res += [stage_res(Z[i], W[i]), stage_x_res(Z[i + 1], P[:, i])]
+    if split.terminal:  # the terminal rows: the last stage's, after its own rows
+        g.append(stage_t(Z[N - 1], W[N - 1]))
+    if obj is not None:
+        J += term_o(Z[N], P[:, N - 1])
     nlp = {"x": V, "p": ca.vec(P), "f": J, "g": ca.vertcat(*g)}
-    nr = lbr.size
-    lbg = np.tile(np.concatenate([np.zeros(nz), lbr]), N)
-    ubg = np.tile(np.concatenate([np.zeros(nz), ubr]), N)
+    nr, nt = lbr.size, lbt.size
+    lbg = np.concatenate([np.tile(np.concatenate([np.zeros(nz), lbr]), N), lbt])
+    ubg = np.concatenate([np.tile(np.concatenate([np.zeros(nz), ubr]), N), ubt])
 
     lbx, ubx = np.full(V.numel(), -np.inf), np.full(V.numel(), np.inf)
     u_idx = np.empty((N, s), dtype=int)
@@ -275,6 +362,9 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
             lbx[sl], ubx[sl] = -spec.du_max / (2 * vu_sc), spec.du_max / (2 * vu_sc)
     for i in range(N):  # slacks >= 0
         lbx[i * stride + nz + s: (i + 1) * stride] = 0.0
+    term_slack = np.array([i * stride + nz + s + len(soft) + np.arange(len(
+        split.terminal_soft)) for i in range(N - 1)], dtype=int).ravel()
+    ubx[term_slack] = 0.0  # terminal slacks: only the last stage's are free
     states = [sig.name for sig in plant.states]
     for c in simple:  # hard state constraints: simple bounds on x_1..x_N (scaled)
         j = states.index(c.signal)
@@ -289,12 +379,13 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     shift_idx = np.where(j < (N - 1) * stride + nz, j + stride, j)
     keep = np.ones(V.numel())
     keep[(N - 1) * stride + nz: N * stride] = 0.0
+    keep[term_slack] = 0.0
     g_stride = nz + nr
-    ng = N * g_stride
-    jg = np.arange(ng)
-    shift_g = np.where(jg < ng - g_stride, jg + g_stride, jg)
+    jg = np.arange(N * g_stride + nt)
+    shift_g = np.where(jg < (N - 1) * g_stride, jg + g_stride, jg)
     structure = {"N": N, "nx": [nz] * (N + 1), "nu": [nw] * N + [0],
-                 "ng": [nr] * N + [0]}
+                 "ng": [nr] * (N - 1) + [nr + nt] + [0]}
+    curv = [2 * spec.constraint_weight_sq if n_slack else 0.0]
     return Ocp(
         nlp=nlp, nz=nz, nw=nw, N=N, lbx=lbx, ubx=ubx, z0_idx=np.arange(nz), u_idx=u_idx,
         up_idx=up_idx, w_idx=w_idx,
@@ -302,7 +393,9 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
         z_scale=z_sc, z_offset=z_off, u_scale=vu_sc, u_offset=vu_off, structure=structure,
         Q=Q, R=R, S=S, residual=ca.vertcat(*res), cost_scale=max(1.0, float(np.max(
             np.concatenate([2 * Q * vx_sc[idx] ** 2, 2 * (spec.r + spec.s_effort) * (
-                2 * vu_sc / du_c) ** 2, [2 * spec.constraint_weight_sq if soft else 0.0]])))),
+                2 * vu_sc / du_c) ** 2, curv])))),
+        least_squares=obj is None, n_terminal_rows=nt,
+        slack_weights=split.weights(spec.constraint_weight),
     )
 
 
@@ -342,7 +435,8 @@ class Screen:
         var_idx: index in the full decision vector of each reduced variable.
         g_idx: index in the full constraint vector of each reduced constraint (the gaps).
         slack_idx: indices of the slacks in the full decision vector (zero in a lifted plan).
-        slack_lam: their bound multipliers in a lifted plan (``-rho``, CasADi's sign).
+        slack_lam: their bound multipliers in a lifted plan (``-rho_c`` of each slack,
+            CasADi's sign).
         violation: ``V_reduced -> v``, the largest violation, in the scaled units of the rows
             and bounds, of the full problem's constraint rows and of its bounds that are tighter
             than the reduced problem's (hard state constraints as simple bounds), at the plan
@@ -353,7 +447,7 @@ class Screen:
     var_idx: np.ndarray
     g_idx: np.ndarray
     slack_idx: np.ndarray
-    slack_lam: float
+    slack_lam: np.ndarray
     violation: ca.Function
 
 
@@ -371,7 +465,7 @@ def build_screen(model: DiscreteModel, problem: Problem, spec: OcpSpec, full: Oc
         if i < N:
             var_idx[i * stride_r + nz: (i + 1) * stride_r] = i * stride_f + nz + np.arange(s)
     slack_idx = np.setdiff1d(np.arange(full.n_var), var_idx)
-    g_stride = full.lbg.size // N
+    g_stride = (full.lbg.size - full.n_terminal_rows) // N
     g_idx = np.concatenate([i * g_stride + np.arange(nz) for i in range(N)])
     row_idx = np.setdiff1d(np.arange(full.lbg.size), g_idx)
     Vr = ca.SX.sym("V_reduced", red.n_var)
@@ -392,18 +486,19 @@ def build_screen(model: DiscreteModel, problem: Problem, spec: OcpSpec, full: Oc
             terms.append(full.lbx[i] - Vr[j])
     v = ca.mmax(ca.vertcat(*terms)) if terms else ca.SX(-np.inf)
     return Screen(ocp=red, var_idx=var_idx, g_idx=g_idx, slack_idx=slack_idx,
-                  slack_lam=-float(spec.constraint_weight),
+                  slack_lam=np.tile(-full.slack_weights, N),
                   violation=ca.Function("nmpc_violation", [Vr], [v]))
 
 
 def _rows(plant, rows_c: list[Constraint], soft: list[Constraint], x_next, sigma,
-          spec: OcpSpec) -> tuple[ca.SX, np.ndarray, np.ndarray]:
-    """The constraint rows of a stage on the predicted state ``x_next`` and their bounds:
-    ``(z - upper) / scale - sigma <= 0`` and ``(lower - z) / scale - sigma <= 0`` for a soft
-    constraint, ``lower <= z <= upper`` for a hard one (finite sides only)."""
+          spec: OcpSpec, u=None) -> tuple[ca.SX, np.ndarray, np.ndarray]:
+    """The constraint rows of a stage on the predicted state ``x_next`` (and the input ``u``
+    that leads to it) and their bounds: ``(z - upper) / scale - sigma <= 0`` and ``(lower -
+    z) / scale - sigma <= 0`` for a soft constraint, ``lower <= z <= upper`` for a hard one
+    (finite sides only)."""
     if not rows_c:
         return ca.SX.zeros(0, 1), np.zeros(0), np.zeros(0)
-    zc = signal_expression(plant, x_next, rows_c)
+    zc = signal_expression(plant, x_next, rows_c, u=u)
     rows, lo, hi = [], [], []
     for j, c in enumerate(rows_c):
         if c in soft:

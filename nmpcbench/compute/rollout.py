@@ -27,11 +27,16 @@ Cost terms per sample (weights are diagonal, given as vectors, default 1 or 0 as
     J          = innovation + prior + tracking + effort + rate + constraint
 
 ``x_c`` are the tracked states (default: the plant's controlled states) and ``r(i)`` the
-reference at the i-th predicted instant. ``v_c = max(0, lower_c - z_c, z_c - upper_c)`` is the
-violation of the plant's constraint c (:mod:`nmpcbench.core.constraints`, on a state or the
-noise-free output) by the predicted state, in the constraint's unit: a linear (exact-penalty)
-term, zero inside the bounds; its weights default to 0, so a controller opts in (the shipped
-ones use ``weight / scale_c``). Plants without constraints have no ``q_con`` input. ``u`` in
+reference at the i-th predicted instant. With an ``objective``
+(:class:`nmpcbench.core.objective.Objective`) the tracking term is that cost instead,
+``sum_{i=0..Tp-1} l(x(i+1), u(i), u(i) - u(i-1), r(i+1), p) + m(x(Tp), r(Tp), p)`` (``q_track``
+unused), in the same slot of ``terms`` so that every consumer keeps its layout.
+``v_c = max(0, lower_c - z_c, z_c - upper_c)`` is the violation of the plant's constraint c
+(:mod:`nmpcbench.core.constraints`, on a state, the noise-free output or an expression of the
+predicted state and the applied input that led to it; a terminal one on x(Tp) only) by the
+predicted state, in the constraint's unit: a linear (exact-penalty) term, zero inside the
+bounds; its weights default to 0, so a controller opts in (the shipped ones use ``weight_c /
+scale_c``). Plants without constraints have no ``q_con`` input. ``u`` in
 effort and rate is the decision sequence U (``penalize="decision"``, default) or the applied
 one (``"applied"``); they coincide without stabilizer and clipping.
 
@@ -81,6 +86,7 @@ from nmpcbench.compute.codegen import Buffered
 from nmpcbench.core.constraints import signal_expression
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.model import DiscreteModel
+from nmpcbench.core.objective import Objective
 
 TERMS = ("innovation", "prior", "tracking", "effort", "rate", "constraint")
 INPUTS = ("x0", "U", "W", "u_prev", "ua_prev", "y", "r", "x_prior",
@@ -106,6 +112,7 @@ class Rollout:
         clip_inputs: clip the applied inputs to the plant's bounds inside the prediction.
         penalize: ``"decision"`` or ``"applied"`` inputs in the effort and rate terms.
         path: evaluation path of :meth:`bind` (``"auto"``, ``"compiled"``, ``"interpreted"``).
+        objective: a custom cost in the tracking term's place (module docstring).
     """
 
     def __init__(
@@ -121,6 +128,7 @@ class Rollout:
         clip_inputs: bool = True,
         penalize: str = "decision",
         path: str = "auto",
+        objective: Objective | None = None,
     ) -> None:
         if int(horizon) != horizon or horizon < 1:
             raise ConfigError(f"Rollout: horizon = {horizon} must be an integer >= 1")
@@ -139,6 +147,7 @@ class Rollout:
                               f"[{model.s}]) to u_st[{model.s}]")
         self.shared_x0, self.noise, self.path_requested = bool(shared_x0), bool(noise), path
         self.constraints = plant.constraints
+        self.objective = objective
         self.sizes = {
             "x0": (model.n,) if shared_x0 else (self.N, model.n),
             "U": (self.N, self.Tp, model.s), "W": (self.N, self.Tp, model.nw),
@@ -187,9 +196,15 @@ class Rollout:
             effort += ca.dot(sym["r_effort"], (up - sym["u_ref"]) ** 2)
             rate += ca.dot(sym["r_rate"], (up - u_last) ** 2)
             r_i = sym["r"][i * nc:(i + 1) * nc]
-            tracking += ca.dot(sym["q_track"], (r_i - x[list(self.tracked)]) ** 2)
+            if self.objective is None:
+                tracking += ca.dot(sym["q_track"], (r_i - x[list(self.tracked)]) ** 2)
             if violation is not None:
-                constraint += violation(x)
+                constraint += violation(x, ua, i == Tp - 1)
+            if self.objective is not None:  # the custom cost in the tracking term's place
+                tracking += self.objective.stage_cost(
+                    md.plant, x, up, up - u_last, r_i, self.tracked)
+                if i == Tp - 1:
+                    tracking += self.objective.terminal_cost(md.plant, x, r_i, self.tracked)
             X.append(x)
             Y.append(md.H(x, ca.DM.zeros(m)))
             UA.append(ua)
@@ -201,17 +216,19 @@ class Rollout:
         return ca.Function("rollout1", [sym[k] for k in self.input_names], outs,
                            list(self.input_names), list(OUTPUTS))
 
-    def _violation(self, q_con: ca.SX | None) -> Callable[[ca.SX], Any] | None:
-        """``x -> sum_c q_con_c v_c(x)`` over the plant's constraints (finite sides only), or
-        None without constraints."""
+    def _violation(self, q_con: ca.SX | None) -> Callable[[ca.SX, ca.SX, bool], Any] | None:
+        """``(x, u, last) -> sum_c q_con_c v_c(x, u)`` over the plant's constraints (finite
+        sides only; terminal ones where ``last``), or None without constraints."""
         if q_con is None:
             return None
         plant = self.model.plant
 
-        def weighted(x: ca.SX) -> Any:
-            z = signal_expression(plant, x)
+        def weighted(x: ca.SX, u: ca.SX, last: bool) -> Any:
+            z = signal_expression(plant, x, u=u)
             total: Any = 0
             for j, c in enumerate(self.constraints):
+                if c.terminal and not last:
+                    continue
                 sides = [s for s in (c.lower - z[j] if math.isfinite(c.lower) else None,
                                      z[j] - c.upper if math.isfinite(c.upper) else None)
                          if s is not None]

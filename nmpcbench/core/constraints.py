@@ -1,8 +1,12 @@
 """State and output constraints of a plant, and the violation a run makes of them.
 
 A plant declares its constraints beside the plausible box (``Plant.constraints``), each a
-:class:`Constraint` ``lower <= z <= upper`` on one state or one noise-free output ``z``, in that
-signal's unit:
+:class:`Constraint` ``lower <= z <= upper`` on one state, one noise-free output or one
+expression ``g(x, u)`` (``on = "expression"``, text over the plant's signal names parsed by
+:mod:`nmpcbench.core.expressions`, e.g. ``"F_V * (T - 100)"``), in that signal's unit. A
+*path* constraint holds at every sample; a *terminal* one (``terminal = True``) only at the
+end (NMPC: on the plan's last state x_N; a run: at its last sample t_K); a terminal
+constraint depends on the state only (never on an input):
 
 - ``hard``: the plant's safety or integrity (a tank overflows, the cart hits the end of its
   track); a run that violates one at any sample is a failure (outcome ``constraint``,
@@ -16,7 +20,9 @@ inside the box, so that its violation is measured before a run ends (checked by 
 
 Violation of constraint c at sample k (``violation``): ``v_ck = max(0, lower_c - z_ck, z_ck -
 upper_c)`` in the signal's unit, on the true state x(t_k) and the true noise-free output
-h(x(t_k)), k = 0..K (the initial state included, as in the criteria). Per run
+h(x(t_k)), k = 0..K (the initial state included, as in the criteria); an expression's input is
+the one that led to x(t_k), u(k-1) (u(-1) = u0, the history before the run): the same pairing
+``(x_{i+1}, u_i)`` as NMPC's stage rows. A terminal constraint's v is 0 but at k = K. Per run
 (``violation_metrics``), per constraint and summed:
 
 - ``steps``: samples with v > 0 (summed: samples where any constraint is violated);
@@ -26,12 +32,17 @@ h(x(t_k)), k = 0..K (the initial state included, as in the criteria). Per run
 
 ``scale`` is what a violation is measured against where constraints of different units meet (the
 totals, and the controllers' penalty weights): by default, on a state, half the width of the
-state's plausible box (the unit in which NMPC scales its states); on an output, the width of
+state's plausible box (the unit in which NMPC scales its states); on an output or an
+expression, the width of
 ``[lower, upper]`` when both bounds are finite, else the magnitude of the finite bound (1 if it
 is 0). A plant may set it; the plant resolves the default (``Plant.constraints`` hold it).
 
 The metric keys are ``viol_steps``, ``viol_max``, ``viol_integral`` and, per constraint,
-``viol_<key>_steps`` etc. with ``key = f"{signal}_{kind}"`` (one constraint per signal and kind).
+``viol_<key>_steps`` etc. with ``key = f"{signal}_{kind}"`` (``f"{signal}_terminal_{kind}"``
+for a terminal one; one constraint per key).
+
+``weight``: the penalty weight of this constraint in a controller's exact L1 penalty (per
+scale and step; None: the controller's own ``constraint_weight``).
 """
 
 from __future__ import annotations
@@ -45,12 +56,13 @@ import casadi as ca
 import numpy as np
 
 from nmpcbench.core.errors import ConfigError
+from nmpcbench.core.expressions import input_names, names_in, parse, plant_symbols
 
 if TYPE_CHECKING:
     from nmpcbench.core.model import Plant
 
 KINDS = ("hard", "soft")
-ON = ("state", "output")
+ON = ("state", "output", "expression")
 
 
 @dataclass(frozen=True)
@@ -66,6 +78,11 @@ class Constraint:
         reason: one line: where the bound comes from.
         scale: the size violations are measured against in totals and penalties, in the unit
             (None: the default of the module docstring, resolved by the plant).
+        expr: ``g(x, u)`` as text over the plant's signal names (``on = "expression"`` only);
+            ``signal`` is then the constraint's name.
+        terminal: only at the end (the plan's x_N; a run's last sample), module docstring.
+        weight: this constraint's L1 penalty weight per scale and step (None: the
+            controller's ``constraint_weight``); > 0.
     """
 
     signal: str
@@ -76,6 +93,9 @@ class Constraint:
     unit: str = ""
     reason: str = ""
     scale: float | None = None
+    expr: str = ""
+    terminal: bool = False
+    weight: float | None = None
 
     def __post_init__(self) -> None:
         who = f"constraint on {self.signal!r}"
@@ -94,29 +114,45 @@ class Constraint:
         object.__setattr__(self, "upper", hi)
         if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
             raise ConfigError(f"{who}: scale = {self.scale} must be a positive number")
+        if self.weight is not None and (isinstance(self.weight, bool) or not isinstance(
+                self.weight, int | float) or not (math.isfinite(self.weight)
+                                                   and self.weight > 0)):
+            raise ConfigError(f"{who}: weight = {self.weight!r} must be a positive number (the "
+                              "L1 penalty per scale and step)")
+        if (self.on == "expression") != bool(self.expr):
+            raise ConfigError(f"{who}: an expression constraint needs expr (text), and only "
+                              "it: use on = 'expression' with expr = \"...\"")
+        if not isinstance(self.terminal, bool):
+            raise ConfigError(f"{who}: terminal = {self.terminal!r} must be true or false")
 
     @property
     def key(self) -> str:
-        """``signal_kind``: the constraint's name in metric keys (unique per plant)."""
-        return f"{self.signal}_{self.kind}"
+        """``signal_kind`` (``signal_terminal_kind``): the constraint's name in metric keys
+        (unique per plant)."""
+        return f"{self.signal}_terminal_{self.kind}" if self.terminal else \
+            f"{self.signal}_{self.kind}"
 
     @property
     def label(self) -> str:
         """A short human-readable form, e.g. ``"|p| <= 2.4 m (hard)"``."""
         unit = f" {self.unit}" if self.unit else ""
         lo, hi = self.lower, self.upper
+        z = f"{self.signal} = {self.expr}" if self.expr else self.signal
         if math.isfinite(lo) and math.isfinite(hi):
-            body = (f"|{self.signal}| ≤ {hi:.4g}" if lo == -hi else
-                    f"{lo:.4g} ≤ {self.signal} ≤ {hi:.4g}")
+            body = (f"|{z}| ≤ {hi:.4g}" if lo == -hi else f"{lo:.4g} ≤ {z} ≤ {hi:.4g}")
         elif math.isfinite(hi):
-            body = f"{self.signal} ≤ {hi:.4g}"
+            body = f"{z} ≤ {hi:.4g}"
         else:
-            body = f"{self.signal} ≥ {lo:.4g}"
-        return f"{body}{unit} ({self.kind})"
+            body = f"{z} ≥ {lo:.4g}"
+        at_end = ", terminal" if self.terminal else ""
+        return f"{body}{unit} ({self.kind}{at_end})"
 
     def describe(self) -> dict[str, Any]:
         """JSON-friendly form for records (infinite bounds as None)."""
         d = asdict(self)
+        for name in ("expr", "terminal", "weight"):  # new fields: only where set
+            if d[name] in ("", False, None):
+                del d[name]
         d.update(lower=self.lower if math.isfinite(self.lower) else None,
                  upper=self.upper if math.isfinite(self.upper) else None,
                  key=self.key, label=self.label)
@@ -145,41 +181,73 @@ def resolved(plant: Plant) -> tuple[Constraint, ...]:
 
 
 def check(plant: Plant) -> None:
-    """Every constraint of ``plant`` names one of its signals with the same unit, no two share a
-    signal and kind, a state constraint's finite bounds lie in the plausible box, and the
-    initial state satisfies every hard constraint (a ConfigError otherwise)."""
+    """Every constraint of ``plant`` names one of its signals with the same unit (an expression
+    parses over its signal names, a terminal one names no input), no two share a key, a state
+    constraint's finite bounds lie in the plausible box, and the initial state satisfies every
+    hard path constraint (a ConfigError otherwise)."""
     keys: list[str] = []
     for c in plant.constraints:
-        signals = plant.states if c.on == "state" else plant.outputs
-        names = [sig.name for sig in signals]
-        if c.signal not in names:
-            raise ConfigError(f"plant {plant.name}: constraint on {c.signal!r}: no {c.on} of "
-                              f"that name; its {c.on}s are {names}")
-        sig = signals[names.index(c.signal)]
-        if c.unit and c.unit != sig.unit:
-            raise ConfigError(f"plant {plant.name}: constraint on {c.signal!r} is in {c.unit!r} "
-                              f"but the {c.on} is in {sig.unit!r}; give bounds in {sig.unit}")
+        if c.on == "expression":
+            _check_expression(plant, c)
+        else:
+            _check_signal(plant, c)
         if c.key in keys:
-            raise ConfigError(f"plant {plant.name}: two {c.kind} constraints on {c.signal!r}; "
+            raise ConfigError(f"plant {plant.name}: two {c.kind} constraints with key {c.key!r}; "
                               "merge them into one interval")
         keys.append(c.key)
-        if c.on == "state":
-            i = names.index(c.signal)
-            lo, hi = plant.x_min[i], plant.x_max[i]
-            for b in (c.lower, c.upper):
-                if math.isfinite(b) and not lo <= b <= hi:
-                    raise ConfigError(
-                        f"plant {plant.name}: {c.label} has a bound outside the plausible box "
-                        f"[{lo:g}, {hi:g}] of {c.signal}: a run would diverge before the "
-                        "violation is measured; widen x_min/x_max or move the bound")
-    hard = [i for i, c in enumerate(plant.constraints) if c.kind == "hard"]
+    hard = [i for i, c in enumerate(plant.constraints) if c.kind == "hard" and not c.terminal]
     if hard:
-        v = violation(plant, np.asarray(plant.x0)[None, :])[0]
+        x0, u0 = np.asarray(plant.x0)[None, :], np.asarray(plant.u0)[None, :]
+        v = violation(plant, x0, U=u0)[0]
         bad = [plant.constraints[i].label for i in hard if v[i] > 0]
         if bad:
             raise ConfigError(f"plant {plant.name}: the initial state x0 = "
                               f"{np.asarray(plant.x0).tolist()} violates {bad}; every run would "
                               "fail at t = 0: move x0 or the bound")
+
+
+def _check_signal(plant: Plant, c: Constraint) -> None:
+    """A constraint on a state or an output names one, in its unit, inside the box."""
+    signals = plant.states if c.on == "state" else plant.outputs
+    names = [sig.name for sig in signals]
+    if c.signal not in names:
+        if c.terminal and c.signal in [sig.name for sig in plant.inputs]:
+            raise ConfigError(f"plant {plant.name}: terminal constraint on the input "
+                              f"{c.signal!r}: a terminal constraint is on the final state; "
+                              "bound inputs with u_min/u_max")
+        raise ConfigError(f"plant {plant.name}: constraint on {c.signal!r}: no {c.on} of "
+                          f"that name; its {c.on}s are {names}")
+    sig = signals[names.index(c.signal)]
+    if c.unit and c.unit != sig.unit:
+        raise ConfigError(f"plant {plant.name}: constraint on {c.signal!r} is in {c.unit!r} "
+                          f"but the {c.on} is in {sig.unit!r}; give bounds in {sig.unit}")
+    if c.on == "state":
+        i = names.index(c.signal)
+        lo, hi = plant.x_min[i], plant.x_max[i]
+        for b in (c.lower, c.upper):
+            if math.isfinite(b) and not lo <= b <= hi:
+                raise ConfigError(
+                    f"plant {plant.name}: {c.label} has a bound outside the plausible box "
+                    f"[{lo:g}, {hi:g}] of {c.signal}: a run would diverge before the "
+                    "violation is measured; widen x_min/x_max or move the bound")
+
+
+def _check_expression(plant: Plant, c: Constraint) -> None:
+    """An expression constraint parses over the plant's symbols; a terminal one uses no
+    input."""
+    where = f"plant {plant.name}: constraint {c.signal!r}"
+    if c.terminal:
+        used = sorted(names_in(c.expr, where) & input_names(plant))
+        if used:
+            raise ConfigError(f"{where}: a terminal constraint is on the final state only, "
+                              f"but {c.expr!r} uses the input(s) {used}")
+    _expression(plant, c, ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s))
+
+
+def _expression(plant: Plant, c: Constraint, x: Any, u: Any) -> Any:
+    """``g(x, u)`` of the expression constraint ``c`` (``u`` None: a terminal one)."""
+    symbols = plant_symbols(plant, x, None if c.terminal else u)
+    return parse(c.expr, symbols, f"plant {plant.name}: constraint {c.signal!r}")
 
 
 def bounds(constraints: Sequence[Constraint]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -190,39 +258,73 @@ def bounds(constraints: Sequence[Constraint]) -> tuple[np.ndarray, np.ndarray, n
 
 
 def signal_expression(plant: Plant, x: Any, constraints: Sequence[Constraint] | None = None,
-                      h: ca.Function | None = None) -> Any:
-    """The constrained signals at the (symbolic or numeric) state ``x``: a column with one
-    entry per constraint (a state entry or an entry of ``h(x)``); ``h`` defaults to the
-    plant's."""
+                      h: ca.Function | None = None, u: Any = None) -> Any:
+    """The constrained signals at the (symbolic or numeric) state ``x`` and input ``u`` (the
+    one that led to ``x``; needed by expressions of an input): a column with one entry per
+    constraint (a state entry, an entry of ``h(x)`` or the expression); ``h`` defaults to the
+    plant's (an expression's outputs are always the plant's ``h``)."""
     constraints = plant.constraints if constraints is None else constraints
     h = plant.h if h is None else h
     states = [s.name for s in plant.states]
     outputs = [s.name for s in plant.outputs]
     y: Any = h(x) if any(c.on == "output" for c in constraints) else None
-    rows = [x[states.index(c.signal)] if c.on == "state" else y[outputs.index(c.signal)]
-            for c in constraints]
+    rows = []
+    for c in constraints:
+        if c.on == "state":
+            rows.append(x[states.index(c.signal)])
+        elif c.on == "output":
+            rows.append(y[outputs.index(c.signal)])
+        else:
+            if u is None and not c.terminal:
+                raise ConfigError(f"constraint {c.signal!r}: {c.expr!r} needs the input")
+            rows.append(_expression(plant, c, x, u))
     return ca.vertcat(*rows) if rows else ca.DM.zeros(0, 1)
 
 
 def signal_function(plant: Plant, constraints: Sequence[Constraint] | None = None,
                     h: ca.Function | None = None) -> ca.Function:
-    """``x -> z`` (one entry per constraint), see :func:`signal_expression`."""
-    x = ca.SX.sym("x", plant.n)
-    return ca.Function("constrained_signals", [x],
-                       [signal_expression(plant, x, constraints, h)], ["x"], ["z"])
+    """``(x, u) -> z`` (one entry per constraint), see :func:`signal_expression`."""
+    x, u = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s)
+    return ca.Function("constrained_signals", [x, u],
+                       [signal_expression(plant, x, constraints, h, u)], ["x", "u"], ["z"])
+
+
+def inputs_before(u: np.ndarray, u0: np.ndarray, samples: int) -> np.ndarray:
+    """``(samples, s)``: at sample k the input that led to x(t_k), u(k-1), with u(-1) = ``u0``
+    (and the last input held past the end of ``u``)."""
+    u = np.asarray(u, float).reshape(-1, np.size(u0))
+    out = np.empty((samples, np.size(u0)))
+    out[0] = u0
+    n = min(samples - 1, u.shape[0])
+    out[1:n + 1] = u[:n]
+    out[n + 1:] = out[n]
+    return out
+
+
+def at_end_only(v: np.ndarray, constraints: Sequence[Constraint] | Sequence[dict]) -> None:
+    """Zero (in place) the violations ``v`` (K+1, n_c) of terminal constraints before the
+    last sample."""
+    for j, c in enumerate(constraints):
+        if (c.get("terminal", False) if isinstance(c, dict) else c.terminal):
+            v[:-1, j] = 0.0
 
 
 def violation(plant: Plant, X: np.ndarray, constraints: Sequence[Constraint] | None = None,
-              h: ca.Function | None = None) -> np.ndarray:
+              h: ca.Function | None = None, U: np.ndarray | None = None) -> np.ndarray:
     """``v`` (K, n_constraints) of the states ``X`` (K, n) (module docstring); NaN where a
-    state is not finite. ``h`` evaluates output constraints (default: the plant's)."""
+    state is not finite. ``h`` evaluates output constraints (default: the plant's); ``U``
+    (K, s): the input that led to each state (:func:`inputs_before`; default: ``u0``
+    throughout)."""
     constraints = plant.constraints if constraints is None else constraints
     X = np.atleast_2d(np.asarray(X, float))
     if not constraints:
         return np.zeros((X.shape[0], 0))
+    U = np.broadcast_to(plant.u0, (X.shape[0], plant.s)) if U is None else np.atleast_2d(U)
     fn = signal_function(plant, constraints, h)
-    Z = np.asarray(fn.map(X.shape[0])(X.T)).T.reshape(X.shape[0], -1)
-    return excess(Z, *bounds(constraints)[:2])
+    Z = np.asarray(fn.map(X.shape[0])(X.T, U.T)).T.reshape(X.shape[0], -1)
+    v = excess(Z, *bounds(constraints)[:2])
+    at_end_only(v, constraints)
+    return v
 
 
 def excess(Z: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -274,25 +376,34 @@ def hard_violated(v: np.ndarray, constraints: Sequence[Constraint] | Sequence[di
 
 
 #: the keys of one constraint in a study file's ``constraints`` override
-OVERRIDE_KEYS = ("min", "max", "kind", "on", "scale")
+OVERRIDE_KEYS = ("min", "max", "kind", "on", "scale", "weight", "terminal")
 
 
 def overridden(plant: Plant, spec: Any) -> tuple[Constraint, ...]:
     """``plant``'s constraints with a study file's changes (``overrides = { constraints = {
-    T = { max = 140, kind = "soft" } } }``): per signal, a table changes the plant's constraint
-    on it (the fields given; ``min``/``max`` the bounds in the signal's unit) or adds one
-    (``on`` from the signal's name: a state, else an output), and ``"none"`` removes the
-    signal's constraints. Validated as the plant's own are."""
+    T = { max = 140, kind = "soft", weight = 100 } } }``): per signal, a table changes the
+    plant's constraint on it (the fields given; ``min``/``max`` the bounds in the signal's
+    unit, ``weight`` its own L1 penalty weight, ``terminal = true`` the terminal constraint on
+    it) or adds one (``on`` from the signal's name: a state, else an output), and ``"none"``
+    removes the signal's constraints. Validated as the plant's own are."""
     if not isinstance(spec, dict):
         raise ConfigError(f"constraints = {spec!r}: give a table of signal -> {{ min, max, kind "
                           "}} or 'none'")
     states = [s.name for s in plant.states]
     outputs = [s.name for s in plant.outputs]
     out = list(plant.constraints)
+    inputs = [s.name for s in plant.inputs]
     for signal, change in spec.items():
-        if signal not in states and signal not in outputs:
+        if (signal in inputs and isinstance(change, dict) and change.get("terminal") is True
+                and signal not in states and signal not in outputs):
+            raise ConfigError(f"constraints.{signal}: a terminal constraint on the input "
+                              f"{signal!r}; terminal constraints are on the final state (a "
+                              "state or an output); bound inputs with u_min/u_max")
+        named = [c.signal for c in plant.constraints if c.on == "expression"]
+        if signal not in states and signal not in outputs and signal not in named:
             raise ConfigError(f"constraints.{signal}: plant {plant.name} has no state or output "
-                              f"{signal!r}; its states are {states}, its outputs {outputs}")
+                              f"{signal!r}; its states are {states}, its outputs {outputs}"
+                              + (f", its expression constraints {named}" if named else ""))
         if change == "none":
             out = [c for c in out if c.signal != signal]
             continue
@@ -304,6 +415,17 @@ def overridden(plant: Plant, spec: Any) -> tuple[Constraint, ...]:
             raise ConfigError(f"constraints.{signal}: unknown keys {unknown}; use "
                               f"{list(OVERRIDE_KEYS)}")
         fields: dict[str, Any] = {k: change[k] for k in ("kind", "on") if k in change}
+        if "terminal" in change:
+            if not isinstance(change["terminal"], bool):
+                raise ConfigError(f"constraints.{signal}.terminal = {change['terminal']!r}: "
+                                  "write true or false")
+            fields["terminal"] = change["terminal"]
+        if "weight" in change:
+            w = change["weight"]
+            if isinstance(w, bool) or not isinstance(w, int | float) or not w > 0:
+                raise ConfigError(f"constraints.{signal}.weight = {w!r}: give a positive "
+                                  "number (the L1 penalty per scale and step)")
+            fields["weight"] = float(w)
         for key, field in (("min", "lower"), ("max", "upper"), ("scale", "scale")):
             if key in change:
                 v = change[key]
@@ -312,8 +434,9 @@ def overridden(plant: Plant, spec: Any) -> tuple[Constraint, ...]:
                                       "the signal's unit")
                 fields[field] = float(v)
         kind = fields.get("kind")
+        terminal = fields.get("terminal", False)
         mine = [i for i, c in enumerate(out) if c.signal == signal
-                and (kind is None or c.kind == kind)]
+                and c.terminal == terminal and (kind is None or c.kind == kind)]
         if mine:
             i = mine[0]
             base = out[i]

@@ -116,7 +116,8 @@ def evaluate(result: Any, convention: str = "sum", *, steady: SteadyInputs | Non
         raise ConfigError("evaluate: the run record lacks the controlled-state indices")
     e = (result.r - result.x[:, idx]) * scale
     out: dict[str, Any] = {"status": result.status, "convention": convention}
-    out.update(criteria(e, result.t, dt, convention))
+    chosen = result.meta.get("criteria_columns")  # a variant's `criteria`: some of them
+    out.update(criteria(e if chosen is None else e[:, list(chosen)], result.t, dt, convention))
     K = result.n_steps
     err = rmse(result.x[:K], result.x_hat)
     for i, name in enumerate(result.meta.get("state_names", range(len(err)))):

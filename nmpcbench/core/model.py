@@ -94,7 +94,12 @@ class Plant:
         constraints: state and output :class:`~nmpcbench.core.constraints.Constraint` s, hard
             (safety: a violation fails the run) or soft (for the controller), beside the
             plausible box; checked against the signals, the box and x0.
-        params: the physical parameters the plant was built with, for records.
+        params: the physical parameters the plant was built with, for records (and, as
+            constants, in expressions: :mod:`nmpcbench.core.expressions`).
+        objectives: name -> :class:`~nmpcbench.core.objective.Objective`: costs a controller
+            may select instead of tracking (``objective = "economic"``).
+        criteria: the names of the controlled states the reported criteria (ISE, IAE, ...)
+            use, a subset of the controlled states in their order (None: all of them).
     """
 
     name: str
@@ -130,12 +135,14 @@ class Plant:
     constraints: tuple[Constraint, ...] = ()
     params: dict = field(default_factory=dict)
     preview: int | None = None
+    objectives: dict = field(default_factory=dict)
+    criteria: tuple[str, ...] | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     #: fields a study or the CLI may override (everything else is fixed by the plant module)
     OVERRIDABLE = (
         "dt", "duration", "x0", "u0", "x_hat0", "P0", "u_min", "u_max", "x_min", "x_max",
-        "true_method", "true_substeps", "success_band", "preview",
+        "true_method", "true_substeps", "success_band", "preview", "criteria",
     )
 
     def __post_init__(self) -> None:
@@ -221,6 +228,26 @@ class Plant:
         object.__setattr__(self, "constraints", tuple(self.constraints))
         object.__setattr__(self, "constraints", _constraints.resolved(self))
         _constraints.check(self)
+        self._check_criteria()
+
+    def _check_criteria(self) -> None:
+        """``criteria`` names controlled states (a ConfigError otherwise)."""
+        if self.criteria is None:
+            return
+        names = [self.states[i].name for i in self.reference.indices]
+        crit = (self.criteria,) if isinstance(self.criteria, str) else tuple(self.criteria)
+        if not crit or any(not isinstance(c, str) or c not in names for c in crit) or len(
+                set(crit)) != len(crit):
+            raise ConfigError(f"{self.name}: criteria = {list(crit)!r}: name some of the "
+                              f"controlled states {names}, each once")
+        object.__setattr__(self, "criteria", tuple(c for c in names if c in crit))
+
+    @property
+    def criteria_indices(self) -> tuple[int, ...]:
+        """Positions, among the controlled states, of those the criteria use."""
+        names = [self.states[i].name for i in self.reference.indices]
+        return tuple(range(len(names))) if self.criteria is None else tuple(
+            names.index(c) for c in self.criteria)
 
     def _check_functions(self, n: int, s: int, m: int) -> None:
         """f and h are CasADi Functions of the declared sizes (states, inputs, outputs)."""
@@ -320,6 +347,8 @@ class Plant:
             "params": {k: v for k, v in self.params.items() if np.isscalar(v) or
                        isinstance(v, str)},
             **({} if self.preview is None else {"preview": self.preview}),
+            **({} if self.criteria is None else {"criteria": list(self.criteria)}),
+            **({} if not self.objectives else {"objectives": sorted(self.objectives)}),
         }
 
 

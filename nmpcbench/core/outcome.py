@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from nmpcbench.core.constraints import hard_violated, violation
+from nmpcbench.core.constraints import hard_violated, inputs_before, violation
 from nmpcbench.core.errors import ConfigError
 
 _EPS = 1e-9  # time tolerance: t_k = k dt may land a rounding error before a switch
@@ -164,7 +164,8 @@ def classify(run: Any, plant: Any, band: Sequence[float] | np.ndarray | float | 
     if run.status != "ok":
         return "diverged"
     if plant.constraints:
-        v = run.violation if run.violation is not None else violation(plant, run.x)
+        v = run.violation if run.violation is not None else violation(
+            plant, run.x, U=inputs_before(run.u, plant.u0, len(run.x)))
         if hard_violated(v, plant.constraints):
             return "constraint"
     band = np.broadcast_to(np.asarray(plant.success_band if band is None else band, float),

@@ -200,10 +200,15 @@ class ClosedLoop:
             "state_names": [sig.name for sig in plant.states], "time_unit": plant.time_unit,
             "constraints": [c.describe() for c in plant.constraints],
         }
+        if plant.criteria is not None:  # the controlled states the criteria use
+            self._meta.update(criteria=list(plant.criteria),
+                              criteria_columns=list(plant.criteria_indices))
 
     def _signals(self, h: ca.Function) -> BufferedFunction:
-        """The constrained signals over every sample of a run, ``X (n, K+1) -> Z``, bound to
-        buffers (numpy ``(K+1, n)`` in, ``(K+1, n_constraints)`` out)."""
+        """The constrained signals over every sample of a run, ``(X (n, K+1), U (s, K+1)) ->
+        Z``, bound to buffers (numpy ``(K+1, n)`` and ``(K+1, s)`` in, ``(K+1, n_constraints)``
+        out; U: the input that led to each state, :func:`~nmpcbench.core.constraints.
+        inputs_before`)."""
         fn = _constraints.signal_function(self.plant, h=h)
         return BufferedFunction(densified(fn.map(self.problem.n_steps + 1)))
 
@@ -344,8 +349,10 @@ class ClosedLoop:
         if truth.signals is not None:
             lo, hi, _ = _constraints.bounds(plant.constraints)
             truth.signals.inputs[0][...] = x
+            truth.signals.inputs[1][...] = _constraints.inputs_before(u, plant.u0, K + 1)
             truth.signals()
             violation = _constraints.excess(truth.signals.outputs[0], lo, hi)
+            _constraints.at_end_only(violation, plant.constraints)
         else:
             violation = np.zeros((K + 1, 0))
         return RunResult(

@@ -34,6 +34,7 @@ optional)::
     band = [0.005]                 # success band per controlled state (default: the plant's)
     allowance = 0.5                # this variant's settling allowance (default: the study's)
     preview = 5                    # this variant's preview in samples (default: the study's)
+    criteria = ["cB"]              # the controlled states the criteria use (default: all)
     controllers = ["PID", "NMPC"]  # subset of the study's controllers (default: all)
     controller_params = { NMPC = { estimator = "true" } }   # per-variant parameter overrides
     mismatch = { k0 = { rel_std = 0.1 }, hA = { rel = -0.05 } }   # true plant != model, per
@@ -52,6 +53,9 @@ optional)::
     label = "NMPC+EKF"             # default: the name
     name = "nmpc"                  # required, a registered controller
     estimator = "ekf"              # shorthand for params.estimator
+    objective = "economic"         # shorthand for params.objective: a plant's named cost or
+                                   # { stage = "-F_V * cB", terminal = "..." } (expressions
+                                   # over the plant's signals, nmpcbench.core.objective)
     params = { horizon = 10 }      # passed to the controller's Config (it validates them)
     sweep = { horizon = [5, 10, 20] }   # one-at-a-time sweep: one controller per value
     tune = "default"               # tuned before the runs: the controller's declared space,
@@ -197,6 +201,10 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
         if "estimator" in params:
             raise f.error(f"{where}.estimator", "given twice (also in params)", "keep one")
         params["estimator"] = c.estimator
+    if c.objective is not None:
+        if "objective" in params:
+            raise f.error(f"{where}.objective", "given twice (also in params)", "keep one")
+        params["objective"] = c.objective
     tune = (tune_space(str(f.path), where, c.name, c.tune, params, c.sweep)
             if c.tune is not None else ())
     if not c.sweep:
@@ -357,6 +365,11 @@ def _variant(f: _File, i: int, v: VariantTable, specs: list[ControllerSpec],
     overrides = dict(v.overrides)
     if v.duration is not None:
         overrides["duration"] = v.duration
+    if v.criteria is not None:
+        if "criteria" in overrides:
+            raise f.error(f"{where}.criteria", "given both as a key and in overrides",
+                          "keep one")
+        overrides["criteria"] = tuple(v.criteria)
     tail = _success(f, where, v, s, overrides)
     try:
         plant = registry.create_plant(v.plant, v.case, v.noise, **overrides)

@@ -177,6 +177,7 @@ class VariantTable:
     disturbances: tuple[dict[str, Any], ...] = ()
     allowance: float | None = None
     preview: int | None = None
+    criteria: tuple[str, ...] | None = None  # controlled states the criteria use (Plant)
 
     def __post_init__(self) -> None:
         _text("label", self.label, MAX_LABEL)
@@ -203,6 +204,7 @@ class ControllerTable:
     name: str
     label: str | None = None
     estimator: str | None = None
+    objective: str | dict[str, Any] | None = None  # shorthand for params.objective
     params: dict[str, Any] = field(default_factory=dict)
     sweep: dict[str, Any] = field(default_factory=dict)
     tune: str | dict[str, Any] | None = None  # "default" or name -> range (plugins.space)
