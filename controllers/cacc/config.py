@@ -259,7 +259,7 @@ def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
     """Fill the ``None`` fields of ``config`` for ``plant`` (sampled every ``dt``, default the
     plant's) and check the values: Table 2 on the paper's problems, the rules of
     :mod:`nmpcbench.controllers.cacc.defaults` on every other plant."""
-    values = {f.name: getattr(config, f.name) for f in fields(config)}
+    values = {f.name: getattr(config, f.name) for f in fields(config) if f.name != "objective"}
     values["estimator_choice"] = "given"
     if values["estimator"] is None:
         if has_paper_row(plant.problem_id):

@@ -171,6 +171,15 @@ class SolverChain:
         return self.ocp.u_offset + self.ocp.u_scale * self._plan_w[self.ocp.u_idx]
 
     @property
+    def plan_states(self) -> np.ndarray:
+        """The predicted states x(k), ..., x(k+N) of the last accepted plan, state units,
+        shape (N + 1, n) (before the first: the cold guess's)."""
+        ocp, n = self.ocp, self._n
+        stride = ocp.nz + ocp.nw
+        z = np.array([self._plan_w[i * stride: i * stride + n] for i in range(ocp.N + 1)])
+        return ocp.z_offset[:n] + ocp.z_scale[:n] * z
+
+    @property
     def plan_pos(self) -> int:
         """Steps since the last accepted solve (N or more: no plan left)."""
         return self._plan_pos

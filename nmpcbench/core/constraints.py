@@ -305,7 +305,7 @@ def at_end_only(v: np.ndarray, constraints: Sequence[Constraint] | Sequence[dict
     """Zero (in place) the violations ``v`` (K+1, n_c) of terminal constraints before the
     last sample."""
     for j, c in enumerate(constraints):
-        if (c.get("terminal", False) if isinstance(c, dict) else c.terminal):
+        if c.get("terminal", False) if isinstance(c, dict) else getattr(c, "terminal", False):
             v[:-1, j] = 0.0
 
 

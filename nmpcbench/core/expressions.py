@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import ast
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from nmpcbench.core.model import Plant
 
 #: the functions an expression may call
-FUNCTIONS = {
+FUNCTIONS: dict[str, Callable[..., Any]] = {
     "sin": ca.sin, "cos": ca.cos, "tan": ca.tan, "exp": ca.exp, "log": ca.log,
     "sqrt": ca.sqrt, "tanh": ca.tanh, "abs": ca.fabs, "fabs": ca.fabs,
     "max": ca.fmax, "min": ca.fmin, "fmax": ca.fmax, "fmin": ca.fmin,
@@ -127,7 +127,7 @@ def plant_symbols(plant: Plant, x: Any, u: Any = None, du: Any = None, r: Any = 
         for j, i in enumerate(idx):
             add("r_" + plant.states[i].name, r[j])
     params = {identifier(k): float(v) for k, v in plant.params.items()
-              if np.isscalar(v) and not isinstance(v, (str, bool))}
+              if isinstance(v, int | float | np.number) and not isinstance(v, bool)}
     table = {**params, **table}  # a signal shadows a parameter of the same name
     return table
 

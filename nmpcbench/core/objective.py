@@ -95,7 +95,7 @@ class Objective:
 
 def _params(plant: Plant) -> dict[str, float]:
     return {k: float(v) for k, v in plant.params.items()
-            if np.isscalar(v) and not isinstance(v, (str, bool))}
+            if isinstance(v, int | float | np.number) and not isinstance(v, bool)}
 
 
 def _scalar(expr: Any, obj: Objective, part: str) -> Any:
