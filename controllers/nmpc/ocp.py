@@ -7,6 +7,13 @@ Cost (paper eq. 5, plus an optional effort term and the soft state box):
       + sum_{i=0..N-1} sum_j s_j ((u_j(k+i) - u_ref_j) / du_j)^2       effort (default s = 0)
       + rho sum_{i=1..N} |max(0, x~(k+i) - 1)|^2 + |max(0, -1 - x~(k+i))|^2   soft state box
 
+With a custom objective (``OcpSpec.objective``, :mod:`nmpcbench.core.objective`) the tracking
+sum is replaced by ``sum_{i=0..N-1} l(x(k+i+1), u(k+i), du(k+i), r(k+i+1), p) + m(x(k+N),
+r(k+N), p)`` in physical units; ``l`` enters each stage as a function of ``(z_i, w_i)``
+through ``x_{i+1} = F(x_i, u_i)`` (as the constraint rows do), ``m`` as a cost of ``z_N``, so
+the stage structure stays. The rest of the cost stays. ``Ocp.least_squares`` is then False:
+the Gauss-Newton Hessian does not apply, and the controller uses the exact one.
+
 Normalization (so that weights are unit-free numbers): ``e_c`` is the plant's success band of
 controlled state c (the plausible box's half-width where the plant gives none), ``du_j`` the
 width of the input range ``u_max - u_min``; ``x~`` is the state scaled so that the plant's
@@ -36,13 +43,15 @@ input box, and an active-set SQP lands on those corners); an optional
 state box is soft (an exterior quadratic penalty, no slack variables: the problem keeps its
 size and stage structure; violations are of order gradient / rho).
 
-The plant's state and output constraints (:mod:`nmpcbench.core.constraints`), by
+The plant's constraints (:mod:`nmpcbench.core.constraints`: on a state, an output or an
+expression ``g(x, u)``, on the path or terminal; :func:`split_constraints`), by
 ``OcpSpec.constraints``:
 
 - ``"soft"`` (the controller's default): every constraint, hard or soft, as an exact L1
-  penalty with slack variables: ``(z_c(x_{i+1}) - upper_c) / scale_c <= sigma_c,i`` (and the
-  same for the lower bound), ``sigma >= 0``, cost ``+ rho_c sum_i sigma_c,i``
-  (``constraint_weight``). With rho above the constraint's multiplier the optimum keeps the
+  penalty with slack variables: ``(z_c(x_{i+1}, u_i) - upper_c) / scale_c <= sigma_c,i`` (and
+  the same for the lower bound), ``sigma >= 0``, cost ``+ rho_c sum_i sigma_c,i``
+  (:func:`slack_penalty`; ``rho_c`` the constraint's own ``weight``, else
+  ``constraint_weight``). With rho above the constraint's multiplier the optimum keeps the
   constraint wherever it can be kept (exact penalty), and the NLP stays feasible whatever the
   estimate; a small ``constraint_weight_sq sigma^2`` keeps the QPs strictly convex in the slacks;
 - ``"hard"``: every constraint as an NLP constraint: on a state, simple bounds on the x-part of
@@ -54,7 +63,10 @@ The plant's state and output constraints (:mod:`nmpcbench.core.constraints`), by
 The slacks are stage decisions beside the rate (``w_i = (Delta u_i, sigma_i)``) and the rows
 are stage constraints of ``(z_i, w_i)`` through ``x_{i+1} = F(x_i, u_i)``, placed after each
 stage's gap (``[gap_0, rows_0, gap_1, rows_1, ...]``, HPIPM's and fatrop's layout), so the
-stage structure stays.
+stage structure stays. A path row of stage i is on ``(x_{i+1}, u_i)``, i = 0..N-1 (the
+estimate x_0 is no decision). Terminal constraints on x_N are rows of the last stage, after
+its own rows (``ng = [nr, ..., nr, nr + nt, 0]``); a soft one's slack is a stage decision of
+every stage, fixed to 0 by its bounds before the last, so that every stage keeps the same size.
 """
 
 from __future__ import annotations
@@ -64,8 +76,13 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from nmpcbench.controllers.nmpc.ocp_constraints import (
+    constraint_rows,
+    slack_penalty,
+    split_constraints,
+)
+from nmpcbench.controllers.nmpc.ocp_cost import objective_stage
 from nmpcbench.controllers.weights import error_scale
-from nmpcbench.core.constraints import Constraint, signal_expression
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem
 from nmpcbench.core.model import DiscreteModel
@@ -175,74 +192,6 @@ class Ocp:
         return (np.concatenate([x, u]) - self.z_offset) / self.z_scale
 
 
-def _treatment(spec: OcpSpec, c: Constraint) -> str:
-    """``"hard"`` or ``"soft"``: how constraint ``c`` enters (``spec.constraints``)."""
-    if spec.constraints == "hard" or (spec.constraints == "as_declared" and c.kind == "hard"):
-        return "hard"
-    return "soft"
-
-
-@dataclass(frozen=True)
-class ConstraintSplit:
-    """How the plant's constraints enter the OCP (module docstring).
-
-    Attributes:
-        simple: hard path constraints on a state: simple bounds on the x-parts of z_1..z_N.
-        rows: the other path constraints: rows of every stage on ``(x_{i+1}, u_i)``.
-        soft: the soft ones of ``rows`` (a slack each, per stage).
-        terminal: terminal constraints: rows of the last stage on x_N.
-        terminal_soft: the soft ones of ``terminal`` (a slack each, in every stage's w, fixed
-            to 0 before the last stage so that the stage sizes stay equal).
-    """
-
-    simple: tuple[Constraint, ...] = ()
-    rows: tuple[Constraint, ...] = ()
-    soft: tuple[Constraint, ...] = ()
-    terminal: tuple[Constraint, ...] = ()
-    terminal_soft: tuple[Constraint, ...] = ()
-
-    @property
-    def slacks(self) -> tuple[Constraint, ...]:
-        """The constraints with a slack, in the order of the slacks in each w_i."""
-        return self.soft + self.terminal_soft
-
-    def weights(self, default: float) -> np.ndarray:
-        """The L1 penalty weight of each slack (a constraint's own, else ``default``)."""
-        return np.array([default if c.weight is None else float(c.weight)
-                         for c in self.slacks], float)
-
-
-def split_constraints(problem: Problem, spec: OcpSpec) -> ConstraintSplit:
-    """The plant's constraints sorted into the parts of :class:`ConstraintSplit`."""
-    cons = () if spec.constraints == "none" else problem.plant.constraints
-    path = [c for c in cons if not c.terminal]
-    simple = tuple(c for c in path if c.on == "state" and _treatment(spec, c) == "hard")
-    rows = tuple(c for c in path if c not in simple)
-    terminal = tuple(c for c in cons if c.terminal)
-    return ConstraintSplit(
-        simple=simple, rows=rows, soft=tuple(c for c in rows if _treatment(spec, c) == "soft"),
-        terminal=terminal,
-        terminal_soft=tuple(c for c in terminal if _treatment(spec, c) == "soft"))
-
-
-def slack_penalty(spec: OcpSpec, split: ConstraintSplit, sigma: ca.SX) -> ca.SX:
-    """The exact L1 penalty of the slacks ``sigma`` of one stage, ``sum_c rho_c sigma_c``, plus
-    the small quadratic term ``constraint_weight_sq |sigma|^2`` (strict convexity)."""
-    if all(c.weight is None for c in split.slacks):  # one weight for all (the default form)
-        penalty = spec.constraint_weight * ca.sum1(sigma)
-    else:
-        penalty = ca.dot(ca.DM(split.weights(spec.constraint_weight)), sigma)
-    return penalty + spec.constraint_weight_sq * ca.sumsqr(sigma)
-
-
-def objective_stage(objective: Objective, problem: Problem, x_next: ca.SX, u: ca.SX,
-                    u_prev: ca.SX, ref: ca.SX) -> ca.SX:
-    """A custom objective's stage cost ``l(x_{i+1}, u_i, u_i - u_{i-1}, r_{i+1}, p)`` in
-    physical units (:mod:`nmpcbench.core.objective`)."""
-    return objective.stage_cost(problem.plant, x_next, u, u - u_prev, ref,
-                                tuple(problem.controlled))
-
-
 def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     """The multiple-shooting NLP of the module docstring for ``model`` and ``problem``."""
     plant = problem.plant
@@ -294,11 +243,11 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
         stage_l += slack_penalty(spec, split, sigma)
         res_l.append(np.sqrt(spec.constraint_weight_sq) * sigma)
     res_l = ca.vertcat(*res_l)
-    rows, lbr, ubr = _rows(plant, rows_c, soft, x_next, sigma[:len(soft)], spec, u)
+    rows, lbr, ubr = constraint_rows(plant, rows_c, soft, x_next, sigma[:len(soft)], spec, u)
     stage = ca.Function("nmpc_stage", [zs, ws_], [z_next, stage_l, rows])
     stage_res = ca.Function("nmpc_stage_res", [zs, ws_], [res_l])
-    rows_t, lbt, ubt = _rows(plant, list(split.terminal), list(split.terminal_soft), x_next,
-                             sigma[len(soft):], spec, None)
+    rows_t, lbt, ubt = constraint_rows(plant, list(split.terminal), list(split.terminal_soft),
+                                       x_next, sigma[len(soft):], spec, None)
     stage_t = ca.Function("nmpc_terminal_rows", [zs, ws_], [rows_t])
 
     # tracking (or none, with an objective) + soft box on z_1..z_N (scaled states), reference
@@ -488,28 +437,3 @@ def build_screen(model: DiscreteModel, problem: Problem, spec: OcpSpec, full: Oc
     return Screen(ocp=red, var_idx=var_idx, g_idx=g_idx, slack_idx=slack_idx,
                   slack_lam=np.tile(-full.slack_weights, N),
                   violation=ca.Function("nmpc_violation", [Vr], [v]))
-
-
-def _rows(plant, rows_c: list[Constraint], soft: list[Constraint], x_next, sigma,
-          spec: OcpSpec, u=None) -> tuple[ca.SX, np.ndarray, np.ndarray]:
-    """The constraint rows of a stage on the predicted state ``x_next`` (and the input ``u``
-    that leads to it) and their bounds: ``(z - upper) / scale - sigma <= 0`` and ``(lower -
-    z) / scale - sigma <= 0`` for a soft constraint, ``lower <= z <= upper`` for a hard one
-    (finite sides only)."""
-    if not rows_c:
-        return ca.SX.zeros(0, 1), np.zeros(0), np.zeros(0)
-    zc = signal_expression(plant, x_next, rows_c, u=u)
-    rows, lo, hi = [], [], []
-    for j, c in enumerate(rows_c):
-        if c in soft:
-            sj = sigma[soft.index(c)]
-            for bound, sign in ((c.upper, 1.0), (c.lower, -1.0)):
-                if np.isfinite(bound):
-                    rows.append(sign * (zc[j] - bound) / c.scale - sj)
-                    lo.append(-np.inf)
-                    hi.append(0.0)
-        else:
-            rows.append(zc[j] / c.scale)
-            lo.append(c.lower / c.scale)
-            hi.append(c.upper / c.scale)
-    return ca.vertcat(*rows), np.array(lo), np.array(hi)

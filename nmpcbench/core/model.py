@@ -231,7 +231,15 @@ class Plant:
         self._check_criteria()
 
     def _check_criteria(self) -> None:
-        """``criteria`` names controlled states (a ConfigError otherwise)."""
+        """``criteria`` names controlled states and ``objectives`` holds Objectives (a
+        ConfigError otherwise)."""
+        from nmpcbench.core.objective import Objective
+
+        if not isinstance(self.objectives, dict) or not all(
+                isinstance(k, str) and isinstance(v, Objective)
+                for k, v in self.objectives.items()):
+            raise ConfigError(f"{self.name}: objectives must map names to "
+                              "nmpcbench.core.objective.Objective objects")
         if self.criteria is None:
             return
         names = [self.states[i].name for i in self.reference.indices]
@@ -348,7 +356,6 @@ class Plant:
                        isinstance(v, str)},
             **({} if self.preview is None else {"preview": self.preview}),
             **({} if self.criteria is None else {"criteria": list(self.criteria)}),
-            **({} if not self.objectives else {"objectives": sorted(self.objectives)}),
         }
 
 
