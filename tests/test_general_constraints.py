@@ -220,3 +220,31 @@ def test_a_study_runs_with_a_weighted_soft_constraint(tmp_path):
     assert recorded["cB_terminal_soft"]["terminal"] is True
     assert "weight" not in recorded["T_hard"]  # a constraint without its own weight
     assert {"viol_T_soft_max", "viol_cB_terminal_soft_steps"} <= set(res.runs.columns)
+
+
+def test_rollout_penalizes_expression_and_terminal_constraints():
+    """The sampling controllers' constraint term: q_c v_c(x(i+1), u(i)) along the prediction,
+    a terminal constraint on x(Tp) only (checked against the model stepped by hand); the
+    shipped weights are a constraint's own weight over its scale."""
+    from nmpcbench.compute.rollout import TERMS, Rollout
+    from nmpcbench.controllers.weights import constraint_weights
+
+    plant = oscillator().with_constraints((
+        Constraint("g", upper=0.1, on="expression", expr="p + 0.5 * u", scale=1.0),
+        Constraint("v", lower=0.2, terminal=True, weight=7.0, scale=2.0)))
+    np.testing.assert_allclose(constraint_weights(plant, 3.0), [3.0, 3.5])
+    model = plant.discretize()
+    ro = Rollout(model, 5, 4, path="interpreted")
+    rng = np.random.default_rng(2)
+    x0, U = rng.normal(size=(4, 2)), rng.uniform(-2, 2, size=(4, 5, 1))
+    q = np.array([2.0, 5.0])
+    out = ro(x0=x0, U=U, q_con=q)
+    for j in range(4):
+        x, want = x0[j], 0.0
+        for i in range(5):
+            u = U[j, i, 0]
+            x = model.step(x, np.array([u]))
+            want += q[0] * max(x[0] + 0.5 * u - 0.1, 0.0)
+        want += q[1] * max(0.2 - x[1], 0.0)
+        assert out["terms"][j, TERMS.index("constraint")] == pytest.approx(want, rel=1e-12)
+    assert np.any(out["terms"][:, TERMS.index("constraint")] > 0)
