@@ -226,3 +226,10 @@ def test_make_problem_is_unchanged_by_an_objective():
     """The objective is the controller's: the problem (reference, controlled states) stays."""
     plant = create_plant("van_de_vusse", None, "gaussian")
     assert make_problem(plant).controlled == (1, 2)
+
+
+def test_a_controller_without_the_option_is_refused_at_load(tmp_path, capsys):
+    path = _study(tmp_path, "bad")
+    path.write_text(path.read_text().replace('name = "nmpc"\nestimator = "true"',
+                                             'name = "pid"\nobjective = "economic"'))
+    assert_refused_at_load(path, tmp_path / "out", capsys, "has a fixed cost")

@@ -75,6 +75,7 @@ validator as every parameter (:func:`nmpcbench.plugins.params.build`). Every err
 from __future__ import annotations
 
 import csv
+import dataclasses
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -204,6 +205,7 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
     if c.objective is not None:
         if "objective" in params:
             raise f.error(f"{where}.objective", "given twice (also in params)", "keep one")
+        _takes_objective(f, where, c.name)
         params["objective"] = c.objective
     tune = (tune_space(str(f.path), where, c.name, c.tune, params, c.sweep)
             if c.tune is not None else ())
@@ -223,6 +225,24 @@ def _expand(f: _File, i: int, c: ControllerTable, force: bool) -> list[Controlle
                                sweep_value=v, base_label=label, tune=tune,
                                model=model_choice(c.model)) for v in values]
     return out
+
+
+def _has_objective(name: str) -> bool | None:
+    """Whether controller ``name``'s Config has an ``objective`` option (None: no dataclass
+    Config to tell)."""
+    config = getattr(registry.controller_class(name), "Config", None)
+    if not dataclasses.is_dataclass(config):
+        return None
+    return "objective" in {fld.name for fld in dataclasses.fields(config)}
+
+
+def _takes_objective(f: _File, where: str, name: str) -> None:
+    """A controller given ``objective`` has that option (one line otherwise)."""
+    if name not in registry.names("controller") or _has_objective(name) is not False:
+        return  # an unknown name is reported as such; a Config of another kind validates
+    takes = [n for n in registry.names("controller") if _has_objective(n)]
+    raise f.error(f"{where}.objective", f"controller {name!r} has a fixed cost and takes no "
+                  "objective", f"use one of {takes}, or drop the key")
 
 
 def _controllers(f: _File, tables: list[ControllerTable], force: bool = False
