@@ -183,8 +183,13 @@ class Config:
     sigma_floor: float | None = None
     eval_path: EvalPath = "auto"
     inner_loop: Literal["numpy", "fused"] = "fused"
+    objective: str | dict | None = None  # only the tracking cost (refused otherwise)
 
     def __post_init__(self) -> None:
+        if self.objective not in (None, "tracking"):
+            raise ConfigError(f"cacc: objective = {self.objective!r} is not supported: CACC "
+                              "divides each cost term by the worst ant's (eqs. 13-17), which "
+                              "needs a cost >= 0; use nmpc, mppi or pfmpc for this objective")
         for key, what in (("w_EE", "estimation"), ("w_TE", "tracking"), ("w_CE", "effort"),
                           ("w_CS", "smoothness"), ("w_prior", "arrival-cost"),
                           ("w_con", "constraint")):
@@ -251,7 +256,7 @@ def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
     """Fill the ``None`` fields of ``config`` for ``plant`` (sampled every ``dt``, default the
     plant's) and check the values: Table 2 on the paper's problems, the rules of
     :mod:`nmpcbench.controllers.cacc.defaults` on every other plant."""
-    values = {f.name: getattr(config, f.name) for f in fields(config)}
+    values = {f.name: getattr(config, f.name) for f in fields(config) if f.name != "objective"}
     values["estimator_choice"] = "given"
     if values["estimator"] is None:
         if has_paper_row(plant.problem_id):

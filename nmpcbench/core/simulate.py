@@ -230,10 +230,15 @@ class ClosedLoop:
             "true_model": {"method": true_model.method, "substeps": true_model.substeps},
             "model": {"method": model.method, "substeps": model.substeps},
         }
+        if plant.criteria is not None:  # the controlled states the criteria use
+            self._meta.update(criteria=list(plant.criteria),
+                              criteria_columns=list(plant.criteria_indices))
 
     def _signals(self, h: ca.Function) -> BufferedFunction:
-        """The constrained signals over every sample of a run, ``X (n, K+1) -> Z``, bound to
-        buffers (numpy ``(K+1, n)`` in, ``(K+1, n_constraints)`` out)."""
+        """The constrained signals over every sample of a run, ``(X (n, K+1), U (s, K+1)) ->
+        Z``, bound to buffers (numpy ``(K+1, n)`` and ``(K+1, s)`` in, ``(K+1, n_constraints)``
+        out; U: the input that led to each state, :func:`~nmpcbench.core.constraints.
+        inputs_before`)."""
         fn = _constraints.signal_function(self.plant, h=h)
         return BufferedFunction(densified(fn.map(self.problem.n_steps + 1)))
 
@@ -294,7 +299,7 @@ class ClosedLoop:
         reset_time = time.perf_counter() - t_reset
         trace = self._steps(episode, progress)
         meta = self._run_meta(seed, true_plant, disturbances)
-        violation = self._violation(episode, trace.x)
+        violation = self._violation(episode, trace.x, trace.u)
         return RunResult(
             t=self.t.copy(), x=trace.x, x_hat=trace.x_hat, y=trace.y, u=trace.u,
             r=self.r.copy(), step_time=trace.step_time, status=trace.status,
@@ -404,16 +409,21 @@ class ClosedLoop:
             meta["controller_config"] = described(self.controller)
         return meta
 
-    def _violation(self, episode: _Episode, x: np.ndarray) -> np.ndarray:
+    def _violation(self, episode: _Episode, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The violation of each of the plant's constraints at every sample of the true
-        state ``x`` (K+1, n_constraints)."""
+        state ``x`` (K+1, n_constraints), with ``u`` (K, s) the inputs applied (the path
+        constraints see the input that led to each state; terminal ones only the last sample)."""
         signals = episode.truth.signals
         if signals is None:
             return np.zeros((self.problem.n_steps + 1, 0))
         lo, hi, _ = _constraints.bounds(self.plant.constraints)
         signals.inputs[0][...] = x
+        signals.inputs[1][...] = _constraints.inputs_before(u, self.plant.u0,
+                                                            self.problem.n_steps + 1)
         signals()
-        return _constraints.excess(signals.outputs[0], lo, hi)
+        violation = _constraints.excess(signals.outputs[0], lo, hi)
+        _constraints.at_end_only(violation, self.plant.constraints)
+        return violation
 
 
 def simulate(
