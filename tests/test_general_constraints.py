@@ -215,7 +215,7 @@ def test_a_study_runs_with_a_weighted_soft_constraint(tmp_path):
     path.write_text(STUDY.format(cons="T = { max = 114.0, kind = 'soft', weight = 100 }, "
                                       "cB = { min = 0.5, terminal = true }"))
     res = nb.run_study(path, tmp_path / "out", workers=1, plots=False)
-    recorded = {c["key"]: c for c in res.records[0]["meta"]["constraints"]}
+    recorded = {c["key"]: c for c in res.records[0]["plant"]["constraints"]}
     assert recorded["T_soft"]["weight"] == 100.0 and recorded["T_soft"]["upper"] == 114.0
     assert recorded["cB_terminal_soft"]["terminal"] is True
     assert "weight" not in recorded["T_hard"]  # a constraint without its own weight

@@ -198,7 +198,7 @@ def test_a_study_selects_an_objective_and_the_criteria(tmp_path):
     run = ClosedLoop(plant, ctrl).run(seed=0)
     assert run.meta["criteria"] == ["cB"]
     m = evaluate(run)
-    e = (run.r - run.x[:, [1, 2]]) * np.asarray(run.meta["report_scale"])
+    e = (run.r - run.x[:, [1, 2]]) * np.asarray(run.plant.report_scale)
     dt = float(run.t[1] - run.t[0])
     assert m["ISE"] == pytest.approx(criteria_of(e[:, :1], run.t, dt)["ISE"], rel=1e-12)
     assert m["ISE"] != pytest.approx(criteria_of(e, run.t, dt)["ISE"], rel=1e-3)
