@@ -83,6 +83,9 @@ CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
                   "dual_tol": "scaled"},
     "ipopt": {"solver": "ipopt"},
     "fatrop": {"solver": "fatrop"},
+    "qrqp": {"solver": "sqp", "qp_solver": "qrqp"},
+    "hpipm-speed": {"solver": "sqp", "qp_solver": "hpipm",
+                    "solver_options": {"qpsol_options": {"hpipm": {"mode": "speed"}}}},
 }
 
 

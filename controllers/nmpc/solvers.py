@@ -113,7 +113,9 @@ def make_solver(
         max_iter: iteration limit (RTI: always one iteration); tol: convergence tolerance.
         warm: the solves start from a shifted previous solution (warm-start settings).
         extra: further ``nlpsol`` options; a dict under the key ``"ipopt"`` or ``"fatrop"``
-            goes to that solver's own options.
+            goes to that solver's own options; one under ``"qpsol_options"`` (sqp, rti) is
+            merged into the QP solver's options, a level deep (``{"hpipm": {"mode":
+            "speed"}}`` changes one HPIPM option and keeps the stage structure).
         stats: ``"always"`` or ``"on_failure"`` (module docstring).
         hessian: ``"exact"`` or ``"gauss-newton"`` (sqp and rti; module docstring).
         dual_tol: ``"absolute"`` (sqp's ``tol_du = tol``) or ``"scaled"`` (``tol *
@@ -143,8 +145,12 @@ def make_solver(
                 **extra}
         fn = ca.nlpsol("nmpc_fatrop", "fatrop", ocp.nlp, opts)
         return NlpSolver("fatrop", fn, lambda st: bool(st.get("success")), raises)
+    qp_opts = _qp_options(qp_solver, ocp)
+    for key, value in extra.pop("qpsol_options", {}).items():  # merged, a level deep
+        qp_opts[key] = ({**qp_opts[key], **value} if isinstance(value, dict)
+                        and isinstance(qp_opts.get(key), dict) else value)
     opts = {
-        **base, "qpsol": qp_solver, "qpsol_options": _qp_options(qp_solver, ocp),
+        **base, "qpsol": qp_solver, "qpsol_options": qp_opts,
         "max_iter": 1 if solver == "rti" else int(max_iter), "tol_pr": tol,
         "tol_du": tol * ocp.cost_scale if dual_tol == "scaled" else tol,
         "print_header": False, "print_iteration": False, "print_status": False,
