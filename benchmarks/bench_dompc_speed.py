@@ -69,6 +69,9 @@ CONFIGS = {
     "fatrop": {"solver": "fatrop"},
     "qrqp": {"qp_solver": "qrqp"},
     "hpipm-speed": {"solver_options": {"qpsol_options": {"hpipm": {"mode": "speed"}}}},
+    "hpipm": {"qp_solver": "hpipm"},
+    "compiled": {"eval_path": "compiled"},
+    "hpipm-compiled": {"qp_solver": "hpipm", "eval_path": "compiled"},
 }
 
 

@@ -20,11 +20,15 @@ The default solver is ``sqp`` (CasADi's ``sqpmethod``) with the Gauss-Newton Hes
 cost's least-squares residuals (``hessian = "gauss-newton"``, :func:`.ocp.gauss_newton_hessian`:
 convex QPs with the stage structure), a dual tolerance scaled by the cost's curvature
 (``dual_tol = "scaled"``: the absolute 1e-6 asked for steps of 1e-10 in the scaled variables),
-the ``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started, with IPOPT as
-the retry. Why: the exact Hessian is indefinite on the harder plants, where the line search
+the ``qrqp`` QP solver (CasADi's sparse active set), warm-started, with IPOPT as the retry.
+Why: the exact Hessian is indefinite on the harder plants, where the line search
 rejected its steps until the iteration limit and IPOPT retried; Gauss-Newton converges where
 it did not, in the same or fewer iterations everywhere, to the same closed loop within the
-tolerance. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
+tolerance. ``qrqp`` takes the same SQP iterations as ``hpipm`` (the Riccati interior point on
+the stage structure) at a smaller CPU time per step on most shipped cases, the long horizons
+included: CasADi's wheels build HPIPM on BLASFEO's generic target, whose kernels make each of
+its 6-10 interior-point iterations cost more than qrqp's few active-set changes from the
+shifted warm start. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
 "none"`` solves in physical units (the same OCP, for comparison). ``fatrop`` has the smallest
 p95 step time on the long-horizon cases (a primal warm start, a few interior-point iterations
 each step), SQP the smallest median elsewhere; ``rti`` one iteration per step; IPOPT stays an
@@ -53,6 +57,13 @@ too (:class:`nmpcbench.controllers.nmpc.ocp.Screen`), found on a problem without
 inequality rows, which the QP solves in a fraction of the time. Only where the plan would
 violate a constraint is the full problem solved (:mod:`nmpcbench.controllers.nmpc.chain`).
 ``"off"``: always the full problem.
+
+``eval_path = "compiled"`` (or ``"auto"``: compiled where a C compiler works) evaluates the
+primary and screening solvers' NLP functions as compiled code (cached,
+:func:`.solvers.compiled_nlpsol`): the same iterations, each cheaper (the Jacobian of the
+dynamics is most of an SQP iteration besides the QP), for a compile of tens of seconds per new
+OCP at its first build on a machine. ``"interpreted"`` (default) compiles nothing. The IPOPT
+retry always runs interpreted (it is rare).
 """
 
 from __future__ import annotations
@@ -62,6 +73,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from nmpcbench.compute.codegen import PATHS
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.linearization import default_horizon
@@ -107,7 +119,7 @@ class NMPC:
         bound_margin: float = 1e-6
         du_max: float | tuple[float, ...] | None = None
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
-        qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
+        qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "qrqp"
         max_iter: int | None = None
         hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
         scaling: Literal["box", "none"] = "box"
@@ -121,6 +133,7 @@ class NMPC:
         constraint_weight: float = 1e4
         constraint_weight_sq: float = 1.0
         screening: Literal["on", "off"] = "on"
+        eval_path: Literal["interpreted", "auto", "compiled"] = "interpreted"
         solver_options: dict = field(default_factory=dict)
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
@@ -152,6 +165,7 @@ class NMPC:
             one_of("nmpc", "fallback", self.fallback, ("plan", "hold"))
             one_of("nmpc", "constraints", self.constraints, CONSTRAINT_MODES)
             one_of("nmpc", "screening", self.screening, ("on", "off"))
+            one_of("nmpc", "eval_path", self.eval_path, PATHS)
             nonnegative("nmpc", "constraint_weight", self.constraint_weight, "give the L1 "
                         "penalty rho per constraint scale and step (1e4 by default)")
             nonnegative("nmpc", "constraint_weight_sq", self.constraint_weight_sq, "give the "
@@ -184,14 +198,14 @@ class NMPC:
         warm = c.warm_start == "shift"
         max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats, c.hessian, c.dual_tol)
+                              c.solver_options, c.stats, c.hessian, c.dual_tol, c.eval_path)
         retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
         red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
         screen = None if red is None else (red, make_solver(
             red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
-            c.stats, c.hessian, c.dual_tol))
+            c.stats, c.hessian, c.dual_tol, c.eval_path))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state

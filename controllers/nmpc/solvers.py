@@ -53,6 +53,7 @@ from typing import Any
 
 import casadi as ca
 
+from nmpcbench.compute.codegen import compile_library
 from nmpcbench.controllers.nmpc.ocp import Ocp, gauss_newton_hessian
 
 SOLVERS = ("ipopt", "sqp", "rti", "fatrop")
@@ -103,7 +104,7 @@ def _qp_options(qp_solver: str, ocp: Ocp) -> dict[str, Any]:
 def make_solver(
     ocp: Ocp, solver: str, qp_solver: str, max_iter: int, tol: float, warm: bool,
     extra: dict[str, Any] | None = None, stats: str = "always", hessian: str = "exact",
-    dual_tol: str = "absolute",
+    dual_tol: str = "absolute", eval_path: str = "interpreted",
 ) -> NlpSolver:
     """The CasADi ``nlpsol`` ``solver`` for ``ocp`` (see the module docstring).
 
@@ -120,6 +121,8 @@ def make_solver(
         hessian: ``"exact"`` or ``"gauss-newton"`` (sqp and rti; module docstring).
         dual_tol: ``"absolute"`` (sqp's ``tol_du = tol``) or ``"scaled"`` (``tol *
             ocp.cost_scale``; module docstring).
+        eval_path: how the solver evaluates the NLP's functions: ``"interpreted"`` (CasADi's
+            virtual machine), ``"compiled"`` or ``"auto"`` (:func:`compiled_nlpsol`).
     """
     extra = dict(extra or {})
     raises = stats == "on_failure" and solver in ("sqp", "fatrop")
@@ -134,7 +137,7 @@ def make_solver(
                          warm_start_bound_push=1e-6, warm_start_mult_bound_push=1e-6,
                          warm_start_slack_bound_push=1e-6)
         ipopt.update(extra.pop("ipopt", {}))
-        fn = ca.nlpsol("nmpc_ipopt", "ipopt", ocp.nlp, {**base, "ipopt": ipopt, **extra})
+        fn = _nlpsol("nmpc_ipopt", "ipopt", ocp, {**base, "ipopt": ipopt, **extra}, eval_path)
         return NlpSolver("ipopt", fn, lambda st: st.get("return_status") in _IPOPT_OK)
     if solver == "fatrop":
         fatrop: dict[str, Any] = {"print_level": 0, "max_iter": int(max_iter), "tol": tol}
@@ -143,7 +146,7 @@ def make_solver(
         fatrop.update(extra.pop("fatrop", {}))
         opts = {**base, "structure_detection": "manual", **ocp.structure, "fatrop": fatrop,
                 **extra}
-        fn = ca.nlpsol("nmpc_fatrop", "fatrop", ocp.nlp, opts)
+        fn = _nlpsol("nmpc_fatrop", "fatrop", ocp, opts, eval_path)
         return NlpSolver("fatrop", fn, lambda st: bool(st.get("success")), raises)
     qp_opts = _qp_options(qp_solver, ocp)
     for key, value in extra.pop("qpsol_options", {}).items():  # merged, a level deep
@@ -159,7 +162,42 @@ def make_solver(
     }
     if solver == "rti":
         opts["min_iter"] = 1
-    fn = ca.nlpsol(f"nmpc_{solver}_{qp_solver}", "sqpmethod", ocp.nlp, opts)
+    fn = _nlpsol(f"nmpc_{solver}_{qp_solver}", "sqpmethod", ocp, opts, eval_path)
     if solver == "rti":
         return NlpSolver("rti", fn, lambda st: st.get("return_status") in _RTI_OK)
     return NlpSolver("sqp", fn, lambda st: bool(st.get("success")), raises, stall_tol=tol)
+
+
+def _nlpsol(name: str, plugin: str, ocp: Ocp, opts: dict[str, Any],
+            eval_path: str) -> ca.Function:
+    fn = ca.nlpsol(name, plugin, ocp.nlp, opts)
+    return fn if eval_path == "interpreted" else compiled_nlpsol(fn, plugin, ocp, opts,
+                                                                 eval_path)
+
+
+def compiled_nlpsol(fn: ca.Function, plugin: str, ocp: Ocp, opts: dict[str, Any],
+                    path: str = "auto") -> ca.Function:
+    """``fn`` (an ``nlpsol`` of ``ocp.nlp`` built with ``plugin`` and ``opts``) rebuilt on
+    compiled NLP functions, or ``fn`` itself where the interpreted path is taken.
+
+    The functions the solver evaluates (``fn.get_function()``: for SQP ``nlp_fg``,
+    ``nlp_jac_fg``, ``nlp_grad`` and ``nlp_hess_l``, the Gauss-Newton one where it was given)
+    and the oracle ``nlp: (x, p) -> (f, g)`` are compiled into one cached library
+    (:func:`nmpcbench.compute.codegen.compile_library`, ``-O1``: the Jacobian of a long
+    horizon is megabytes of C, which ``-O2`` compiles for minutes, ``-O0`` into code no
+    faster than CasADi's virtual machine); ``nlpsol`` given the library finds them there by
+    name. The solver itself (its iterations, the QP, the line search) stays CasADi's, with the
+    same options and statistics; only the evaluations run as machine code, which gives the
+    same iterates up to the last bits of floating point (``codegen``'s module docstring).
+    """
+    nlp = ocp.nlp
+    oracle = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"],
+                         ["f", "g"])
+    fns = [oracle, *(fn.get_function(n) for n in fn.get_function())]
+    # named by the plugin, not the QP solver: sqp and rti on any QP share one library
+    lib = compile_library(f"nmpc_{plugin}_nlp", fns, path, ("-O1", "-fPIC", "-shared"))
+    if lib.path == "interpreted":
+        return fn
+    # every function it needs is in the library: its hess_lag among them
+    return ca.nlpsol(fn.name(), plugin, lib.library,
+                     {k: v for k, v in opts.items() if k != "hess_lag"})

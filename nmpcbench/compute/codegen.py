@@ -116,6 +116,28 @@ def compile_function(
         path: ``"auto"``, ``"compiled"`` or ``"interpreted"``.
         flags: compiler flags (must produce a shared library).
     """
+    lib = compile_library(fn.name(), [fn], path, flags)
+    if lib.path == "interpreted":
+        return CompiledFunction(fn, "interpreted", lib.reason)
+    try:
+        return CompiledFunction(ca.external(fn.name(), lib.library), "compiled", "", lib.library)
+    except RuntimeError as exc:  # a library that does not load
+        if path == "compiled":
+            raise ConfigError(f"loading CasADi Function {fn.name()!r} failed: {exc}") from exc
+        return CompiledFunction(fn, "interpreted", f"compilation failed: {exc}")
+
+
+def compile_library(
+    name: str, fns: list[ca.Function], path: str = "auto",
+    flags: tuple[str, ...] = DEFAULT_FLAGS,
+) -> CompiledFunction:
+    """The Functions ``fns`` compiled into one cached shared library named after ``name``
+    (the same cache, key and paths as :func:`compile_function`). The result's ``library``
+    is the library's path (empty on the interpreted path, whose ``reason`` says why) and its
+    ``fn`` the first Function, uncompiled: a caller loads what it needs from the library
+    (``casadi.external``, or ``nlpsol`` given the library, which finds the solver's
+    functions in it by name)."""
+    first = fns[0]
     if path == "auto" and _INTERPRETED.get():
         path = "interpreted"
     if path == "auto":
@@ -127,7 +149,7 @@ def compile_function(
     if os.environ.get("NMPCBENCH_CFLAGS"):  # replaces every caller's optimization flags
         flags = (*shlex.split(os.environ["NMPCBENCH_CFLAGS"]), "-fPIC", "-shared")
     if path == "interpreted":
-        return CompiledFunction(fn, "interpreted", "requested")
+        return CompiledFunction(first, "interpreted", "requested")
     compiler = find_compiler()
     if compiler is None:
         if path == "compiled":
@@ -135,30 +157,32 @@ def compile_function(
                 "evaluation path 'compiled' needs a C compiler (gcc, cc or clang on the PATH, or "
                 "$CC); install one or use path 'auto' / 'interpreted'"
             )
-        return CompiledFunction(fn, "interpreted", "no C compiler found")
+        return CompiledFunction(first, "interpreted", "no C compiler found")
     try:
-        lib = _build_library(fn, compiler, tuple(flags))
-        return CompiledFunction(ca.external(fn.name(), str(lib)), "compiled", "", str(lib))
+        lib = _build_library(name, fns, compiler, tuple(flags))
+        return CompiledFunction(first, "compiled", "", str(lib))
     except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
         if path == "compiled":
-            raise ConfigError(f"compiling CasADi Function {fn.name()!r} failed: {exc}") from exc
-        return CompiledFunction(fn, "interpreted", f"compilation failed: {exc}")
+            raise ConfigError(f"compiling CasADi Function {name!r} failed: {exc}") from exc
+        return CompiledFunction(first, "interpreted", f"compilation failed: {exc}")
 
 
-def _build_library(fn: ca.Function, compiler: str, flags: tuple[str, ...]) -> Path:
-    """Generate C for ``fn``, compile it unless a library of the same source exists."""
+def _build_library(name: str, fns: list[ca.Function], compiler: str,
+                   flags: tuple[str, ...]) -> Path:
+    """Generate C for ``fns``, compile it unless a library of the same source exists."""
     root = cache_dir()
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=root) as tmp:
         # Function.generate writes into the working directory; a CodeGenerator given a
         # directory prefix writes the same source there (the process's cwd is left alone)
-        gen = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
-        gen.add(fn)
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for fn in fns:
+            gen.add(fn)
         src = Path(gen.generate(str(Path(tmp).resolve()) + os.sep))
         text = src.read_bytes()
         version = getattr(ca, "__version__", "?")
         key = hashlib.sha256(text + " ".join((compiler, *flags, version)).encode())
-        lib = root / f"{fn.name()}_{key.hexdigest()[:20]}.so"
+        lib = root / f"{name}_{key.hexdigest()[:20]}.so"
         if lib.exists():
             return lib
         out = Path(tmp) / "lib.so"

@@ -1,0 +1,91 @@
+"""NMPC speed options change the cost of a solve, not its result.
+
+- ``eval_path = "compiled"``: the SQP on compiled NLP functions takes the iterations of the
+  interpreted one to the same point (measured on the CSTR: identical to the last bit; asserted
+  1e-9 in the scaled variables), and ``nlpsol`` reports its statistics as before.
+- ``qp_solver``: the default ``qrqp`` and the former default ``hpipm`` give the same closed
+  loop within the solver tolerance (measured, CSTR 6.5 min, seed 10000: inputs within 1e-7 of
+  the input range; asserted 1e-5).
+- ``solver_options = {"qpsol_options": {...}}`` is merged into the QP solver's options (HPIPM
+  keeps its stage structure: without it HPIPM refuses the problem) and does not move the
+  solution beyond the tolerance.
+- the defaults converge on the test-only plants (an unstable, a lightly damped and a
+  badly-scaled one) without the IPOPT retry in most steps and without a plan fallback.
+"""
+
+import numpy as np
+import pytest
+from plants_testonly import TESTONLY
+
+from nmpcbench.controllers.nmpc.solvers import make_solver
+from nmpcbench.core.simulate import ClosedLoop
+from nmpcbench.plugins.registry import create_controller
+
+NAMES = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0")
+
+
+def _inputs_of_a_warm_solve(plant):
+    """A built controller and the inputs its solver would get next, after a whole run."""
+    ctrl = create_controller("nmpc", {"screening": "off", "retry": "none"})
+    loop = ClosedLoop(plant, ctrl)
+    loop.run(10000)
+    chain = ctrl.chain
+    return ctrl, dict(zip(NAMES, [a.copy() for a in chain.primary.inp], strict=True))
+
+
+def test_compiled_nlp_functions_give_the_interpreted_solution(cstr):
+    ctrl, arg = _inputs_of_a_warm_solve(cstr)
+    ocp = ctrl.ocp
+    out = {}
+    for path in ("interpreted", "compiled"):
+        s = make_solver(ocp, "sqp", "qrqp", 30, 1e-6, True, stats="always",
+                        hessian="gauss-newton", dual_tol="scaled", eval_path=path).fn
+        arg_cold = {**arg, "x0": arg["x0"] + 0.01}  # a few iterations, not zero
+        res = s(**arg_cold)
+        st = s.stats()
+        assert st["success"], (path, st["return_status"])
+        out[path] = (np.array(res["x"]).ravel(), st["iter_count"],
+                     s.get_function("nlp_jac_fg").class_name())
+    assert (out["interpreted"][2], out["compiled"][2]) == ("SXFunction", "External")
+    assert out["compiled"][1] == out["interpreted"][1] >= 1
+    assert np.max(np.abs(out["compiled"][0] - out["interpreted"][0])) < 1e-9
+
+
+def test_compiled_path_follows_the_interpreted_override(cstr, monkeypatch):
+    """``"auto"`` is interpreted where the environment asks for it (as in this suite)."""
+    monkeypatch.setenv("NMPCBENCH_EVAL_PATH", "interpreted")
+    ctrl = create_controller("nmpc", {"eval_path": "auto"})
+    ClosedLoop(cstr, ctrl)
+    assert ctrl.chain.primary.solver.fn.has_function("nlp_jac_fg")  # the SX oracle's
+    with pytest.raises(Exception, match="eval_path"):
+        create_controller("nmpc", {"eval_path": "jit"})
+
+
+def test_qrqp_and_hpipm_give_the_same_closed_loop(cstr):
+    u = {}
+    for qp in ("qrqp", "hpipm"):
+        run = ClosedLoop(cstr, create_controller("nmpc", {"qp_solver": qp})).run(10000)
+        assert not any(i["fallback"] for i in run.info)
+        u[qp] = run.u
+    assert np.max(np.abs(u["qrqp"] - u["hpipm"])) < 1e-5 * float(np.max(cstr.u_max - cstr.u_min))
+
+
+def test_qp_options_are_merged_into_the_qp_solvers_own(cstr):
+    ctrl, arg = _inputs_of_a_warm_solve(cstr)
+    x = {}
+    for mode in ("balance", "speed_abs"):
+        s = make_solver(ctrl.ocp, "sqp", "hpipm", 30, 1e-6, True, stats="always",
+                        hessian="gauss-newton", dual_tol="scaled",
+                        extra={"qpsol_options": {"hpipm": {"mode": mode}}}).fn
+        x[mode] = np.array(s(**{**arg, "x0": arg["x0"] + 0.01})["x"]).ravel()
+        assert s.stats()["success"]
+    assert np.max(np.abs(x["balance"] - x["speed_abs"])) < 1e-5
+
+
+@pytest.mark.parametrize("name", sorted(TESTONLY))
+def test_defaults_converge_on_the_testonly_plants(name):
+    plant = TESTONLY[name]()
+    run = ClosedLoop(plant, create_controller("nmpc")).run(10000)
+    sources = [i["source"] for i in run.info]
+    assert sources.count("primary") >= 0.9 * len(sources), (name, set(sources))
+    assert not {"plan_fallback", "hold"} & set(sources)
