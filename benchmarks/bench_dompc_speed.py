@@ -24,16 +24,17 @@ the same optimum). The discretizations differ (collocation against RK4 x 2), so 
 agree to the discretization error, not to the tolerance; the printed mean |u_ours - u_dompc|
 over the run shows how close they are.
 
-Both loops start from do-mpc's example state (0.8, 0.5, 134.14, 130) with the last input (F,
-Q_dot) = (18.83, -4495.7) (our choice inside the bounds: the example leaves do-mpc's ``u0`` at
-zero, outside F's bounds; ours is the plant's ``u0``, do-mpc's ``u0`` the same), are simulated
-by the same integrator (our RK4 with 10 substeps, no noise), and run alternating per step in
-one process (the order swapped every step), ``--repeats`` times over ``--steps`` steps. Timed: the whole
-``make_step`` call (do-mpc) and ``NMPC.step`` (ours), wall (``perf_counter``) and this
-thread's CPU (``thread_time``); the first step of each repeat is left out (both build lazily
-on the first call). Printed: median, p95, max per loop and the ratio of medians do-mpc / ours,
-wall and CPU (CPU is the steadier one on a loaded machine). Every configuration of
-``--configs`` is one more of our loops in the rotation (``CONFIGS``).
+Both loops start from do-mpc's example state (0.8, 0.5, 134.14, 130) with the last input
+(F, Q_dot) = (18.83, -4495.7) (our choice inside the bounds: the example leaves do-mpc's
+``u0`` at zero, outside F's bounds; ours is the plant's ``u0``, do-mpc's ``u0`` the same),
+are simulated by the same integrator (our RK4 with 10 substeps, no noise), and run
+alternating per step in one process (the order reversed every other step), ``--repeats``
+times over ``--steps`` steps. Timed: the whole ``make_step`` call (do-mpc) and
+``NMPC.step`` (ours), wall (``perf_counter``) and this thread's CPU (``thread_time``); the
+first step of each repeat is left out (both build lazily on the first call). Printed:
+median, p95 and max per loop and the ratio of medians do-mpc / ours, wall and CPU (CPU is
+the steadier one on a loaded machine). Every configuration of ``--configs`` is one more of
+our loops in the rotation (``CONFIGS``).
 """
 
 from __future__ import annotations
