@@ -140,7 +140,7 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
     for seed in seeds:
         for c in configs:
             loop, acc = loops[c], per[c]
-            timer._primary_is_sqp = CONFIGS[c]["solver"] != "ipopt"
+            timer._primary_is_sqp = CONFIGS[c].get("solver", "sqp") != "ipopt"
             ctrl = loop.controller
             orig_step = ctrl.step
             solver_t: list[float] = []
