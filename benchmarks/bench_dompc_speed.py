@@ -72,7 +72,7 @@ CONFIGS = {
     "hpipm-speed": {"solver_options": {"qpsol_options": {"hpipm": {"mode": "speed"}}}},
     "hpipm": {"qp_solver": "hpipm"},
     "compiled": {"eval_path": "compiled"},
-    "hpipm-compiled": {"qp_solver": "hpipm", "eval_path": "compiled"},
+    "qrqp-compiled": {"qp_solver": "qrqp", "eval_path": "compiled"},
 }
 
 
@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--configs", default="default,ipopt")
+    ap.add_argument("--configs", default="default,qrqp,compiled,qrqp-compiled,ipopt")
     add_output_args(ap, "bench_dompc_speed.json")
     args = ap.parse_args(argv)
     configs = args.configs.split(",")

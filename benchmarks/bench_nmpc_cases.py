@@ -70,8 +70,9 @@ CASES = {  # label: (plant, case, estimator, NMPC parameters of the study)
 CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
     "default": {},  # the controller's defaults, whatever they are
     "before": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
-               "dual_tol": "scaled", "eval_path": "interpreted"},  # the defaults until qrqp
+               "dual_tol": "scaled", "eval_path": "interpreted"},  # the defaults, spelled out
     "compiled": {"eval_path": "compiled"},  # the defaults on compiled NLP functions
+    "qrqp-compiled": {"qp_solver": "qrqp", "eval_path": "compiled"},
     "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
               "dual_tol": "absolute"},
     "exact-ls0": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
@@ -219,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=10000)
-    ap.add_argument("--configs", default="before,default,fatrop")
+    ap.add_argument("--configs", default="default,qrqp,fatrop")
     ap.add_argument("--cases", default=",".join(CASES))
     add_output_args(ap, "bench_nmpc_cases.json")
     args = ap.parse_args(argv)

@@ -3,9 +3,9 @@
 - ``eval_path = "compiled"``: the SQP on compiled NLP functions takes the iterations of the
   interpreted one to the same point (measured on the CSTR: identical to the last bit; asserted
   1e-9 in the scaled variables), and ``nlpsol`` reports its statistics as before.
-- ``qp_solver``: the default ``qrqp`` and the former default ``hpipm`` give the same closed
-  loop within the solver tolerance (measured, CSTR 6.5 min, seed 10000: inputs within 1e-7 of
-  the input range; asserted 1e-5).
+- ``qp_solver``: ``qrqp`` and the default ``hpipm`` give the same closed loop within the
+  solver tolerance where no constraint binds (measured, CSTR 6.5 min, seed 10000: inputs within
+  1e-7 of the input range; asserted 1e-5).
 - ``solver_options = {"qpsol_options": {...}}`` is merged into the QP solver's options (HPIPM
   keeps its stage structure: without it HPIPM refuses the problem) and does not move the
   solution beyond the tolerance.

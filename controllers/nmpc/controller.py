@@ -20,15 +20,15 @@ The default solver is ``sqp`` (CasADi's ``sqpmethod``) with the Gauss-Newton Hes
 cost's least-squares residuals (``hessian = "gauss-newton"``, :func:`.ocp.gauss_newton_hessian`:
 convex QPs with the stage structure), a dual tolerance scaled by the cost's curvature
 (``dual_tol = "scaled"``: the absolute 1e-6 asked for steps of 1e-10 in the scaled variables),
-the ``qrqp`` QP solver (CasADi's sparse active set), warm-started, with IPOPT as the retry.
-Why: the exact Hessian is indefinite on the harder plants, where the line search
+the ``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started, with IPOPT as
+the retry. Why: the exact Hessian is indefinite on the harder plants, where the line search
 rejected its steps until the iteration limit and IPOPT retried; Gauss-Newton converges where
 it did not, in the same or fewer iterations everywhere, to the same closed loop within the
-tolerance. ``qrqp`` takes the same SQP iterations as ``hpipm`` (the Riccati interior point on
-the stage structure) at a smaller CPU time per step on most shipped cases, the long horizons
-included: CasADi's wheels build HPIPM on BLASFEO's generic target, whose kernels make each of
-its 6-10 interior-point iterations cost more than qrqp's few active-set changes from the
-shifted warm start. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
+tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active set) takes the same SQP iterations
+at less CPU time per step where no plant constraint binds (CasADi's wheels build HPIPM on
+BLASFEO's generic kernels), but where the L1 slacks of an active soft constraint enter the QP
+it stops short of the SQP's tolerance and the SQP runs into its iteration limit, so it is not
+the default. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
 "none"`` solves in physical units (the same OCP, for comparison). ``fatrop`` has the smallest
 p95 step time on the long-horizon cases (a primal warm start, a few interior-point iterations
 each step), SQP the smallest median elsewhere; ``rti`` one iteration per step; IPOPT stays an
@@ -119,7 +119,7 @@ class NMPC:
         bound_margin: float = 1e-6
         du_max: float | tuple[float, ...] | None = None
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
-        qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "qrqp"
+        qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
         max_iter: int | None = None
         hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
         scaling: Literal["box", "none"] = "box"
