@@ -18,6 +18,7 @@ import pytest
 from plants_testonly import TESTONLY
 
 from nmpcbench.controllers.nmpc.solvers import make_solver
+from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins.registry import create_controller
 
@@ -57,7 +58,7 @@ def test_compiled_path_follows_the_interpreted_override(cstr, monkeypatch):
     ctrl = create_controller("nmpc", {"eval_path": "auto"})
     ClosedLoop(cstr, ctrl)
     assert ctrl.chain.primary.solver.fn.has_function("nlp_jac_fg")  # the SX oracle's
-    with pytest.raises(Exception, match="eval_path"):
+    with pytest.raises(ConfigError, match="eval_path"):
         create_controller("nmpc", {"eval_path": "jit"})
 
 
