@@ -68,7 +68,11 @@ CASES = {  # label: (plant, case, estimator, NMPC parameters of the study)
     "bio-unst": ("bioreactor", "unstable", "ekf", {}),
 }
 CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
-    "default": {"solver": "sqp", "qp_solver": "hpipm"},
+    "default": {},  # the controller's defaults, whatever they are
+    "before": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
+               "dual_tol": "scaled", "eval_path": "interpreted"},  # the defaults, spelled out
+    "compiled": {"eval_path": "compiled"},  # the defaults on compiled NLP functions
+    "qrqp-compiled": {"qp_solver": "qrqp", "eval_path": "compiled"},
     "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
               "dual_tol": "absolute"},
     "exact-ls0": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
@@ -83,6 +87,9 @@ CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
                   "dual_tol": "scaled"},
     "ipopt": {"solver": "ipopt"},
     "fatrop": {"solver": "fatrop"},
+    "qrqp": {"solver": "sqp", "qp_solver": "qrqp"},
+    "hpipm-speed": {"solver": "sqp", "qp_solver": "hpipm",
+                    "solver_options": {"qpsol_options": {"hpipm": {"mode": "speed"}}}},
 }
 
 
@@ -134,7 +141,7 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
     for seed in seeds:
         for c in configs:
             loop, acc = loops[c], per[c]
-            timer._primary_is_sqp = CONFIGS[c]["solver"] != "ipopt"
+            timer._primary_is_sqp = CONFIGS[c].get("solver", "sqp") != "ipopt"
             ctrl = loop.controller
             orig_step = ctrl.step
             solver_t: list[float] = []
@@ -213,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=10000)
-    ap.add_argument("--configs", default="exact,gn-rel,fatrop")
+    ap.add_argument("--configs", default="default,qrqp,fatrop")
     ap.add_argument("--cases", default=",".join(CASES))
     add_output_args(ap, "bench_nmpc_cases.json")
     args = ap.parse_args(argv)

@@ -24,7 +24,11 @@ the ``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started
 the retry. Why: the exact Hessian is indefinite on the harder plants, where the line search
 rejected its steps until the iteration limit and IPOPT retried; Gauss-Newton converges where
 it did not, in the same or fewer iterations everywhere, to the same closed loop within the
-tolerance. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
+tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active set) takes the same SQP iterations
+at less CPU time per step where no plant constraint binds (CasADi's wheels build HPIPM on
+BLASFEO's generic kernels), but where the L1 slacks of an active soft constraint enter the QP
+it stops short of the SQP's tolerance and the SQP runs into its iteration limit, so it is not
+the default. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
 "none"`` solves in physical units (the same OCP, for comparison). ``fatrop`` has the smallest
 p95 step time on the long-horizon cases (a primal warm start, a few interior-point iterations
 each step), SQP the smallest median elsewhere; ``rti`` one iteration per step; IPOPT stays an
@@ -63,6 +67,13 @@ plant's signal names (:mod:`nmpcbench.core.objective`); the custom cost replaces
 term, the rate, effort, soft-box and constraint terms stay. Such a cost is not a sum of squares,
 so ``hessian = "gauss-newton"`` falls back to the exact Hessian (``describe()["hessian_used"]``
 says which was used, and why).
+
+``eval_path = "compiled"`` (or ``"auto"``: compiled where a C compiler works) evaluates the
+primary and screening solvers' NLP functions as compiled code (cached,
+:func:`.solvers.compiled_nlpsol`): the same iterations, each cheaper (the Jacobian of the
+dynamics is most of an SQP iteration besides the QP), for a compile of tens of seconds per new
+OCP at its first build on a machine. ``"interpreted"`` (default) compiles nothing. The IPOPT
+retry always runs interpreted (it is rare).
 """
 
 from __future__ import annotations
@@ -72,6 +83,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.linearization import default_horizon
@@ -134,6 +146,7 @@ class NMPC:
         constraint_weight_sq: float = 1.0
         screening: Literal["on", "off"] = "on"
         objective: str | dict | Objective | None = None
+        eval_path: EvalPath = "interpreted"
         solver_options: dict = field(default_factory=dict)
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
@@ -193,14 +206,14 @@ class NMPC:
         warm = c.warm_start == "shift"
         max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats, self.hessian, c.dual_tol)
+                              c.solver_options, c.stats, self.hessian, c.dual_tol, c.eval_path)
         retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
         red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
         screen = None if red is None else (red, make_solver(
             red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
-            c.stats, self.hessian, c.dual_tol))
+            c.stats, self.hessian, c.dual_tol, c.eval_path))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state
