@@ -2,16 +2,19 @@
 
     python studies/analysis/intervals.py RESULTS_ROOT [--out studies/recorded/intervals.json]
 
-``RESULTS_ROOT`` holds the results folders of the studies the claims cite
+``RESULTS_ROOT`` holds the results folders of the studies whose medians the claims cite
 (``RESULTS_ROOT/<study>``, as ``nmpcbench run studies/<study>.toml --out RESULTS_ROOT/<study>``
-writes them). Two intervals, both exact in what they assume:
+writes them: cacc_ablation, cstr_sensitivity, cstr_montecarlo); a median whose study folder is
+absent keeps its value in ``--out`` (so a re-recorded table of rates needs no runs).
+Two intervals:
 
-- a success rate k/n gets the Wilson score interval (the runs are independent Bernoulli
-  trials; the interval stays inside [0, 1] and is not degenerate at 0/n or n/n);
+- a success rate k/n gets the Wilson score interval (the runs independent Bernoulli trials; an
+  approximation whose coverage stays near 95 % down to small n, inside [0, 1] and not
+  degenerate at 0/n or n/n, unlike the normal interval);
 - a median of n finite runs gets the distribution-free order-statistic interval
   [x_(j), x_(n+1-j)] (1-based ranks), with j the largest rank whose coverage
   P(j <= B <= n - j), B ~ Binomial(n, 1/2), is at least 95 %. It assumes only independent runs
-  from one continuous distribution; its coverage is printed with it (96.5 % for n = 100).
+  from one continuous distribution; the JSON stores its exact coverage (96.5 % for n = 100).
 
 Rates come from the recorded tables (``studies/recorded/<study>.md``, the ``k/n`` of their
 success column), so they need no results folder; medians need the runs, and the JSON keeps the
@@ -289,7 +292,16 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=RECORDED / "intervals.json")
     args = ap.parse_args()
     claims = list(dict.fromkeys(CLAIMS + tuple(ablation_claims())))
-    records = {c.key: compute(c, args.results) for c in claims}
+    old = json.loads(args.out.read_text())["claims"] if args.out.exists() else {}
+    records = {}
+    for c in claims:
+        if c.metric is not None and not (args.results / c.study).is_dir() and c.key in old:
+            # the runs are not here: keep the recorded median (the test still checks it
+            # against the recorded table)
+            print(f"{c.key}: kept from {args.out} (no {args.results / c.study})")
+            records[c.key] = old[c.key]
+        else:
+            records[c.key] = compute(c, args.results)
     for c in CLAIMS:
         print(f"{c.key}: {phrase(records[c.key])}")
     print("\n" + ablation_table(records))
