@@ -122,9 +122,26 @@ class VanDeVusseParams:
     sigma_v_T: float = 0.1  # measurement noise on T, K
     cB_ref: float = 1.0  # set point, mol/l
     T_ref: float = 110.0  # set point, C
+    alpha: float = 1.0  # factor on E3 (do-mpc's uncertain alpha), 1
+    beta: float = 1.0  # factor on k10 (do-mpc's uncertain beta), 1
 
 
-CASES = {"setpoint": "0.5 h: (cB, T) from the classic steady state to (1.0 mol/l, 110 C)"}
+#: do-mpc's ``examples/CSTR`` (v5.1.x, ``template_model.py``): the parameters in which it differs
+#: from :class:`VanDeVusseParams`' defaults; no noise (its simulator has none), its set point
+DOMPC_PARAMS = {"T0": 130.0, "VR": 10.01, "sigma_w_c": 0.0, "sigma_w_T": 0.0,
+                "sigma_v_cB": 0.0, "sigma_v_T": 0.0, "cB_ref": 0.6}
+#: do-mpc's initial state (``main.py``: mol/l, mol/l, C, C), its input before t = 0 (``mpc.u0``,
+#: do-mpc's default 0: history, outside the F/V bound) and its sampling time (``t_step``, h)
+DOMPC_X0 = (0.8, 0.5, 134.14, 130.0)
+DOMPC_U0 = (0.0, 0.0)
+DOMPC_DT = 0.005
+#: success band on cB in the do-mpc case (mol/l): 1 % of its set point
+DOMPC_BAND = (0.006,)
+
+
+CASES = {"setpoint": "0.5 h: (cB, T) from the classic steady state to (1.0 mol/l, 110 C)",
+         "dompc": "0.25 h: do-mpc's examples/CSTR (T0 = 130 C, VR = 10.01 l, cB to 0.6 mol/l, "
+                  "soft T <= 140 C, no noise)"}
 
 CONSTRAINTS = {
     "setpoint": (
@@ -135,6 +152,17 @@ CONSTRAINTS = {
         Constraint("T", 100.0, 125.0, "soft", unit="C",
                    reason="operating window around the set points"),
     ),
+    # do-mpc's template_mpc.py: its hard bounds (cA, cB in [0.1, 2] mol/l, T >= 50 C, TK in
+    # [50, 140] C) and its soft T <= 140 C (set_nl_cons, penalty_term_cons = 1e2 per K and
+    # step); scale 1 K, so that NMPC's constraint_weight is do-mpc's penalty per K
+    "dompc": (
+        Constraint("cA", 0.1, 2.0, "hard", unit="mol/l", reason="do-mpc's bound"),
+        Constraint("cB", 0.1, 2.0, "hard", unit="mol/l", reason="do-mpc's bound"),
+        Constraint("T", lower=50.0, kind="hard", unit="C", reason="do-mpc's bound"),
+        Constraint("TK", 50.0, 140.0, "hard", unit="C", reason="do-mpc's bound"),
+        Constraint("T", upper=140.0, kind="soft", unit="C", scale=1.0,
+                   reason="do-mpc's soft constraint (penalty 1e2 per K)"),
+    ),
 }
 
 
@@ -142,9 +170,9 @@ def _drift(x, u, p: VanDeVusseParams):
     cA, cB, T, TK = x[0], x[1], x[2], x[3]
     FV, QK = u[0], u[1]
     TKelvin = T + 273.15
-    k1 = p.k10 * ca.exp(p.E1 / TKelvin)
+    k1 = p.beta * p.k10 * ca.exp(p.E1 / TKelvin)
     k2 = p.k20 * ca.exp(p.E2 / TKelvin)
-    k3 = p.k30 * ca.exp(p.E3 / TKelvin)
+    k3 = p.k30 * ca.exp(p.alpha * p.E3 / TKelvin)
     heat = k1 * cA * p.dH_AB + k2 * cB * p.dH_BC + k3 * cA**2 * p.dH_AD
     return ca.vertcat(
         FV * (p.cA0 - cA) - k1 * cA - k3 * cA**2,
@@ -155,11 +183,15 @@ def _drift(x, u, p: VanDeVusseParams):
 
 
 def make(case: str = "setpoint", noise: str = "gaussian", **params) -> Plant:
+    if case == "dompc":
+        params = {**DOMPC_PARAMS, **params}
     p = build(VanDeVusseParams, params, "plant 'van_de_vusse'")
     x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
     f = ca.Function("f_vdv", [x, u], [_drift(x, u, p)], ["x", "u"], ["xdot"])
-    x0 = steady_state(CLASSIC_INPUT, p)
     h = ca.Function("h_vdv", [x], [x[[1, 2]]], ["x"], ["y"])
+    if case == "dompc":
+        return _dompc(p, f, h, noise)
+    x0 = steady_state(CLASSIC_INPUT, p)
     ref = Reference.constant((1, 2), (p.cB_ref, p.T_ref), report_scale=(1 / BAND[0], 1 / BAND[1]),
                              report_unit="success bands")
     return Plant(
@@ -182,6 +214,33 @@ def make(case: str = "setpoint", noise: str = "gaussian", **params) -> Plant:
         x_hat0=x0 - np.array([0.14, 0.0, 0.0, 0.0]), P0=[0.2**2, 0.02**2, 0.5**2, 1.0],
         reference=ref, time_unit="h", params=asdict(p),
         constraints=CONSTRAINTS[case], success_band=BAND,
+    )
+
+
+def _dompc(p: VanDeVusseParams, f: ca.Function, h: ca.Function, noise: str) -> Plant:
+    """Case ``dompc``: do-mpc's ``examples/CSTR`` (module docstring), cB tracked alone."""
+    ref = Reference.constant((1,), (p.cB_ref,), report_scale=(1 / DOMPC_BAND[0],),
+                             report_unit="success bands")
+    return Plant(
+        name="van_de_vusse", case="dompc", problem_id="van_de_vusse",
+        description="Van de Vusse CSTR as do-mpc's examples/CSTR: cB to 0.6 mol/l, soft T <= 140 C",
+        states=(Signal("cA", "mol/l", "concentration of A"),
+                Signal("cB", "mol/l", "concentration of B (product)"),
+                Signal("T", "C", "reactor temperature"),
+                Signal("TK", "C", "jacket temperature")),
+        inputs=(Signal("F/V", "1/h", "normalized feed flow"),
+                Signal("Q_K", "kJ/h", "heat removed by the jacket")),
+        outputs=(Signal("cB_meas", "mol/l", "measured cB"),
+                 Signal("T_meas", "C", "measured reactor temperature")),
+        f=f, h=h, G=np.eye(4),
+        process_noise=NoiseModel(noise, (p.sigma_w_c,) * 2 + (p.sigma_w_T,) * 2),
+        measurement_noise=NoiseModel(noise, (p.sigma_v_cB, p.sigma_v_T)),
+        u_min=[5.0, -8500.0], u_max=[100.0, 0.0],
+        x_min=[0.0, 0.0, 20.0, 20.0], x_max=[6.0, 6.0, 180.0, 180.0],
+        dt=DOMPC_DT, duration=50 * DOMPC_DT, x0=DOMPC_X0, u0=DOMPC_U0,
+        x_hat0=DOMPC_X0, P0=[0.1**2, 0.01**2, 0.5**2, 0.5**2],
+        reference=ref, time_unit="h", params=asdict(p), true_method="rk4", true_substeps=8,
+        constraints=CONSTRAINTS["dompc"], success_band=DOMPC_BAND,
     )
 
 

@@ -143,8 +143,9 @@ class SolverChain:
         # strided views of the warm start: the inputs u-part of z_0..z_N (N + 1, s) and the
         # rates w_0..w_{N-1} (N, s)
         x0, stride, step = self.primary.inp[_X0], ocp.nz + ocp.nw, self._tmp_x.itemsize
-        self._u_parts = as_strided(x0[self._n:], (ocp.N + 1, s), (stride * step, step))
-        self._rates = as_strided(x0[ocp.nz:], (ocp.N, s), (stride * step, step))
+        if ocp.rates is None:
+            self._u_parts = as_strided(x0[self._n:], (ocp.N + 1, s), (stride * step, step))
+            self._rates = as_strided(x0[ocp.nz:], (ocp.N, s), (stride * step, step))
         self.reset()
 
     def reset(self) -> None:
@@ -183,7 +184,12 @@ class SolverChain:
 
     def _make_consistent(self) -> None:
         """Rates of the warm start = differences of its inputs (as Ocp.make_consistent: the
-        rate is scaled by twice the input scale)."""
+        rate is scaled by twice the input scale; a scenario tree's by its index arrays)."""
+        if self.ocp.rates is not None:
+            w, to, frm = self.ocp.rates
+            x0 = self.primary.inp[_X0]
+            x0[w] = 0.5 * (x0[to] - x0[frm])
+            return
         up = self._u_parts
         np.subtract(up[1:], up[:-1], out=self._rates)
         self._rates *= 0.5

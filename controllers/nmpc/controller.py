@@ -53,6 +53,11 @@ too (:class:`nmpcbench.controllers.nmpc.ocp.Screen`), found on a problem without
 inequality rows, which the QP solves in a fraction of the time. Only where the plan would
 violate a constraint is the full problem solved (:mod:`nmpcbench.controllers.nmpc.chain`).
 ``"off"``: always the full problem.
+
+Multi-stage robust NMPC (``robust = { parameters = { alpha = [1.0, 1.05, 0.95] }, horizon =
+1 }``, None by default): the OCP over do-mpc's scenario tree of :mod:`.multistage`, solved by
+``robust.solver`` (IPOPT by default; the tree has no stage structure for HPIPM) in the same
+chain, without screening; ``solver``, ``qp_solver`` and ``screening`` then do not apply.
 """
 
 from __future__ import annotations
@@ -66,6 +71,12 @@ from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.nmpc.chain import SolverChain
+from nmpcbench.controllers.nmpc.multistage import (
+    Robust,
+    build_multistage,
+    cold_guess,
+    scenario_models,
+)
 from nmpcbench.controllers.nmpc.ocp import CONSTRAINT_MODES, OcpSpec, build_ocp, build_screen
 from nmpcbench.controllers.nmpc.solvers import HESSIANS, QP_SOLVERS, SOLVERS, make_solver
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
@@ -122,6 +133,7 @@ class NMPC:
         constraint_weight_sq: float = 1.0
         screening: Literal["on", "off"] = "on"
         solver_options: dict = field(default_factory=dict)
+        robust: dict | None = None
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
 
@@ -156,6 +168,8 @@ class NMPC:
                         "penalty rho per constraint scale and step (1e4 by default)")
             nonnegative("nmpc", "constraint_weight_sq", self.constraint_weight_sq, "give the "
                         "quadratic slack weight (1 by default)")
+            if self.robust is not None:
+                Robust.parse(self.robust)
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()
@@ -180,17 +194,24 @@ class NMPC:
             constraints=c.constraints, constraint_weight=float(c.constraint_weight),
             constraint_weight_sq=float(c.constraint_weight_sq), scaling=c.scaling,
         )
-        self.ocp = ocp = build_ocp(model, problem, spec)
         warm = c.warm_start == "shift"
-        max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
-        primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
+        if c.robust is None:
+            self.ocp = ocp = build_ocp(model, problem, spec)
+            solver, qp_solver, screening = c.solver, c.qp_solver, c.screening
+        else:  # the scenario tree: no stage structure, no screening (multistage docstring)
+            robust = Robust.parse(c.robust)
+            self.ocp = ocp = build_multistage(scenario_models(problem, robust), problem, spec,
+                                              robust)
+            solver, qp_solver, screening = robust.solver, "qrqp", "off"
+        max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
+        primary = make_solver(ocp, solver, qp_solver, max_iter, c.tol, warm,
                               c.solver_options, c.stats, c.hessian, c.dual_tol)
-        retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
+        retry = (make_solver(ocp, "ipopt", qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
-                 if c.retry == "ipopt" and c.solver != "ipopt" else None)
-        red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
+                 if c.retry == "ipopt" and solver != "ipopt" else None)
+        red = build_screen(model, problem, spec, ocp) if screening == "on" else None
         screen = None if red is None else (red, make_solver(
-            red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
+            red.ocp, solver, qp_solver, max_iter, c.tol, warm, c.solver_options,
             c.stats, c.hessian, c.dual_tol))
         self.solver = primary.fn
         self.estimating.build(problem)
@@ -198,10 +219,13 @@ class NMPC:
         self.problem, self.N = problem, ocp.N
         self.u_min, self.u_max = plant.u_min, plant.u_max
         # initial guess: hold x_hat0 and u0 over the horizon
-        z = ocp.scale_z(plant.x_hat0, plant.u0)
-        guess = np.zeros(ocp.n_var)
-        for i in range(ocp.N + 1):
-            guess[i * (ocp.nz + ocp.nw): i * (ocp.nz + ocp.nw) + ocp.nz] = z
+        if ocp.z_nodes is not None:
+            guess = cold_guess(ocp, plant.x_hat0, plant.u0)
+        else:
+            z = ocp.scale_z(plant.x_hat0, plant.u0)
+            guess = np.zeros(ocp.n_var)
+            for i in range(ocp.N + 1):
+                guess[i * (ocp.nz + ocp.nw): i * (ocp.nz + ocp.nw) + ocp.nz] = z
         self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess, screen, c.tol)
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -215,6 +239,8 @@ class NMPC:
         if self.ocp is not None:
             out.update(horizon_used=self.ocp.N, Q=self.ocp.Q.tolist(), R=self.ocp.R.tolist(),
                        S=self.ocp.S.tolist(), n_var=self.ocp.n_var)
+            if self.ocp.z_nodes is not None:
+                out["n_scenarios"] = int(self.ocp.z_nodes[-1].size)
         return out
 
     # one control step ----------------------------------------------------------------------

@@ -115,6 +115,10 @@ class Ocp:
         residual: the least-squares part of the cost, ``f = ||residual(V, p)||^2 + c' V``
             (the L1 slack penalty is the linear part), an SX of the NLP's ``x`` and ``p``:
             the Gauss-Newton Hessian ``2 J' J`` of :func:`gauss_newton_hessian`.
+        rates, z_nodes: None for this module's single chain of stages; for a scenario tree
+            (:mod:`.multistage`) ``rates = (w, to, from)``, index arrays of every node's rate
+            and of the u-parts it is the difference of (``v[w] = (v[to] - v[from]) / 2``), and
+            ``z_nodes``, per stage the offsets of its nodes' z blocks.
         cost_scale: the largest curvature of the cost's squares in the scaled decision
             variables (tracking ``2 Q_c z_scale_c^2``, rate, effort and slack terms), at
             least 1. ``NMPC.Config.dual_tol = "scaled"`` multiplies SQP's dual tolerance by
@@ -147,6 +151,8 @@ class Ocp:
     S: np.ndarray
     residual: ca.SX | None = None
     cost_scale: float = 1.0
+    rates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    z_nodes: tuple[np.ndarray, ...] | None = None
 
     @property
     def n_var(self) -> int:
