@@ -172,6 +172,11 @@ class SolverChain:
         return self.ocp.u_offset + self.ocp.u_scale * self._plan_w[self.ocp.u_idx]
 
     @property
+    def solution(self) -> np.ndarray:
+        """The last accepted solution, the scaled decision vector of ``ocp`` (a copy)."""
+        return self._plan_w.copy()
+
+    @property
     def plan_pos(self) -> int:
         """Steps since the last accepted solve (N or more: no plan left)."""
         return self._plan_pos
