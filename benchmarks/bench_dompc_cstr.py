@@ -15,6 +15,11 @@ is CVODES at 1e-10 with the plant's alpha and beta (``--plant mismatch``: 0.95 a
 robustness case; ``nominal``: 1 and 1, as its ``template_simulator.py`` ships); state feedback;
 x0 = (0.8, 0.5, 134.14, 130) and do-mpc's initial u_prev = 0.
 
+``--dompc-model rk4`` gives do-mpc's MPC our prediction model instead (a discrete do-mpc model:
+RK4 of its right-hand side with our substeps), so that the two loops differ only by the
+formulation (do-mpc constrains T_R on x_0..x_{N-1}, we on x_1..x_N; our slack's small
+quadratic term) and the solvers' tolerances; ``both`` (default) runs either.
+
 Our side: the two controllers of ``studies/dompc_cstr.toml`` (their parameters and prediction
 model read from the file; ``--substeps`` changes the RK4 substeps), on the plant case
 ``van_de_vusse/dompc``, the true plant RK4 with the case's substeps and the same alpha, beta.
@@ -30,6 +35,7 @@ counting time the thread waited for a core; wall time too), medians, p95 and the
 from __future__ import annotations
 
 import argparse
+import itertools
 import platform
 import sys
 import time
@@ -56,9 +62,10 @@ def _do_mpc():
     return do_mpc
 
 
-def dompc_model():
-    """do-mpc's template_model.py."""
-    m = _do_mpc().model.Model("continuous", "SX")
+def dompc_model(rk4_substeps: int | None = None):
+    """do-mpc's template_model.py; with ``rk4_substeps``, the same right-hand side as a
+    discrete model, ``rk4_substeps`` RK4 steps over t_step (our prediction model's scheme)."""
+    m = _do_mpc().model.Model("continuous" if rk4_substeps is None else "discrete", "SX")
     K0_ab, K0_bc, K0_ad = 1.287e12, 1.287e12, 9.043e9
     E_A_ab, E_A_bc, E_A_ad = 9758.3, 9758.3, 8560.0
     H_R_ab, H_R_bc, H_R_ad = 4.2, -11.0, -41.85
@@ -72,11 +79,25 @@ def dompc_model():
     K_1 = beta * K0_ab * ca.exp(-E_A_ab / (T_R + 273.15))
     K_2 = K0_bc * ca.exp(-E_A_bc / (T_R + 273.15))
     K_3 = K0_ad * ca.exp(-alpha * E_A_ad / (T_R + 273.15))
-    m.set_rhs("C_a", F * (C_A0 - C_a) - K_1 * C_a - K_3 * C_a**2)
-    m.set_rhs("C_b", -F * C_b + K_1 * C_a - K_2 * C_b)
-    m.set_rhs("T_R", (K_1 * C_a * H_R_ab + K_2 * C_b * H_R_bc + K_3 * C_a**2 * H_R_ad)
-              / (-Rou * Cp) + F * (T_in - T_R) + K_w * A_R * (-T_dif) / (Rou * Cp * V_R))
-    m.set_rhs("T_K", (Q_dot + K_w * A_R * T_dif) / (m_k * Cp_k))
+    rhs = ca.vertcat(
+        F * (C_A0 - C_a) - K_1 * C_a - K_3 * C_a**2,
+        -F * C_b + K_1 * C_a - K_2 * C_b,
+        (K_1 * C_a * H_R_ab + K_2 * C_b * H_R_bc + K_3 * C_a**2 * H_R_ad) / (-Rou * Cp)
+        + F * (T_in - T_R) + K_w * A_R * (-T_dif) / (Rou * Cp * V_R),
+        (Q_dot + K_w * A_R * T_dif) / (m_k * Cp_k))
+    if rk4_substeps is not None:  # x_next of RK4 (plants/../core/model.py: integrate)
+        x = ca.vertcat(C_a, C_b, T_R, T_K)
+        f = ca.Function("f", [x, ca.vertcat(F, Q_dot, alpha, beta)], [rhs])
+        p, h, xk = ca.vertcat(F, Q_dot, alpha, beta), 0.005 / rk4_substeps, x
+        for _ in range(rk4_substeps):
+            k1 = f(xk, p)
+            k2 = f(xk + h / 2 * k1, p)
+            k3 = f(xk + h / 2 * k2, p)
+            k4 = f(xk + h * k3, p)
+            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        rhs = xk
+    for i, name in enumerate(("C_a", "C_b", "T_R", "T_K")):
+        m.set_rhs(name, rhs[i])
     m.setup()
     return m
 
@@ -130,9 +151,11 @@ def dompc_simulator(m, alpha: float, beta: float):
 class DoMpcLoop:
     """do-mpc's main.py loop, one step per call."""
 
-    def __init__(self, robust: bool, alpha: float, beta: float) -> None:
-        m = dompc_model()
-        self.mpc, self.sim = dompc_mpc(m, robust), dompc_simulator(m, alpha, beta)
+    def __init__(self, robust: bool, alpha: float, beta: float,
+                 rk4_substeps: int | None = None) -> None:
+        m = dompc_model(rk4_substeps)
+        self.mpc = dompc_mpc(m, robust)
+        self.sim = dompc_simulator(dompc_model(), alpha, beta)  # CVODES either way
         self.x = X0.reshape(-1, 1)
         self.mpc.x0 = self.sim.x0 = self.x
         self.mpc.set_initial_guess()
@@ -169,11 +192,12 @@ class OurLoop:
 
 
 def compare(label: str, params: dict, model: dict, robust: bool, plant: str, steps: int,
-            substeps: int | None) -> dict:
+            substeps: int | None, dompc_model: str = "collocation") -> dict:
     """One pair of loops, alternating step by step (module docstring)."""
     alpha, beta = PLANTS[plant]
+    sub = int(model.get("substeps", 1)) if substeps is None else substeps
     t0 = time.perf_counter()
-    theirs = DoMpcLoop(robust, alpha, beta)
+    theirs = DoMpcLoop(robust, alpha, beta, None if dompc_model == "collocation" else sub)
     build_dompc = time.perf_counter() - t0
     t0 = time.perf_counter()
     ours = OurLoop(params, model, alpha, beta, substeps)
@@ -197,7 +221,7 @@ def compare(label: str, params: dict, model: dict, robust: bool, plant: str, ste
     ms = {k: 1e3 * np.asarray(v) for k, v in cpu.items()}
     out = {
         "controller": label, "robust": robust, "plant": plant, "alpha": alpha, "beta": beta,
-        "steps": steps,
+        "steps": steps, "dompc_model": dompc_model, "our_substeps": sub,
         "max_abs_diff": {"cA": dx[0], "cB": dx[1], "T": dx[2], "TK": dx[3], "F/V": du[0],
                          "Q_K": du[1]},
         "T_max": {"do-mpc": float(Xd[:, 2].max()), "ours": float(Xo[:, 2].max())},
@@ -209,6 +233,8 @@ def compare(label: str, params: dict, model: dict, robust: bool, plant: str, ste
         "wall_ms_median": {k: 1e3 * float(np.median(v)) for k, v in wall.items()},
         "cpu_ratio_dompc_over_ours": float(np.median(ms["do-mpc"]) / np.median(ms["ours"])),
         "build_s": {"do-mpc": build_dompc, "ours": build_ours},
+        "trajectories": {"x_dompc": Xd.tolist(), "x_ours": Xo.tolist(), "u_dompc": Ud.tolist(),
+                         "u_ours": Uo.tolist()},
     }
     out["max_abs_diff"] = {k: float(v) for k, v in out["max_abs_diff"].items()}
     return out
@@ -220,24 +246,29 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=50, help="closed-loop steps (do-mpc's 50)")
     ap.add_argument("--substeps", type=int, default=None,
                     help="RK4 substeps of our prediction model (default: the study's)")
+    ap.add_argument("--dompc-model", choices=["collocation", "rk4", "both"], default="both",
+                    help="do-mpc's prediction model: its example's Radau collocation, or our "
+                         "RK4 (the same discrete model on both sides: then the loops differ "
+                         "by the formulation and the solvers only)")
     add_output_args(ap, "bench_dompc_cstr.json")
     args = ap.parse_args(argv)
     study = load_study(STUDY, build=False)
     plants = ["mismatch", "nominal"] if args.plant == "both" else [args.plant]
+    kinds = ["collocation", "rk4"] if args.dompc_model == "both" else [args.dompc_model]
     rows = []
-    for plant in plants:
-        for spec in study.controllers:
-            robust = "robust" in spec.params
-            r = compare(spec.label, dict(spec.params), dict(spec.model), robust, plant,
-                        args.steps, args.substeps)
-            rows.append(r)
-            d, c = r["max_abs_diff"], r["cpu_ms"]
-            print(f"{spec.label:<17} plant {plant:<8}  max|dcB| {d['cB']:.2e} mol/l  "
-                  f"max|dT| {d['T']:.3f} K  T_max do-mpc {r['T_max']['do-mpc']:.2f} ours "
-                  f"{r['T_max']['ours']:.2f} C  >140: {r['steps_above_140']['do-mpc']} / "
-                  f"{r['steps_above_140']['ours']}  CPU/step ms do-mpc "
-                  f"{c['do-mpc']['median']:.1f} ours {c['ours']['median']:.1f} (ratio "
-                  f"{r['cpu_ratio_dompc_over_ours']:.2f})", flush=True)
+    for plant, spec, kind in itertools.product(plants, study.controllers, kinds):
+        robust = "robust" in spec.params
+        r = compare(spec.label, dict(spec.params), dict(spec.model), robust, plant,
+                    args.steps, args.substeps, kind)
+        rows.append(r)
+        d, c = r["max_abs_diff"], r["cpu_ms"]
+        print(f"{spec.label:<17} plant {plant:<8} do-mpc {kind:<11} "
+              f"max|dcB| {d['cB']:.2e} mol/l  "
+              f"max|dT| {d['T']:.3f} K  T_max do-mpc {r['T_max']['do-mpc']:.2f} ours "
+              f"{r['T_max']['ours']:.2f} C  >140: {r['steps_above_140']['do-mpc']} / "
+              f"{r['steps_above_140']['ours']}  CPU/step ms do-mpc "
+              f"{c['do-mpc']['median']:.1f} ours {c['ours']['median']:.1f} (ratio "
+              f"{r['cpu_ratio_dompc_over_ours']:.2f})", flush=True)
     result = {
         "machine": platform.platform(), "python": sys.version.split()[0],
         "do_mpc": _do_mpc().__version__, "casadi": ca.__version__,

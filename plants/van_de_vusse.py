@@ -65,6 +65,26 @@ Choices the sources leave open or that we could not check there (documented, ove
 - Plausible box: cA, cB in [0, 6] mol/l (both stay below cA0 = 5.1 from any state that starts
   there), T and TK in [20, 180] C.
 
+Parameters ``alpha`` and ``beta`` (1 by default: the model above) are do-mpc's uncertain
+parameters of this reactor: ``k3 = k30 exp(alpha E3 / T)``, ``k1 = beta k10 exp(E1 / T)``, so
+that a study can give them model mismatch or a multi-stage NMPC's scenario tree.
+
+Case ``dompc`` (0.25 h, 50 steps): do-mpc's ``examples/CSTR`` (do-mpc 5.1.x: its
+``template_model.py``, ``template_mpc.py``, ``template_simulator.py`` and ``main.py``), whose
+model equals this one with T0 = 130 C and VR = 10.01 l (``DOMPC_PARAMS``; the other parameters
+are the table above; its cA0 = (5.7 + 4.5) / 2 = 5.1). From there: dt = t_step = 0.005 h,
+x0 = (0.8 mol/l, 0.5 mol/l, 134.14 C, 130 C), the input before t = 0 u0 = (0, 0) (do-mpc's
+default ``u0``; outside the F/V bound, history only), F/V in [5, 100] 1/h and Q_K in [-8500, 0]
+kJ/h, cB the only controlled variable (set point 0.6 mol/l: do-mpc's cost (cB - 0.6)^2), no
+noise and the true state (do-mpc's simulator has no noise, its estimator is state feedback).
+Its constraints are do-mpc's: hard cA, cB in [0.1, 2] mol/l, T >= 50 C, TK in [50, 140] C
+(do-mpc's hard bounds of the OCP; hard here too, so a run that violates one fails) and the
+soft T <= 140 C, with scale 1 K so that NMPC's ``constraint_weight = 100`` is do-mpc's
+``penalty_term_cons = 1e2`` per K and step. The true plant integrates with RK4 in 8 substeps
+(do-mpc's simulator: CVODES at 1e-10; RK4 at 8 substeps is within 1e-5 K of it per step here).
+Success band on cB: 0.006 mol/l, 1 % of the set point (our choice; do-mpc has none).
+``studies/dompc_cstr.toml`` runs do-mpc's OCP on this case, nominal and multi-stage.
+
 Natural constraints (``CONSTRAINTS``, the plant's ``constraints``; our choices):
 hard: T and TK in [50, 140] C (the safe range of the jacketed reactor, as in do-mpc's example
 of this benchmark); soft: T in [100, 125] C, the window around the operating points of both

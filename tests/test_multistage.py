@@ -17,7 +17,7 @@ from nmpcbench.plugins.registry import create_controller, create_plant
 #: studies/dompc_cstr.toml's controller parameters (do-mpc's weights, see the study)
 PARAMS = {"estimator": "true", "horizon": 20, "q": 3.6e-5, "r": [0.09025, 0.0180625],
           "constraints": "as_declared", "constraint_weight": 100.0,
-          "constraint_weight_sq": 1e-4}
+          "constraint_weight_sq": 1e-4, "tol": 1e-8}
 TREE = {"parameters": {"alpha": [1.0, 1.05, 0.95], "beta": [1.0, 1.1, 0.9]}, "horizon": 1}
 
 
@@ -90,7 +90,7 @@ def test_multistage_keeps_T_below_140_under_mismatch_where_nominal_does_not():
 
 
 @pytest.mark.parametrize("robust, match", [
-    ("yes", "give a table"),
+    ("yes", "must be a table"),
     ({"parameters": {}}, "name at least one"),
     ({"parameters": {"alpha": []}}, "non-empty list"),
     ({"parameters": {"alpha": [1.0, "x"]}}, "non-empty list"),

@@ -56,8 +56,9 @@ violate a constraint is the full problem solved (:mod:`nmpcbench.controllers.nmp
 
 Multi-stage robust NMPC (``robust = { parameters = { alpha = [1.0, 1.05, 0.95] }, horizon =
 1 }``, None by default): the OCP over do-mpc's scenario tree of :mod:`.multistage`, solved by
-``robust.solver`` (IPOPT by default; the tree has no stage structure for HPIPM) in the same
-chain, without screening; ``solver``, ``qp_solver`` and ``screening`` then do not apply.
+``robust.solver`` (SQP with the Gauss-Newton Hessian and the sparse QP solver qrqp by default,
+or IPOPT; the tree has no stage structure for HPIPM) in the same chain with the IPOPT retry,
+without screening; ``solver``, ``qp_solver`` and ``screening`` then do not apply.
 """
 
 from __future__ import annotations

@@ -32,11 +32,20 @@ parameter values (the route by which model mismatch builds a true plant,
 (same dt, method and substeps): the framework names no plant, and any plant whose physical
 parameters are in ``Plant.params`` works. All are built once, in ``NMPC.build``.
 
-Solver: the tree breaks the stage structure that HPIPM and fatrop need, so ``robust.solver``
-is ``"ipopt"`` (default: exact Hessian, sparse MUMPS; one NLP of ~9x the nominal size) or
-``"sqp"`` (CasADi's ``sqpmethod`` with the Gauss-Newton Hessian and the sparse active-set QP
-``qrqp``, the IPOPT retry behind it). The chain (:mod:`.chain`) is the nominal one; screening
-is not used (its reduced problem is the nominal layout's).
+Solver: the tree breaks the stage structure that HPIPM and fatrop need. ``robust.solver =
+"sqp"`` (default): CasADi's ``sqpmethod`` with the Gauss-Newton Hessian of
+:func:`.ocp.gauss_newton_hessian` (positive semi-definite, so every QP is convex) and the sparse
+active-set QP solver ``qrqp``, the IPOPT retry behind it; ``"ipopt"``: interior point with the
+exact Hessian (sparse MUMPS). Why SQP: on do-mpc's CSTR (9 scenarios, N = 20,
+``studies/dompc_cstr.toml``) both reach the same closed loop (within 4e-4 K at tol = 1e-9) and
+SQP takes 4 iterations and ~45 ms CPU per step where IPOPT takes 22-25 iterations and ~550 ms
+(most of it in the exact Hessian of the 180 RK4 edges). The chain (:mod:`.chain`) is the
+nominal one; screening is not used (its reduced problem is the nominal layout's).
+
+Tolerance: do-mpc's cost weighs the jacket heat Q_K very little, so its optimum is flat in Q_K
+and the solver's tolerance moves the plan: with the default ``tol = 1e-6`` the closed loop's T
+differs from the one at 1e-9 by up to 0.1 K; its study sets ``tol = 1e-8`` (IPOPT's default
+in do-mpc).
 """
 
 from __future__ import annotations
@@ -74,12 +83,12 @@ class Robust:
         parameters: plant parameter -> its values (the first the nominal one), in the
             parameter's unit.
         horizon: the robust horizon in steps (stages that branch), 1 <= horizon <= N.
-        solver: ``"ipopt"`` or ``"sqp"`` (module docstring).
+        solver: ``"sqp"`` (Gauss-Newton, qrqp) or ``"ipopt"`` (module docstring).
     """
 
     parameters: tuple[tuple[str, tuple[float, ...]], ...]
     horizon: int = 1
-    solver: str = "ipopt"
+    solver: str = "sqp"
 
     @staticmethod
     def parse(raw: Any) -> Robust:
@@ -109,7 +118,7 @@ class Robust:
         if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
             raise ConfigError(f"{_WHO}.horizon = {horizon!r}: give the robust horizon, an "
                               "integer >= 1 (stages whose inputs are shared by all scenarios)")
-        solver = raw.get("solver", "ipopt")
+        solver = raw.get("solver", "sqp")
         if solver not in SOLVERS:
             raise ConfigError(f"{_WHO}.solver = {solver!r}: use one of {list(SOLVERS)} (the "
                               "scenario tree has no stage structure for hpipm or fatrop)")

@@ -1,0 +1,42 @@
+"""The multi-stage NMPC of studies/dompc_cstr.toml against do-mpc's own robust MPC on its CSTR
+example, in closed loop under do-mpc's mismatch case (alpha = 0.95, beta = 1.1). Skipped where
+do-mpc is not installed (``pip install -e '.[bench]'``); slow (two robust MPCs, ~1 min).
+
+The loops are benchmarks/bench_dompc_cstr.py's. With do-mpc predicting by our RK4 model the
+two differ by the formulation only (do-mpc constrains T on x_0..x_{N-1}, we on x_1..x_N) and
+the solvers' tolerances; with its Radau collocation (the example as shipped) also by the
+prediction model, whose one-step error against CVODES is up to ~6e-3 K here (ours: 2e-4 K).
+The tolerances below are those differences, measured, with a margin of about 2."""
+
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    pytest.importorskip("do_mpc")
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_dompc_cstr as bench
+
+from nmpcbench.study.config import load_study
+
+STEPS = 25  # past the temperature's peak (step ~20)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dompc_model, tol_cB, tol_T", [("rk4", 2.5e-4, 0.15),
+                                                         ("collocation", 5e-4, 0.3)])
+def test_multistage_follows_dompc_robust_mpc(dompc_model, tol_cB, tol_T):
+    spec = next(c for c in load_study(bench.STUDY, build=False).controllers
+                if "robust" in c.params)
+    r = bench.compare(spec.label, dict(spec.params), dict(spec.model), True, "mismatch",
+                      STEPS, None, dompc_model)
+    d = r["max_abs_diff"]
+    assert d["cB"] < tol_cB and d["T"] < tol_T, d
+    assert r["steps_above_140"] == {"do-mpc": 0, "ours": 0}
+    x_d, x_o = (np.array(r["trajectories"][k]) for k in ("x_dompc", "x_ours"))
+    assert abs(x_d[:, 2].max() - x_o[:, 2].max()) < tol_T
