@@ -28,8 +28,8 @@ STEPS = 25  # past the temperature's peak (step ~20)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("dompc_model, tol_cB, tol_T", [("rk4", 2.5e-4, 0.15),
-                                                         ("collocation", 5e-4, 0.3)])
+@pytest.mark.parametrize("dompc_model, tol_cB, tol_T", [("rk4", 1.5e-4, 0.13),
+                                                         ("collocation", 3e-4, 0.2)])
 def test_multistage_follows_dompc_robust_mpc(dompc_model, tol_cB, tol_T):
     spec = next(c for c in load_study(bench.STUDY, build=False).controllers
                 if "robust" in c.params)

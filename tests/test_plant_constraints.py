@@ -68,5 +68,6 @@ def test_every_case_builds_and_discretizes(name):
             x1 = model.step(plant.x0, plant.u0)
             assert np.all(np.isfinite(x1))
             # x0 with u0 is a steady state except where the case starts away from one
-            if not (name == "cart_pole" and case == "stabilize"):
+            # (do-mpc's example starts at its x0 with u0 = 0, history only)
+            if (name, case) not in {("cart_pole", "stabilize"), ("van_de_vusse", "dompc")}:
                 assert np.all(np.abs(x1 - plant.x0) <= 1e-9 * (1 + np.abs(plant.x0)))

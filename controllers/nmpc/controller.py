@@ -201,6 +201,7 @@ class NMPC:
             solver, qp_solver, screening = c.solver, c.qp_solver, c.screening
         else:  # the scenario tree: no stage structure, no screening (multistage docstring)
             robust = Robust.parse(c.robust)
+            robust.check(plant, horizon)  # names and robust horizon, before any plant is built
             self.ocp = ocp = build_multistage(scenario_models(problem, robust), problem, spec,
                                               robust)
             solver, qp_solver, screening = robust.solver, "qrqp", "off"
