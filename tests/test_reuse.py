@@ -28,6 +28,8 @@ CELLS = [
     ("cstr", "6.5min", 1.0, "nmpc", {"estimator": "true"}),
     ("cstr", "6.5min", 1.0, "nmpc", {"estimator": "mhe", "estimator_params": {"window": 5}}),
     ("cstr", "6.5min", 1.0, "nmpc", {"warm_start": "none", "max_iter": 3}),
+    ("van_de_vusse", "dompc", 0.04, "nmpc", {"estimator": "true", "horizon": 6, "robust": {
+        "parameters": {"alpha": [1.0, 0.95], "beta": [1.0, 1.1]}, "horizon": 2}}),
     ("cstr", "6.5min", 1.0, "mppi", {"samples": 50}),
     ("quadrotor", "case2", 0.3, "mppi", {"samples": 30, "stabilizer": True}),
     ("cstr", "6.5min", 1.0, "pfmpc", {"particles": 50}),

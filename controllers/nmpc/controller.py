@@ -108,7 +108,9 @@ class NMPC:
         (None: Table 2's T_p, or from the plant); ``du_max`` in input units per step. Solvers,
         ``retry`` and ``stats``: :mod:`nmpcbench.controllers.nmpc.solvers` and the module
         docstring; ``constraints``, ``constraint_weight`` (rho of the L1 penalty per constraint
-        scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring."""
+        scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring.
+        ``robust``: ``{ parameters = { name = [values, nominal first] }, horizon = 1, solver =
+        "sqp" | "ipopt" }``, multi-stage robust NMPC (:mod:`.multistage`); None: nominal."""
 
         horizon: int | None = None
         q: float | tuple[float, ...] = 1.0
