@@ -247,24 +247,9 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
                        [ca.sumsqr(res_track), res_track, pen,
                         ca.vertcat(res_box, np.sqrt(spec.constraint_weight_sq) * sig), rows])
 
-    # layout: node blocks [z, sigma (k >= 1), w (k < N)], stage by stage
-    start: dict[tuple[int, int], int] = {}
-    pos = 0
-    for k in range(N + 1):
-        for c in range(tree.nodes(k)):
-            start[k, c] = pos
-            pos += nz + (nsig if k else 0) + (s if k < N else 0)
-    V = ca.SX.sym("V", pos)
-
-    def zi(k: int, c: int) -> int:
-        return start[k, c]
-
-    def si(k: int, c: int) -> int:
-        return start[k, c] + nz
-
-    def wi(k: int, c: int) -> int:
-        return start[k, c] + nz + (nsig if k else 0)
-
+    lay = _Layout(tree, nz, nsig, s, lbr.size)
+    V = ca.SX.sym("V", lay.n_var)
+    zi, si, wi = lay.z, lay.sig, lay.w
     P = ca.SX.sym("ref_window", nc, N)
     J, g, res = 0, [], []
     for k in range(N):  # the rate of every non-terminal node, weighted by its stage
@@ -273,8 +258,6 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
             lr, rr = rate(V[zi(k, j): zi(k, j) + nz], V[wi(k, j): wi(k, j) + s])
             J += omega * lr
             res.append(np.sqrt(omega) * rr)
-    g_start: dict[tuple[int, int], int] = {}
-    nr, gpos = lbr.size, 0
     for k in range(1, N + 1):  # each node: the gap of its edge, its rows, its cost
         omega = 1.0 / tree.nodes(k)
         for c in range(tree.nodes(k)):
@@ -283,16 +266,14 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
             g.append(zc - phi[c % tree.M](zp, V[wi(k - 1, p): wi(k - 1, p) + s]))
             lt, rt, pc, rp, ri = node(zc, V[si(k, c): si(k, c) + nsig], P[:, k - 1])
             g.append(ri)
-            g_start[k, c] = gpos
-            gpos += nz + nr
             J += omega * lt + pc
             res += [np.sqrt(omega) * rt, rp]
     nlp = {"x": V, "p": ca.vec(P), "f": J, "g": ca.vertcat(*g)}
-    n_blocks = len(g_start)
+    n_blocks = lay.n_g // (nz + lbr.size)
     lbg = np.tile(np.concatenate([np.zeros(nz), lbr]), n_blocks)
     ubg = np.tile(np.concatenate([np.zeros(nz), ubr]), n_blocks)
 
-    lbx, ubx = np.full(pos, -np.inf), np.full(pos, np.inf)
+    lbx, ubx = np.full(lay.n_var, -np.inf), np.full(lay.n_var, np.inf)
     lim = 1.0 - 2 * spec.bound_margin
     states = [sig_.name for sig_ in plant.states]
     for k in range(1, N + 1):
@@ -314,29 +295,9 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
                 sl = wi(k, j) + np.arange(s)
                 lbx[sl], ubx[sl] = -spec.du_max / (2 * vu_sc), spec.du_max / (2 * vu_sc)
 
-    # warm start: node (k, c) <- node (k + 1, c) (c < nodes(k) <= nodes(k + 1)); the last
-    # stage repeats, its rates start at zero (hold the input)
-    shift_idx, keep = np.arange(pos), np.ones(pos)
-    shift_g = np.arange(gpos)
-    for k in range(N):
-        for c in range(tree.nodes(k)):
-            shift_idx[zi(k, c): zi(k, c) + nz] = zi(k + 1, c) + np.arange(nz)
-            if k:
-                shift_idx[si(k, c): si(k, c) + nsig] = si(k + 1, c) + np.arange(nsig)
-                shift_g[g_start[k, c]: g_start[k, c] + nz + nr] = (
-                    g_start[k + 1, c] + np.arange(nz + nr))
-            if k + 1 < N:
-                shift_idx[wi(k, c): wi(k, c) + s] = wi(k + 1, c) + np.arange(s)
-            else:
-                keep[wi(k, c): wi(k, c) + s] = 0.0
+    shift_idx, keep, shift_g = lay.warm_start()
     up_idx = np.array([zi(k, 0) + n + np.arange(s) for k in range(N + 1)])
     w_idx = np.array([wi(k, 0) + np.arange(s) for k in range(N)])
-    rate_w, rate_to, rate_from = [], [], []
-    for k in range(N):
-        for j in range(tree.nodes(k)):
-            rate_w.append(wi(k, j) + np.arange(s))
-            rate_to.append(zi(k + 1, tree.first_child(k, j)) + n + np.arange(s))
-            rate_from.append(zi(k, j) + n + np.arange(s))
     cost_scale = max(1.0, float(np.max(np.concatenate([
         2 * Q * vx_sc[idx] ** 2, 2 * (spec.r + spec.s_effort) * (2 * vu_sc / du_c) ** 2,
         [2 * spec.constraint_weight_sq if nsig else 0.0]]))))
@@ -346,9 +307,71 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
         shift_g_idx=shift_g, lbg=lbg, ubg=ubg, z_scale=z_sc, z_offset=z_off, u_scale=vu_sc,
         u_offset=vu_off, structure={}, Q=Q, R=R, S=S, residual=ca.vertcat(*res),
         cost_scale=cost_scale,
-        rates=(np.concatenate(rate_w), np.concatenate(rate_to), np.concatenate(rate_from)),
-        z_nodes=tuple(np.array([zi(k, c) for c in range(tree.nodes(k))]) for k in range(N + 1)),
+        rates=lay.rates(n), z_nodes=lay.z_nodes(),
     )
+
+
+class _Layout:
+    """Where each node's variables and constraint rows sit: node blocks ``[z, sigma (k >= 1),
+    w (k < N)]`` and row blocks ``[gap, rows]`` of the nodes k >= 1, stage by stage."""
+
+    def __init__(self, tree: Tree, nz: int, nsig: int, s: int, nr: int) -> None:
+        self.tree, self.nz, self.nsig, self.s, self.nr = tree, nz, nsig, s, nr
+        self.start: dict[tuple[int, int], int] = {}
+        self.g_start: dict[tuple[int, int], int] = {}
+        pos = gpos = 0
+        for k in range(tree.N + 1):
+            for c in range(tree.nodes(k)):
+                self.start[k, c] = pos
+                pos += nz + (nsig if k else 0) + (s if k < tree.N else 0)
+                if k:
+                    self.g_start[k, c] = gpos
+                    gpos += nz + nr
+        self.n_var, self.n_g = pos, gpos
+
+    def z(self, k: int, c: int) -> int:
+        return self.start[k, c]
+
+    def sig(self, k: int, c: int) -> int:
+        return self.start[k, c] + self.nz
+
+    def w(self, k: int, c: int) -> int:
+        return self.start[k, c] + self.nz + (self.nsig if k else 0)
+
+    def warm_start(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``shift_idx``, ``keep`` and ``shift_g`` of :class:`.ocp.Ocp`: node (k, c) <- node
+        (k + 1, c) (c < nodes(k) <= nodes(k + 1)); the last stage repeats, its rates start at
+        zero (hold the input)."""
+        nz, nsig, s, blk = self.nz, self.nsig, self.s, self.nz + self.nr
+        shift_idx, keep, shift_g = np.arange(self.n_var), np.ones(self.n_var), np.arange(self.n_g)
+        N = self.tree.N
+        for k in range(N):
+            for c in range(self.tree.nodes(k)):
+                shift_idx[self.z(k, c): self.z(k, c) + nz] = self.z(k + 1, c) + np.arange(nz)
+                if k:
+                    shift_idx[self.sig(k, c): self.sig(k, c) + nsig] = (
+                        self.sig(k + 1, c) + np.arange(nsig))
+                    shift_g[self.g_start[k, c]: self.g_start[k, c] + blk] = (
+                        self.g_start[k + 1, c] + np.arange(blk))
+                if k + 1 < N:
+                    shift_idx[self.w(k, c): self.w(k, c) + s] = self.w(k + 1, c) + np.arange(s)
+                else:
+                    keep[self.w(k, c): self.w(k, c) + s] = 0.0
+        return shift_idx, keep, shift_g
+
+    def rates(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``Ocp.rates``: every node's rate, its first child's u-part and its own."""
+        ar, tree = np.arange(self.s), self.tree
+        nodes = [(k, j) for k in range(tree.N) for j in range(tree.nodes(k))]
+        return (np.concatenate([self.w(k, j) + ar for k, j in nodes]),
+                np.concatenate([self.z(k + 1, tree.first_child(k, j)) + n + ar
+                                for k, j in nodes]),
+                np.concatenate([self.z(k, j) + n + ar for k, j in nodes]))
+
+    def z_nodes(self) -> tuple[np.ndarray, ...]:
+        """``Ocp.z_nodes``: per stage, the offsets of its nodes' z blocks."""
+        return tuple(np.array([self.z(k, c) for c in range(self.tree.nodes(k))])
+                     for k in range(self.tree.N + 1))
 
 
 def cold_guess(ocp: Ocp, x: np.ndarray, u: np.ndarray) -> np.ndarray:
