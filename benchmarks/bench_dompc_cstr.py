@@ -16,9 +16,10 @@ robustness case; ``nominal``: 1 and 1, as its ``template_simulator.py`` ships); 
 x0 = (0.8, 0.5, 134.14, 130) and do-mpc's initial u_prev = 0.
 
 ``--dompc-model rk4`` gives do-mpc's MPC our prediction model instead (a discrete do-mpc model:
-RK4 of its right-hand side with our substeps), so that the two loops differ only by the
+RK4 of its right-hand side with our substeps), so that the two loops differ by the
 formulation (do-mpc constrains T_R on x_0..x_{N-1}, we on x_1..x_N; our slack's small
-quadratic term) and the solvers' tolerances; ``both`` (default) runs either.
+quadratic term; the input bounds' margin) and the solvers only; ``both`` (default) runs
+either.
 
 Our side: the two controllers of ``studies/dompc_cstr.toml`` (their parameters and prediction
 model read from the file; ``--substeps`` changes the RK4 substeps), on the plant case

@@ -3,10 +3,11 @@ example, in closed loop under do-mpc's mismatch case (alpha = 0.95, beta = 1.1).
 do-mpc is not installed (``pip install -e '.[bench]'``); slow (two robust MPCs, ~1 min).
 
 The loops are benchmarks/bench_dompc_cstr.py's. With do-mpc predicting by our RK4 model the
-two differ by the formulation only (do-mpc constrains T on x_0..x_{N-1}, we on x_1..x_N) and
-the solvers' tolerances; with its Radau collocation (the example as shipped) also by the
-prediction model, whose one-step error against CVODES is up to ~6e-3 K here (ours: 2e-4 K).
-The tolerances below are those differences, measured, with a margin of about 2."""
+two differ by the formulation (do-mpc constrains T on x_0..x_{N-1}, we on x_1..x_N) and the
+solvers; with its Radau collocation (the example as shipped) also by the prediction model,
+whose one-step error against CVODES is up to ~6e-3 K here (ours: 2e-4 K). The tolerances
+below are the differences measured over 50 steps (6.5e-5 / 1.3e-4 mol/l, 0.065 / 0.10 K),
+with a margin of about 2: not the solvers' tolerance."""
 
 import sys
 import warnings
