@@ -37,15 +37,15 @@ Solver: the tree breaks the stage structure that HPIPM and fatrop need. ``robust
 :func:`.ocp.gauss_newton_hessian` (positive semi-definite, so every QP is convex) and the sparse
 active-set QP solver ``qrqp``, the IPOPT retry behind it; ``"ipopt"``: interior point with the
 exact Hessian (sparse MUMPS). Why SQP: on do-mpc's CSTR (9 scenarios, N = 20,
-``studies/dompc_cstr.toml``) both reach the same closed loop (within 4e-4 K at tol = 1e-9) and
-SQP takes 4 iterations and ~45 ms CPU per step where IPOPT takes 22-25 iterations and ~550 ms
-(most of it in the exact Hessian of the 180 RK4 edges). The chain (:mod:`.chain`) is the
-nominal one; screening is not used (its reduced problem is the nominal layout's).
+``studies/dompc_cstr.toml``, measured on a loaded machine) both reach the same closed loop
+(within 4e-4 K in T at tol = 1e-9) and SQP takes 4 iterations and ~45 ms CPU per step where
+IPOPT takes 22-25 iterations and ~550 ms (most of it in the exact Hessian of the 180 RK4
+edges). The chain (:mod:`.chain`) is the nominal one; screening is not used (its reduced
+problem is the nominal layout's).
 
 Tolerance: do-mpc's cost weighs the jacket heat Q_K very little, so its optimum is flat in Q_K
-and the solver's tolerance moves the plan: with the default ``tol = 1e-6`` the closed loop's T
-differs from the one at 1e-9 by up to 0.1 K; its study sets ``tol = 1e-8`` (IPOPT's default
-in do-mpc).
+and the solver's tolerance moves the plan: at the default ``tol = 1e-6`` the SQP and IPOPT
+closed loops ended 0.25 K apart in T; the study sets ``tol = 1e-8`` (do-mpc's IPOPT default).
 """
 
 from __future__ import annotations
