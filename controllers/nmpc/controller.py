@@ -74,6 +74,12 @@ primary and screening solvers' NLP functions as compiled code (cached,
 dynamics is most of an SQP iteration besides the QP), for a compile of tens of seconds per new
 OCP at its first build on a machine. ``"interpreted"`` (default) compiles nothing. The IPOPT
 retry always runs interpreted (it is rare).
+
+Multi-stage robust NMPC (``robust = { parameters = { alpha = [1.0, 1.05, 0.95] }, horizon =
+1 }``, None by default): the OCP over do-mpc's scenario tree of :mod:`.multistage`, solved by
+``robust.solver`` (SQP with the Gauss-Newton Hessian and the sparse QP solver qrqp by default,
+or IPOPT; the tree has no stage structure for HPIPM) in the same chain with the IPOPT retry,
+without screening; ``solver``, ``qp_solver`` and ``screening`` then do not apply.
 """
 
 from __future__ import annotations
@@ -88,6 +94,12 @@ from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.nmpc.chain import SolverChain
+from nmpcbench.controllers.nmpc.multistage import (
+    Robust,
+    build_multistage,
+    cold_guess,
+    scenario_models,
+)
 from nmpcbench.controllers.nmpc.ocp import OcpSpec, build_ocp, build_screen
 from nmpcbench.controllers.nmpc.solvers import make_solver
 from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
@@ -120,7 +132,9 @@ class NMPC:
         (None: Table 2's T_p, or from the plant); ``du_max`` in input units per step. Solvers,
         ``retry`` and ``stats``: :mod:`nmpcbench.controllers.nmpc.solvers` and the module
         docstring; ``constraints``, ``constraint_weight`` (rho of the L1 penalty per constraint
-        scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring."""
+        scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring.
+        ``robust``: ``{ parameters = { name = [values, nominal first] }, horizon = 1, solver =
+        "sqp" | "ipopt" }``, multi-stage robust NMPC (:mod:`.multistage`); None: nominal."""
 
         horizon: int | None = None
         q: float | tuple[float, ...] = 1.0
@@ -148,6 +162,7 @@ class NMPC:
         objective: str | dict | Objective | None = None
         eval_path: EvalPath = "interpreted"
         solver_options: dict = field(default_factory=dict)
+        robust: dict | None = None
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
 
@@ -173,6 +188,8 @@ class NMPC:
                         "penalty rho per constraint scale and step (1e4 by default)")
             nonnegative("nmpc", "constraint_weight_sq", self.constraint_weight_sq, "give the "
                         "quadratic slack weight (1 by default)")
+            if self.robust is not None:
+                Robust.parse(self.robust)
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()
@@ -199,20 +216,28 @@ class NMPC:
             constraint_weight_sq=float(c.constraint_weight_sq), scaling=c.scaling,
             objective=resolve(plant, c.objective, "nmpc"),
         )
+        warm = c.warm_start == "shift"
         self.objective = spec.objective
-        self.ocp = ocp = build_ocp(model, problem, spec)
+        if c.robust is None:
+            self.ocp = ocp = build_ocp(model, problem, spec)
+            solver, qp_solver, screening = c.solver, c.qp_solver, c.screening
+        else:  # the scenario tree: no stage structure, no screening (multistage docstring)
+            robust = Robust.parse(c.robust)
+            robust.check(plant, horizon)  # names and robust horizon, before any plant is built
+            self.ocp = ocp = build_multistage(scenario_models(problem, robust), problem, spec,
+                                              robust)
+            solver, qp_solver, screening = robust.solver, "qrqp", "off"
         # a custom cost is no sum of squares: its Hessian is not Gauss-Newton's
         self.hessian = c.hessian if ocp.least_squares else "exact"
-        warm = c.warm_start == "shift"
-        max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
-        primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
+        max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
+        primary = make_solver(ocp, solver, qp_solver, max_iter, c.tol, warm,
                               c.solver_options, c.stats, self.hessian, c.dual_tol, c.eval_path)
-        retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
+        retry = (make_solver(ocp, "ipopt", qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
-                 if c.retry == "ipopt" and c.solver != "ipopt" else None)
-        red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
+                 if c.retry == "ipopt" and solver != "ipopt" else None)
+        red = build_screen(model, problem, spec, ocp) if screening == "on" else None
         screen = None if red is None else (red, make_solver(
-            red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
+            red.ocp, solver, qp_solver, max_iter, c.tol, warm, c.solver_options,
             c.stats, self.hessian, c.dual_tol, c.eval_path))
         self.solver = primary.fn
         self.estimating.build(problem)
@@ -220,10 +245,13 @@ class NMPC:
         self.problem, self.N = problem, ocp.N
         self.u_min, self.u_max = plant.u_min, plant.u_max
         # initial guess: hold x_hat0 and u0 over the horizon
-        z = ocp.scale_z(plant.x_hat0, plant.u0)
-        guess = np.zeros(ocp.n_var)
-        for i in range(ocp.N + 1):
-            guess[i * (ocp.nz + ocp.nw): i * (ocp.nz + ocp.nw) + ocp.nz] = z
+        if ocp.z_nodes is not None:
+            guess = cold_guess(ocp, plant.x_hat0, plant.u0)
+        else:
+            z = ocp.scale_z(plant.x_hat0, plant.u0)
+            guess = np.zeros(ocp.n_var)
+            for i in range(ocp.N + 1):
+                guess[i * (ocp.nz + ocp.nw): i * (ocp.nz + ocp.nw) + ocp.nz] = z
         self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess, screen, c.tol)
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -245,6 +273,8 @@ class NMPC:
                 if self.hessian != self.config.hessian:
                     out["hessian_note"] = ("the objective is not a sum of squares: the exact "
                                            "Hessian replaces Gauss-Newton")
+            if self.ocp.z_nodes is not None:
+                out["n_scenarios"] = int(self.ocp.z_nodes[-1].size)
         return out
 
     # one control step ----------------------------------------------------------------------

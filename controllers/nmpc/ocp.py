@@ -139,6 +139,10 @@ class Ocp:
         n_terminal_rows: rows of the terminal constraints at the end of ``g`` (in the last
             stage, after its own rows).
         slack_weights: the L1 weight rho_c of each slack of a stage, in their order.
+        rates, z_nodes: None for this module's single chain of stages; for a scenario tree
+            (:mod:`.multistage`) ``rates = (w, to, from)``, index arrays of every node's rate
+            and of the u-parts it is the difference of (``v[w] = (v[to] - v[from]) / 2``), and
+            ``z_nodes``, per stage the offsets of its nodes' z blocks.
         cost_scale: the largest curvature of the cost's squares in the scaled decision
             variables (tracking ``2 Q_c z_scale_c^2``, rate, effort and slack terms), at
             least 1. ``NMPC.Config.dual_tol = "scaled"`` multiplies SQP's dual tolerance by
@@ -174,6 +178,8 @@ class Ocp:
     least_squares: bool = True
     n_terminal_rows: int = 0
     slack_weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    z_nodes: tuple[np.ndarray, ...] | None = None
 
     @property
     def n_var(self) -> int:
