@@ -153,7 +153,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """A one-cell study's tuning phase (:mod:`nmpcbench.study.tuning`), without evaluation."""
     from nmpcbench.plugins.space import declared_space, parse_space
     from nmpcbench.study.spec import ControllerSpec, Study, Tuning, Variant
-    from nmpcbench.study.tuning import evaluator, tune_cell
+    from nmpcbench.study.tuning import evaluator, tune_cell, untuned_point
     from nmpcbench.tune import TUNING_FIRST_SEED
 
     fixed, plant_over = _split_sets(args.set)
@@ -188,7 +188,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     print(f"{tuning.candidates} candidates x {len(seeds)} seeds ({args.sampler})", flush=True)
     with evaluator(args.workers) as evaluate:
-        res = tune_cell(study, variant, args.controller, evaluate, progress)
+        res = tune_cell(study, variant, args.controller, evaluate, progress,
+                        start=untuned_point(study, variant, args.controller, dims))
     print(f"best {args.metric} (mean over seeds {seeds[0]}..{seeds[-1]}): {res.value:.6g}")
     print("parameters: " + " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}"
                                     for k, v in res.params.items()))

@@ -213,4 +213,88 @@ def test_untuned_point_reads_the_built_controllers_defaults():
     dims = [Dimension.from_json(d) for d in study.controller("MPPI").tune]
     assert untuned_point(study, v, "MPPI", dims) == {"temperature": 0.1, "sigma": 0.1}
     dims = [Dimension.from_json(d) for d in study.controller("NMPC").tune]
-    assert untuned_point(study, v, "NMPC", dims) is None  # its horizon is automatic (None)
+    # its horizon is automatic (None): the start point has the horizon it resolves to,
+    # Table 2's T_p = 10 steps on the CSTR
+    assert untuned_point(study, v, "NMPC", dims) == {"q": 1.0, "r": 1.0, "horizon": 10}
+
+
+def test_an_nmpc_cell_is_tuned_from_its_resolved_default_horizon(monkeypatch):
+    """The first candidate the tuning scores is the NMPC as it runs untuned; a resolved
+    horizon outside the searched range gives no start point (it is not a candidate)."""
+    import nmpcbench as nb
+    from nmpcbench.study.tuning import cell_dims, tune_cell, untuned_point
+
+    def study_with(tune):
+        return nb.Study.build({"name": "t", "runs": 1, "tuning": {"budget": 6}},
+                              [{"label": "C", "plant": "cstr", "duration": 0.5}],
+                              [{"label": "NMPC", "name": "nmpc", "tune": tune}], build=False)
+
+    study = study_with({"q": [0.1, 100.0], "horizon": [3, 25]})
+    v = study.variants[0]
+    asked = []
+
+    def evaluate(specs):
+        asked.extend(json.loads(s.params) for s in specs)
+        return [{"status": "ok", "metrics": {"ISE": 1.0}} for _ in specs]
+
+    start = untuned_point(study, v, "NMPC", cell_dims(study, "NMPC"))
+    assert start == {"q": 1.0, "horizon": 10}
+    tune_cell(study, v, "NMPC", evaluate, start=start)
+    assert (asked[0]["q"], asked[0]["horizon"]) == (1.0, 10)
+    outside = study_with({"horizon": [12, 25]})
+    assert untuned_point(outside, v, "NMPC", cell_dims(outside, "NMPC")) is None
+
+
+def test_a_tuned_toml_of_another_start_point_or_tuner_is_tuned_again(tmp_path, monkeypatch,
+                                                                     capsys):
+    """tuned.toml records what each cell's tuning depended on (tuner version, start point,
+    space, settings); a cell whose record differs is tuned again and the line says why."""
+    import tomllib
+
+    study = _tiny(tmp_path, "sobol")
+    out = tmp_path / "out"
+    tune_study(study, out, workers=1, progress=False)
+    path = out / TUNED_FILE
+    data = tomllib.loads(path.read_text())
+    (cell,) = data["cell"]
+    assert data["tuner"] == tuning_mod.TUNER_VERSION and data["budget"] == 8
+    start = tuning_mod.untuned_point(study, study.variants[0], "PID",
+                                     tuning_mod.cell_dims(study, "PID"))
+    assert start is not None and cell["start"] == pytest.approx(start)  # the PID's auto gains
+    assert [d["name"] for d in cell["space"]] == ["kp", "kd"]
+    assert cell["space"][0]["low"] == 0.05 and cell["space"][0]["high"] == 5.0
+    calls = []
+    real = tuning_mod.tune_cell
+
+    def counting(*a, **k):
+        calls.append(k.get("start"))
+        return real(*a, **k)
+
+    monkeypatch.setattr(tuning_mod, "tune_cell", counting)
+    tune_study(study, out, workers=1, progress=True)
+    assert calls == []  # unchanged: reused
+    # another start point (as after a change of what untuned_point resolves) tunes again
+    monkeypatch.setattr(tuning_mod, "untuned_point", lambda *a: {"kp": 0.5, "kd": 0.5})
+    again = tune_study(study, out, workers=1, progress=True)
+    assert calls == [{"kp": 0.5, "kd": 0.5}]
+    assert "tuned with a different start point" in capsys.readouterr().err
+    assert tomllib.loads(path.read_text())["cell"][0]["start"] == {"kp": 0.5, "kd": 0.5}
+    assert again.tuned[0].candidates == 4
+    # a file written before the tuner recorded its basis (no tuner, start, space; the hash
+    # of the run, space and settings alone) is tuned again as a whole
+    import dataclasses
+    import hashlib
+
+    from nmpcbench.study import runner
+
+    before = {"run": runner.cell_run(study, study.variants[0], "PID", 0, 0).hash,
+              "space": list(study.controller("PID").tune),
+              "tuning": dataclasses.asdict(study.tuning)}
+    h = hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:16]
+    lines = [f'hash = "{h}"' if line.startswith("hash") else line
+             for line in path.read_text().splitlines()
+             if not line.startswith(("tuner", "start", "space"))]
+    path.write_text("\n".join(lines))
+    tune_study(study, out, workers=1, progress=True)
+    assert len(calls) == 2
+    assert "tuned with a different tuner (version before 2, now 2)" in capsys.readouterr().err

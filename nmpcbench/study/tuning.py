@@ -10,9 +10,12 @@ evaluated in batches whose scores are told in order, so the tuned parameters dep
 study alone, not on the executor or the number of workers.
 
 The results land in ``OUT/tuned.toml`` (:data:`TUNED_FILE`), written after each cell, with
-the budget, seeds, metric, sampler, best value and a hash of what determined each cell (its
-plant, scenario, controller, fixed parameters, space and tuning settings). A resumed study
-reuses a cell whose hash is unchanged instead of tuning it again. The tuned parameters then
+the budget, seeds, metric, sampler, best value and a hash of what determined each cell
+(:func:`cell_basis`: the tuner's version, its plant, scenario, controller and fixed
+parameters, its space, the tuning settings and its untuned start point; the start point and
+space are written beside the hash). A resumed study reuses a cell whose hash is unchanged
+instead of tuning it again, and tunes it again, saying which of these differ, otherwise (a
+file written by an older tuner is tuned again as a whole). The tuned parameters then
 override the cell's parameters in the evaluation runs (``Variant.controller_params``), and
 :attr:`Study.tuned` carries them to ``study.json``, the summary, the tables and the
 DataFrames.
@@ -38,6 +41,9 @@ from nmpcbench.study.spec import Study, Tuned, Variant
 from nmpcbench.study.workers import WorkerDied, WorkerPool
 
 TUNED_FILE = "tuned.toml"
+#: the tuner's version, part of every cell's hash: raised when the same study would tune
+#: differently (2: NMPC cells start from their resolved default horizon)
+TUNER_VERSION = 2
 
 Evaluate = Callable[[list[runner.RunSpec]], list[dict[str, Any]]]
 
@@ -77,21 +83,37 @@ def evaluator(workers: int = 1, scheduler: str | None = None) -> Iterator[Evalua
 
 
 # ----------------------------------------------------------------------------- one cell
-def cell_hash(study: Study, v: Variant, label: str) -> str:
-    """Digest of what determines the tuning of one cell (a change tunes it again)."""
+def cell_basis(study: Study, v: Variant, label: str, start: Params | None
+               ) -> dict[str, Any]:
+    """What the tuning of one cell depends on: the tuner's version, the cell's run (plant,
+    scenario, controller, fixed parameters), the searched space, the tuning settings (budget,
+    seeds, metric, sampler and its seed, batch, penalty) and the untuned start point."""
     assert study.tuning is not None
     base = runner.cell_run(study, v, label, 0, 0)
-    d = {"run": base.hash, "space": list(study.controller(label).tune),
-         "tuning": dataclasses.asdict(study.tuning)}
-    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+    return {"tuner": TUNER_VERSION, "run": base.hash,
+            "space": list(study.controller(label).tune),
+            "tuning": dataclasses.asdict(study.tuning), "start": start}
+
+
+def cell_hash(basis: dict[str, Any]) -> str:
+    """Digest of a cell's :func:`cell_basis` (a change tunes the cell again)."""
+    return hashlib.sha256(json.dumps(basis, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def cell_dims(study: Study, label: str) -> list[Dimension]:
+    """The searched dimensions of controller ``label``."""
+    return [Dimension.from_json(d) for d in study.controller(label).tune]
 
 
 def tune_cell(study: Study, v: Variant, label: str, evaluate: Evaluate,
-              progress: Callable[[int, float], None] | None = None) -> Tuned:
-    """Tune controller ``label`` on variant ``v`` (see the module docstring)."""
+              progress: Callable[[int, float], None] | None = None, *,
+              start: Params | None = None) -> Tuned:
+    """Tune controller ``label`` on variant ``v`` from ``start`` (its untuned parameters,
+    :func:`untuned_point`; None: the sampler's own first candidates); see the module
+    docstring."""
     t = study.tuning
     assert t is not None
-    dims = [Dimension.from_json(d) for d in study.controller(label).tune]
+    dims = cell_dims(study, label)
 
     def objective(batch: list[Params]) -> list[float]:
         specs = [runner.cell_run(study, v, label, s, j, p)
@@ -102,7 +124,7 @@ def tune_cell(study: Study, v: Variant, label: str, evaluate: Evaluate,
                            t.penalty) for j in range(len(batch))]
 
     found = search(dims, objective, t.candidates, sampler=t.sampler, seed=t.sampler_seed,
-                   batch=t.batch, progress=progress, start=untuned_point(study, v, label, dims))
+                   batch=t.batch, progress=progress, start=start)
     return Tuned(v.label, label, found.params, found.value, found.evaluated)
 
 
@@ -110,9 +132,10 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
                   ) -> Params | None:
     """The cell's parameters as they would run untuned, for the searched keys: the study's
     value, else what the built controller reports (``describe()``: its plant-derived or
-    table defaults). None where a key has no single value inside its range (an automatic
-    choice such as a horizon of None, a vector of per-channel gains): then the search starts
-    without it."""
+    table defaults; for a key left automatic (None), such as NMPC's horizon, the value it
+    resolved, reported as ``KEY_used``). None where a key has no single value inside its
+    range (unequal per-channel gains, a resolved horizon outside the searched range): then
+    the search starts without it."""
     from nmpcbench.compute import codegen
     from nmpcbench.core.simulate import ClosedLoop
 
@@ -130,6 +153,8 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
     point: Params = {}
     for d in dims:
         value = params.get(d.name, described.get(d.name))
+        if value is None:  # an automatic choice: the value the built controller resolved
+            value = described.get(f"{d.name}_used")
         if isinstance(value, list | tuple) and len(value) >= 1 and len(set(value)) == 1:
             value = value[0]  # one value for every channel
         if d.kind == "choice":
@@ -166,23 +191,46 @@ def tune_study(study: Study, out: str | Path | None, *, workers: int = 1,
         return study
     path = Path(out) / TUNED_FILE if out is not None else None
     kept = read_tuned(path) if path is not None else {}
-    done: dict[tuple[str, str], tuple[str, Tuned]] = {}
+    done: dict[tuple[str, str], tuple[dict[str, Any], Tuned]] = {}
     t = study.tuning
     with evaluator(workers, scheduler) as evaluate:
         for v, label in cells:
-            h = cell_hash(study, v, label)
+            start = untuned_point(study, v, label, cell_dims(study, label))
+            basis = cell_basis(study, v, label, start)
             old = kept.get((v.label, label))
-            if old is not None and old[0] == h:
-                done[(v.label, label)] = old
+            if old is not None and old[0] == cell_hash(basis):
+                done[(v.label, label)] = (basis, old[1])
                 continue
             if progress:
-                print(f"tuning {label!r} on {v.label!r}: {t.candidates} candidates x "
+                why = ("" if old is None else
+                       f" again ({path}: tuned with a different {_changed(old[2], basis)})")
+                print(f"tuning {label!r} on {v.label!r}{why}: {t.candidates} candidates x "
                       f"{len(t.seeds)} seeds ({t.sampler})", file=sys.stderr, flush=True)
-            done[(v.label, label)] = (h, tune_cell(study, v, label, evaluate))
+            done[(v.label, label)] = (basis, tune_cell(study, v, label, evaluate,
+                                                       start=start))
             if path is not None:
-                write_tuned(path, study, [done[k] for k in done])
+                write_tuned(path, study, list(done.values()))
     tuned = tuple(done[(v.label, lab)][1] for v, lab in cells)
     return apply_tuned(study, tuned)
+
+
+def _changed(recorded: dict[str, Any], basis: dict[str, Any]) -> str:
+    """Which part of a cell's basis differs from what ``tuned.toml`` recorded for it."""
+    if recorded.get("tuner") != basis["tuner"]:
+        return f"tuner (version {recorded.get('tuner', 'before 2')}, now {basis['tuner']})"
+    t = basis["tuning"]
+    parts = [k for k in ("budget", "seeds", "metric", "sampler", "sampler_seed", "batch",
+                         "penalty")
+             if _plain(recorded.get(k)) != _plain(t[k])]
+    if _plain(recorded.get("start", "none")) != _plain(basis["start"] or "none"):
+        parts.append("start point")
+    if _plain(recorded.get("space")) != _plain(_space_toml(basis["space"])):
+        parts.append("space")
+    return ", ".join(parts) or "plant, scenario or controller parameters"
+
+
+def _plain(value: Any) -> Any:
+    return json.loads(json.dumps(value, sort_keys=True, default=list))
 
 
 def apply_tuned(study: Study, tuned: Sequence[Tuned]) -> Study:
@@ -213,35 +261,52 @@ def _toml(value: Any) -> str:
     raise TypeError(f"cannot write {value!r} as TOML")
 
 
-def write_tuned(path: Path, study: Study, cells: Sequence[tuple[str, Tuned]]) -> None:
-    """``tuned.toml``: the tuning settings and one ``[[cell]]`` per tuned cell."""
+def _space_toml(space: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A space's dimensions as TOML can hold them (no None, no empty choices)."""
+    return [{k: list(x) if isinstance(x, tuple) else x for k, x in d.items()
+             if x is not None and x != () and x != []} for d in space]
+
+
+def write_tuned(path: Path, study: Study, cells: Sequence[tuple[dict[str, Any], Tuned]]
+                ) -> None:
+    """``tuned.toml``: the tuning settings and one ``[[cell]]`` per tuned cell, with what
+    its tuning depended on (:func:`cell_basis`: its hash, start point and space)."""
     t = study.tuning
     assert t is not None
-    lines = [f"# Tuned parameters of study {study.name!r} (nmpcbench.study.tuning): reused "
-             "while a cell's hash is unchanged", f"budget = {t.budget}",
+    lines = [f"# Tuned parameters of study {study.name!r} (nmpcbench.study.tuning): a cell is "
+             "reused while its hash (tuner, run, space, settings, start) is unchanged",
+             f"tuner = {TUNER_VERSION}", f"budget = {t.budget}",
              f"seeds = {_toml(list(t.seeds))}", f"metric = {_toml(t.metric)}",
              f"sampler = {_toml(t.sampler)}", f"sampler_seed = {t.sampler_seed}",
-             f"penalty = {_toml(t.penalty)}", ""]
-    for h, x in cells:
+             f"batch = {t.batch}", f"penalty = {_toml(t.penalty)}", ""]
+    for basis, x in cells:
+        start = basis["start"]
         lines += ["[[cell]]", f"variant = {_toml(x.variant)}",
-                  f"controller = {_toml(x.controller)}", f"hash = {_toml(h)}",
+                  f"controller = {_toml(x.controller)}", f"hash = {_toml(cell_hash(basis))}",
                   f"value = {_toml(x.value)}", f"candidates = {x.candidates}",
-                  f"runs = {x.candidates * len(t.seeds)}", f"params = {_toml(x.params)}", ""]
+                  f"runs = {x.candidates * len(t.seeds)}", f"params = {_toml(x.params)}",
+                  "start = " + ('"none"' if start is None else _toml(start)),
+                  f"space = {_toml(_space_toml(basis['space']))}", ""]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text("\n".join(lines))
     tmp.replace(path)
 
 
-def read_tuned(path: Path) -> dict[tuple[str, str], tuple[str, Tuned]]:
-    """The cells of a ``tuned.toml`` (none if the file does not exist)."""
+def read_tuned(path: Path) -> dict[tuple[str, str], tuple[str, Tuned, dict[str, Any]]]:
+    """The cells of a ``tuned.toml`` (none if the file does not exist): per cell its hash,
+    its tuned parameters and what it recorded of its basis (start, space, the file's
+    settings; missing in a file of an older tuner)."""
     if not path.exists():
         return {}
     try:
         data = tomllib.loads(path.read_text())
+        head = {k: data[k] for k in ("tuner", "budget", "seeds", "metric", "sampler",
+                                     "sampler_seed", "batch", "penalty") if k in data}
         return {(c["variant"], c["controller"]): (
             c["hash"], Tuned(c["variant"], c["controller"], dict(c["params"]),
-                             float(c["value"]), int(c["candidates"])))
+                             float(c["value"]), int(c["candidates"])),
+            {**head, **{k: c[k] for k in ("start", "space") if k in c}})
             for c in data.get("cell", [])}
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: cannot read the tuned parameters ({exc}); delete the "
