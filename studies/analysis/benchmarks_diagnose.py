@@ -5,7 +5,8 @@ studies/recorded/benchmarks_tuned_report.md).
         [--true-out RESULTS_true] [--out studies/recorded/benchmarks_tuned_diagnosis.md]
 
 For every (case, controller) of the results folder: success, failure modes, the fraction of
-control steps with an input at a bound (within 0.5 % of its range: saturation), the RMSE of
+control steps with an input at a bound (within 0.5 % of its range: saturation), the error's
+bias and jitter over the last quarter of each run in units of the success band, the RMSE of
 the controller's state estimate per state (beside NMPC+EKF's in the same case), and the
 step time. For each cell below 80 % success, the same controller with the same (tuned)
 parameters runs again on the same seeds fed the true state (``estimator = "true"``): a cell
@@ -53,6 +54,31 @@ def saturation(res, variant: str, controller: str, seeds, plant) -> float:
     return hits / steps if steps else float("nan")
 
 
+def offset(res, variant: str, controller: str, seeds, plant, tail: float = 0.25
+           ) -> tuple[float, float]:
+    """Over the last ``tail`` of each run: the controlled variables' mean error (bias) and
+    its std (jitter), each in units of the success band, the largest over the controlled
+    variables; medians over the runs. Bias >= 1: the run settles off target; jitter near 1:
+    the noise of the loop alone leaves the band."""
+    ctrl = [plant.states[i] for i in plant.reference.indices]
+    band = np.broadcast_to(np.asarray(plant.success_band if len(plant.success_band)
+                                      else np.inf, float), (len(ctrl),))
+    bias, jitter = [], []
+    for seed in seeds:
+        try:
+            tr = res.trajectories(variant, controller, int(seed))
+        except nb.ConfigError:
+            continue
+        n = len(tr)
+        last = tr.iloc[int(n * (1 - tail)):]
+        e = np.column_stack([last[f"{s.name}_ref [{s.unit}]"] - last[f"{s.name} [{s.unit}]"]
+                             for s in ctrl]) / band
+        bias.append(float(np.max(np.abs(np.nanmean(e, axis=0)))))
+        jitter.append(float(np.max(np.nanstd(e, axis=0))))
+    return (float(np.median(bias)) if bias else float("nan"),
+            float(np.median(jitter)) if jitter else float("nan"))
+
+
 def cell_rows(res, study: nb.Study) -> list[dict]:
     runs = res.runs
     rows = []
@@ -71,6 +97,7 @@ def cell_rows(res, study: nb.Study) -> list[dict]:
                 "failures": ", ".join(f"{k} {n}" for k, n in sorted(outcomes.items())
                                       if k != "success") or "none",
                 "saturated": saturation(res, v.label, lab, r.seed, plant),
+                "offset": offset(res, v.label, lab, r.seed, plant),
                 "rmse": {c[5:]: float(r[c].mean()) for c in rmse_cols},
                 "t_med": float(r.time_median_ms.median()),
                 "t_p95": float(r.time_p95_ms.median()),
@@ -103,7 +130,10 @@ def _g(x: float) -> str:
 
 def render(rows: list[dict], true_rows: dict, reference: str) -> str:
     out = [f"Success, failure modes, saturation (share of control steps with an input within "
-           f"{100 * AT_BOUND:.1f} % of its range from a bound), RMSE of the controller's state "
+           f"{100 * AT_BOUND:.1f} % of its range from a bound), bias / jitter (over the last "
+           "quarter of each run, the controlled variables' mean error and its std in units of "
+           "the success band, the largest over the variables, median over the runs), RMSE of "
+           "the controller's state "
            f"estimate (mean over runs; {reference}'s EKF beside it), step time (median of the "
            "runs' median and p95, ms, loaded 2-core machine) and median ISE; for a cell below "
            f"{100 * GOAL:.0f} %: the same parameters fed the true state (success, median ISE)."]
@@ -111,9 +141,9 @@ def render(rows: list[dict], true_rows: dict, reference: str) -> str:
         mine = [r for r in rows if r["variant"] == variant]
         ref = next((r for r in mine if r["controller"] == reference), None)
         out += ["", f"### {variant}", "",
-                "| controller | success | failures | saturated | estimate RMSE (EKF of "
-                f"{reference}) | t med / p95 [ms] | ISE median | true state: success, ISE |",
-                "|---|---|---|---|---|---|---|---|"]
+                "| controller | success | failures | saturated | bias / jitter | estimate RMSE "
+                f"(EKF of {reference}) | t med / p95 [ms] | ISE median | true state: success, "
+                "ISE |", "|---|---|---|---|---|---|---|---|---|"]
         for r in mine:
             est = ", ".join(f"{k} {_g(x)}" + (f" ({_g(ref['rmse'][k])})" if ref and
                                              r is not ref else "")
@@ -121,7 +151,8 @@ def render(rows: list[dict], true_rows: dict, reference: str) -> str:
             t = true_rows.get((variant, r["controller"]))
             ts = "" if t is None else f"{100 * t['success']:.0f} %, {_g(t['ISE'])}"
             out.append(f"| {r['controller']} | {100 * r['success']:.0f} % ({r['n']}) | "
-                       f"{r['failures']} | {100 * r['saturated']:.0f} % | {est} | "
+                       f"{r['failures']} | {100 * r['saturated']:.0f} % | "
+                       f"{_g(r['offset'][0])} / {_g(r['offset'][1])} | {est} | "
                        f"{_g(r['t_med'])} / {_g(r['t_p95'])} | {_g(r['ISE'])} | {ts} |")
     return "\n".join(out) + "\n"
 
