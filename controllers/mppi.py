@@ -38,10 +38,11 @@ keeps them.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 import numpy as np
 
+from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
@@ -53,11 +54,13 @@ from nmpcbench.controllers.sampling import (
     softmin_weights,
     weighted_mean,
 )
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
+from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.core.objective import Objective, resolve
 from nmpcbench.plugins.space import DeclaredSpace
+from nmpcbench.plugins.validation import check_choices
 
 
 class MPPI:
@@ -91,7 +94,8 @@ class MPPI:
         constraint_weight: float = 1e3
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
-        eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+        eval_path: EvalPath = "auto"
+        objective: str | dict | Objective | None = None  # instead of tracking (core.objective)
 
         def __post_init__(self) -> None:
             integer("mppi", "samples", self.samples, "give the number of sampled sequences K "
@@ -115,7 +119,7 @@ class MPPI:
                         "the constraints)")
             integer("mppi", "iterations", self.iterations, "give the sample-weight-update "
                     "passes per control step")
-            one_of("mppi", "eval_path", self.eval_path, ("auto", "compiled", "interpreted"))
+            check_choices(self, "mppi")
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()
@@ -125,6 +129,12 @@ class MPPI:
 
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
+        obj = getattr(self, "objective", None)
+        if self.config.objective is not None:
+            out["objective"] = (self.config.objective.describe() if isinstance(
+                self.config.objective, Objective) else self.config.objective)
+        if obj is not None:
+            out["objective_used"] = obj.describe()
         out.update(horizon_used=getattr(self, "Tp", None), eval_path_used=self.eval_path,
                    **self.estimating.describe())
         return out
@@ -143,8 +153,9 @@ class MPPI:
         self.sigma = per_component(c.sigma, model.s, "mppi: sigma") * (plant.u_max - plant.u_min)
         Q, R, S = physical_weights(plant, c.q, c.r, c.effort, "mppi")
         self.stab = plant.stabilizer if c.stabilizer else None
+        self.objective = resolve(plant, c.objective, "mppi")
         self.rollout = Rollout(model, self.Tp, self.K, shared_x0=True, stabilizer=self.stab,
-                               path=c.eval_path)
+                               path=c.eval_path, objective=self.objective)
         ro = self.ro = self.rollout.bind()
         self.eval_path = ro.path
         ro.q_track[...], ro.r_rate[...], ro.r_effort[...] = Q, R, S

@@ -49,6 +49,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
@@ -62,10 +63,12 @@ from nmpcbench.controllers.sampling import (
     weighted_indices,
     weighted_mean,
 )
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
+from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
 from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.interfaces import ParticleEstimator, Problem, Step
+from nmpcbench.core.objective import Objective, resolve
 from nmpcbench.plugins.space import DeclaredSpace
+from nmpcbench.plugins.validation import check_choices
 
 
 class PFMPC:
@@ -96,7 +99,8 @@ class PFMPC:
         x0: Literal["particles", "mean"] = "particles"
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
-        eval_path: Literal["auto", "compiled", "interpreted"] = "auto"
+        eval_path: EvalPath = "auto"
+        objective: str | dict | Objective | None = None  # instead of tracking (core.objective)
 
         def __post_init__(self) -> None:
             integer("pfmpc", "particles", self.particles, "give the number of control "
@@ -116,8 +120,7 @@ class PFMPC:
             in_range("pfmpc", "resample_threshold", self.resample_threshold, "give the "
                      "fraction of N below which the effective sample size triggers "
                      "resampling", 0, 1)
-            one_of("pfmpc", "x0", self.x0, ("particles", "mean"))
-            one_of("pfmpc", "eval_path", self.eval_path, ("auto", "compiled", "interpreted"))
+            check_choices(self, "pfmpc")
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()
@@ -127,6 +130,12 @@ class PFMPC:
 
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
+        obj = getattr(self, "objective", None)
+        if self.config.objective is not None:
+            out["objective"] = (self.config.objective.describe() if isinstance(
+                self.config.objective, Objective) else self.config.objective)
+        if obj is not None:
+            out["objective_used"] = obj.describe()
         out.update(horizon_used=getattr(self, "Tp", None), eval_path_used=self.eval_path,
                    x0_used=getattr(self, "x0_mode", None), **self.estimating.describe())
         return out
@@ -147,8 +156,9 @@ class PFMPC:
         est = self.estimating.estimator
         self.cloud_of = est if isinstance(est, ParticleEstimator) else None
         self.x0_mode = "particles" if c.x0 == "particles" and self.cloud_of else "mean"
+        self.objective = resolve(plant, c.objective, "pfmpc")
         self.rollout = Rollout(model, self.Tp, self.N, shared_x0=self.x0_mode == "mean",
-                               path=c.eval_path)
+                               path=c.eval_path, objective=self.objective)
         ro = self.ro = self.rollout.bind()
         self.eval_path = ro.path
         ro.q_track[...], ro.r_rate[...], ro.r_effort[...] = Q, R, 0.0

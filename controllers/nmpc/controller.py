@@ -24,7 +24,11 @@ the ``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started
 the retry. Why: the exact Hessian is indefinite on the harder plants, where the line search
 rejected its steps until the iteration limit and IPOPT retried; Gauss-Newton converges where
 it did not, in the same or fewer iterations everywhere, to the same closed loop within the
-tolerance. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
+tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active set) takes the same SQP iterations
+at less CPU time per step where no plant constraint binds (CasADi's wheels build HPIPM on
+BLASFEO's generic kernels), but where the L1 slacks of an active soft constraint enter the QP
+it stops short of the SQP's tolerance and the SQP runs into its iteration limit, so it is not
+the default. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
 "none"`` solves in physical units (the same OCP, for comparison). ``fatrop`` has the smallest
 p95 step time on the long-horizon cases (a primal warm start, a few interior-point iterations
 each step), SQP the smallest median elsewhere; ``rti`` one iteration per step; IPOPT stays an
@@ -52,7 +56,24 @@ that plan where it satisfies every constraint: it is then the constrained proble
 too (:class:`nmpcbench.controllers.nmpc.ocp.Screen`), found on a problem without slacks or
 inequality rows, which the QP solves in a fraction of the time. Only where the plan would
 violate a constraint is the full problem solved (:mod:`nmpcbench.controllers.nmpc.chain`).
-``"off"``: always the full problem.
+``"off"``: always the full problem. A constraint's own ``weight`` (the plant's or a study's,
+``constraints = { T = { max = 140, kind = "soft", weight = 100 } }``) replaces
+``constraint_weight`` for that constraint; general path constraints ``g(x, u)`` and terminal
+constraints on x_N enter the same way (:mod:`nmpcbench.controllers.nmpc.ocp`).
+
+Objective: ``objective = "tracking"`` (default, eq. 5), the name of one of the plant's
+objectives (``"economic"``) or ``{ stage = "...", terminal = "..." }`` expressions over the
+plant's signal names (:mod:`nmpcbench.core.objective`); the custom cost replaces the tracking
+term, the rate, effort, soft-box and constraint terms stay. Such a cost is not a sum of squares,
+so ``hessian = "gauss-newton"`` falls back to the exact Hessian (``describe()["hessian_used"]``
+says which was used, and why).
+
+``eval_path = "compiled"`` (or ``"auto"``: compiled where a C compiler works) evaluates the
+primary and screening solvers' NLP functions as compiled code (cached,
+:func:`.solvers.compiled_nlpsol`): the same iterations, each cheaper (the Jacobian of the
+dynamics is most of an SQP iteration besides the QP), for a compile of tens of seconds per new
+OCP at its first build on a machine. ``"interpreted"`` (default) compiles nothing. The IPOPT
+retry always runs interpreted (it is rare).
 """
 
 from __future__ import annotations
@@ -62,16 +83,19 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.nmpc.chain import SolverChain
-from nmpcbench.controllers.nmpc.ocp import CONSTRAINT_MODES, OcpSpec, build_ocp, build_screen
-from nmpcbench.controllers.nmpc.solvers import HESSIANS, QP_SOLVERS, SOLVERS, make_solver
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, one_of, positive
+from nmpcbench.controllers.nmpc.ocp import OcpSpec, build_ocp, build_screen
+from nmpcbench.controllers.nmpc.solvers import make_solver
+from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
 from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.core.objective import Objective, resolve
 from nmpcbench.plugins.space import DeclaredSpace
+from nmpcbench.plugins.validation import check_choices
 
 #: iteration limit per solve where ``max_iter`` is not given. SQP: on the five NMPC cases of
 #: the Table 5 study (10 seeds each, quadrotor case 2 also with the particle filter) every
@@ -121,6 +145,8 @@ class NMPC:
         constraint_weight: float = 1e4
         constraint_weight_sq: float = 1.0
         screening: Literal["on", "off"] = "on"
+        objective: str | dict | Objective | None = None
+        eval_path: EvalPath = "interpreted"
         solver_options: dict = field(default_factory=dict)
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
@@ -142,16 +168,7 @@ class NMPC:
                     "step, or leave it out for the solver's default (MAX_ITER)")
             positive("nmpc", "tol", self.tol, "give the solver's convergence tolerance "
                      "(1e-6 by default)")
-            one_of("nmpc", "solver", self.solver, SOLVERS)
-            one_of("nmpc", "qp_solver", self.qp_solver, QP_SOLVERS)
-            one_of("nmpc", "hessian", self.hessian, HESSIANS)
-            one_of("nmpc", "scaling", self.scaling, ("box", "none"))
-            one_of("nmpc", "dual_tol", self.dual_tol, ("absolute", "scaled"))
-            one_of("nmpc", "effort_ref", self.effort_ref, ("u0", "zero"))
-            one_of("nmpc", "warm_start", self.warm_start, ("shift", "none"))
-            one_of("nmpc", "fallback", self.fallback, ("plan", "hold"))
-            one_of("nmpc", "constraints", self.constraints, CONSTRAINT_MODES)
-            one_of("nmpc", "screening", self.screening, ("on", "off"))
+            check_choices(self, "nmpc")
             nonnegative("nmpc", "constraint_weight", self.constraint_weight, "give the L1 "
                         "penalty rho per constraint scale and step (1e4 by default)")
             nonnegative("nmpc", "constraint_weight_sq", self.constraint_weight_sq, "give the "
@@ -162,6 +179,7 @@ class NMPC:
         self.estimating = Estimating("nmpc", c.estimator, c.estimator_params)
         self.needs_true_state = False
         self.ocp = None
+        self.objective: Objective | None = None
 
     # construction ---------------------------------------------------------------------------
     def build(self, problem: Problem) -> None:
@@ -179,19 +197,23 @@ class NMPC:
             du_max=None if c.du_max is None else per_component(c.du_max, s, "nmpc: du_max"),
             constraints=c.constraints, constraint_weight=float(c.constraint_weight),
             constraint_weight_sq=float(c.constraint_weight_sq), scaling=c.scaling,
+            objective=resolve(plant, c.objective, "nmpc"),
         )
+        self.objective = spec.objective
         self.ocp = ocp = build_ocp(model, problem, spec)
+        # a custom cost is no sum of squares: its Hessian is not Gauss-Newton's
+        self.hessian = c.hessian if ocp.least_squares else "exact"
         warm = c.warm_start == "shift"
         max_iter = MAX_ITER[c.solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, c.solver, c.qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats, c.hessian, c.dual_tol)
+                              c.solver_options, c.stats, self.hessian, c.dual_tol, c.eval_path)
         retry = (make_solver(ocp, "ipopt", c.qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
                              warm)
                  if c.retry == "ipopt" and c.solver != "ipopt" else None)
         red = build_screen(model, problem, spec, ocp) if c.screening == "on" else None
         screen = None if red is None else (red, make_solver(
             red.ocp, c.solver, c.qp_solver, max_iter, c.tol, warm, c.solver_options,
-            c.stats, c.hessian, c.dual_tol))
+            c.stats, self.hessian, c.dual_tol, c.eval_path))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state
@@ -212,9 +234,17 @@ class NMPC:
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
         out.update(self.estimating.describe())
+        if self.config.objective is not None:
+            out["objective"] = (self.config.objective.describe() if isinstance(
+                self.config.objective, Objective) else self.config.objective)
         if self.ocp is not None:
             out.update(horizon_used=self.ocp.N, Q=self.ocp.Q.tolist(), R=self.ocp.R.tolist(),
                        S=self.ocp.S.tolist(), n_var=self.ocp.n_var)
+            if self.objective is not None:
+                out.update(objective_used=self.objective.describe(), hessian_used=self.hessian)
+                if self.hessian != self.config.hessian:
+                    out["hessian_note"] = ("the objective is not a sum of squares: the exact "
+                                           "Hessian replaces Gauss-Newton")
         return out
 
     # one control step ----------------------------------------------------------------------

@@ -11,17 +11,31 @@ Construction apart from execution, in three calls:
   for bit the run of a freshly built object, and a reset is cheap (well below a millisecond
   for the shipped controllers).
 - ``step(k, y)`` / ``update(k, y, u_prev)``: only evaluate.
+
+The plugin contract is these Protocols and nothing else: a controller or estimator class
+declares its parameters (``Config``, a frozen dataclass), a one-line ``summary`` and the
+methods of its protocol; its instances hold the attributes the protocol annotates
+(``needs_true_state``; ``P`` for an estimator). Two capabilities are optional, each its own
+Protocol: :class:`Describes` (``describe()``, facts recorded with every run) and
+:class:`DeclaresSpace` (``tune_space``, the default search space of tuning); read them with
+:func:`described` and :func:`declared_space_of`. The registry's ``check_plugin`` checks a
+class against exactly these declarations (:func:`members`), :func:`check_built` the instance
+attributes once built.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
+import typing
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from nmpcbench.core.errors import MeasurementError
+from nmpcbench.core.errors import ConfigError, MeasurementError
 from nmpcbench.core.model import DiscreteModel, Plant
 
 
@@ -106,6 +120,10 @@ class Controller(Protocol):
     ``true`` estimator).
     """
 
+    #: its parameters: a frozen dataclass (validated from a study's table or ``--set``)
+    Config: ClassVar[type]
+    #: one line for ``nmpcbench list``
+    summary: ClassVar[str]
     needs_true_state: bool
 
     def build(self, problem: Problem) -> None:
@@ -129,6 +147,10 @@ class Estimator(Protocol):
     step (u(k-1); ``u0`` at k = 0) and returns x_hat(k|k). ``P`` is its covariance, or None.
     """
 
+    #: its parameters: a frozen dataclass
+    Config: ClassVar[type]
+    #: one line for ``nmpcbench list``
+    summary: ClassVar[str]
     needs_true_state: bool
     P: np.ndarray | None
 
@@ -140,6 +162,82 @@ class Estimator(Protocol):
 
     def update(self, k: int, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         ...
+
+
+@runtime_checkable
+class Describes(Protocol):
+    """Optional: a controller or estimator that reports facts about itself (its configuration,
+    defaults it derived from the plant at build), recorded with every run."""
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-friendly facts, valid after ``build``."""
+        ...
+
+
+@runtime_checkable
+class DeclaresSpace(Protocol):
+    """Optional: a controller class that declares its default tuning search space,
+    ``parameter -> (low, high)`` or ``parameter -> {"low", "high", "log", ...}``
+    (:mod:`nmpcbench.plugins.space`)."""
+
+    tune_space: ClassVar[Mapping[str, Any]]
+
+
+#: the protocol a plugin of each kind follows, and the optional ones any plugin may
+PROTOCOLS: dict[str, type] = {"controller": Controller, "estimator": Estimator}
+OPTIONAL: tuple[type, ...] = (Describes, DeclaresSpace)
+
+
+@dataclass(frozen=True)
+class Members:
+    """What a protocol declares: class attributes (``ClassVar``), instance attributes and
+    methods (name -> the arguments they take after ``self``)."""
+
+    class_attributes: tuple[str, ...]
+    instance_attributes: tuple[str, ...]
+    methods: dict[str, tuple[str, ...]]
+
+
+@functools.cache
+def members(protocol: type) -> Members:
+    """The members ``protocol`` (and the protocols it extends) declares."""
+    hints = typing.get_type_hints(protocol)
+    cls_attrs = tuple(k for k, v in hints.items() if typing.get_origin(v) is ClassVar)
+    inst_attrs = tuple(k for k in hints if k not in cls_attrs)
+    methods: dict[str, tuple[str, ...]] = {}
+    for base in reversed(protocol.__mro__):
+        if base in (object, typing.Protocol, typing.Generic) or not getattr(
+                base, "_is_protocol", False):
+            continue
+        for k, v in vars(base).items():
+            if inspect.isfunction(v) and not k.startswith("_"):
+                methods[k] = tuple(inspect.signature(v).parameters)[1:]
+    return Members(cls_attrs, inst_attrs, methods)
+
+def check_built(plugin: Any, protocol: type, who: str) -> None:
+    """Raise a :class:`ConfigError` unless the built ``plugin`` holds the instance attributes
+    ``protocol`` declares (``needs_true_state``; ``P`` for an estimator)."""
+    missing = [a for a in members(protocol).instance_attributes if not hasattr(plugin, a)]
+    if missing:
+        raise ConfigError(f"{who} ({type(plugin).__module__}.{type(plugin).__qualname__}) has "
+                          f"no {missing} after build; set them in __init__ or build (the "
+                          f"{protocol.__name__} protocol, nmpcbench.core.interfaces)")
+
+
+def describes(plugin: Any) -> bool:
+    """Whether ``plugin`` follows :class:`Describes` (tested on its member: an ``isinstance``
+    against a runtime Protocol costs ~50 us, too much once per run)."""
+    return callable(getattr(plugin, "describe", None))
+
+
+def described(plugin: Any) -> dict[str, Any]:
+    """What a built controller or estimator reports (:class:`Describes`), or ``{}``."""
+    return dict(plugin.describe() or {}) if describes(plugin) else {}
+
+
+def declared_space_of(cls: Any) -> Mapping[str, Any] | None:
+    """The search space a controller class declares (:class:`DeclaresSpace`), or None."""
+    return getattr(cls, "tune_space", None) or None
 
 
 @dataclass(frozen=True, eq=False)
