@@ -1,13 +1,14 @@
 """Why MPPI, PF-MPC and CACC fail with their defaults on the test-only hot process
 (``tests/plants_testonly.py``), where NMPC+EKF succeeds: measured, on held-out seeds 10000..
 
-    python benchmarks/defaults_why_hot_process.py [--seeds 5]
+    python benchmarks/defaults_why_hot_process.py [--seeds 5] [--out PATH | --record]
 
 Per controller, with its default estimator and fed the true state: successes, and over the
 last quarter of each run the temperature error's bias (|mean|) and jitter (std) in units of
 the success band (2 K), the share of steps with the input within 2 kW of a bound, and the
 estimate's RMSE (medians over the runs). Then the sampling noise swept (MPPI ``sigma``,
-PF-MPC ``sigma_v``).
+PF-MPC ``sigma_v``). The JSON ``defaults_why_hot_process.json`` goes to the committed
+``benchmarks/results/`` only with ``--record``.
 
 Measured (5 seeds, loaded 2-core machine): NMPC 5/5 (bias 0.16, jitter 0.20); MPPI, PF-MPC,
 CACC robust and paper 0/5 with the EKF's estimate as good as NMPC's (T 0.37 K, q 0.59 kW)
@@ -25,6 +26,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop
@@ -63,20 +65,25 @@ def measure(plant, name: str, params: dict, seeds: range) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=5)
+    add_output_args(ap, "defaults_why_hot_process.json")
     a = ap.parse_args()
     plant, seeds = hot_process(), range(SEED0, SEED0 + a.seeds)
+    out: dict = {"seeds": list(seeds), "rows": [], "sweeps": []}
     for est in ("default", "true"):
         for label, name, params in ROWS:
             p = dict(params, **({"estimator": "true"} if est == "true" else {}))
             m = measure(plant, name, p, seeds)
+            out["rows"].append({"estimator": est, "controller": label, **m})
             print(f"{est:7s} {label:12s} {m['success']}/{a.seeds}  bias {m['bias']:.3g}  "
                   f"jitter {m['jitter']:.3g}  sat {100 * m['sat']:.0f} %  RMSE T "
                   f"{m['rmse_T']:.3g} K, q {m['rmse_q']:.3g} kW", flush=True)
     for name, key, values in SWEEPS:
         for value in values:
             m = measure(plant, name, {key: value}, seeds)
+            out["sweeps"].append({"controller": name, key: value, **m})
             print(f"{name} {key} = {value}: {m['success']}/{a.seeds}  bias {m['bias']:.3g}  "
                   f"jitter {m['jitter']:.3g}", flush=True)
+    write_results(output_path(a), out, default=float)
 
 
 if __name__ == "__main__":
