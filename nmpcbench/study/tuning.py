@@ -302,8 +302,9 @@ def read_tuned(path: Path) -> dict[tuple[str, str], tuple[str, Tuned, dict[str, 
         return {}
     try:
         data = tomllib.loads(path.read_text())
-        head = {k: data[k] for k in ("tuner", "budget", "seeds", "metric", "sampler",
-                                     "sampler_seed", "batch", "penalty") if k in data}
+        keys: tuple[str, ...] = ("tuner", "budget", "seeds", "metric", "sampler",
+                                 "sampler_seed", "batch", "penalty")
+        head: dict[str, Any] = {k: data[k] for k in keys if k in data}
         return {(c["variant"], c["controller"]): (
             c["hash"], Tuned(c["variant"], c["controller"], dict(c["params"]),
                              float(c["value"]), int(c["candidates"])),
