@@ -48,12 +48,16 @@ def pytest_unconfigure(config):
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_code_cache(tmp_path_factory):
     """Compiled libraries go to a folder of this test session (never the user's cache):
-    ``NMPCBENCH_TEST_CACHE_DIR`` names one to reuse between sessions. Set in os.environ, so
-    the workers and command lines the tests start use it too."""
+    ``NMPCBENCH_TEST_CACHE_DIR`` names one to reuse between sessions. Only the quick first
+    build (``NMPCBENCH_FINAL_BUILD=never``, unless the session sets it): no optimized build
+    in the background outlives the tests, and the numbers are those of the optimized build
+    (:mod:`nmpcbench.compute.libcache`). Set in os.environ, so the workers and command lines
+    the tests start use them too."""
     folder = os.environ.get("NMPCBENCH_TEST_CACHE_DIR") or str(
         tmp_path_factory.mktemp("compiled"))
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("NMPCBENCH_CACHE_DIR", folder)
+        mp.setenv("NMPCBENCH_FINAL_BUILD", os.environ.get("NMPCBENCH_FINAL_BUILD") or "never")
         yield folder
 
 

@@ -6,7 +6,9 @@
 the PLT instead of inlining it. With the flag it inlines them, and ``-O3`` unrolls the short
 element loops of the fused graph. Neither flag permits reassociation, contraction into fused
 multiply-adds or any other change of the floating-point operations, so results are those of
-the default flags bit for bit. ``NMPCBENCH_CFLAGS``, where set, replaces these flags as it
+the default flags bit for bit (``-ffp-contract=off``: nor FMA contraction on targets that have
+it, as in the defaults). The first build on a machine is at ``-O1``
+(:mod:`nmpcbench.compute.libcache`). ``NMPCBENCH_CFLAGS``, where set, replaces these flags as it
 replaces the defaults (:func:`nmpcbench.compute.codegen.compile_function`).
 """
 
@@ -17,7 +19,7 @@ import casadi as ca
 from nmpcbench.compute.codegen import Buffered
 
 #: compiler flags of CACC's Functions (``-fPIC -shared`` make the library)
-FLAGS = ("-O3", "-fno-semantic-interposition", "-fPIC", "-shared")
+FLAGS = ("-O3", "-fno-semantic-interposition", "-ffp-contract=off", "-fPIC", "-shared")
 
 
 def compiled(fn: ca.Function, path: str = "auto") -> Buffered:

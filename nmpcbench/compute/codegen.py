@@ -10,8 +10,11 @@ Two remedies, used together by :class:`Buffered`:
 - :func:`compile_function`: ``Function.generate`` to C, ``gcc -O2 -shared``, load the library
   with ``casadi.external`` (another ~4x). Libraries are cached on disk, keyed by a hash of the
   generated source and the compiler flags, so each distinct Function is compiled once per
-  machine (a CSTR rollout compiles in ~0.3 s). Cache directory: ``$NMPCBENCH_CACHE_DIR``, else
-  ``$XDG_CACHE_HOME/nmpcbench/casadi``, else ``~/.cache/nmpcbench/casadi``.
+  machine, by one process at a time; where the optimized library is missing, a quick ``-O1``
+  build serves first and the optimized one is compiled in the background
+  (:mod:`nmpcbench.compute.libcache`, which says why the numbers are the same). Cache
+  directory: ``$NMPCBENCH_CACHE_DIR``, else ``$XDG_CACHE_HOME/nmpcbench/casadi``, else
+  ``~/.cache/nmpcbench/casadi``.
 
 Evaluation paths (``path`` arguments): ``"compiled"`` (raise if no compiler works),
 ``"interpreted"`` (CasADi's virtual machine), ``"auto"`` (compiled when a C compiler is found
@@ -28,7 +31,9 @@ Environment overrides (to measure how results move with the evaluation path, e.g
 ``nmpcbench baseline``): ``NMPCBENCH_EVAL_PATH`` (``auto``, ``compiled`` or ``interpreted``)
 replaces the path wherever a caller asks for ``"auto"`` (an explicit path is kept), and
 ``NMPCBENCH_CFLAGS`` (e.g. ``"-O0"`` or ``"-O3 -march=native"``) replaces the optimization
-flags of :data:`DEFAULT_FLAGS` (``-fPIC -shared`` are always added). Unset: the defaults.
+flags of :data:`DEFAULT_FLAGS` (``-fPIC -shared`` are always added) and is built as given, with
+no quick first build. Unset: the defaults. ``NMPCBENCH_FINAL_BUILD`` (``background``, ``now``,
+``never``) says when the optimized build is made (:mod:`nmpcbench.compute.libcache`).
 
 Memory layout: CasADi stores matrices column-major, numpy C-order arrays row-major, so a CasADi
 ``(rows, cols)`` input is a numpy ``(cols, rows)`` array -- batch first, one sample per row.
@@ -38,7 +43,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import hashlib
 import os
 import shlex
 import shutil
@@ -50,11 +54,12 @@ from pathlib import Path
 
 import casadi as ca
 
+from nmpcbench.compute import libcache
 from nmpcbench.core.buffers import BufferedFunction, densified
 from nmpcbench.core.errors import ConfigError
 
 PATHS = ("auto", "compiled", "interpreted")
-DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
+DEFAULT_FLAGS = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")
 
 
 @dataclass(frozen=True, eq=False)
@@ -124,7 +129,8 @@ def compile_function(
             raise ConfigError(f"NMPCBENCH_EVAL_PATH={path!r} is unknown; use one of {PATHS}")
     if path not in PATHS:
         raise ConfigError(f"evaluation path {path!r} is unknown; use one of {PATHS}")
-    if os.environ.get("NMPCBENCH_CFLAGS"):  # replaces every caller's optimization flags
+    exact = bool(os.environ.get("NMPCBENCH_CFLAGS"))  # built as given, no quick first build
+    if exact:  # replaces every caller's optimization flags
         flags = (*shlex.split(os.environ["NMPCBENCH_CFLAGS"]), "-fPIC", "-shared")
     if path == "interpreted":
         return CompiledFunction(fn, "interpreted", "requested")
@@ -137,7 +143,7 @@ def compile_function(
             )
         return CompiledFunction(fn, "interpreted", "no C compiler found")
     try:
-        lib = _build_library(fn, compiler, tuple(flags))
+        lib = _build_library(fn, compiler, tuple(flags), exact)
         return CompiledFunction(ca.external(fn.name(), str(lib)), "compiled", "", str(lib))
     except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
         if path == "compiled":
@@ -145,8 +151,11 @@ def compile_function(
         return CompiledFunction(fn, "interpreted", f"compilation failed: {exc}")
 
 
-def _build_library(fn: ca.Function, compiler: str, flags: tuple[str, ...]) -> Path:
-    """Generate C for ``fn``, compile it unless a library of the same source exists."""
+def _build_library(fn: ca.Function, compiler: str, flags: tuple[str, ...],
+                   exact: bool) -> Path:
+    """Generate C for ``fn`` and return a cached library of it, compiling one if needed:
+    ``flags`` as given when ``exact`` or in mode ``"now"``, else the quick first build where
+    the optimized library is missing (:mod:`nmpcbench.compute.libcache`)."""
     root = cache_dir()
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=root) as tmp:
@@ -157,15 +166,17 @@ def _build_library(fn: ca.Function, compiler: str, flags: tuple[str, ...]) -> Pa
         src = Path(gen.generate(str(Path(tmp).resolve()) + os.sep))
         text = src.read_bytes()
         version = getattr(ca, "__version__", "?")
-        key = hashlib.sha256(text + " ".join((compiler, *flags, version)).encode())
-        lib = root / f"{fn.name()}_{key.hexdigest()[:20]}.so"
-        if lib.exists():
-            return lib
-        out = Path(tmp) / "lib.so"
-        subprocess.run([compiler, *flags, str(src), "-o", str(out)], check=True,
-                       capture_output=True, timeout=600)
-        os.replace(out, lib)  # atomic: concurrent builders never see a partial library
-    return lib
+        final = libcache.library_path(root, fn.name(), text, compiler, flags, version)
+        mode = libcache.final_build_mode()
+        quick = libcache.first_flags(flags)
+        if final.exists() or exact or mode == "now" or quick == flags:
+            libcache.compile_into(compiler, flags, src, final)
+            return final
+        first = libcache.library_path(root, fn.name(), text, compiler, quick, version)
+        libcache.compile_into(compiler, quick, src, first)
+        if mode == "background":
+            libcache.schedule_final(compiler, flags, text, final)
+        return first
 
 
 class Buffered(BufferedFunction):

@@ -1,0 +1,196 @@
+"""A study's first run on a new machine (empty compile cache) against the warm run.
+
+Usage: ``python benchmarks/bench_cold_start.py [--study quick] [--runs N] [--workers 2]
+[--compare NMPCBENCH] [--out PATH | --record]``
+
+For each command (this checkout's ``nmpcbench``, and with ``--compare`` another installation's,
+e.g. ``/work/main/.venv/bin/nmpcbench``, measured in the same session, its cold run right after
+this one's, so both see the same load), ``nmpcbench run STUDY --no-plots --quiet --workers W``:
+
+1. **cold**: into an empty compile cache (a temporary ``NMPCBENCH_CACHE_DIR``);
+2. the optimized builds the cold run left to the background are waited for (their time is
+   reported; a run started meanwhile would load the quick builds, with the same numbers);
+3. **warm**: the same study again on the now full cache, twice (the faster counts: load on a
+   shared machine only adds).
+
+Every gcc call goes through a logging wrapper (``$CC``): the number of builds, their flags and
+seconds, and the libraries built twice (by two processes). The cold and the warm records are
+compared run by run (every per-run quantity, :func:`nmpcbench.study.baseline_runs.run_values`,
+and the trajectories bit for bit). Prints the cold/warm ratio (goal <= 1.5) and writes JSON.
+Wall times include Python's start, the study's load and the workers' start: the time a user
+waits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from _results import add_output_args, output_path, write_results
+
+from nmpcbench.compute.codegen import find_compiler
+from nmpcbench.compute.libcache import pending_builds
+from nmpcbench.study.baseline_runs import run_values
+from nmpcbench.study.runner import load_records, load_study_dir
+
+GOAL = 1.5
+WRAPPER = """#!/bin/sh
+# logs every compile: start, end, exit code, a checksum of the C source, the arguments
+t0=$(date +%s.%N)
+sum="- -"
+for a in "$@"; do case "$a" in *.c) sum=$(cksum < "$a");; esac; done
+{compiler} "$@"
+rc=$?
+echo "$t0 $(date +%s.%N) $rc $sum $*" >> {log}
+exit $rc
+"""
+
+
+def _wrapper(folder: Path) -> tuple[Path, Path]:
+    compiler = find_compiler()
+    if compiler is None:
+        sys.exit("bench_cold_start: no C compiler found (gcc, cc, clang or $CC)")
+    log = folder / "gcc.log"
+    cc = folder / "cc"
+    cc.write_text(WRAPPER.format(compiler=compiler, log=log))
+    cc.chmod(0o755)
+    return cc, log
+
+
+def _builds(log: Path) -> list[dict]:
+    """The logged compiles (``--version`` queries left out), in order."""
+    rows = []
+    for line in log.read_text().splitlines() if log.exists() else []:
+        t0, t1, rc, crc, size, *args = line.split()
+        if "--version" in args:
+            continue
+        src = next((a for a in args if a.endswith(".c")), "?")
+        level = next((a for a in args if a.startswith("-O")), "-O0")
+        rows.append({"seconds": float(t1) - float(t0), "level": level, "rc": int(rc),
+                     "function": re.sub(r"_[0-9a-f]{20}$", "", Path(src).stem),
+                     "source": f"{crc}:{size}"})
+    return rows
+
+
+def _run(cmd: str, study: str, out: Path, cache: Path, cc: Path, args) -> float:
+    env = dict(os.environ, NMPCBENCH_CACHE_DIR=str(cache), CC=str(cc))
+    argv = [cmd, "run", study, "--no-plots", "--quiet", "--workers", str(args.workers),
+            "--out", str(out), "--overwrite"]
+    if args.runs:
+        argv += ["--runs", str(args.runs)]
+    t0 = time.perf_counter()
+    subprocess.run(argv, env=env, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def _wait_background(cache: Path, timeout_s: float = 1800.0) -> float:
+    t0 = time.perf_counter()
+    while pending_builds(cache) and time.perf_counter() - t0 < timeout_s:
+        time.sleep(0.5)
+    return time.perf_counter() - t0
+
+
+def _same_numbers(a: Path, b: Path) -> dict:
+    """Run-by-run comparison of two results folders of one study."""
+    study = load_study_dir(a)
+    ra, rb = load_records(a, study), load_records(b, study)
+    va, vb = run_values(ra), run_values(rb)
+    moved = [k for k in va if k not in vb or va[k].outcome != vb[k].outcome or not all(
+        np.array_equal(va[k].values[q], vb[k].values.get(q, np.nan), equal_nan=True)
+        for q in va[k].values)]
+    traj_moved = 0
+    for npz in sorted(a.glob("runs/**/*.npz")):
+        other = b / npz.relative_to(a)
+        with np.load(npz) as x, np.load(other) as y:
+            traj_moved += any(not np.array_equal(x[n], y[n], equal_nan=True)
+                              for n in x.files if "time" not in n)
+    return {"runs": len(va), "runs_moved": len(moved), "trajectory_files_moved": traj_moved,
+            "identical": not moved and not traj_moved and len(va) == len(vb),
+            "moved": [list(map(str, k)) for k in moved[:10]]}
+
+
+def measure(cmd: str, args, work: Path) -> dict:
+    cache, results = work / "cache", work / "results"
+    cc, log = _wrapper(work)
+    cold = _run(cmd, args.study, results / "cold", cache, cc, args)
+    cold_builds = _builds(log)
+    background = _wait_background(cache)
+    all_builds = _builds(log)
+    warm = [_run(cmd, args.study, results / f"warm{i}", cache, cc, args) for i in range(2)]
+    twice = [k for k, n in Counter((b["source"], b["level"]) for b in all_builds).items()
+             if n > 1]
+    levels = Counter(b["level"] for b in cold_builds)
+    res = {
+        "command": cmd, "cold_s": cold, "warm_s": min(warm), "warm_runs_s": warm,
+        "ratio": cold / min(warm),
+        "builds_in_cold_run": len(cold_builds),
+        "gcc_seconds_in_cold_run": sum(b["seconds"] for b in cold_builds),
+        "levels_in_cold_run": dict(levels),
+        "slowest_builds": sorted(({k: b[k] for k in ("function", "level", "seconds")}
+                                  for b in cold_builds), key=lambda b: -b["seconds"])[:6],
+        "background_builds": len(all_builds) - len(cold_builds),
+        "background_gcc_seconds": sum(b["seconds"] for b in all_builds[len(cold_builds):]),
+        "background_wait_s": background,
+        "libraries_built_twice": len(twice),
+        "cold_vs_warm": _same_numbers(results / "cold", results / "warm0"),
+    }
+    return res
+
+
+def _print(label: str, r: dict) -> None:
+    same = r["cold_vs_warm"]
+    warm = ", ".join(f"{w:.1f}" for w in r["warm_runs_s"])
+    print(f"{label}: {r['command']}\n"
+          f"  cold {r['cold_s']:.1f} s, warm {r['warm_s']:.1f} s (runs {warm}): ratio "
+          f"{r['ratio']:.2f} (goal <= {GOAL})\n"
+          f"  cold run: {r['builds_in_cold_run']} gcc builds {r['levels_in_cold_run']}, "
+          f"{r['gcc_seconds_in_cold_run']:.1f} s of gcc wall in all; libraries built twice: "
+          f"{r['libraries_built_twice']}\n"
+          f"  slowest: " + ", ".join(f"{b['function']} {b['level']} {b['seconds']:.1f} s"
+                                     for b in r["slowest_builds"][:4]) + "\n"
+          f"  background: {r['background_builds']} optimized builds, "
+          f"{r['background_gcc_seconds']:.1f} s of gcc, waited {r['background_wait_s']:.1f} s "
+          "after the cold run\n"
+          f"  cold vs warm numbers: {same['runs']} runs, {same['runs_moved']} moved, "
+          f"{same['trajectory_files_moved']} trajectory files moved")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--study", default="quick", help="a study file or shipped name")
+    ap.add_argument("--runs", type=int, default=None, help="runs per cell (default: the study's)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--compare", metavar="NMPCBENCH", help="another installation's nmpcbench "
+                    "command, measured the same way right after this one (e.g. main's)")
+    add_output_args(ap, "bench_cold_start.json")
+    args = ap.parse_args()
+    here = shutil.which("nmpcbench", path=str(Path(sys.executable).parent)) or "nmpcbench"
+    cmds = [("this checkout", here)] + ([("compared", args.compare)] if args.compare else [])
+    load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    out: dict = {"study": args.study, "runs": args.runs, "workers": args.workers,
+                 "machine": platform.platform(), "cores": os.cpu_count(),
+                 "load_at_start": load0, "results": {}}
+    for label, cmd in cmds:
+        with tempfile.TemporaryDirectory(prefix="bench_cold_start_") as tmp:
+            out["results"][label] = r = measure(cmd, args, Path(tmp))
+        _print(label, r)
+    out["load_at_end"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"load average {out['load_at_start']:.1f} at the start, {out['load_at_end']:.1f} at "
+          f"the end ({out['cores']} cores)")
+    write_results(output_path(args), out)
+    print(json.dumps({k: round(v["ratio"], 2) for k, v in out["results"].items()}))
+
+
+if __name__ == "__main__":
+    main()
