@@ -250,7 +250,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from nmpcbench.study.summary import summarize_dir
 
     study, records, summary = summarize_dir(args.dir)
-    figs = plot_study(args.dir, study, records, args.kind, summary=summary)
+    figs = plot_study(args.dir, study, records, args.kind, summary=summary,
+                      all_trajectories=args.all_trajectories)
     for f in figs:
         print(f)
     _write_page(args.dir, study, records, summary)  # the page embeds the figures
@@ -262,8 +263,9 @@ def _plot_paper(args: argparse.Namespace) -> int:
 
     from nmpcbench.report.paper_figures import DEFAULT_CONTROLLERS, write_paper_figures
 
-    if args.dir is not None or args.kind:
-        raise ConfigError("plot --paper RESULTS_ROOT takes no DIR and no --kind; plot one "
+    if args.dir is not None or args.kind or args.all_trajectories:
+        raise ConfigError("plot --paper RESULTS_ROOT takes no DIR, no --kind and no "
+                          "--all-trajectories; plot one "
                           "results folder with `nmpcbench plot DIR`")
     out = Path(args.out) if args.out else Path(args.paper) / "paper_figures"
     res = write_paper_figures(args.paper, out, numbers=args.figure,
@@ -398,6 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kind", action="append", choices=("trajectories", "sensitivity",
                                                        "rmse_runs", "compute_time"),
                    help="only these figures (repeatable; default: the study's list)")
+    p.add_argument("--all-trajectories", action="store_true",
+                   help="the trajectories of every controller (default: of the study's "
+                        "reference controllers, as `nmpcbench run` draws them)")
     p.add_argument("--paper", metavar="RESULTS_ROOT",
                    help="the paper's Figs. 3-6, 8, 9, 11, 12 from the folders of the shipped "
                         "studies under RESULTS_ROOT (RESULTS_ROOT/<study name>)")

@@ -91,3 +91,33 @@ def test_trajectory_figures_render_in_parallel_as_serially(tmp_path, monkeypatch
     cells = {(r["variant"], r["controller"]) for r in records}
     assert parallel == serial and len(parallel) == 2 * len(cells)  # PNG and PDF each
     assert all(n == b"\x89PNG\r\n\x1a\n" for n in names)
+
+
+def test_plot_draws_the_reference_trajectories_unless_asked_for_all(tmp_path, capsys):
+    """By default the trajectories of the study's reference controllers (a comparison without
+    one: its first controller); --all-trajectories adds every other controller's."""
+    path = tmp_path / "tiny.toml"
+    path.write_text(textwrap.dedent(STUDY) + textwrap.dedent("""
+        [[variant]]
+        label = "CSTR 1 min"
+        plant = "cstr"
+        duration = 1.0
+        controllers = ["dither"]
+        """))
+    out = tmp_path / "res"
+    assert main(["run", str(path), "--out", str(out), "--workers", "1", "--runs", "1",
+                 "--quiet", "--no-plots"]) == 0
+    capsys.readouterr()
+
+    def drawn(*flags):
+        assert main(["plot", str(out), "--kind", "trajectories", *flags]) == 0
+        files = capsys.readouterr().out.split()
+        return sorted(p.split("/figures/trajectories/")[1] for p in files if p.endswith(".png"))
+
+    assert drawn() == ["cstr-1-min/dither-amplitude=0.5_seed0.png",
+                       "cstr-1.5-min/pid_seed0.png"]
+    assert drawn("--all-trajectories") == [
+        "cstr-1-min/dither-amplitude=0.5_seed0.png", "cstr-1-min/dither-amplitude=2.0_seed0.png",
+        "cstr-1.5-min/dither-amplitude=0.5_seed0.png",
+        "cstr-1.5-min/dither-amplitude=2.0_seed0.png", "cstr-1.5-min/pid_seed0.png"]
+    assert main(["plot", "--paper", str(tmp_path), "--all-trajectories"]) == 2

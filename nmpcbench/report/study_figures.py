@@ -1,7 +1,10 @@
 """Figures of a study's results folder, written as PNG and PDF under ``DIR/figures/``.
 
 - ``trajectories``: per comparison and controller, the closed loop of the first seed (true,
-  estimated and measured states, inputs, set points), like the paper's Figs. 3, 4, 8, 9, 11, 12;
+  estimated and measured states, inputs, set points), like the paper's Figs. 3, 4, 8, 9, 11, 12.
+  By default only for the study's reference controllers (:func:`shown_trajectories`; a
+  comparison without one shows its first controller): a figure is about a second of CPU, and
+  Table 5 has 76 cells. ``all_trajectories`` draws every controller's;
 - ``sensitivity``: per swept parameter, the controlled variables and inputs for each value and
   the mean ISE ± std against the value, like Fig. 5 (the statistics of the study summary, the
   same numbers as the tables);
@@ -155,6 +158,17 @@ def trajectories(out: Path, study: Study, records: Sequence[dict],
         return [p for paths in pool.map(_trajectory_figure, jobs, chunksize=2) for p in paths]
 
 
+def shown_trajectories(study: Study, records: Sequence[dict]) -> list[dict]:
+    """The records whose trajectories are drawn by default: per comparison, those of the
+    study's reference controllers (every controller when the study names none; the first
+    controller of a comparison that has no reference)."""
+    refs, shown = set(study.reference), set()
+    for v in study.variants:
+        picked = [c for c in v.controllers if c in refs] if refs else list(v.controllers)
+        shown |= {(v.label, c) for c in picked or v.controllers[:1]}
+    return [r for r in records if (r["variant"], r["controller"]) in shown]
+
+
 def sensitivity(out: Path, study: Study, records: Sequence[dict],
                 summary: Summary | None = None) -> list[Path]:
     """Per comparison and swept parameter: controlled variables, inputs (first seed), and
@@ -299,15 +313,19 @@ KINDS: dict[str, Any] = {"trajectories": trajectories, "sensitivity": sensitivit
 
 
 def plot_study(out: str | Path, study: Study, records: Sequence[dict],
-               kinds: Sequence[str] | None = None, summary: Summary | None = None) -> list[Path]:
+               kinds: Sequence[str] | None = None, summary: Summary | None = None,
+               all_trajectories: bool = False) -> list[Path]:
     """Write the figures ``kinds`` (default: the study's ``figures``); return their paths.
-    Statistics come from ``summary`` (default: :func:`summarize` of the records, the same
-    numbers as the tables)."""
+    Trajectories of the reference controllers only (:func:`shown_trajectories`) unless
+    ``all_trajectories``. Statistics come from ``summary`` (default: :func:`summarize` of the
+    records, the same numbers as the tables)."""
     out = Path(out)
     kinds = list(kinds or study.figures)
     if summary is None and "sensitivity" in kinds:
         summary = summarize(study, records)
     written: list[Path] = []
     for kind in kinds:
-        written += KINDS[kind](out, study, records, summary)
+        recs = (shown_trajectories(study, records)
+                if kind == "trajectories" and not all_trajectories else records)
+        written += KINDS[kind](out, study, recs, summary)
     return written
