@@ -8,8 +8,9 @@ e.g. ``/work/main/.venv/bin/nmpcbench``, measured in the same session, its cold 
 this one's, so both see the same load), ``nmpcbench run STUDY --no-plots --quiet --workers W``:
 
 1. **cold**: into an empty compile cache (a temporary ``NMPCBENCH_CACHE_DIR``);
-2. the optimized builds the cold run left to the background are waited for (their time is
-   reported; a run started meanwhile would load the quick builds, with the same numbers);
+2. the optimized builds the cold run left to the background (``compute/libcache.py``) are
+   waited for (their time is reported; a run started meanwhile would load the quick builds,
+   with the same numbers);
 3. **warm**: the same study again on the now full cache, twice (the faster counts: load on a
    shared machine only adds).
 
@@ -78,6 +79,7 @@ def _builds(log: Path) -> list[dict]:
         src = next((a for a in args if a.endswith(".c")), "?")
         level = next((a for a in args if a.startswith("-O")), "-O0")
         rows.append({"seconds": float(t1) - float(t0), "level": level, "rc": int(rc),
+                     "background": f"{os.sep}pending{os.sep}" in src,
                      "function": re.sub(r"_[0-9a-f]{20}$", "", Path(src).stem),
                      "source": f"{crc}:{size}"})
     return rows
@@ -90,8 +92,11 @@ def _run(cmd: str, study: str, out: Path, cache: Path, cc: Path, args) -> float:
     if args.runs:
         argv += ["--runs", str(args.runs)]
     t0 = time.perf_counter()
-    subprocess.run(argv, env=env, check=True, stdout=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    res = subprocess.run(argv, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if res.returncode != 0:
+        sys.exit(f"bench_cold_start: {' '.join(argv)} failed:\n{res.stderr[-2000:]}")
+    return wall
 
 
 def _wait_background(cache: Path, timeout_s: float = 1800.0) -> float:
@@ -124,9 +129,11 @@ def measure(cmd: str, args, work: Path) -> dict:
     cache, results = work / "cache", work / "results"
     cc, log = _wrapper(work)
     cold = _run(cmd, args.study, results / "cold", cache, cc, args)
-    cold_builds = _builds(log)
+    during = len(_builds(log))
     background = _wait_background(cache)
     all_builds = _builds(log)
+    cold_builds = [b for b in all_builds if not b["background"]]
+    later = [b for b in all_builds if b["background"]]
     warm = [_run(cmd, args.study, results / f"warm{i}", cache, cc, args) for i in range(2)]
     twice = [k for k, n in Counter((b["source"], b["level"]) for b in all_builds).items()
              if n > 1]
@@ -139,8 +146,10 @@ def measure(cmd: str, args, work: Path) -> dict:
         "levels_in_cold_run": dict(levels),
         "slowest_builds": sorted(({k: b[k] for k in ("function", "level", "seconds")}
                                   for b in cold_builds), key=lambda b: -b["seconds"])[:6],
-        "background_builds": len(all_builds) - len(cold_builds),
-        "background_gcc_seconds": sum(b["seconds"] for b in all_builds[len(cold_builds):]),
+        "background_builds": len(later),
+        "background_builds_done_during_cold_run": during - len(cold_builds),
+        "background_gcc_seconds": sum(b["seconds"] for b in later),
+        "background_levels": dict(Counter(b["level"] for b in later)),
         "background_wait_s": background,
         "libraries_built_twice": len(twice),
         "cold_vs_warm": _same_numbers(results / "cold", results / "warm0"),
@@ -154,14 +163,16 @@ def _print(label: str, r: dict) -> None:
     print(f"{label}: {r['command']}\n"
           f"  cold {r['cold_s']:.1f} s, warm {r['warm_s']:.1f} s (runs {warm}): ratio "
           f"{r['ratio']:.2f} (goal <= {GOAL})\n"
-          f"  cold run: {r['builds_in_cold_run']} gcc builds {r['levels_in_cold_run']}, "
+          f"  cold run: {r['builds_in_cold_run']} gcc builds waited for "
+          f"{r['levels_in_cold_run']}, "
           f"{r['gcc_seconds_in_cold_run']:.1f} s of gcc wall in all; libraries built twice: "
           f"{r['libraries_built_twice']}\n"
           f"  slowest: " + ", ".join(f"{b['function']} {b['level']} {b['seconds']:.1f} s"
                                      for b in r["slowest_builds"][:4]) + "\n"
-          f"  background: {r['background_builds']} optimized builds, "
-          f"{r['background_gcc_seconds']:.1f} s of gcc, waited {r['background_wait_s']:.1f} s "
-          "after the cold run\n"
+          f"  background: {r['background_builds']} optimized builds "
+          f"{r['background_levels']} ({r['background_builds_done_during_cold_run']} done "
+          f"during the cold run), {r['background_gcc_seconds']:.1f} s of gcc, waited "
+          f"{r['background_wait_s']:.1f} s after it\n"
           f"  cold vs warm numbers: {same['runs']} runs, {same['runs_moved']} moved, "
           f"{same['trajectory_files_moved']} trajectory files moved")
 

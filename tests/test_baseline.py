@@ -281,9 +281,11 @@ def test_quick_study_rerun_passes_and_a_changed_controller_fails(tmp_path, capsy
     old = 'label = "PID"\nname = "pid"\nestimator = "ekf"\n'
     changed = tmp_path / "quick.toml"
     changed.write_text(text.replace(old, old + "params = { gain_scale = 0.99 }\n"))
+    # in a copy of the folder the run resumes: only the changed controller's cells run again
+    shutil.copytree(out, tmp_path / "changed")
     assert main(["run", str(changed), "--out", str(tmp_path / "changed"), "--no-plots",
                  "--quiet"]) == 0
-    capsys.readouterr()
+    assert "40 runs in" in capsys.readouterr().err  # PID's 2 cells x 20 runs
     assert main(["check", str(tmp_path / "changed"), "--baseline", str(SHIPPED)]) == 1
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("FAIL")]
     assert lines and all(" / PID / " in ln for ln in lines)

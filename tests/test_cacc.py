@@ -11,7 +11,7 @@ from nmpcbench.cli import main
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import rmse
 from nmpcbench.core.outcome import classify
-from nmpcbench.core.simulate import simulate
+from nmpcbench.core.simulate import ClosedLoop, simulate
 from nmpcbench.plugins.registry import create_controller, create_plant
 
 
@@ -224,8 +224,8 @@ def test_cstr_robust_success_rate_over_seeds():
     """Robust variant on the CSTR 15 min staircase, Gaussian noise: measured 50 seeds in
     study_cacc.py (see the closing note); threshold: at least 90 % of 20 seeds succeed."""
     plant = create_plant("cstr", "15min")
-    ok = sum(classify(simulate(plant, create_controller("cacc", {"variant": "robust"}), s),
-                      plant) == "success" for s in range(20))
+    loop = ClosedLoop(plant, create_controller("cacc", {"variant": "robust"}))  # reset per seed
+    ok = sum(classify(loop.run(s), plant) == "success" for s in range(20))
     assert ok >= 18
 
 
@@ -236,13 +236,12 @@ def test_beyond_the_cstr_success_rates_over_seeds():
     fed a particle filter 86/100 (its own estimate 16/100). Thresholds on seeds 0-19: at least
     19 quadrotor successes and 14 cart successes (2 binomial standard deviations below 86 %)."""
     quad = create_plant("quadrotor", "case1")
-    ok = sum(classify(simulate(quad, create_controller("cacc", {"variant": "robust_blocked"}),
-                               s), quad) == "success" for s in range(20))
+    loop = ClosedLoop(quad, create_controller("cacc", {"variant": "robust_blocked"}))
+    ok = sum(classify(loop.run(s), quad) == "success" for s in range(20))
     assert ok >= 19
     cart = create_plant("cart_spring", "16s")
-    ok = sum(classify(simulate(cart, create_controller("cacc", {"variant": "robust",
-                                                               "estimator": "pf"}), s),
-                      cart) == "success" for s in range(20))
+    loop = ClosedLoop(cart, create_controller("cacc", {"variant": "robust", "estimator": "pf"}))
+    ok = sum(classify(loop.run(s), cart) == "success" for s in range(20))
     assert ok >= 14
 
 

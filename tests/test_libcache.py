@@ -139,3 +139,26 @@ def test_a_lost_background_build_is_scheduled_again(tmp_path, cache):
     while pending.exists() and time.monotonic() < deadline:  # the failed build clears it
         time.sleep(0.1)
     assert not pending.exists() and not lib.exists()
+
+
+@pytest.mark.slow
+def test_a_closed_loop_on_the_quick_builds_equals_it_on_the_optimized_ones(cache, monkeypatch,
+                                                                            cstr):
+    """The first run on a new machine (quick -O1 builds) and the next (the optimized builds
+    of the background) give the same run bit for bit: CACC (the fused loop at -O3) fed by
+    the EKF."""
+    from nmpcbench.core.simulate import simulate
+    from nmpcbench.plugins.registry import create_controller
+
+    monkeypatch.setenv("NMPCBENCH_FINAL_BUILD", "background")
+    monkeypatch.setenv("NMPCBENCH_EVAL_PATH", "compiled")
+    params = {"variant": "robust"}
+    cold = simulate(cstr, create_controller("cacc", params), 5, duration=2.0)
+    quick = set(cache.glob("*.so"))
+    deadline = time.monotonic() + 600
+    while libcache.pending_builds(cache) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    warm = simulate(cstr, create_controller("cacc", params), 5, duration=2.0)
+    assert quick and len(set(cache.glob("*.so")) - quick) == len(quick)  # each in both builds
+    for name in ("x", "u", "x_hat", "y"):
+        assert np.array_equal(getattr(cold, name), getattr(warm, name), equal_nan=True), name

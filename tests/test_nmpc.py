@@ -16,7 +16,7 @@ from nmpcbench.cli import main
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.outcome import classify
-from nmpcbench.core.simulate import controller_rng, make_problem, simulate
+from nmpcbench.core.simulate import ClosedLoop, controller_rng, make_problem, simulate
 from nmpcbench.plugins.registry import create_controller, create_plant
 
 
@@ -269,9 +269,10 @@ def test_cli_nmpc_with_pf_and_sqp(capsys):
 def test_default_solver_gives_ipopts_closed_loop(name, case, est):
     # benchmarks/bench_nmpc_solvers.py does this on 100 seeds; measured: |dISE| / ISE < 1e-6
     plant = create_plant(name, case)
+    loops = [ClosedLoop(plant, create_controller("nmpc", {"estimator": est, **p}))
+             for p in ({}, {"solver": "ipopt"})]  # built once, reset per seed
     for seed in range(4):
-        runs = [simulate(plant, create_controller("nmpc", {"estimator": est, **p}), seed)
-                for p in ({}, {"solver": "ipopt"})]
+        runs = [loop.run(seed) for loop in loops]
         assert classify(runs[0], plant) == classify(runs[1], plant)
         ise = [evaluate(r, "sum")["ISE"] for r in runs]
         assert ise[0] == pytest.approx(ise[1], rel=1e-4)

@@ -12,7 +12,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from nmpcbench.core.outcome import classify
-from nmpcbench.core.simulate import simulate
+from nmpcbench.core.simulate import ClosedLoop, simulate
 from nmpcbench.plugins.registry import create_controller, create_plant
 
 
@@ -80,7 +80,8 @@ def test_failure_modes():
 @pytest.mark.slow
 def test_nmpc_swings_up():
     plant = create_plant("cart_pole", "swingup")
+    loop = ClosedLoop(plant, create_controller("nmpc", {"horizon": 75}))  # reset per seed
     for seed in range(2):
-        run = simulate(plant, create_controller("nmpc", {"horizon": 75}), seed)
+        run = loop.run(seed)
         assert classify(run, plant) == "success"
         assert np.max(np.abs(run.x[:, 0])) < 2.4  # on the track

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from nmpcbench.core.outcome import classify, plateau_errors
-from nmpcbench.core.simulate import simulate
+from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins.registry import create_controller, create_plant
 
 CASES = [("cart_pole", "stabilize"), ("van_de_vusse", "setpoint"), ("quadruple_tank", "minphase"),
@@ -22,8 +22,9 @@ CASES = [("cart_pole", "stabilize"), ("van_de_vusse", "setpoint"), ("quadruple_t
 def test_lqg_succeeds_on_every_seed(name, case):
     plant = create_plant(name, case)
     outcomes, tails = [], []
+    loop = ClosedLoop(plant, create_controller("lqr"))  # built once, reset per seed
     for seed in range(20):
-        run = simulate(plant, create_controller("lqr"), seed)
+        run = loop.run(seed)
         outcomes.append(classify(run, plant))
         tails.append(np.max(plateau_errors(run, plant)[-1] / np.asarray(plant.success_band)))
     assert outcomes.count("success") == 20, outcomes

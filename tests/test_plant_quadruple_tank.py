@@ -12,7 +12,7 @@ import pytest
 import scipy.linalg
 
 from nmpcbench.core.outcome import classify
-from nmpcbench.core.simulate import simulate
+from nmpcbench.core.simulate import ClosedLoop, simulate
 from nmpcbench.plants import quadruple_tank as qt
 from nmpcbench.plugins.registry import create_controller, create_plant
 
@@ -90,6 +90,7 @@ def test_outflow_is_finite_at_an_empty_tank():
 @pytest.mark.slow
 def test_nmpc_with_a_long_horizon_handles_the_nonminimum_phase_case():
     plant = create_plant("quadruple_tank", "nonminphase")
+    loop = ClosedLoop(plant, create_controller("nmpc", {"horizon": 80}))  # reset per seed
     for seed in range(3):
-        run = simulate(plant, create_controller("nmpc", {"horizon": 80}), seed)
+        run = loop.run(seed)
         assert classify(run, plant) == "success"
