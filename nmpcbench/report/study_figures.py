@@ -136,11 +136,7 @@ def _trajectory_figure(job: tuple[Path, dict, RunSpec, list[Path], str]) -> list
     return paths
 
 
-def trajectories(out: Path, study: Study, records: Sequence[dict],
-                 summary: Summary | None = None) -> list[Path]:
-    """One figure per comparison and controller: the run of its first recorded seed. The
-    figures are independent, so they render on every core (local processes, forked: the
-    records are not copied), in a fixed order of files."""
+def _trajectory_jobs(out: Path, study: Study, records: Sequence[dict]) -> list[tuple]:
     specs = _first_specs(study)
     jobs = []
     for (variant, ctrl), recs in _cells(records).items():
@@ -148,14 +144,40 @@ def trajectories(out: Path, study: Study, records: Sequence[dict],
         if rec is None:
             continue
         base = _trajectory_dir(out, variant) / f"{slug(ctrl)}_seed{rec['seed']}"
-        jobs.append((out, rec, specs[(variant, ctrl)], _paths(base),
-                     f"{ctrl} on {variant}, seed {rec['seed']} ({rec['outcome']})"))
+        jobs.append(("trajectory", (out, rec, specs[(variant, ctrl)], _paths(base),
+                                    f"{ctrl} on {variant}, seed {rec['seed']} "
+                                    f"({rec['outcome']})")))
+    return jobs
+
+
+def _render(job: tuple[str, tuple]) -> list[Path]:
+    """One job of :func:`_render_all`: a trajectory figure, or a whole figure kind."""
+    what, arg = job
+    if what == "trajectory":
+        return _trajectory_figure(arg)
+    kind, out, study, records, summary = arg
+    return KINDS[kind](out, study, records, summary)
+
+
+def _render_all(jobs: list[tuple[str, tuple]]) -> list[Path]:
+    """The figures of ``jobs``, in their order. They are independent, so they render on every
+    core this process may use (local processes, forked), the whole-kind jobs (several figures
+    each) started first; serially where there is one core or no fork."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     workers = min(len(jobs), cores or 1)
     if workers < 2 or "fork" not in mp.get_all_start_methods():
-        return [p for job in jobs for p in _trajectory_figure(job)]
+        return [p for job in jobs for p in _render(job)]
+    first = sorted(range(len(jobs)), key=lambda i: jobs[i][0] == "trajectory")
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
-        return [p for paths in pool.map(_trajectory_figure, jobs, chunksize=2) for p in paths]
+        futures = {i: pool.submit(_render, jobs[i]) for i in first}
+        return [p for i in range(len(jobs)) for p in futures[i].result()]
+
+
+def trajectories(out: Path, study: Study, records: Sequence[dict],
+                 summary: Summary | None = None) -> list[Path]:
+    """One figure per comparison and controller: the run of its first recorded seed, rendered
+    on every core (:func:`_render_all`: the same files in the same order as serially)."""
+    return _render_all(_trajectory_jobs(out, study, records))
 
 
 def shown_trajectories(study: Study, records: Sequence[dict]) -> list[dict]:
@@ -323,9 +345,11 @@ def plot_study(out: str | Path, study: Study, records: Sequence[dict],
     kinds = list(kinds or study.figures)
     if summary is None and "sensitivity" in kinds:
         summary = summarize(study, records)
-    written: list[Path] = []
-    for kind in kinds:
-        recs = (shown_trajectories(study, records)
-                if kind == "trajectories" and not all_trajectories else records)
-        written += KINDS[kind](out, study, recs, summary)
-    return written
+    jobs: list[tuple[str, tuple]] = []
+    for kind in kinds:  # every figure kind renders at the same time as the others
+        if kind == "trajectories":
+            shown = records if all_trajectories else shown_trajectories(study, records)
+            jobs += _trajectory_jobs(out, study, shown)
+        else:
+            jobs.append(("kind", (kind, out, study, records, summary)))
+    return _render_all(jobs)
