@@ -1,10 +1,11 @@
 """The detached background build of an optimized library (:mod:`nmpcbench.compute.libcache`).
 
 Run as ``python -S -P _final_build.py COMPILER SOURCE LIBRARY FLAGS...`` by
-:func:`nmpcbench.compute.libcache.schedule_final`, in a session of its own so that it outlives
-the run that started it. Standard library only (it imports nothing of nmpcbench, nor CasADi):
-at the lowest priority, under the library's build lock, compile ``SOURCE`` into a temporary
-file, rename it to ``LIBRARY``, then remove ``SOURCE`` (the mark that the build is pending).
+:func:`nmpcbench.compute.libcache.schedule_final`, in a process group of its own so that it
+outlives the run that started it. Standard library only (it imports nothing of nmpcbench, nor
+CasADi): at the lowest priority, under the library's build lock, compile ``SOURCE`` into a
+temporary file, rename it to ``LIBRARY``, then remove ``SOURCE`` (the mark that the build is
+pending).
 """
 
 import os

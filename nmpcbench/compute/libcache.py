@@ -14,7 +14,9 @@ new machine would spend most of its time in ``gcc -O2/-O3`` (CACC's fused loops 
 C each). Where the optimized library is missing, the build is first done at ``-O1``
 (:func:`first_flags`, several times cheaper to compile; the code runs ~25 % slower) and the
 optimized library is compiled by a detached, low-priority (``nice 19``) process
-(``compute/_final_build.py``) that outlives the run; the next Function of that key loads it.
+(``compute/_final_build.py``) that outlives the run; the next Function of that key loads it
+(on a loaded machine the background builds wait for idle cores, so the optimized library may
+come a few runs later).
 ``"background"`` (default) does this, ``"now"`` builds the optimized library at once (the
 first run waits for it), ``"never"`` keeps the ``-O1`` build (the tests: no process outlives
 them). A run's numbers do not depend on which of the two builds it loaded: the two differ only
@@ -126,10 +128,14 @@ def schedule_final(compiler: str, flags: tuple[str, ...], source: bytes, lib: Pa
     with os.fdopen(fd, "wb") as fh:
         fh.write(source)
     script = Path(__file__).with_name("_final_build.py")
-    subprocess.Popen(  # -S -P: the standard library only, nothing of the working directory
+    # -S -P: the standard library only, nothing of the working directory. A process group of
+    # its own (Ctrl-C on the run does not reach it; it outlives the run) but the same session:
+    # where the kernel groups CPU time by session (autogroup), its nice 19 then ranks it below
+    # the run that started it, which a session of its own would compete with as an equal.
+    subprocess.Popen(
         [sys.executable, "-S", "-P", str(script), compiler, str(pending), str(lib), *flags],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-        start_new_session=True, close_fds=True)
+        process_group=0, close_fds=True)
     return True
 
 
