@@ -9,7 +9,9 @@ it): this checkout's ``nmpcbench plot DIR`` (the default figures) and ``nmpcbenc
 --all-trajectories`` (every figure), and with ``--compare`` another installation's ``nmpcbench
 plot DIR`` (e.g. main's), interleaved round by round so that load on a shared machine hits all
 alike; the fastest of ``--repeat`` rounds counts. Prints the times, the figure counts and the
-ratios; writes JSON. The time includes the summary and the study page the command writes.
+ratios; writes JSON. The time includes the summary and the study page the command writes; the
+CPU seconds (the command and its workers) over the cores bound the wall time on an idle
+machine from below, the load of a shared one aside.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -29,14 +32,21 @@ from _results import add_output_args, output_path, write_results
 GOAL_S = 30.0
 
 
-def _plot(argv: list[str], folder: Path, work: Path) -> tuple[float, int]:
+def _cpu_children() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _plot(argv: list[str], folder: Path, work: Path) -> tuple[float, float, int]:
+    """Wall and CPU seconds (the command and its worker processes) of one plot, and the
+    number of PNG figures it wrote."""
     copy = work / "results"
     shutil.rmtree(copy, ignore_errors=True)
     shutil.copytree(folder, copy, ignore=shutil.ignore_patterns("figures", "index.html"))
-    t0 = time.perf_counter()
+    cpu0, t0 = _cpu_children(), time.perf_counter()
     subprocess.run([*argv[:2], str(copy), *argv[2:]], check=True, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
-    return wall, len(list((copy / "figures").rglob("*.png")))
+    return wall, _cpu_children() - cpu0, len(list((copy / "figures").rglob("*.png")))
 
 
 def main() -> None:
@@ -53,21 +63,26 @@ def main() -> None:
     if args.compare:
         cases["compared"] = [args.compare, "plot"]
     times: dict[str, list[float]] = {k: [] for k in cases}
+    cpu: dict[str, list[float]] = {k: [] for k in cases}
     figures: dict[str, int] = {}
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bench_plot_") as tmp:
         for i in range(args.repeat):
             for name in list(cases) if i % 2 == 0 else list(cases)[::-1]:
-                wall, n = _plot(cases[name], args.dir, Path(tmp))
+                wall, used, n = _plot(cases[name], args.dir, Path(tmp))
                 times[name].append(wall)
+                cpu[name].append(used)
                 figures[name] = n
-                print(f"  round {i + 1}: {name:9s} {wall:6.1f} s, {n} PNG figures", flush=True)
+                print(f"  round {i + 1}: {name:9s} {wall:6.1f} s wall, {used:6.1f} s CPU, {n} "
+                      "PNG figures", flush=True)
     best = {k: min(v) for k, v in times.items()}
     res = {"dir": str(args.dir), "commands": {k: " ".join(v) for k, v in cases.items()},
-           "seconds": times, "best_s": best, "figures": figures, "goal_s": GOAL_S,
+           "seconds": times, "cpu_seconds": cpu, "best_s": best, "figures": figures,
+           "goal_s": GOAL_S,
            "load_at_start": load0, "load_at_end": os.getloadavg()[0], "cores": os.cpu_count()}
     for k in best:
-        print(f"{k:9s} best {best[k]:6.1f} s  ({figures[k]} figures)")
+        print(f"{k:9s} best {best[k]:6.1f} s wall, {min(cpu[k]):6.1f} s CPU ({figures[k]} "
+              "figures)")
     if "compared" in best:
         res["speedup_default_vs_compared"] = best["compared"] / best["default"]
         print(f"default vs compared: {res['speedup_default_vs_compared']:.1f}x faster")
