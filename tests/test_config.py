@@ -4,6 +4,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from test_paper_figures import RUNS
 
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.study.config import load_study, missing_controllers
@@ -135,10 +136,17 @@ def test_shipped_studies_load(path):
     assert expand(study)
 
 
+#: shipped studies run end to end by other slow tests, not a second time here: by
+#: test_paper_figures.test_shipped_studies_end_to_end (two runs per cell, their pages and the
+#: paper's figures) and test_baseline's quick rerun (every run, then `nmpcbench check`)
+END_TO_END = set(RUNS) | {"quick"}
+RUN_HERE = [p for p in STUDIES if p.stem not in END_TO_END]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("path", STUDIES, ids=[p.name for p in STUDIES])
+@pytest.mark.parametrize("path", RUN_HERE, ids=[p.name for p in RUN_HERE])
 def test_shipped_studies_run(path, tmp_path):
-    """Every shipped study runs end to end (one run per cell) and gives its table."""
+    """Every other shipped study runs end to end (one run per cell) and gives its table."""
     from nmpcbench.report.tables import render
     from nmpcbench.study.runner import load_records, run_study
     from nmpcbench.study.summary import summarize
