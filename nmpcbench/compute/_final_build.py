@@ -16,12 +16,13 @@ from pathlib import Path
 try:
     import fcntl
 except ImportError:  # pragma: no cover - Windows
-    fcntl = None
+    fcntl = None  # type: ignore[assignment]
 
 
 def main(compiler: str, source: str, library: str, *flags: str) -> int:
     src, lib = Path(source), Path(library)
-    os.nice(19)
+    if hasattr(os, "nice"):  # POSIX
+        os.nice(19)
     try:
         locks = lib.parent / "locks"
         locks.mkdir(exist_ok=True)
