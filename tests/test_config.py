@@ -1,6 +1,7 @@
 """Study files: validation errors name the file, the key and the fix; every shipped study loads."""
 
 import textwrap
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -148,14 +149,18 @@ RUN_HERE = [p for p in STUDIES if p.stem not in END_TO_END]
 def test_shipped_studies_run(path, tmp_path):
     """Every other shipped study runs end to end (one run per cell) and gives its table."""
     from nmpcbench.report.tables import render
-    from nmpcbench.study.runner import load_records, run_study
+    from nmpcbench.study.runner import load_records, load_study_dir, run_study
     from nmpcbench.study.summary import summarize
 
     missing = missing_controllers(path)
     if missing:
         pytest.skip(f"{path.name} names controllers not registered yet: {missing}")
     study = load_study(path, runs=1)
+    if study.tuning is not None:  # the tuning phase end to end too, on 2 candidates per cell
+        study = replace(study, tuning=replace(study.tuning, budget=2,
+                                              seeds=study.tuning.seeds[:1]))
     run_study(study, tmp_path, workers=2, progress=False)
+    study = load_study_dir(tmp_path)  # as run: a tuned study with its tuned parameters
     records = load_records(tmp_path, study)
     assert len(records) == len(expand(study))
     assert "## " in render(summarize(study, records), "md")
