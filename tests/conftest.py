@@ -32,11 +32,14 @@ def pytest_runtest_setup(item):
     for the ``"auto"`` evaluation path it gets the interpreted one: no test waits for gcc to
     build code it does not test. Tests marked ``compiled`` or ``slow`` keep ``"auto"``
     (compiled where a C compiler works; the slow tier's long runs repay the compiler and run as
-    users run); an explicit ``"compiled"`` or ``"interpreted"`` is always kept
-    (:func:`nmpcbench.compute.codegen.compile_function`). Set before the test's fixtures are
-    built, so a fixture of a wider scope gets the path of the first test that needs it."""
+    users run), but not those marked ``interpreted`` (slow tests of one or two runs per cell,
+    whose code would run shorter than gcc takes to build it); an explicit ``"compiled"`` or
+    ``"interpreted"`` is always kept (:func:`nmpcbench.compute.codegen.compile_function`). Set
+    before the test's fixtures are built, so a fixture of a wider scope gets the path of the
+    first test that needs it."""
     if SESSION_EVAL_PATH is None:
         compiled = any(item.get_closest_marker(m) is not None for m in ("compiled", "slow"))
+        compiled = compiled and item.get_closest_marker("interpreted") is None
         os.environ["NMPCBENCH_EVAL_PATH"] = "auto" if compiled else "interpreted"
 
 

@@ -145,6 +145,7 @@ RUN_HERE = [p for p in STUDIES if p.stem not in END_TO_END]
 
 
 @pytest.mark.slow
+@pytest.mark.interpreted
 @pytest.mark.parametrize("path", RUN_HERE, ids=[p.name for p in RUN_HERE])
 def test_shipped_studies_run(path, tmp_path):
     """Every other shipped study runs end to end (one run per cell) and gives its table."""

@@ -230,6 +230,7 @@ def test_options_and_their_errors(root, tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.interpreted
 def test_shipped_studies_end_to_end(tmp_path, capsys):
     """The shipped studies as they are, two runs each, then every figure."""
     root = tmp_path / "results"

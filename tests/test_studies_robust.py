@@ -47,6 +47,7 @@ def _toml(value) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.interpreted
 def test_robustness_study_short(tmp_path):
     path = _short(ROOT / "studies" / "robustness.toml", tmp_path, 0.5, 3.0)
     out = tmp_path / "out"
@@ -68,6 +69,7 @@ def test_robustness_study_short(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.interpreted
 def test_benchmarks_study_short(tmp_path):
     path = _short(ROOT / "studies" / "benchmarks.toml", tmp_path, 0.2, 0.0)
     out = tmp_path / "out"
