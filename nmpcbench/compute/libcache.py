@@ -85,7 +85,11 @@ def build_lock(lib: Path) -> Iterator[None]:
     locks = lib.parent / "locks"
     locks.mkdir(exist_ok=True)
     with open(locks / (lib.stem + ".lock"), "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        except OSError:  # a file system without locks: build unlocked (the rename is atomic)
+            yield
+            return
         try:
             yield
         finally:
