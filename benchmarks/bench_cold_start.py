@@ -126,15 +126,15 @@ def _same_numbers(a: Path, b: Path) -> dict:
 
 
 def measure(cmd: str, args, work: Path) -> dict:
-    cache, results = work / "cache", work / "results"
+    cache, folders = work / "cache", work / "folders"
     cc, log = _wrapper(work)
-    cold = _run(cmd, args.study, results / "cold", cache, cc, args)
+    cold = _run(cmd, args.study, folders / "cold", cache, cc, args)
     during = len(_builds(log))
     background = _wait_background(cache)
     all_builds = _builds(log)
     cold_builds = [b for b in all_builds if not b["background"]]
     later = [b for b in all_builds if b["background"]]
-    warm = [_run(cmd, args.study, results / f"warm{i}", cache, cc, args) for i in range(2)]
+    warm = [_run(cmd, args.study, folders / f"warm{i}", cache, cc, args) for i in range(2)]
     twice = [k for k, n in Counter((b["source"], b["level"]) for b in all_builds).items()
              if n > 1]
     levels = Counter(b["level"] for b in cold_builds)
@@ -152,7 +152,7 @@ def measure(cmd: str, args, work: Path) -> dict:
         "background_levels": dict(Counter(b["level"] for b in later)),
         "background_wait_s": background,
         "libraries_built_twice": len(twice),
-        "cold_vs_warm": _same_numbers(results / "cold", results / "warm0"),
+        "cold_vs_warm": _same_numbers(folders / "cold", folders / "warm0"),
     }
     return res
 

@@ -40,7 +40,7 @@ def _cpu_children() -> float:
 def _plot(argv: list[str], folder: Path, work: Path) -> tuple[float, float, int]:
     """Wall and CPU seconds (the command and its worker processes) of one plot, and the
     number of PNG figures it wrote."""
-    copy = work / "results"
+    copy = work / "folder"
     shutil.rmtree(copy, ignore_errors=True)
     shutil.copytree(folder, copy, ignore=shutil.ignore_patterns("figures", "index.html"))
     cpu0, t0 = _cpu_children(), time.perf_counter()
