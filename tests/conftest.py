@@ -32,11 +32,14 @@ def pytest_runtest_setup(item):
     for the ``"auto"`` evaluation path it gets the interpreted one: no test waits for gcc to
     build code it does not test. Tests marked ``compiled`` or ``slow`` keep ``"auto"``
     (compiled where a C compiler works; the slow tier's long runs repay the compiler and run as
-    users run); an explicit ``"compiled"`` or ``"interpreted"`` is always kept
-    (:func:`nmpcbench.compute.codegen.compile_function`). Set before the test's fixtures are
-    built, so a fixture of a wider scope gets the path of the first test that needs it."""
+    users run), but not those marked ``interpreted`` (slow tests of one or two runs per cell,
+    whose code would run shorter than gcc takes to build it); an explicit ``"compiled"`` or
+    ``"interpreted"`` is always kept (:func:`nmpcbench.compute.codegen.compile_function`). Set
+    before the test's fixtures are built, so a fixture of a wider scope gets the path of the
+    first test that needs it."""
     if SESSION_EVAL_PATH is None:
         compiled = any(item.get_closest_marker(m) is not None for m in ("compiled", "slow"))
+        compiled = compiled and item.get_closest_marker("interpreted") is None
         os.environ["NMPCBENCH_EVAL_PATH"] = "auto" if compiled else "interpreted"
 
 
@@ -48,12 +51,16 @@ def pytest_unconfigure(config):
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_code_cache(tmp_path_factory):
     """Compiled libraries go to a folder of this test session (never the user's cache):
-    ``NMPCBENCH_TEST_CACHE_DIR`` names one to reuse between sessions. Set in os.environ, so
-    the workers and command lines the tests start use it too."""
+    ``NMPCBENCH_TEST_CACHE_DIR`` names one to reuse between sessions. Only the quick first
+    build (``NMPCBENCH_FINAL_BUILD=never``, unless the session sets it): no optimized build
+    in the background outlives the tests, and the numbers are those of the optimized build
+    (:mod:`nmpcbench.compute.libcache`). Set in os.environ, so the workers and command lines
+    the tests start use them too."""
     folder = os.environ.get("NMPCBENCH_TEST_CACHE_DIR") or str(
         tmp_path_factory.mktemp("compiled"))
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("NMPCBENCH_CACHE_DIR", folder)
+        mp.setenv("NMPCBENCH_FINAL_BUILD", os.environ.get("NMPCBENCH_FINAL_BUILD") or "never")
         yield folder
 
 

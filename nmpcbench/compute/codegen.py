@@ -10,8 +10,11 @@ Two remedies, used together by :class:`Buffered`:
 - :func:`compile_function`: ``Function.generate`` to C, ``gcc -O2 -shared``, load the library
   with ``casadi.external`` (another ~4x). Libraries are cached on disk, keyed by a hash of the
   generated source and the compiler flags, so each distinct Function is compiled once per
-  machine (a CSTR rollout compiles in ~0.3 s). Cache directory: ``$NMPCBENCH_CACHE_DIR``, else
-  ``$XDG_CACHE_HOME/nmpcbench/casadi``, else ``~/.cache/nmpcbench/casadi``.
+  machine, by one process at a time; where the optimized library is missing, a quick ``-O1``
+  build serves first and the optimized one is compiled in the background
+  (:mod:`nmpcbench.compute.libcache`, which says why the numbers are the same). Cache
+  directory: ``$NMPCBENCH_CACHE_DIR``, else ``$XDG_CACHE_HOME/nmpcbench/casadi``, else
+  ``~/.cache/nmpcbench/casadi``.
 
 Evaluation paths (``path`` arguments): ``"compiled"`` (raise if no compiler works),
 ``"interpreted"`` (CasADi's virtual machine), ``"auto"`` (compiled when a C compiler is found
@@ -28,7 +31,9 @@ Environment overrides (to measure how results move with the evaluation path, e.g
 ``nmpcbench baseline``): ``NMPCBENCH_EVAL_PATH`` (``auto``, ``compiled`` or ``interpreted``)
 replaces the path wherever a caller asks for ``"auto"`` (an explicit path is kept), and
 ``NMPCBENCH_CFLAGS`` (e.g. ``"-O0"`` or ``"-O3 -march=native"``) replaces the optimization
-flags of :data:`DEFAULT_FLAGS` (``-fPIC -shared`` are always added). Unset: the defaults.
+flags of :data:`DEFAULT_FLAGS` (``-fPIC -shared`` are always added) and is built as given, with
+no quick first build. Unset: the defaults. ``NMPCBENCH_FINAL_BUILD`` (``background``, ``now``,
+``never``) says when the optimized build is made (:mod:`nmpcbench.compute.libcache`).
 
 Memory layout: CasADi stores matrices column-major, numpy C-order arrays row-major, so a CasADi
 ``(rows, cols)`` input is a numpy ``(cols, rows)`` array -- batch first, one sample per row.
@@ -38,7 +43,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import hashlib
 import os
 import shlex
 import shutil
@@ -52,13 +56,14 @@ from typing import Literal
 
 import casadi as ca
 
+from nmpcbench.compute import libcache
 from nmpcbench.core.buffers import BufferedFunction, densified
 from nmpcbench.core.errors import ConfigError
 
 #: the evaluation paths (module docstring): annotate a Config field with it
 EvalPath = Literal["auto", "compiled", "interpreted"]
 PATHS: tuple[str, ...] = typing.get_args(EvalPath)
-DEFAULT_FLAGS = ("-O2", "-fPIC", "-shared")
+DEFAULT_FLAGS = ("-O2", "-ffp-contract=off", "-fPIC", "-shared")
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,7 +155,8 @@ def compile_library(
             raise ConfigError(f"NMPCBENCH_EVAL_PATH={path!r} is unknown; use one of {PATHS}")
     if path not in PATHS:
         raise ConfigError(f"evaluation path {path!r} is unknown; use one of {PATHS}")
-    if os.environ.get("NMPCBENCH_CFLAGS"):  # replaces every caller's optimization flags
+    exact = bool(os.environ.get("NMPCBENCH_CFLAGS"))  # built as given, no quick first build
+    if exact:  # replaces every caller's optimization flags
         flags = (*shlex.split(os.environ["NMPCBENCH_CFLAGS"]), "-fPIC", "-shared")
     if path == "interpreted":
         return CompiledFunction(first, "interpreted", "requested")
@@ -163,7 +169,7 @@ def compile_library(
             )
         return CompiledFunction(first, "interpreted", "no C compiler found")
     try:
-        lib = _build_library(name, fns, compiler, tuple(flags))
+        lib = _build_library(name, fns, compiler, tuple(flags), exact)
         return CompiledFunction(first, "compiled", "", str(lib))
     except (OSError, RuntimeError, subprocess.CalledProcessError) as exc:
         if path == "compiled":
@@ -172,8 +178,10 @@ def compile_library(
 
 
 def _build_library(name: str, fns: list[ca.Function], compiler: str,
-                   flags: tuple[str, ...]) -> Path:
-    """Generate C for ``fns``, compile it unless a library of the same source exists."""
+                   flags: tuple[str, ...], exact: bool) -> Path:
+    """Generate C for ``fns`` and return a cached library of it, compiling one if needed:
+    ``flags`` as given when ``exact`` or in mode ``"now"``, else the quick first build where
+    the optimized library is missing (:mod:`nmpcbench.compute.libcache`)."""
     root = cache_dir()
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=root) as tmp:
@@ -185,15 +193,17 @@ def _build_library(name: str, fns: list[ca.Function], compiler: str,
         src = Path(gen.generate(str(Path(tmp).resolve()) + os.sep))
         text = src.read_bytes()
         version = getattr(ca, "__version__", "?")
-        key = hashlib.sha256(text + " ".join((compiler, *flags, version)).encode())
-        lib = root / f"{name}_{key.hexdigest()[:20]}.so"
-        if lib.exists():
-            return lib
-        out = Path(tmp) / "lib.so"
-        subprocess.run([compiler, *flags, str(src), "-o", str(out)], check=True,
-                       capture_output=True, timeout=600)
-        os.replace(out, lib)  # atomic: concurrent builders never see a partial library
-    return lib
+        final = libcache.library_path(root, name, text, compiler, flags, version)
+        mode = libcache.final_build_mode()
+        quick = libcache.first_flags(flags)
+        if final.exists() or exact or mode == "now" or quick == flags:
+            libcache.compile_into(compiler, flags, src, final)
+            return final
+        first = libcache.library_path(root, name, text, compiler, quick, version)
+        libcache.compile_into(compiler, quick, src, first)
+        if mode == "background":
+            libcache.schedule_final(compiler, flags, text, final)
+        return first
 
 
 class Buffered(BufferedFunction):

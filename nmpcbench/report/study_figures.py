@@ -1,7 +1,10 @@
 """Figures of a study's results folder, written as PNG and PDF under ``DIR/figures/``.
 
 - ``trajectories``: per comparison and controller, the closed loop of the first seed (true,
-  estimated and measured states, inputs, set points), like the paper's Figs. 3, 4, 8, 9, 11, 12;
+  estimated and measured states, inputs, set points), like the paper's Figs. 3, 4, 8, 9, 11, 12.
+  By default only for the study's reference controllers (:func:`shown_trajectories`; a
+  comparison without one shows its first controller): a figure is about a second of CPU, and
+  Table 5 has 76 cells. ``all_trajectories`` draws every controller's;
 - ``sensitivity``: per swept parameter, the controlled variables and inputs for each value and
   the mean ISE ± std against the value, like Fig. 5 (the statistics of the study summary, the
   same numbers as the tables);
@@ -135,11 +138,7 @@ def _trajectory_figure(job: tuple[Path, dict, RunSpec, list[Path], str]) -> list
     return paths
 
 
-def trajectories(out: Path, study: Study, records: Sequence[dict],
-                 summary: Summary | None = None) -> list[Path]:
-    """One figure per comparison and controller: the run of its first recorded seed. The
-    figures are independent, so they render on every core (local processes, forked: the
-    records are not copied), in a fixed order of files."""
+def _trajectory_jobs(out: Path, study: Study, records: Sequence[dict]) -> list[tuple]:
     specs = _first_specs(study)
     jobs = []
     for (variant, ctrl), recs in _cells(records).items():
@@ -147,14 +146,51 @@ def trajectories(out: Path, study: Study, records: Sequence[dict],
         if rec is None:
             continue
         base = _trajectory_dir(out, variant) / f"{slug(ctrl)}_seed{rec['seed']}"
-        jobs.append((out, rec, specs[(variant, ctrl)], _paths(base),
-                     f"{ctrl} on {variant}, seed {rec['seed']} ({rec['outcome']})"))
+        jobs.append(("trajectory", (out, rec, specs[(variant, ctrl)], _paths(base),
+                                    f"{ctrl} on {variant}, seed {rec['seed']} "
+                                    f"({rec['outcome']})")))
+    return jobs
+
+
+def _render(job: tuple[str, tuple]) -> list[Path]:
+    """One job of :func:`_render_all`: a trajectory figure, or a whole figure kind."""
+    what, arg = job
+    if what == "trajectory":
+        return _trajectory_figure(arg)
+    kind, out, study, records, summary = arg
+    return KINDS[kind](out, study, records, summary)
+
+
+def _render_all(jobs: list[tuple[str, tuple]]) -> list[Path]:
+    """The figures of ``jobs``, in their order. They are independent, so they render on every
+    core this process may use (local processes, forked), the whole-kind jobs (several figures
+    each) started first; serially where there is one core or no fork."""
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     workers = min(len(jobs), cores or 1)
     if workers < 2 or "fork" not in mp.get_all_start_methods():
-        return [p for job in jobs for p in _trajectory_figure(job)]
+        return [p for job in jobs for p in _render(job)]
+    first = sorted(range(len(jobs)), key=lambda i: jobs[i][0] == "trajectory")
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
-        return [p for paths in pool.map(_trajectory_figure, jobs, chunksize=2) for p in paths]
+        futures = {i: pool.submit(_render, jobs[i]) for i in first}
+        return [p for i in range(len(jobs)) for p in futures[i].result()]
+
+
+def trajectories(out: Path, study: Study, records: Sequence[dict],
+                 summary: Summary | None = None) -> list[Path]:
+    """One figure per comparison and controller: the run of its first recorded seed, rendered
+    on every core (:func:`_render_all`: the same files in the same order as serially)."""
+    return _render_all(_trajectory_jobs(out, study, records))
+
+
+def shown_trajectories(study: Study, records: Sequence[dict]) -> list[dict]:
+    """The records whose trajectories are drawn by default: per comparison, those of the
+    study's reference controllers (every controller when the study names none; the first
+    controller of a comparison that has no reference)."""
+    refs, shown = set(study.reference), set()
+    for v in study.variants:
+        picked = [c for c in v.controllers if c in refs] if refs else list(v.controllers)
+        shown |= {(v.label, c) for c in picked or v.controllers[:1]}
+    return [r for r in records if (r["variant"], r["controller"]) in shown]
 
 
 def sensitivity(out: Path, study: Study, records: Sequence[dict],
@@ -303,15 +339,21 @@ KINDS: dict[str, Any] = {"trajectories": trajectories, "sensitivity": sensitivit
 
 
 def plot_study(out: str | Path, study: Study, records: Sequence[dict],
-               kinds: Sequence[str] | None = None, summary: Summary | None = None) -> list[Path]:
+               kinds: Sequence[str] | None = None, summary: Summary | None = None,
+               all_trajectories: bool = False) -> list[Path]:
     """Write the figures ``kinds`` (default: the study's ``figures``); return their paths.
-    Statistics come from ``summary`` (default: :func:`summarize` of the records, the same
-    numbers as the tables)."""
+    Trajectories of the reference controllers only (:func:`shown_trajectories`) unless
+    ``all_trajectories``. Statistics come from ``summary`` (default: :func:`summarize` of the
+    records, the same numbers as the tables)."""
     out = Path(out)
     kinds = list(kinds or study.figures)
     if summary is None and "sensitivity" in kinds:
         summary = summarize(study, records)
-    written: list[Path] = []
-    for kind in kinds:
-        written += KINDS[kind](out, study, records, summary)
-    return written
+    jobs: list[tuple[str, tuple]] = []
+    for kind in kinds:  # every figure kind renders at the same time as the others
+        if kind == "trajectories":
+            shown = records if all_trajectories else shown_trajectories(study, records)
+            jobs += _trajectory_jobs(out, study, shown)
+        else:
+            jobs.append(("kind", (kind, out, study, records, summary)))
+    return _render_all(jobs)
