@@ -52,16 +52,15 @@ import casadi as ca
 import control
 import numpy as np
 
-from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.linearization import operating_point
 from nmpcbench.controllers.paper import has_paper_row
-from nmpcbench.controllers.validation import nonnegative, positive
-from nmpcbench.controllers.weights import physical_weights
 from nmpcbench.core.errors import NmpcbenchError
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.core.model import DiscreteModel, Plant
+from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
-from nmpcbench.plugins.validation import check_choices
+from nmpcbench.plugins.validation import check_choices, nonnegative, positive
+from nmpcbench.plugins.weights import physical_weights
 
 __all__ = ["LQR", "operating_point"]
 

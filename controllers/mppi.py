@@ -9,7 +9,7 @@ One control step (``MPPI.step``), all samples as one batch:
    per step and input (sample 0 is the nominal itself when ``include_nominal``);
 4. roll all of them out from ``x_hat(k)`` in one call of the shared engine
    (:mod:`nmpcbench.compute.rollout`), cost ``J_k`` = tracking (Q) + input rate (R) + effort
-   (S), with the unit-free weights of :mod:`nmpcbench.controllers.weights` (the same
+   (S), with the unit-free weights of :mod:`nmpcbench.plugins.weights` (the same
    normalization as NMPC);
 5. weights ``w_k = exp(-(J_k - min J) / lambda)``, ``U_nom = sum_k w_k V_k / sum_k w_k`` (a
    convex combination of clipped sequences, so it respects the input bounds);
@@ -30,7 +30,7 @@ along the horizon, smoother samples that search fewer effective dimensions) and 
 Constraints: the plant's state and output constraints (hard and soft alike) enter the cost
 through the shared engine's constraint term, linear in each predicted violation
 (``constraint_weight`` per constraint scale and step,
-:func:`nmpcbench.controllers.weights.constraint_weights`; 0 ignores them): samples that leave
+:func:`nmpcbench.plugins.weights.constraint_weights`; 0 ignores them): samples that leave
 the constraints get exponentially small weights. Nothing guarantees that the weighted mean
 keeps them.
 """
@@ -43,9 +43,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from nmpcbench.compute.codegen import EvalPath
+from nmpcbench.compute.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.compute.rollout import Rollout
-from nmpcbench.controllers.estimating import Estimating
-from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.sampling import (
     effective_sample_size,
@@ -54,13 +53,13 @@ from nmpcbench.controllers.sampling import (
     softmin_weights,
     weighted_mean,
 )
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
-from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.core.objective import Objective, resolve
+from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
-from nmpcbench.plugins.validation import check_choices
+from nmpcbench.plugins.validation import check_choices, in_range, integer, nonnegative, positive
+from nmpcbench.plugins.weights import constraint_weights, per_component, physical_weights
 
 
 class MPPI:
@@ -76,7 +75,7 @@ class MPPI:
         """samples K; horizon in steps (None: Table 2's T_p, or from the plant); sigma as a
         fraction of each input's range; temperature relative to the batch's mean - min cost (or
         ``temperature_abs`` in cost units); q, r, effort unit-free
-        (nmpcbench.controllers.weights); constraint_weight: the cost of a predicted violation
+        (nmpcbench.plugins.weights); constraint_weight: the cost of a predicted violation
         of one constraint scale per step."""
 
         samples: int = 200
@@ -110,7 +109,7 @@ class MPPI:
                      "units, or leave it out for the relative temperature")
             for key in ("q", "r", "effort"):
                 nonnegative("mppi", key, getattr(self, key), "give a unit-free weight (a number "
-                            "or one per component; see nmpcbench.controllers.weights)")
+                            "or one per component; see nmpcbench.plugins.weights)")
             in_range("mppi", "correlation", self.correlation, "give the AR(1) coefficient of "
                      "the perturbations along the horizon (0 = independent)", 0, 1,
                      hi_open=True)

@@ -13,7 +13,7 @@ Control filter, one step (``PFMPC.step``), all particles as one batch:
 2. "measurement" update with the reference as the measurement: each particle is rolled out by
    the shared engine (:mod:`nmpcbench.compute.rollout`) and weighted by
    ``w_i <- w_i exp(-J_i / (2 tau))``, ``J_i`` = tracking + input-rate cost with the unit-free
-   weights of :mod:`nmpcbench.controllers.weights` (the same normalization as NMPC and MPPI: the
+   weights of :mod:`nmpcbench.plugins.weights` (the same normalization as NMPC and MPPI: the
    reference acts as a measurement whose noise std is one success band);
 3. estimate: the weighted mean sequence; apply its first input;
 4. resample (systematic) when the effective sample size drops below ``resample_threshold * N``.
@@ -50,9 +50,8 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from nmpcbench.compute.codegen import EvalPath
+from nmpcbench.compute.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.compute.rollout import Rollout
-from nmpcbench.controllers.estimating import Estimating
-from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.sampling import (
     effective_sample_size,
@@ -63,12 +62,12 @@ from nmpcbench.controllers.sampling import (
     weighted_indices,
     weighted_mean,
 )
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
-from nmpcbench.controllers.weights import constraint_weights, per_component, physical_weights
 from nmpcbench.core.interfaces import ParticleEstimator, Problem, Step
 from nmpcbench.core.objective import Objective, resolve
+from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
-from nmpcbench.plugins.validation import check_choices
+from nmpcbench.plugins.validation import check_choices, in_range, integer, nonnegative, positive
+from nmpcbench.plugins.weights import constraint_weights, per_component, physical_weights
 
 
 class PFMPC:
@@ -83,7 +82,7 @@ class PFMPC:
     class Config:
         """particles: control particles; horizon in steps (None: Table 2's T_p, or from the
         plant); sigma_v: the random-walk std as a fraction of each input's range per step; q, r
-        unit-free (nmpcbench.controllers.weights); tau: likelihood temperature (1 = reference
+        unit-free (nmpcbench.plugins.weights); tau: likelihood temperature (1 = reference
         noise of one success band); constraint_weight: the cost of a predicted violation of one
         constraint scale per step."""
 
@@ -111,7 +110,7 @@ class PFMPC:
                         "fraction of each input's range per step (0.02 by default)")
             for key in ("q", "r"):
                 nonnegative("pfmpc", key, getattr(self, key), "give a unit-free weight (a "
-                            "number or one per component; see nmpcbench.controllers.weights)")
+                            "number or one per component; see nmpcbench.plugins.weights)")
             positive("pfmpc", "tau", self.tau, "give the likelihood temperature (1 = reference "
                      "noise of one success band)")
             nonnegative("pfmpc", "constraint_weight", self.constraint_weight, "give the cost "

@@ -20,7 +20,7 @@ with dt in the plant's time unit and ``bias = u0`` (bumpless start from the pre-
 
 What the PID feeds back: the controlled state from an estimator chosen by name (default
 ``auto``: the true state where the plant measures the full state without noise, an EKF
-otherwise; :mod:`nmpcbench.controllers.estimating`). On the CSTR the controlled concentration
+otherwise; :mod:`nmpcbench.plugins.estimating`). On the CSTR the controlled concentration
 is not measured, so the PID acts on the EKF's estimate of C computed from the measured
 temperature.
 
@@ -61,7 +61,6 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from nmpcbench.controllers.estimating import Estimating
 from nmpcbench.controllers.linearization import design_point
 from nmpcbench.controllers.paper import has_paper_row, paper_parameters, tuned_pid_gains
 from nmpcbench.controllers.pid_design import (
@@ -71,12 +70,12 @@ from nmpcbench.controllers.pid_design import (
     rule_gains,
     spectral_radius,
 )
-from nmpcbench.controllers.validation import finite, nonnegative
-from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
-from nmpcbench.plugins.validation import check_choices
+from nmpcbench.plugins.validation import check_choices, finite, nonnegative
+from nmpcbench.plugins.weights import per_component
 
 GAINS = ("auto", "tuned", "rule", "paper", "paper_scaled")
 

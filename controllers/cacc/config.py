@@ -22,11 +22,10 @@ from nmpcbench.controllers.cacc.defaults import (
     plant_parameters,
 )
 from nmpcbench.controllers.paper import has_paper_row, paper_parameters
-from nmpcbench.controllers.validation import integer, nonnegative, positive
-from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.model import Plant
-from nmpcbench.plugins.validation import check_choices
+from nmpcbench.plugins.validation import check_choices, integer, nonnegative, positive
+from nmpcbench.plugins.weights import per_component
 
 #: the algorithmic options of each variant (see the package docstring for their meaning)
 VARIANTS: dict[str, dict[str, object]] = {

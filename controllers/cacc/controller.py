@@ -8,16 +8,16 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from nmpcbench.compute.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.cacc.colony import Box
 from nmpcbench.controllers.cacc.config import Config, Settings, resolve
 from nmpcbench.controllers.cacc.fused import FusedLoop
 from nmpcbench.controllers.cacc.loops import InnerLoop, NumpyLoop
 from nmpcbench.controllers.cacc.propagation import sigma_v
-from nmpcbench.controllers.estimating import Estimating
-from nmpcbench.controllers.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.core.constraints import bounds
 from nmpcbench.core.interfaces import Problem, Step, check_measurement
+from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
 
 #: the implementations of the inner loop, by ``Config.inner_loop``

@@ -2,5 +2,5 @@
 
 Each class follows :class:`nmpcbench.core.interfaces.Estimator` (``build(problem)``,
 ``reset(rng)``, ``update(k, y, u_prev)``) and has a frozen ``Config`` that checks its own
-ranges. Controllers compose them through :class:`nmpcbench.controllers.estimating.Estimating`.
+ranges. Controllers compose them through :class:`nmpcbench.plugins.estimating.Estimating`.
 """

@@ -28,8 +28,8 @@ import casadi as ca
 import numpy as np
 
 from nmpcbench.compute.codegen import Buffered
-from nmpcbench.controllers.validation import nonnegative, positive
 from nmpcbench.core.interfaces import Problem, check_measurement
+from nmpcbench.plugins.validation import nonnegative, positive
 
 
 class EKF:

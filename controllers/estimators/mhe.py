@@ -80,13 +80,12 @@ import casadi as ca
 import numpy as np
 
 from nmpcbench.compute.codegen import Buffered
+from nmpcbench.compute.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.estimators.mhe_arrival import arrival_step, ekf_predict, sqrt_psd
 from nmpcbench.controllers.estimators.mhe_nlp import MheNlp, build_mhe_nlp, noise_factor
-from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
-from nmpcbench.controllers.validation import integer, nonnegative, positive
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, check_measurement
-from nmpcbench.plugins.validation import check_choices
+from nmpcbench.plugins.validation import check_choices, integer, nonnegative, positive
 
 SOLVERS = ("sqp", "ipopt")
 QP_SOLVERS = ("qrqp", "qpoases", "osqp")

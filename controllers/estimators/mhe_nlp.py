@@ -31,7 +31,7 @@ as gaps (multiple shooting):
 
 The price: the Jacobians of single shooting grow as N^2 (each state depends on all earlier
 noises), so very long windows (hundreds of steps) build slowly; the memory check of
-:mod:`nmpcbench.controllers.limits` caps them.
+:mod:`nmpcbench.compute.limits` caps them.
 
 Bounds (``state_bounds`` of the estimator): the plant's plausible box, scaled to
 ``x~ = (x - centre) / half-width`` in [-1, 1], either *soft* (the residuals get

@@ -47,11 +47,10 @@ from nmpcbench.controllers.sampling import (
     full_shape,
     normalized_weights,
 )
-from nmpcbench.controllers.validation import in_range, integer, nonnegative
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, WeightedCloud, check_measurement
 from nmpcbench.core.noise import NoiseModel
-from nmpcbench.plugins.validation import check_choices
+from nmpcbench.plugins.validation import check_choices, in_range, integer, nonnegative
 
 
 class PF:

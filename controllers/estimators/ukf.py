@@ -30,9 +30,9 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 
 from nmpcbench.compute.codegen import Buffered
-from nmpcbench.controllers.validation import finite, nonnegative, positive
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, check_measurement
+from nmpcbench.plugins.validation import finite, nonnegative, positive
 
 
 class UKF:

@@ -90,8 +90,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from nmpcbench.compute.codegen import EvalPath
-from nmpcbench.controllers.estimating import Estimating
-from nmpcbench.controllers.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
+from nmpcbench.compute.limits import NLP_BYTES_PER_INSTRUCTION, check_horizon
 from nmpcbench.controllers.linearization import default_horizon
 from nmpcbench.controllers.nmpc.chain import SolverChain
 from nmpcbench.controllers.nmpc.multistage import (
@@ -102,12 +101,12 @@ from nmpcbench.controllers.nmpc.multistage import (
 )
 from nmpcbench.controllers.nmpc.ocp import OcpSpec, build_ocp, build_screen
 from nmpcbench.controllers.nmpc.solvers import make_solver
-from nmpcbench.controllers.validation import in_range, integer, nonnegative, positive
-from nmpcbench.controllers.weights import per_component
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.core.objective import Objective, resolve
+from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
-from nmpcbench.plugins.validation import check_choices
+from nmpcbench.plugins.validation import check_choices, in_range, integer, nonnegative, positive
+from nmpcbench.plugins.weights import per_component
 
 #: iteration limit per solve where ``max_iter`` is not given. SQP: on the five NMPC cases of
 #: the Table 5 study (10 seeds each, quadrotor case 2 also with the particle filter) every

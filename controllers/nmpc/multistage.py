@@ -65,12 +65,12 @@ from nmpcbench.controllers.nmpc.ocp_constraints import (
     slack_penalty,
     split_constraints,
 )
-from nmpcbench.controllers.weights import error_scale
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem
 from nmpcbench.core.model import DiscreteModel, Plant
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.params import suggest
+from nmpcbench.plugins.weights import error_scale
 
 #: the keys of ``NMPC.Config.robust``
 KEYS = ("parameters", "horizon", "solver")

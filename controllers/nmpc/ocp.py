@@ -82,11 +82,11 @@ from nmpcbench.controllers.nmpc.ocp_constraints import (
     split_constraints,
 )
 from nmpcbench.controllers.nmpc.ocp_cost import objective_stage
-from nmpcbench.controllers.weights import error_scale
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem
 from nmpcbench.core.model import DiscreteModel
 from nmpcbench.core.objective import Objective
+from nmpcbench.plugins.weights import error_scale
 
 #: how the plant's constraints enter the OCP (module docstring)
 CONSTRAINT_MODES = ("soft", "hard", "as_declared", "none")
