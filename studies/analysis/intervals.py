@@ -163,8 +163,9 @@ def _r(study: str, comparison: str, *controllers: str) -> list[Claim]:
 
 
 T5, ABL, CH, SENS = "paper_table5", "cacc_ablation", "choices", "cstr_sensitivity"
-#: the rates and medians the argument of REPRODUCTION.md quotes outside the Table 5 sections
-#: (whose cells carry their own record), each rendered by ``phrase`` where the prose uses it
+T5T = "paper_table5_tuned"
+#: the rates and medians the argument of REPRODUCTION.md quotes (the six comparisons' own
+#: tables carry theirs), each rendered by ``phrase`` where the prose uses it
 CLAIMS: tuple[Claim, ...] = tuple(
     _r(T5, "CSTR 6.5 min", "CACC", "CACC (minimal)", "CACC (robust)")
     + _r(T5, "CSTR 15 min", "CACC")
@@ -187,6 +188,21 @@ CLAIMS: tuple[Claim, ...] = tuple(
     + [Claim(SENS, "CSTR 6.5 min", f"CACC (robust) {v}", "smoothness")
        for v in ("w_TE=1.0", "w_TE=20.0")]
     + [Claim(SENS, "CSTR 6.5 min", f"CACC (robust) {v}", "ISE") for v in ("w_CS=0.01", "w_CS=1.0")]
+    # the equal-tuning sections: each changed cell before (untuned) and after (tuned)
+    + _r(T5, "cart and spring 16 s", "PF-MPC", "CACC", "CACC (minimal)", "CACC (robust_blocked)")
+    + _r(T5, "CSTR 15 min", "MPPI", "PF-MPC", "CACC (minimal)")
+    + _r(T5T, "CSTR 6.5 min", "CACC")
+    + _r(T5T, "cart and spring 16 s", "PID", "NMPC+PF", "PF-MPC", "CACC", "CACC (minimal)",
+         "CACC (robust)", "CACC (robust_blocked)")
+    + _r(T5T, "quadrotor case 1 (10 s)", "CACC (robust)", "PID")
+    + _r(T5, "quadrotor case 1 (10 s)", "PID")
+    + _r(T5T, "CSTR 15 min", "MPPI", "PF-MPC", "CACC (minimal)")
+    + _r(T5, "quadrotor case 2 (10 s)", "NMPC+PF")
+    + _r(T5T, "quadrotor case 2 (10 s)", "NMPC+PF")
+    + _r("benchmarks", "cart-pole stabilize", "CACC (robust)")
+    + _r("benchmarks", "Van de Vusse set point", "MPPI")
+    + _r("benchmarks_tuned", "cart-pole stabilize", "CACC (robust)")
+    + _r("benchmarks_tuned", "Van de Vusse set point", "MPPI")
     + [Claim(ABL, "CSTR 6.5 min", "robust w/o control_init walk", "ISE"),
        Claim(ABL, "CSTR 6.5 min", "robust", "ISE"),
        Claim("cstr_montecarlo", "CSTR 6.5 min", "CACC", "rmse_C")]
