@@ -136,3 +136,49 @@ def test_a_study_with_a_bad_robust_option_is_refused_at_load(tmp_path, capsys, r
         params = {{ horizon = 3, robust = {robust} }}
     """))
     assert_refused_at_load(path, tmp_path / "out", capsys, match)
+
+
+def test_the_plan_states_of_a_tree_are_the_nominal_scenarios_path():
+    plant, ctrl = _built(TREE)
+    ctrl.step(0, plant.x0.copy())
+    ocp, v = ctrl.ocp, ctrl.chain.solution
+    n = plant.n
+    nominal = np.array([ocp.z_offset[:n] + ocp.z_scale[:n] * v[int(nodes[0]): int(nodes[0]) + n]
+                        for nodes in ocp.z_nodes])
+    states = ctrl.chain.plan_states
+    assert states.shape == (ocp.N + 1, n)
+    np.testing.assert_array_equal(states, nominal)
+    np.testing.assert_allclose(states[0], plant.x0, rtol=0, atol=1e-9)  # x(k) is the estimate
+    # and the first predicted state is the nominal model's step from it with the applied input
+    model = plant.discretize(None, "rk4", 2)
+    np.testing.assert_allclose(states[1], model.step(plant.x0, ctrl.u_prev), rtol=1e-6)
+
+
+def test_describe_says_what_runs_on_the_tree_and_the_slacks_keep_their_weights():
+    plant, ctrl = _built(TREE)
+    d = ctrl.describe()
+    assert (d["solver_used"], d["qp_solver_used"], d["screening_used"]) == ("sqp", "qrqp", "off")
+    assert d["hessian_used"] == "gauss-newton"
+    soft = [c for c in plant.constraints if c.kind == "soft"]
+    assert ctrl.ocp.slack_weights.size == len(soft) > 0
+    np.testing.assert_array_equal(ctrl.ocp.slack_weights, PARAMS["constraint_weight"])
+
+
+@pytest.mark.parametrize("extra, match", [
+    ({"objective": {"stage": "-cB"}}, "tracking objective only"),
+])
+def test_an_objective_with_robust_is_refused_at_build(extra, match):
+    plant = create_plant("van_de_vusse", "dompc")
+    problem = make_problem(plant, model=plant.discretize(None, "rk4", 2))
+    ctrl = create_controller("nmpc", {**PARAMS, "horizon": 6, "robust": TREE, **extra})
+    with pytest.raises(ConfigError, match=match):
+        ctrl.build(problem)
+
+
+def test_a_terminal_constraint_with_robust_is_refused_at_build():
+    plant = create_plant("van_de_vusse", "dompc",
+                         constraints={"cB": {"min": 0.1, "terminal": True}})
+    problem = make_problem(plant, model=plant.discretize(None, "rk4", 2))
+    ctrl = create_controller("nmpc", {**PARAMS, "horizon": 6, "robust": TREE})
+    with pytest.raises(ConfigError, match="no terminal constraints"):
+        ctrl.build(problem)

@@ -50,13 +50,20 @@ CELLS = [
 TIMING = {"wall_time_s", "build_time_s", "reset_time_s", "loop_time_s", "step_time_ms"}
 
 
+#: prediction models other than the plant's default, per cell: the do-mpc case predicts with
+#: RK4 x 2 as studies/dompc_cstr.toml does (with the default Euler model its 16-scenario SQP
+#: takes ~20 s per step, which the reuse check does not need)
+MODELS = {("van_de_vusse", "dompc"): {"method": "rk4", "substeps": 2}}
+
+
 def _spec(plant, case, duration, name, params, seed):
     return RunSpec(
         variant=f"{plant} {case}", controller=name, seed=seed, index=seed,
         plant=json.dumps({"name": plant, "case": case, "noise": "gaussian",
                           "overrides": {"duration": duration}}, sort_keys=True),
         controller_name=name, params=json.dumps(params, sort_keys=True), band=None,
-        tail=0.25, convention="sum")
+        tail=0.25, convention="sum",
+        model=json.dumps(MODELS[(plant, case)], sort_keys=True) if (plant, case) in MODELS else "")
 
 
 def _results(record):

@@ -174,10 +174,14 @@ class SolverChain:
     @property
     def plan_states(self) -> np.ndarray:
         """The predicted states x(k), ..., x(k+N) of the last accepted plan, state units,
-        shape (N + 1, n) (before the first: the cold guess's)."""
+        shape (N + 1, n) (before the first: the cold guess's); on a scenario tree
+        (``ocp.z_nodes``) the nominal scenario's path."""
         ocp, n = self.ocp, self._n
-        stride = ocp.nz + ocp.nw
-        z = np.array([self._plan_w[i * stride: i * stride + n] for i in range(ocp.N + 1)])
+        if ocp.z_nodes is not None:  # the tree's node blocks: node (k, 0) of every stage
+            starts = [int(nodes[0]) for nodes in ocp.z_nodes]
+        else:
+            starts = [i * (ocp.nz + ocp.nw) for i in range(ocp.N + 1)]
+        z = np.array([self._plan_w[i: i + n] for i in starts])
         return ocp.z_offset[:n] + ocp.z_scale[:n] * z
 
     @property

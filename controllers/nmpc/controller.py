@@ -79,7 +79,9 @@ Multi-stage robust NMPC (``robust = { parameters = { alpha = [1.0, 1.05, 0.95] }
 1 }``, None by default): the OCP over do-mpc's scenario tree of :mod:`.multistage`, solved by
 ``robust.solver`` (SQP with the Gauss-Newton Hessian and the sparse QP solver qrqp by default,
 or IPOPT; the tree has no stage structure for HPIPM) in the same chain with the IPOPT retry,
-without screening; ``solver``, ``qp_solver`` and ``screening`` then do not apply.
+without screening; ``solver``, ``qp_solver`` and ``screening`` then do not apply
+(``describe()`` gives what ran: ``solver_used``, ``qp_solver_used``, ``screening_used``). A
+custom objective or a terminal constraint is refused with ``robust``.
 """
 
 from __future__ import annotations
@@ -226,6 +228,7 @@ class NMPC:
             self.ocp = ocp = build_multistage(scenario_models(problem, robust), problem, spec,
                                               robust)
             solver, qp_solver, screening = robust.solver, "qrqp", "off"
+        self._used = {"solver": solver, "qp_solver": qp_solver, "screening": screening}
         # a custom cost is no sum of squares: its Hessian is not Gauss-Newton's
         self.hessian = c.hessian if ocp.least_squares else "exact"
         max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
@@ -272,8 +275,9 @@ class NMPC:
                 if self.hessian != self.config.hessian:
                     out["hessian_note"] = ("the objective is not a sum of squares: the exact "
                                            "Hessian replaces Gauss-Newton")
-            if self.ocp.z_nodes is not None:
-                out["n_scenarios"] = int(self.ocp.z_nodes[-1].size)
+            if self.ocp.z_nodes is not None:  # what runs on the tree, not the nominal options
+                out.update(n_scenarios=int(self.ocp.z_nodes[-1].size), hessian_used=self.hessian,
+                           **{f"{k}_used": v for k, v in self._used.items()})
         return out
 
     # one control step ----------------------------------------------------------------------

@@ -26,6 +26,10 @@ The problem is the nominal OCP of :mod:`.ocp` (the same scaling, cost terms, rat
 - the plan (for the controller's fallback and the records) is the nominal scenario's path
   (nodes ``(k, 0)``); the warm start shifts every node's path by one stage.
 
+Not on the tree (refused at build, one line): a custom ``objective`` (the expected cost is the
+tracking form's) and terminal constraints; path constraints, hard or soft with their own
+weights, enter every node as in the nominal OCP.
+
 The scenario models: the plant's module builds the plant once per combination with those
 parameter values (the route by which model mismatch builds a true plant,
 :mod:`nmpcbench.core.mismatch`), and each is discretized like the controller's own model
@@ -318,6 +322,7 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
         u_offset=vu_off, structure={}, Q=Q, R=R, S=S, residual=ca.vertcat(*res),
         cost_scale=cost_scale,
         rates=lay.rates(n), z_nodes=lay.z_nodes(),
+        slack_weights=split.weights(spec.constraint_weight),
     )
 
 
