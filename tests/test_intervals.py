@@ -81,7 +81,8 @@ def test_median_interval_covers_the_true_median_at_its_stated_rate(iv):
 
 def test_the_json_holds_every_claim_and_matches_the_recorded_tables(iv, records):
     claims = list(iv.CLAIMS) + iv.ablation_claims()
-    assert {c.key for c in claims} == set(records), "re-run studies/analysis/intervals.py"
+    assert {c.key for c in claims} | {b.key for b in iv.BENCH_CLAIMS} == set(records), (
+        "re-run studies/analysis/intervals.py")
     for c in claims:
         r = records[c.key]
         if c.metric is None:
@@ -96,9 +97,20 @@ def test_the_json_holds_every_claim_and_matches_the_recorded_tables(iv, records)
             assert float(f"{r['median']:.4g}") == pytest.approx(printed, rel=1e-9), c.key
 
 
+def test_the_benchmark_rates_match_their_json(iv, records):
+    for b in iv.BENCH_CLAIMS:
+        r = records[b.key]
+        k, n = b.rate()
+        assert (r["k"], r["n"]) == (k, n), b.key
+        np.testing.assert_allclose((r["lo"], r["hi"]), iv.wilson(k, n), atol=1e-12)
+    with pytest.raises(ValueError, match="entries match"):  # a selector must find one entry
+        iv.BenchRate("cacc_beyond_cstr.json", ("budget", "cart"), (("scale", 0.25),)).rate()
+
+
 def test_the_prose_quotes_the_computed_intervals_and_no_others(iv, records, prose):
-    phrases = {iv.phrase(records[c.key]) for c in iv.CLAIMS}
-    for c in iv.CLAIMS:
+    claims = list(iv.CLAIMS) + list(iv.BENCH_CLAIMS)
+    phrases = {iv.phrase(records[c.key]) for c in claims}
+    for c in claims:
         assert iv.phrase(records[c.key]) in prose, f"REPRODUCTION.md lacks {c.key}"
     table = iv.ablation_table(records)
     assert " ".join(table.split()) in prose, "the ablation table differs from the script's"

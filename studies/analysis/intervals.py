@@ -208,6 +208,83 @@ CLAIMS: tuple[Claim, ...] = tuple(
        Claim("cstr_montecarlo", "CSTR 6.5 min", "CACC", "rmse_C")]
 )
 
+@dataclass(frozen=True)
+class BenchRate:
+    """A success rate REPRODUCTION.md quotes from a benchmark's JSON (``benchmarks/results/``):
+    the entry at ``path`` (keys from the top; a list is searched for the one entry whose fields
+    match ``where``, dotted names reaching into ``params``), its ``runs`` and ``success_rate``."""
+
+    file: str
+    path: tuple[str, ...]
+    where: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def key(self) -> str:
+        sel = ", ".join(f"{k}={v}" for k, v in self.where)
+        return f"{self.file} | {'/'.join(self.path)}" + (f" | {sel}" if sel else "") + " | success"
+
+    def entry(self, root: Path = ROOT) -> dict[str, Any]:
+        node: Any = json.loads((root / "benchmarks" / "results" / self.file).read_text())
+        for part in self.path:
+            node = node[part]
+        if isinstance(node, list):
+            def field(e: dict[str, Any], name: str) -> Any:
+                for part in name.split("."):
+                    e = e.get(part, {}) if isinstance(e, dict) else {}
+                return e
+            hits = [e for e in node if all(field(e, k) == v for k, v in self.where)]
+            if len(hits) != 1:
+                raise ValueError(f"{self.key}: {len(hits)} entries match, need one")
+            node = hits[0]
+        return node
+
+    def rate(self, root: Path = ROOT) -> tuple[int, int]:
+        """(successes, runs) of the entry."""
+        e = self.entry(root)
+        n = int(e["runs"])
+        k = round(float(e["success_rate"]) * n)
+        if not math.isclose(k / n, float(e["success_rate"]), abs_tol=1e-12):
+            raise ValueError(f"{self.key}: success_rate {e['success_rate']} is no k/{n}")
+        return k, n
+
+
+_BEYOND = "cacc_beyond_cstr.json"
+#: the rates of "CACC beyond the CSTR" (benchmarks/cacc_beyond_cstr.py's JSON)
+BENCH_CLAIMS: tuple[BenchRate, ...] = (
+    BenchRate(_BEYOND, ("budget", "quadrotor"), (("params.variant", "robust"), ("scale", 4.0))),
+    BenchRate(_BEYOND, ("budget", "quadrotor"), (("params.variant", "robust"), ("scale", 16.0))),
+    BenchRate(_BEYOND, ("mppi", "quadrotor"), (("params.samples", 800),)),
+    BenchRate(_BEYOND, ("mppi", "quadrotor"), (("params.samples", 3200),)),
+    BenchRate(_BEYOND, ("control_horizon",), (("params.T_c", 5),)),
+    BenchRate(_BEYOND, ("control_horizon",), (("params.T_c", 6),)),
+    BenchRate(_BEYOND, ("control_horizon",), (("params.T_c", 7),)),
+    BenchRate(_BEYOND, ("control_horizon",), (("params.T_c", 8),)),
+    BenchRate(_BEYOND, ("before_after", "quadrotor", "robust_blocked")),
+    BenchRate(_BEYOND, ("budget", "quadrotor"),
+              (("params.variant", "robust_blocked"), ("scale", 0.25))),
+    BenchRate(_BEYOND, ("estimate", "estimator"), (("params.estimator", "true"),)),
+    BenchRate(_BEYOND, ("before_after", "cart", "robust, estimator pf")),
+    BenchRate(_BEYOND, ("estimate", "estimator"), (("params.estimator", "ekf"),)),
+    BenchRate(_BEYOND, ("budget", "cart"), (("params.variant", "robust"), ("scale", 0.25))),
+    BenchRate(_BEYOND, ("budget", "cart"), (("params.variant", "robust"), ("scale", 0.0625))),
+    BenchRate(_BEYOND, ("estimate", "w_EE"), (("params.w_EE", 3.0),)),
+    BenchRate(_BEYOND, ("estimate", "w_EE"), (("params.w_EE", 1.0),)),
+    BenchRate(_BEYOND, ("mppi", "cart"), (("params.samples", 3200), ("params.estimator", "auto"))),
+    BenchRate(_BEYOND, ("mppi", "cart"), (("params.samples", 200), ("params.estimator", "auto"))),
+    BenchRate(_BEYOND, ("mppi", "cart"), (("params.samples", 50), ("params.estimator", "pf"))),
+    BenchRate(_BEYOND, ("mppi", "cart"), (("params.samples", 3200), ("params.estimator", "pf"))),
+)
+
+
+def bench_record(claim: BenchRate) -> dict[str, Any]:
+    """The interval of a benchmark rate, in the form of a rate claim's record."""
+    k, n = claim.rate()
+    lo, hi = wilson(k, n)
+    return {"study": claim.file, "comparison": "/".join(claim.path),
+            "controller": dict(claim.where), "metric": None, "k": k, "n": n, "lo": lo,
+            "hi": hi}
+
+
 #: the ablation table of REPRODUCTION.md: its rows (cacc_ablation.md's controllers) and columns
 ABLATION_ROWS = (
     "paper", "minimal", "paper + control_init walk", "paper + shift", "paper + carry_best",
@@ -318,7 +395,9 @@ def main() -> None:
             records[c.key] = old[c.key]
         else:
             records[c.key] = compute(c, args.results)
-    for c in CLAIMS:
+    for b in BENCH_CLAIMS:
+        records[b.key] = bench_record(b)
+    for c in CLAIMS + BENCH_CLAIMS:
         print(f"{c.key}: {phrase(records[c.key])}")
     print("\n" + ablation_table(records))
     args.out.write_text(json.dumps(
