@@ -188,6 +188,11 @@ CLAIMS: tuple[Claim, ...] = tuple(
     + [Claim(SENS, "CSTR 6.5 min", f"CACC (robust) {v}", "smoothness")
        for v in ("w_TE=1.0", "w_TE=20.0")]
     + [Claim(SENS, "CSTR 6.5 min", f"CACC (robust) {v}", "ISE") for v in ("w_CS=0.01", "w_CS=1.0")]
+    # the six comparisons' prose
+    + _r(T5, "CSTR 15 min", "CACC (robust)", "CACC (robust_blocked)")
+    + _r(T5, "cart and spring 6 s", "PID (Table 4)")
+    + _r(T5, "cart and spring 16 s", "PID (Table 4)")
+    + _r(T5, "quadrotor case 2 (10 s)", "NMPC (oracle)", "NMPC+EKF")
     # the equal-tuning sections: each changed cell before (untuned) and after (tuned)
     + _r(T5, "cart and spring 16 s", "PF-MPC", "CACC", "CACC (minimal)", "CACC (robust_blocked)")
     + _r(T5, "CSTR 15 min", "MPPI", "PF-MPC", "CACC (minimal)")
