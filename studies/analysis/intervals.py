@@ -189,6 +189,13 @@ CLAIMS: tuple[Claim, ...] = tuple(
        for v in ("w_TE=1.0", "w_TE=20.0")]
     + [Claim(SENS, "CSTR 6.5 min", f"CACC (robust) {v}", "ISE") for v in ("w_CS=0.01", "w_CS=1.0")]
     # the six comparisons' prose
+    + [Claim(T5, "CSTR 6.5 min", c, "ISE") for c in ("CACC", "CACC (minimal)")]
+    + [Claim(T5, "CSTR 15 min", c, "ISE") for c in ("CACC", "CACC (minimal)")]
+    + [Claim(T5T, "CSTR 15 min", "CACC (minimal)", "ISE")]
+    # Fig. 5: the ends of the median-ISE ranges the prose gives
+    + [Claim(SENS, "CSTR 6.5 min", c, "ISE") for c in (
+        "CACC sigma_v=0.03", "CACC w_CE=10.0", "CACC (robust) w_TE=20.0",
+        "CACC (robust) w_CE=10.0")]
     + _r(T5, "CSTR 15 min", "CACC (robust)", "CACC (robust_blocked)")
     + _r(T5, "cart and spring 6 s", "PID (Table 4)")
     + _r(T5, "cart and spring 16 s", "PID (Table 4)")
