@@ -4,7 +4,8 @@
 
 ``RESULTS_ROOT`` holds the results folders of the studies whose medians the claims cite
 (``RESULTS_ROOT/<study>``, as ``nmpcbench run studies/<study>.toml --out RESULTS_ROOT/<study>``
-writes them: cacc_ablation, cstr_sensitivity, cstr_montecarlo); a median whose study folder is
+writes them: cacc_ablation, cstr_sensitivity, cstr_montecarlo, paper_table5, paper_table5_tuned);
+a median whose study folder is
 absent keeps its value in ``--out`` (so a re-recorded table of rates needs no runs).
 Two intervals:
 
