@@ -63,7 +63,7 @@ from nmpcbench.controllers.sampling import (
     weighted_mean,
 )
 from nmpcbench.core.interfaces import ParticleEstimator, Problem, Step
-from nmpcbench.core.objective import Objective, resolve
+from nmpcbench.core.objective import Objective, objective_entries, resolve
 from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
 from nmpcbench.plugins.validation import check_choices, in_range, integer, nonnegative, positive
@@ -126,15 +126,11 @@ class PFMPC:
         self.estimating = Estimating("pfmpc", c.estimator, c.estimator_params, auto="pf")
         self.needs_true_state = False
         self.eval_path = "not built"
+        self.objective: Objective | None = None  # resolved in build
 
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
-        obj = getattr(self, "objective", None)
-        if self.config.objective is not None:
-            out["objective"] = (self.config.objective.describe() if isinstance(
-                self.config.objective, Objective) else self.config.objective)
-        if obj is not None:
-            out["objective_used"] = obj.describe()
+        out.update(objective_entries(self.config.objective, self.objective))
         out.update(horizon_used=getattr(self, "Tp", None), eval_path_used=self.eval_path,
                    x0_used=getattr(self, "x0_mode", None), **self.estimating.describe())
         return out

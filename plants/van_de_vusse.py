@@ -198,6 +198,17 @@ CONSTRAINTS = {
 }
 
 
+#: the signals of every case (states, inputs, measured outputs), in their units
+STATES = (Signal("cA", "mol/l", "concentration of A"),
+          Signal("cB", "mol/l", "concentration of B (product)"),
+          Signal("T", "C", "reactor temperature"),
+          Signal("TK", "C", "jacket temperature"))
+INPUTS = (Signal("F/V", "1/h", "normalized feed flow"),
+          Signal("Q_K", "kJ/h", "heat removed by the jacket"))
+OUTPUTS = (Signal("cB_meas", "mol/l", "measured cB"),
+           Signal("T_meas", "C", "measured reactor temperature"))
+
+
 def _drift(x, u, p: VanDeVusseParams):
     cA, cB, T, TK = x[0], x[1], x[2], x[3]
     FV, QK = u[0], u[1]
@@ -229,15 +240,7 @@ def make(case: str = "setpoint", noise: str = "gaussian", **params) -> Plant:
     return Plant(
         name="van_de_vusse", case=case, problem_id="van_de_vusse",
         description="Van de Vusse CSTR: cB and T controlled and measured with F/V and Q_K",
-        states=(Signal("cA", "mol/l", "concentration of A"),
-                Signal("cB", "mol/l", "concentration of B (product)"),
-                Signal("T", "C", "reactor temperature"),
-                Signal("TK", "C", "jacket temperature")),
-        inputs=(Signal("F/V", "1/h", "normalized feed flow"),
-                Signal("Q_K", "kJ/h", "heat removed by the jacket")),
-        outputs=(Signal("cB_meas", "mol/l", "measured cB"),
-                 Signal("T_meas", "C", "measured reactor temperature")),
-        f=f, h=h, G=np.eye(4),
+        states=STATES, inputs=INPUTS, outputs=OUTPUTS, f=f, h=h, G=np.eye(4),
         process_noise=NoiseModel(noise, (p.sigma_w_c,) * 2 + (p.sigma_w_T,) * 2),
         measurement_noise=NoiseModel(noise, (p.sigma_v_cB, p.sigma_v_T)),
         u_min=[5.0, -8500.0], u_max=[35.0, 0.0],
@@ -256,15 +259,7 @@ def _dompc(p: VanDeVusseParams, f: ca.Function, h: ca.Function, noise: str) -> P
     return Plant(
         name="van_de_vusse", case="dompc", problem_id="van_de_vusse",
         description="Van de Vusse CSTR as do-mpc's examples/CSTR: cB to 0.6 mol/l, soft T <= 140 C",
-        states=(Signal("cA", "mol/l", "concentration of A"),
-                Signal("cB", "mol/l", "concentration of B (product)"),
-                Signal("T", "C", "reactor temperature"),
-                Signal("TK", "C", "jacket temperature")),
-        inputs=(Signal("F/V", "1/h", "normalized feed flow"),
-                Signal("Q_K", "kJ/h", "heat removed by the jacket")),
-        outputs=(Signal("cB_meas", "mol/l", "measured cB"),
-                 Signal("T_meas", "C", "measured reactor temperature")),
-        f=f, h=h, G=np.eye(4),
+        states=STATES, inputs=INPUTS, outputs=OUTPUTS, f=f, h=h, G=np.eye(4),
         process_noise=NoiseModel(noise, (p.sigma_w_c,) * 2 + (p.sigma_w_T,) * 2),
         measurement_noise=NoiseModel(noise, (p.sigma_v_cB, p.sigma_v_T)),
         u_min=[5.0, -8500.0], u_max=[100.0, 0.0],

@@ -104,7 +104,7 @@ from nmpcbench.controllers.nmpc.multistage import (
 from nmpcbench.controllers.nmpc.ocp import OcpSpec, build_ocp, build_screen
 from nmpcbench.controllers.nmpc.solvers import make_solver
 from nmpcbench.core.interfaces import Problem, Step
-from nmpcbench.core.objective import Objective, resolve
+from nmpcbench.core.objective import Objective, objective_entries, resolve
 from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
 from nmpcbench.plugins.validation import check_choices, in_range, integer, nonnegative, positive
@@ -264,14 +264,12 @@ class NMPC:
     def describe(self) -> dict[str, Any]:
         out = asdict(self.config)
         out.update(self.estimating.describe())
-        if self.config.objective is not None:
-            out["objective"] = (self.config.objective.describe() if isinstance(
-                self.config.objective, Objective) else self.config.objective)
+        out.update(objective_entries(self.config.objective, None))
         if self.ocp is not None:
             out.update(horizon_used=self.ocp.N, Q=self.ocp.Q.tolist(), R=self.ocp.R.tolist(),
                        S=self.ocp.S.tolist(), n_var=self.ocp.n_var)
             if self.objective is not None:
-                out.update(objective_used=self.objective.describe(), hessian_used=self.hessian)
+                out.update(objective_entries(None, self.objective), hessian_used=self.hessian)
                 if self.hessian != self.config.hessian:
                     out["hessian_note"] = ("the objective is not a sum of squares: the exact "
                                            "Hessian replaces Gauss-Newton")

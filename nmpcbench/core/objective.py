@@ -105,6 +105,18 @@ def _scalar(expr: Any, obj: Objective, part: str) -> Any:
     return expr
 
 
+def objective_entries(spec: Any, used: Objective | None) -> dict[str, Any]:
+    """The ``describe()`` entries of a controller's objective: ``objective`` (the option as
+    given, an :class:`Objective` as its description) where one was given, ``objective_used``
+    (what :func:`resolve` made of it) where the controller is built with one."""
+    out: dict[str, Any] = {}
+    if spec is not None:
+        out["objective"] = spec.describe() if isinstance(spec, Objective) else spec
+    if used is not None:
+        out["objective_used"] = used.describe()
+    return out
+
+
 def resolve(plant: Plant, spec: Any, where: str) -> Objective | None:
     """The objective a controller's ``objective`` option names for ``plant``: None for the
     standard tracking cost (``None`` or ``"tracking"``), one of the plant's named objectives
