@@ -63,18 +63,27 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from nmpcbench.controllers.nmpc.layout import Tree, TreeLayout
 from nmpcbench.controllers.nmpc.ocp import Ocp, OcpSpec
 from nmpcbench.controllers.nmpc.ocp_constraints import (
+    ConstraintSplit,
     constraint_rows,
     slack_penalty,
     split_constraints,
+)
+from nmpcbench.controllers.nmpc.ocp_scaling import (
+    Scaling,
+    bound_states,
+    cost_scale,
+    input_bounds,
+    rate_bounds,
+    scaling_of,
 )
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem
 from nmpcbench.core.model import DiscreteModel, Plant
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.params import suggest
-from nmpcbench.plugins.weights import error_scale
 
 #: the keys of ``NMPC.Config.robust``
 KEYS = ("parameters", "horizon", "solver")
@@ -102,39 +111,18 @@ class Robust:
     @staticmethod
     def parse(raw: Any) -> Robust:
         """``robust`` as given in a study or ``Config`` -> Robust, or a one-line ConfigError."""
-        hint = ("give a table such as robust = { parameters = { alpha = [1.0, 1.05, 0.95] }, "
-                "horizon = 1 }")
         if not isinstance(raw, Mapping):
-            raise ConfigError(f"{_WHO} = {raw!r}: {hint}")
+            raise ConfigError(f"{_WHO} = {raw!r}: give a table such as robust = {{ parameters "
+                              "= { alpha = [1.0, 1.05, 0.95] }, horizon = 1 }")
         unknown = [k for k in raw if k not in KEYS]
         if unknown:
             raise ConfigError(f"{_WHO}.{unknown[0]}: unknown key{suggest(unknown[0], list(KEYS))}"
                               f"; use {list(KEYS)}")
-        params = raw.get("parameters")
-        if not isinstance(params, Mapping) or not params:
-            raise ConfigError(f"{_WHO}.parameters = {params!r}: name at least one uncertain "
-                              "parameter and its values, e.g. { alpha = [1.0, 1.05, 0.95] }")
-        parsed = []
-        for name, values in params.items():
-            vals = [values] if isinstance(values, int | float) else values
-            if (not isinstance(vals, list | tuple) or not vals or any(
-                    isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
-                    for v in vals)):
-                raise ConfigError(f"{_WHO}.parameters.{name} = {values!r}: give a non-empty "
-                                  "list of finite numbers (the nominal value first)")
-            parsed.append((str(name), tuple(float(v) for v in vals)))
-        horizon = raw.get("horizon", 1)
-        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
-            raise ConfigError(f"{_WHO}.horizon = {horizon!r}: give the robust horizon, an "
-                              "integer >= 1 (stages whose inputs are shared by all scenarios)")
-        solver = raw.get("solver", "sqp")
-        if solver not in SOLVERS:
-            raise ConfigError(f"{_WHO}.solver = {solver!r}: use one of {list(SOLVERS)} (the "
-                              "scenario tree has no stage structure for hpipm or fatrop)")
-        rob = Robust(tuple(parsed), horizon, solver)
+        rob = Robust(_parse_parameters(raw.get("parameters")),
+                     _parse_horizon(raw.get("horizon", 1)), _parse_solver(raw.get("solver", "sqp")))
         if rob.n_scenarios > MAX_SCENARIOS:
             raise ConfigError(f"{_WHO}: {rob.n_combinations} combinations over a robust horizon "
-                              f"of {horizon} make {rob.n_scenarios} scenarios, more than "
+                              f"of {rob.horizon} make {rob.n_scenarios} scenarios, more than "
                               f"{MAX_SCENARIOS}; shorten the horizon or the value lists")
         return rob
 
@@ -170,6 +158,42 @@ class Robust:
                               f"N = {N}; give 1..{N}")
 
 
+def _parse_parameters(params: Any) -> tuple[tuple[str, tuple[float, ...]], ...]:
+    """``robust.parameters``: name -> a non-empty list of finite numbers (or one number)."""
+    if not isinstance(params, Mapping) or not params:
+        raise ConfigError(f"{_WHO}.parameters = {params!r}: name at least one uncertain "
+                          "parameter and its values, e.g. { alpha = [1.0, 1.05, 0.95] }")
+    parsed = []
+    for name, values in params.items():
+        vals = [values] if isinstance(values, int | float) else values
+        if not isinstance(vals, list | tuple) or not vals or not all(map(_is_real, vals)):
+            raise ConfigError(f"{_WHO}.parameters.{name} = {values!r}: give a non-empty "
+                              "list of finite numbers (the nominal value first)")
+        parsed.append((str(name), tuple(float(v) for v in vals)))
+    return tuple(parsed)
+
+
+def _is_real(v: Any) -> bool:
+    """A finite int or float (not a bool)."""
+    return not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+
+
+def _parse_horizon(horizon: Any) -> int:
+    """``robust.horizon``: an int >= 1."""
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1:
+        raise ConfigError(f"{_WHO}.horizon = {horizon!r}: give the robust horizon, an "
+                          "integer >= 1 (stages whose inputs are shared by all scenarios)")
+    return horizon
+
+
+def _parse_solver(solver: Any) -> str:
+    """``robust.solver``: one of :data:`SOLVERS`."""
+    if solver not in SOLVERS:
+        raise ConfigError(f"{_WHO}.solver = {solver!r}: use one of {list(SOLVERS)} (the "
+                          "scenario tree has no stage structure for hpipm or fatrop)")
+    return solver
+
+
 def scenario_models(problem: Problem, robust: Robust) -> list[DiscreteModel]:
     """One discrete model per combination (module docstring): the plant rebuilt by its
     module with the combination's parameters, discretized like ``problem.model``."""
@@ -186,25 +210,24 @@ def scenario_models(problem: Problem, robust: Robust) -> list[DiscreteModel]:
     return out
 
 
-@dataclass(frozen=True)
-class Tree:
-    """do-mpc's scenario tree: ``M`` combinations branching at stages ``0..h-1`` of ``N``."""
+@dataclass(frozen=True, eq=False)
+class _NodeFunctions:
+    """The tree's pieces as CasADi Functions of a node's scaled variables.
 
-    M: int
-    h: int
-    N: int
+    Attributes:
+        edges: per combination m, ``(z, w) -> z_child`` with combination m's model.
+        rate: ``(z, w) -> (rate + effort cost, its residual)`` of a non-terminal node.
+        node: ``(z, sigma, ref) -> (tracking cost, its residual, penalties, their residual,
+            constraint rows)`` of a node k >= 1 (rows on its state and the input that led to
+            it).
+        rows_lb, rows_ub: bounds of the rows.
+    """
 
-    def nodes(self, k: int) -> int:
-        """Nodes at stage k (0..N)."""
-        return self.M ** min(k, self.h)
-
-    def parent(self, k: int, c: int) -> int:
-        """The parent (at stage k - 1) of node c at stage k >= 1."""
-        return c // self.M if k - 1 < self.h else c
-
-    def first_child(self, k: int, j: int) -> int:
-        """The first child (at stage k + 1) of node j at stage k < N."""
-        return j * self.M if k < self.h else j
+    edges: list[ca.Function]
+    rate: ca.Function
+    node: ca.Function
+    rows_lb: np.ndarray
+    rows_ub: np.ndarray
 
 
 def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: OcpSpec,
@@ -212,12 +235,35 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
     """The scenario-tree NLP of the module docstring; ``models[m]`` predicts with combination
     m. The result's layout fields have the meaning of :class:`.ocp.Ocp` (``u_idx``,
     ``up_idx``, ``w_idx``: the nominal scenario's path; ``rates``: every node's)."""
-    plant, model = problem.plant, models[0]
-    n, s, N = model.n, model.s, int(spec.horizon)
+    plant, model, N = problem.plant, models[0], int(spec.horizon)
     robust.check(plant, N)
-    tree = Tree(len(models), robust.horizon, N)
-    idx = np.asarray(problem.controlled)
-    nc = idx.size
+    split = _tree_constraints(problem, spec)
+    sc = scaling_of(plant, spec)
+    fns = _node_functions(models, problem, spec, split, sc)
+    layout = TreeLayout(Tree(len(models), robust.horizon, N), nx=model.n, nu=model.s,
+                        n_slack=len(split.soft), n_rows=fns.rows_lb.size)
+    nlp, residual = _transcribe_tree(layout, fns, len(problem.controlled))
+    n_blocks = len(layout.nodes(range(1, N + 1)))
+    lbx, ubx = _tree_bounds(layout, spec, sc, split, plant)
+    shift_idx, keep, shift_g = layout.shift()
+    up_idx = layout.nominal_inputs()
+    return Ocp(
+        nlp=nlp, layout=layout, lbx=lbx, ubx=ubx, z0_idx=np.arange(layout.nz),
+        u_idx=up_idx[1:], up_idx=up_idx, w_idx=layout.nominal_rates(), shift_idx=shift_idx,
+        shift_keep=keep, shift_g_idx=shift_g,
+        lbg=np.tile(np.concatenate([np.zeros(layout.nz), fns.rows_lb]), n_blocks),
+        ubg=np.tile(np.concatenate([np.zeros(layout.nz), fns.rows_ub]), n_blocks),
+        z_scale=sc.z_sc, z_offset=sc.z_off, u_scale=sc.vu_sc, u_offset=sc.vu_off,
+        structure={}, Q=sc.Q, R=sc.R, S=sc.S, residual=residual,
+        cost_scale=cost_scale(spec, sc, np.asarray(problem.controlled), bool(split.soft)),
+        rates=layout.rates(), z_nodes=layout.z_nodes(),
+        slack_weights=split.weights(spec.constraint_weight),
+    )
+
+
+def _tree_constraints(problem: Problem, spec: OcpSpec) -> ConstraintSplit:
+    """The plant's constraints on the tree; a ConfigError for what the tree does not take (a
+    custom objective, terminal constraints)."""
     if spec.objective is not None:
         raise ConfigError("nmpc: robust (multi-stage) takes the tracking objective only; drop "
                           "`objective` or `robust`")
@@ -225,188 +271,100 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
     if split.terminal:
         raise ConfigError(f"nmpc: robust (multi-stage) has no terminal constraints; "
                           f"{[c.key for c in split.terminal]} need the nominal NMPC")
-    simple, rows_c, soft = list(split.simple), list(split.rows), list(split.soft)
-    nz, nsig = n + s, len(soft)
+    return split
 
-    x_off, x_sc = (plant.x_max + plant.x_min) / 2, (plant.x_max - plant.x_min) / 2
-    u_off, u_sc = (plant.u_max + plant.u_min) / 2, (plant.u_max - plant.u_min) / 2
-    if spec.scaling == "box":
-        vx_off, vx_sc, vu_off, vu_sc = x_off, x_sc, u_off, u_sc
-    else:
-        vx_off, vx_sc, vu_off, vu_sc = np.zeros(n), np.ones(n), np.zeros(s), np.ones(s)
-    z_off, z_sc = np.concatenate([vx_off, vu_off]), np.concatenate([vx_sc, vu_sc])
-    e_c, du_c = error_scale(plant), 2 * u_sc
-    Q, R, S = spec.q / e_c**2, spec.r / du_c**2, spec.s_effort / du_c**2
 
-    # one edge (per combination), one rate term, one node's cost and rows, as Functions
-    zs, ws, sig, ref = (ca.SX.sym("z", nz), ca.SX.sym("w", s), ca.SX.sym("sigma", nsig),
-                        ca.SX.sym("ref", nc))
-    z = z_off + z_sc * zs
+def _node_functions(models: Sequence[DiscreteModel], problem: Problem, spec: OcpSpec,
+                    split: ConstraintSplit, sc: Scaling) -> _NodeFunctions:
+    """One edge per combination, one rate term, one node's cost and rows (the nominal OCP's
+    terms, :mod:`.ocp`)."""
+    n, nu, plant = models[0].n, models[0].s, problem.plant
+    zs, ws, sig, ref = (ca.SX.sym("z", n + nu), ca.SX.sym("w", nu),
+                        ca.SX.sym("sigma", len(split.soft)),
+                        ca.SX.sym("ref", len(problem.controlled)))
+    z = sc.z_off + sc.z_sc * zs
     x, u_prev = z[:n], z[n:]
-    u = u_prev + 2 * vu_sc * ws
-    phi = [ca.Function(f"ms_edge{m}", [zs, ws], [(ca.vertcat(
-        mod.F(x, u, ca.DM.zeros(mod.nw)), u) - z_off) / z_sc]) for m, mod in enumerate(models)]
-    du, eff = (u - u_prev) / du_c, (u - spec.u_ref) / du_c
+    u = u_prev + 2 * sc.vu_sc * ws
+    edges = [ca.Function(f"ms_edge{m}", [zs, ws], [(ca.vertcat(
+        mod.F(x, u, ca.DM.zeros(mod.nw)), u) - sc.z_off) / sc.z_sc])
+        for m, mod in enumerate(models)]
+    du, eff = (u - u_prev) / sc.du_c, (u - spec.u_ref) / sc.du_c
     res_rate = ca.vertcat(np.sqrt(spec.r) * du, np.sqrt(spec.s_effort) * eff)
     rate = ca.Function("ms_rate", [zs, ws], [ca.sumsqr(res_rate), res_rate])
-    xb = zs[:n] if spec.scaling == "box" else (x - x_off) / x_sc
-    res_track = np.sqrt(Q) * (ref - x[idx.tolist()])
+    xb = zs[:n] if spec.scaling == "box" else (x - sc.x_off) / sc.x_sc
+    res_track = np.sqrt(sc.Q) * (ref - x[np.asarray(problem.controlled).tolist()])
     res_box = np.sqrt(spec.box_weight) * ca.vertcat(ca.fmax(0, xb - 1), ca.fmax(0, -1 - xb))
     pen = ca.sumsqr(res_box)
-    if nsig:  # the exact L1 penalty, a weight per constraint (as the nominal OCP's)
+    if split.soft:  # the exact L1 penalty, a weight per constraint (as the nominal OCP's)
         pen += slack_penalty(spec, split, sig)
     # path rows on the node's state and the input that led to it (z = (x, u_prev))
-    rows, lbr, ubr = constraint_rows(plant, rows_c, soft, x, sig, spec, u_prev)
+    rows, rows_lb, rows_ub = constraint_rows(plant, list(split.rows), list(split.soft), x, sig,
+                                             spec, u_prev)
     node = ca.Function("ms_node", [zs, sig, ref],
                        [ca.sumsqr(res_track), res_track, pen,
                         ca.vertcat(res_box, np.sqrt(spec.constraint_weight_sq) * sig), rows])
+    return _NodeFunctions(edges=edges, rate=rate, node=node, rows_lb=rows_lb, rows_ub=rows_ub)
 
-    lay = _Layout(tree, nz, nsig, s, lbr.size)
-    V = ca.SX.sym("V", lay.n_var)
-    zi, si, wi = lay.z, lay.sig, lay.w
+
+def _transcribe_tree(layout: TreeLayout, fns: _NodeFunctions, nc: int) -> tuple[dict, ca.SX]:
+    """The NLP over the tree's decision vector and its least-squares residual: the rates of
+    the non-terminal nodes, then node by node the gap of its edge, its rows and its cost, the
+    expected costs weighted by ``1 / (nodes at that stage)``."""
+    tree, N = layout.tree, layout.horizon
+    V = ca.SX.sym("V", layout.n_var)
     P = ca.SX.sym("ref_window", nc, N)
     J, g, res = 0, [], []
-    for k in range(N):  # the rate of every non-terminal node, weighted by its stage
+    for k, j in layout.nodes(range(N)):  # the rate of every non-terminal node
         omega = 1.0 / tree.nodes(k)
-        for j in range(tree.nodes(k)):
-            lr, rr = rate(V[zi(k, j): zi(k, j) + nz], V[wi(k, j): wi(k, j) + s])
-            J += omega * lr
-            res.append(np.sqrt(omega) * rr)
-    for k in range(1, N + 1):  # each node: the gap of its edge, its rows, its cost
-        omega = 1.0 / tree.nodes(k)
-        for c in range(tree.nodes(k)):
-            p = tree.parent(k, c)
-            zc, zp = V[zi(k, c): zi(k, c) + nz], V[zi(k - 1, p): zi(k - 1, p) + nz]
-            g.append(zc - phi[c % tree.M](zp, V[wi(k - 1, p): wi(k - 1, p) + s]))
-            lt, rt, pc, rp, ri = node(zc, V[si(k, c): si(k, c) + nsig], P[:, k - 1])
-            g.append(ri)
-            J += omega * lt + pc
-            res += [np.sqrt(omega) * rt, rp]
-    nlp = {"x": V, "p": ca.vec(P), "f": J, "g": ca.vertcat(*g)}
-    n_blocks = lay.n_g // (nz + lbr.size)
-    lbg = np.tile(np.concatenate([np.zeros(nz), lbr]), n_blocks)
-    ubg = np.tile(np.concatenate([np.zeros(nz), ubr]), n_blocks)
-
-    lbx, ubx = np.full(lay.n_var, -np.inf), np.full(lay.n_var, np.inf)
-    lim = 1.0 - 2 * spec.bound_margin
-    states = [sig_.name for sig_ in plant.states]
-    for k in range(1, N + 1):
-        for c in range(tree.nodes(k)):
-            sl = zi(k, c) + n + np.arange(s)
-            if spec.scaling == "box":
-                lbx[sl], ubx[sl] = -lim, lim
-            else:
-                lbx[sl], ubx[sl] = u_off - lim * u_sc, u_off + lim * u_sc
-            lbx[si(k, c): si(k, c) + nsig] = 0.0
-            for con in simple:
-                jx = zi(k, c) + states.index(con.signal)
-                i = states.index(con.signal)
-                lbx[jx] = max(lbx[jx], (con.lower - vx_off[i]) / vx_sc[i])
-                ubx[jx] = min(ubx[jx], (con.upper - vx_off[i]) / vx_sc[i])
-    if spec.du_max is not None:
-        for k in range(N):
-            for j in range(tree.nodes(k)):
-                sl = wi(k, j) + np.arange(s)
-                lbx[sl], ubx[sl] = -spec.du_max / (2 * vu_sc), spec.du_max / (2 * vu_sc)
-
-    shift_idx, keep, shift_g = lay.warm_start()
-    up_idx = np.array([zi(k, 0) + n + np.arange(s) for k in range(N + 1)])
-    w_idx = np.array([wi(k, 0) + np.arange(s) for k in range(N)])
-    cost_scale = max(1.0, float(np.max(np.concatenate([
-        2 * Q * vx_sc[idx] ** 2, 2 * (spec.r + spec.s_effort) * (2 * vu_sc / du_c) ** 2,
-        [2 * spec.constraint_weight_sq if nsig else 0.0]]))))
-    return Ocp(
-        nlp=nlp, nz=nz, nw=s + nsig, N=N, lbx=lbx, ubx=ubx, z0_idx=np.arange(nz),
-        u_idx=up_idx[1:], up_idx=up_idx, w_idx=w_idx, shift_idx=shift_idx, shift_keep=keep,
-        shift_g_idx=shift_g, lbg=lbg, ubg=ubg, z_scale=z_sc, z_offset=z_off, u_scale=vu_sc,
-        u_offset=vu_off, structure={}, Q=Q, R=R, S=S, residual=ca.vertcat(*res),
-        cost_scale=cost_scale,
-        rates=lay.rates(n), z_nodes=lay.z_nodes(),
-        slack_weights=split.weights(spec.constraint_weight),
-    )
+        lr, rr = fns.rate(V[layout.z(k, j)], V[layout.rate(k, j)])
+        J += omega * lr
+        res.append(np.sqrt(omega) * rr)
+    for k, c in layout.nodes(range(1, N + 1)):  # each node: its edge's gap, rows and cost
+        omega, p = 1.0 / tree.nodes(k), tree.parent(k, c)
+        zc = V[layout.z(k, c)]
+        g.append(zc - fns.edges[c % tree.M](V[layout.z(k - 1, p)], V[layout.rate(k - 1, p)]))
+        lt, rt, pc, rp, ri = fns.node(zc, V[layout.slack(k, c)], P[:, k - 1])
+        g.append(ri)
+        J += omega * lt + pc
+        res += [np.sqrt(omega) * rt, rp]
+    return {"x": V, "p": ca.vec(P), "f": J, "g": ca.vertcat(*g)}, ca.vertcat(*res)
 
 
-class _Layout:
-    """Where each node's variables and constraint rows sit: node blocks ``[z, sigma (k >= 1),
-    w (k < N)]`` and row blocks ``[gap, rows]`` of the nodes k >= 1, stage by stage."""
-
-    def __init__(self, tree: Tree, nz: int, nsig: int, s: int, nr: int) -> None:
-        self.tree, self.nz, self.nsig, self.s, self.nr = tree, nz, nsig, s, nr
-        self.start: dict[tuple[int, int], int] = {}
-        self.g_start: dict[tuple[int, int], int] = {}
-        pos = gpos = 0
-        for k in range(tree.N + 1):
-            for c in range(tree.nodes(k)):
-                self.start[k, c] = pos
-                pos += nz + (nsig if k else 0) + (s if k < tree.N else 0)
-                if k:
-                    self.g_start[k, c] = gpos
-                    gpos += nz + nr
-        self.n_var, self.n_g = pos, gpos
-
-    def z(self, k: int, c: int) -> int:
-        return self.start[k, c]
-
-    def sig(self, k: int, c: int) -> int:
-        return self.start[k, c] + self.nz
-
-    def w(self, k: int, c: int) -> int:
-        return self.start[k, c] + self.nz + (self.nsig if k else 0)
-
-    def warm_start(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``shift_idx``, ``keep`` and ``shift_g`` of :class:`.ocp.Ocp`: node (k, c) <- node
-        (k + 1, c) (c < nodes(k) <= nodes(k + 1)); the last stage repeats, its rates start at
-        zero (hold the input)."""
-        nz, nsig, s, blk = self.nz, self.nsig, self.s, self.nz + self.nr
-        shift_idx, keep, shift_g = np.arange(self.n_var), np.ones(self.n_var), np.arange(self.n_g)
-        N = self.tree.N
-        for k in range(N):
-            for c in range(self.tree.nodes(k)):
-                shift_idx[self.z(k, c): self.z(k, c) + nz] = self.z(k + 1, c) + np.arange(nz)
-                if k:
-                    shift_idx[self.sig(k, c): self.sig(k, c) + nsig] = (
-                        self.sig(k + 1, c) + np.arange(nsig))
-                    shift_g[self.g_start[k, c]: self.g_start[k, c] + blk] = (
-                        self.g_start[k + 1, c] + np.arange(blk))
-                if k + 1 < N:
-                    shift_idx[self.w(k, c): self.w(k, c) + s] = self.w(k + 1, c) + np.arange(s)
-                else:
-                    keep[self.w(k, c): self.w(k, c) + s] = 0.0
-        return shift_idx, keep, shift_g
-
-    def rates(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``Ocp.rates``: every node's rate, its first child's u-part and its own."""
-        ar, tree = np.arange(self.s), self.tree
-        nodes = [(k, j) for k in range(tree.N) for j in range(tree.nodes(k))]
-        return (np.concatenate([self.w(k, j) + ar for k, j in nodes]),
-                np.concatenate([self.z(k + 1, tree.first_child(k, j)) + n + ar
-                                for k, j in nodes]),
-                np.concatenate([self.z(k, j) + n + ar for k, j in nodes]))
-
-    def z_nodes(self) -> tuple[np.ndarray, ...]:
-        """``Ocp.z_nodes``: per stage, the offsets of its nodes' z blocks."""
-        return tuple(np.array([self.z(k, c) for c in range(self.tree.nodes(k))])
-                     for k in range(self.tree.N + 1))
+def _tree_bounds(layout: TreeLayout, spec: OcpSpec, sc: Scaling, split: ConstraintSplit,
+                 plant: Plant) -> tuple[np.ndarray, np.ndarray]:
+    """Scaled simple bounds, as the nominal OCP's: inputs and slacks of every node k >= 1, the
+    hard state constraints on its state, the rates (``du_max``) of the nodes k < N."""
+    lbx, ubx = np.full(layout.n_var, -np.inf), np.full(layout.n_var, np.inf)
+    u_lo, u_hi = input_bounds(spec, sc)
+    later = layout.nodes(range(1, layout.horizon + 1))
+    for k, c in later:
+        lbx[layout.u(k, c)], ubx[layout.u(k, c)] = u_lo, u_hi
+        lbx[layout.slack(k, c)] = 0.0
+    bound_states(lbx, ubx, (layout.x(k, c).start for k, c in later), split.simple, plant, sc)
+    rate = rate_bounds(spec, sc)
+    for k, j in layout.nodes(range(layout.horizon)) if rate is not None else ():
+        lbx[layout.rate(k, j)], ubx[layout.rate(k, j)] = rate
+    return lbx, ubx
 
 
 def cold_guess(ocp: Ocp, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     """The scaled decision vector holding state ``x`` and input ``u`` at every node (rates
     and slacks zero)."""
-    assert ocp.z_nodes is not None
+    layout = ocp.layout
+    assert isinstance(layout, TreeLayout)
     v = np.zeros(ocp.n_var)
     z = ocp.scale_z(np.asarray(x, float), np.asarray(u, float))
-    for stage in ocp.z_nodes:
-        for i in stage:
-            v[i: i + ocp.nz] = z
+    for k, c in layout.nodes():
+        v[layout.z(k, c)] = z
     return v
 
 
 def stage_inputs(ocp: Ocp, v: np.ndarray, k: int) -> np.ndarray:
-    """The inputs u(k) of every scenario, physical units, shape (nodes at stage k + 1, s): the
-    u-parts of the nodes at stage k + 1 of the scaled decision vector ``v``. Up to the robust
-    horizon, rows of one parent are equal (non-anticipativity); u(0) is one row repeated."""
-    assert ocp.z_nodes is not None
-    s = ocp.u_idx.shape[1]
-    n = ocp.nz - s
-    return ocp.u_offset + ocp.u_scale * np.array([v[i + n: i + n + s]
-                                                  for i in ocp.z_nodes[k + 1]])
+    """The inputs u(k) of every scenario, physical units, shape (nodes at stage k + 1, nu):
+    the u-parts of the nodes at stage k + 1 of the scaled decision vector ``v``. Up to the
+    robust horizon, rows of one parent are equal (non-anticipativity); u(0) is one row
+    repeated."""
+    layout = ocp.layout
+    assert isinstance(layout, TreeLayout)
+    return ocp.u_offset + ocp.u_scale * np.array([v[layout.u(k1, c)]
+                                                  for k1, c in layout.nodes([k + 1])])

@@ -76,17 +76,26 @@ from dataclasses import dataclass, field, replace
 import casadi as ca
 import numpy as np
 
+from nmpcbench.controllers.nmpc.layout import StageLayout, TreeLayout, indices
 from nmpcbench.controllers.nmpc.ocp_constraints import (
+    ConstraintSplit,
     constraint_rows,
     slack_penalty,
     split_constraints,
 )
 from nmpcbench.controllers.nmpc.ocp_cost import objective_stage
+from nmpcbench.controllers.nmpc.ocp_scaling import (
+    Scaling,
+    bound_states,
+    cost_scale,
+    input_bounds,
+    rate_bounds,
+    scaling_of,
+)
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem
-from nmpcbench.core.model import DiscreteModel
+from nmpcbench.core.model import DiscreteModel, Plant
 from nmpcbench.core.objective import Objective
-from nmpcbench.plugins.weights import error_scale
 
 #: how the plant's constraints enter the OCP (module docstring)
 CONSTRAINT_MODES = ("soft", "hard", "as_declared", "none")
@@ -117,12 +126,14 @@ class Ocp:
 
     Attributes:
         nlp: CasADi NLP dict (x: scaled decision vector, p: reference window, f, g).
-        nz, nw, N: sizes of the augmented state z, the stage control w and the horizon.
+        layout: where each variable and row sits (:class:`.layout.StageLayout` for this
+            module's chain, :class:`.layout.TreeLayout` for a scenario tree); ``nz``,
+            ``n_stage`` and ``N`` (the horizon) are its sizes.
         lbx, ubx: scaled simple bounds (z_0 entries are overwritten at every step).
         z0_idx: indices of z_0 in the decision vector.
-        u_idx: (N, s) indices of the planned inputs u_0..u_{N-1} (u-parts of z_1..z_N).
-        up_idx: (N + 1, s) indices of the u-parts of z_0..z_N; w_idx: (N, s) of the rates in
-            w_0..w_{N-1} (the slacks follow them in each w_i).
+        u_idx: (N, nu) indices of the planned inputs u_0..u_{N-1} (u-parts of z_1..z_N).
+        up_idx: (N + 1, nu) indices of the u-parts of z_0..z_N; w_idx: (N, nu) of the rates
+            in w_0..w_{N-1} (the slacks follow them in each w_i).
         lbg, ubg: bounds of the constraint vector (gaps 0; constraint rows -inf..0 or the
             bounds of a hard output constraint).
         shift_idx, shift_keep: warm start by shifting: ``x0 = sol[shift_idx] * shift_keep``.
@@ -151,9 +162,7 @@ class Ocp:
     """
 
     nlp: dict
-    nz: int
-    nw: int
-    N: int
+    layout: StageLayout | TreeLayout
     lbx: np.ndarray
     ubx: np.ndarray
     z0_idx: np.ndarray
@@ -182,6 +191,27 @@ class Ocp:
     z_nodes: tuple[np.ndarray, ...] | None = None
 
     @property
+    def N(self) -> int:
+        """The prediction horizon in steps."""
+        return self.layout.horizon
+
+    @property
+    def nz(self) -> int:
+        """Size of the augmented state z = (x, u_prev)."""
+        return self.layout.nz
+
+    @property
+    def n_stage(self) -> int:
+        """Size of a stage decision w = (rate, slacks)."""
+        return self.layout.n_stage
+
+    @property
+    def nw(self) -> int:
+        """Deprecated name of :attr:`n_stage` (``nw`` is the model's noise dimension), kept
+        until ``chain.py`` and ``controller.py`` read ``n_stage`` or ``layout``."""
+        return self.layout.n_stage
+
+    @property
     def n_var(self) -> int:
         return self.lbx.size
 
@@ -198,160 +228,205 @@ class Ocp:
         return (np.concatenate([x, u]) - self.z_offset) / self.z_scale
 
 
+@dataclass(frozen=True, eq=False)
+class _Stage:
+    """One stage of the chain as CasADi Functions of the scaled ``(z_i, w_i)`` (the stage
+    parts of the module docstring's cost and constraints).
+
+    Attributes:
+        dynamics: ``(z_i, w_i) -> (z_{i+1}, rate + effort + slack cost, constraint rows)``.
+        dynamics_res: ``(z_i, w_i) ->`` the squares of that cost (least-squares residual).
+        terminal_rows: ``(z_{N-1}, w_{N-1}) ->`` the terminal constraint rows on x_N.
+        state: ``(z_i, ref_i) ->`` tracking (none with an objective) and soft box on z_i.
+        state_res: its residual.
+        objective: ``(z_i, w_i, ref_{i+1}) ->`` a custom objective's stage cost, or None.
+        terminal_cost: ``(z_N, ref_N) ->`` its terminal cost, or None.
+        rows_lb, rows_ub, terminal_lb, terminal_ub: bounds of the rows.
+    """
+
+    dynamics: ca.Function
+    dynamics_res: ca.Function
+    terminal_rows: ca.Function
+    state: ca.Function
+    state_res: ca.Function
+    objective: ca.Function | None
+    terminal_cost: ca.Function | None
+    rows_lb: np.ndarray
+    rows_ub: np.ndarray
+    terminal_lb: np.ndarray
+    terminal_ub: np.ndarray
+
+
 def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     """The multiple-shooting NLP of the module docstring for ``model`` and ``problem``."""
-    plant = problem.plant
-    n, s, N = model.n, model.s, int(spec.horizon)
+    N = _checked_horizon(spec)
+    split = split_constraints(problem, spec)
+    sc = scaling_of(problem.plant, spec)
+    stage = _stage_functions(model, problem, spec, split, sc)
+    layout = StageLayout(horizon=N, nx=model.n, nu=model.s, n_slack=len(split.soft),
+                         n_terminal_slack=len(split.terminal_soft), n_rows=stage.rows_lb.size,
+                         n_terminal_rows=stage.terminal_lb.size)
+    nlp, residual = _transcribe(layout, stage, len(problem.controlled), bool(split.terminal))
+    lbx, ubx = _variable_bounds(layout, spec, sc, split, problem.plant)
+    shift_idx, keep = layout.shift()
+    u_parts = indices(layout.u(i) for i in range(N + 1))
+    return Ocp(
+        nlp=nlp, layout=layout, lbx=lbx, ubx=ubx, z0_idx=np.arange(layout.nz),
+        u_idx=u_parts[1:], up_idx=u_parts, w_idx=indices(layout.rate(i) for i in range(N)),
+        shift_idx=shift_idx, shift_keep=keep, shift_g_idx=layout.shift_rows(),
+        lbg=_row_bounds(layout, stage.rows_lb, stage.terminal_lb),
+        ubg=_row_bounds(layout, stage.rows_ub, stage.terminal_ub),
+        z_scale=sc.z_sc, z_offset=sc.z_off, u_scale=sc.vu_sc, u_offset=sc.vu_off,
+        structure=layout.structure(), Q=sc.Q, R=sc.R, S=sc.S, residual=residual,
+        cost_scale=cost_scale(spec, sc, np.asarray(problem.controlled), bool(split.slacks)),
+        least_squares=spec.objective is None, n_terminal_rows=layout.n_terminal_rows,
+        slack_weights=split.weights(spec.constraint_weight),
+    )
+
+
+def _checked_horizon(spec: OcpSpec) -> int:
+    """``spec.horizon`` as an int, after the checks of the spec's choices (ConfigError)."""
+    N = int(spec.horizon)
     if N < 1:
         raise ConfigError(f"nmpc: horizon = {N} must be >= 1 step")
     if spec.constraints not in CONSTRAINT_MODES:
         raise ConfigError(f"nmpc: constraints = {spec.constraints!r}; use one of "
                           f"{CONSTRAINT_MODES}")
-    idx = np.asarray(problem.controlled)
-    nc = idx.size
-    split = split_constraints(problem, spec)
-    simple, rows_c, soft = list(split.simple), list(split.rows), list(split.soft)
-    n_slack = len(split.slacks)
-    nz, nw = n + s, s + n_slack
-    obj = spec.objective
+    return N
 
-    x_off = (plant.x_max + plant.x_min) / 2
-    x_sc = (plant.x_max - plant.x_min) / 2
-    u_off = (plant.u_max + plant.u_min) / 2
-    u_sc = (plant.u_max - plant.u_min) / 2
-    if np.any(u_sc <= 0):
-        raise ConfigError("nmpc: every input needs u_max > u_min (a fixed input cannot be "
-                          "optimized); widen the bounds")
-    if spec.scaling == "box":  # decision variables scaled by the plausible box and inputs
-        vx_off, vx_sc, vu_off, vu_sc = x_off, x_sc, u_off, u_sc
-    else:  # physical units (for comparison: the same OCP, other numbers)
-        vx_off, vx_sc = np.zeros(n), np.ones(n)
-        vu_off, vu_sc = np.zeros(s), np.ones(s)
-    z_off, z_sc = np.concatenate([vx_off, vu_off]), np.concatenate([vx_sc, vu_sc])
 
-    e_c = error_scale(plant)  # the normalization of controllers.weights
-    du_c = 2 * u_sc
-    Q, R, S = spec.q / e_c**2, spec.r / du_c**2, spec.s_effort / du_c**2
-
-    # one stage as a CasADi Function (scaled in, scaled out), mapped over the horizon below
-    zs, ws_ = ca.SX.sym("z", nz), ca.SX.sym("w", nw)
-    z = z_off + z_sc * zs
+def _stage_functions(model: DiscreteModel, problem: Problem, spec: OcpSpec,
+                     split: ConstraintSplit, sc: Scaling) -> _Stage:
+    """The Functions of :class:`_Stage` (scaled in, scaled out), mapped over the horizon by
+    :func:`_transcribe`."""
+    n, nu, plant = model.n, model.s, problem.plant
+    zs = ca.SX.sym("z", n + nu)
+    ws = ca.SX.sym("w", nu + len(split.slacks))
+    z = sc.z_off + sc.z_sc * zs
     x, u_prev = z[:n], z[n:]
-    u = u_prev + 2 * vu_sc * ws_[:s]  # w scaled by the input range
+    u = u_prev + 2 * sc.vu_sc * ws[:nu]  # w scaled by the input range
     x_next = model.F(x, u, ca.DM.zeros(model.nw))
-    z_next = (ca.vertcat(x_next, u) - z_off) / z_sc
-    du = (u - u_prev) / du_c
-    eff = (u - spec.u_ref) / du_c
-    stage_l = ca.sumsqr(np.sqrt(spec.r) * du) + ca.sumsqr(np.sqrt(spec.s_effort) * eff)
-    res_l = [np.sqrt(spec.r) * du, np.sqrt(spec.s_effort) * eff]  # stage_l's squares
-    sigma = ws_[s:]
-    if n_slack:  # exact L1 penalty of the slacks (+ a small quadratic term)
-        stage_l += slack_penalty(spec, split, sigma)
-        res_l.append(np.sqrt(spec.constraint_weight_sq) * sigma)
-    res_l = ca.vertcat(*res_l)
-    rows, lbr, ubr = constraint_rows(plant, rows_c, soft, x_next, sigma[:len(soft)], spec, u)
-    stage = ca.Function("nmpc_stage", [zs, ws_], [z_next, stage_l, rows])
-    stage_res = ca.Function("nmpc_stage_res", [zs, ws_], [res_l])
-    rows_t, lbt, ubt = constraint_rows(plant, list(split.terminal), list(split.terminal_soft),
-                                       x_next, sigma[len(soft):], spec, None)
-    stage_t = ca.Function("nmpc_terminal_rows", [zs, ws_], [rows_t])
+    z_next = (ca.vertcat(x_next, u) - sc.z_off) / sc.z_sc
+    sigma, n_soft = ws[nu:], len(split.soft)
+    cost, res = _rate_cost(spec, split, sc, u, u_prev, sigma)
+    rows, rows_lb, rows_ub = constraint_rows(plant, list(split.rows), list(split.soft), x_next,
+                                             sigma[:n_soft], spec, u)
+    dynamics = ca.Function("nmpc_stage", [zs, ws], [z_next, cost, rows])
+    dynamics_res = ca.Function("nmpc_stage_res", [zs, ws], [res])
+    rows_t, terminal_lb, terminal_ub = constraint_rows(
+        plant, list(split.terminal), list(split.terminal_soft), x_next, sigma[n_soft:], spec,
+        None)
+    terminal_rows = ca.Function("nmpc_terminal_rows", [zs, ws], [rows_t])
+    ref = ca.SX.sym("ref", len(problem.controlled))
+    state, state_res = _state_cost(problem, spec, sc, zs, ref)
+    objective = terminal_cost = None
+    if spec.objective is not None:  # its stage cost on (z_i, w_i) through x_{i+1} = F(...)
+        objective, terminal_cost = _objective_functions(problem, spec, sc, (zs, ws, ref),
+                                                        (x_next, u, u_prev))
+    return _Stage(dynamics=dynamics, dynamics_res=dynamics_res, terminal_rows=terminal_rows,
+                  state=state, state_res=state_res, objective=objective,
+                  terminal_cost=terminal_cost, rows_lb=rows_lb, rows_ub=rows_ub,
+                  terminal_lb=terminal_lb, terminal_ub=terminal_ub)
 
-    # tracking (or none, with an objective) + soft box on z_1..z_N (scaled states), reference
-    # as a parameter
-    ref = ca.SX.sym("ref", nc)
+
+def _rate_cost(spec: OcpSpec, split: ConstraintSplit, sc: Scaling, u: ca.SX, u_prev: ca.SX,
+               sigma: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """A stage's input-rate, effort and slack cost and its squares (the residual)."""
+    du = (u - u_prev) / sc.du_c
+    eff = (u - spec.u_ref) / sc.du_c
+    cost = ca.sumsqr(np.sqrt(spec.r) * du) + ca.sumsqr(np.sqrt(spec.s_effort) * eff)
+    res = [np.sqrt(spec.r) * du, np.sqrt(spec.s_effort) * eff]  # cost's squares
+    if split.slacks:  # exact L1 penalty of the slacks (+ a small quadratic term)
+        cost += slack_penalty(spec, split, sigma)
+        res.append(np.sqrt(spec.constraint_weight_sq) * sigma)
+    return cost, ca.vertcat(*res)
+
+
+def _state_cost(problem: Problem, spec: OcpSpec, sc: Scaling, zs: ca.SX,
+                ref: ca.SX) -> tuple[ca.Function, ca.Function]:
+    """Tracking (none with an objective) and the soft box on a z_i (scaled states), the
+    reference as a parameter, and its residual."""
+    idx = np.asarray(problem.controlled)
+    n = sc.x_off.size
     xt = zs[:n]
-    xb = xt if spec.scaling == "box" else (vx_off + vx_sc * xt - x_off) / x_sc  # box-scaled
-    track_res = (np.sqrt(Q) * (ref - (vx_off[idx] + vx_sc[idx] * xt[idx.tolist()]))
-                 if obj is None else ca.SX.zeros(0, 1))
+    xb = xt if spec.scaling == "box" else (sc.vx_off + sc.vx_sc * xt - sc.x_off) / sc.x_sc
+    track_res = (np.sqrt(sc.Q) * (ref - (sc.vx_off[idx] + sc.vx_sc[idx] * xt[idx.tolist()]))
+                 if spec.objective is None else ca.SX.zeros(0, 1))
     track = ca.sumsqr(track_res)
     box = ca.sumsqr(ca.fmax(0, xb - 1)) + ca.sumsqr(ca.fmax(0, -1 - xb))
-    stage_x = ca.Function("nmpc_track", [zs, ref], [track + spec.box_weight * box])
+    state = ca.Function("nmpc_track", [zs, ref], [track + spec.box_weight * box])
     rho_b = np.sqrt(spec.box_weight)
-    stage_x_res = ca.Function("nmpc_track_res", [zs, ref], [ca.vertcat(
+    state_res = ca.Function("nmpc_track_res", [zs, ref], [ca.vertcat(
         track_res, rho_b * ca.fmax(0, xb - 1), rho_b * ca.fmax(0, -1 - xb))])
-    if obj is not None:  # the objective's stage cost on (z_i, w_i) through x_{i+1} = F(...)
-        stage_o = ca.Function("nmpc_objective", [zs, ws_, ref], [objective_stage(
-            obj, problem, x_next, u, u_prev, ref)])
-        x_end = ca.SX.sym("x_end", nz)
-        term_o = ca.Function("nmpc_terminal_cost", [x_end, ref], [obj.terminal_cost(
-            plant, (z_off + z_sc * x_end)[:n], ref, tuple(problem.controlled))])
+    return state, state_res
 
-    V = ca.SX.sym("V", N * (nz + nw) + nz)
-    stride = nz + nw
-    Z = [V[i * stride: i * stride + nz] for i in range(N + 1)]
-    W = [V[i * stride + nz: (i + 1) * stride] for i in range(N)]
+
+def _objective_functions(problem: Problem, spec: OcpSpec, sc: Scaling,
+                         symbols: tuple[ca.SX, ca.SX, ca.SX],
+                         stage: tuple[ca.SX, ca.SX, ca.SX]) -> tuple[ca.Function, ca.Function]:
+    """A custom objective's stage cost as a Function of ``(z_i, w_i, ref)`` and its terminal
+    cost of ``(z_N, ref)``; ``stage`` holds ``x_{i+1}, u_i, u_{i-1}`` of ``(z_i, w_i)``."""
+    obj, plant = spec.objective, problem.plant
+    assert obj is not None
+    zs, ws, ref = symbols
+    x_next, u, u_prev = stage
+    stage_cost = ca.Function("nmpc_objective", [zs, ws, ref], [objective_stage(
+        obj, problem, x_next, u, u_prev, ref)])
+    x_end = ca.SX.sym("x_end", zs.numel())
+    terminal = ca.Function("nmpc_terminal_cost", [x_end, ref], [obj.terminal_cost(
+        plant, (sc.z_off + sc.z_sc * x_end)[:sc.x_off.size], ref, tuple(problem.controlled))])
+    return stage_cost, terminal
+
+
+def _transcribe(layout: StageLayout, stage: _Stage, nc: int,
+                has_terminal: bool) -> tuple[dict, ca.SX]:
+    """The NLP over the decision vector of ``layout`` (cost, gaps and rows stage by stage)
+    and the least-squares residual."""
+    N = layout.horizon
+    V = ca.SX.sym("V", layout.n_var)
+    Z = [V[layout.z(i)] for i in range(N + 1)]
+    W = [V[layout.w(i)] for i in range(N)]
     P = ca.SX.sym("ref_window", nc, N)  # reference at k+1..k+N
     J, g, res = 0, [], []
     for i in range(N):
-        zn, li, ri = stage(Z[i], W[i])
+        zn, li, ri = stage.dynamics(Z[i], W[i])
         g.append(Z[i + 1] - zn)  # gap constraint z_{i+1} - phi(z_i, w_i) = 0 (HPIPM's +I)
         g.append(ri)  # the stage's constraint rows, after its gap
-        J += li + stage_x(Z[i + 1], P[:, i])
-        if obj is not None:
-            J += stage_o(Z[i], W[i], P[:, i])
-        res += [stage_res(Z[i], W[i]), stage_x_res(Z[i + 1], P[:, i])]
-    if split.terminal:  # the terminal rows: the last stage's, after its own rows
-        g.append(stage_t(Z[N - 1], W[N - 1]))
-    if obj is not None:
-        J += term_o(Z[N], P[:, N - 1])
-    nlp = {"x": V, "p": ca.vec(P), "f": J, "g": ca.vertcat(*g)}
-    nr, nt = lbr.size, lbt.size
-    lbg = np.concatenate([np.tile(np.concatenate([np.zeros(nz), lbr]), N), lbt])
-    ubg = np.concatenate([np.tile(np.concatenate([np.zeros(nz), ubr]), N), ubt])
+        J += li + stage.state(Z[i + 1], P[:, i])
+        if stage.objective is not None:
+            J += stage.objective(Z[i], W[i], P[:, i])
+        res += [stage.dynamics_res(Z[i], W[i]), stage.state_res(Z[i + 1], P[:, i])]
+    if has_terminal:  # the terminal rows: the last stage's, after its own rows
+        g.append(stage.terminal_rows(Z[N - 1], W[N - 1]))
+    if stage.terminal_cost is not None:
+        J += stage.terminal_cost(Z[N], P[:, N - 1])
+    return {"x": V, "p": ca.vec(P), "f": J, "g": ca.vertcat(*g)}, ca.vertcat(*res)
 
-    lbx, ubx = np.full(V.numel(), -np.inf), np.full(V.numel(), np.inf)
-    u_idx = np.empty((N, s), dtype=int)
-    up_idx = np.array([i * stride + n + np.arange(s) for i in range(N + 1)])
-    w_idx = np.array([i * stride + nz + np.arange(s) for i in range(N)])
-    for i in range(1, N + 1):
-        sl = i * stride + n + np.arange(s)
-        lim = 1.0 - 2 * spec.bound_margin  # u_min <= u_{i-1} <= u_max (scaled), see margin
-        if spec.scaling == "box":
-            lbx[sl], ubx[sl] = -lim, lim
-        else:
-            lbx[sl], ubx[sl] = u_off - lim * u_sc, u_off + lim * u_sc
-        u_idx[i - 1] = sl
-    if spec.du_max is not None:
-        for i in range(N):
-            sl = i * stride + nz + np.arange(s)
-            lbx[sl], ubx[sl] = -spec.du_max / (2 * vu_sc), spec.du_max / (2 * vu_sc)
-    for i in range(N):  # slacks >= 0
-        lbx[i * stride + nz + s: (i + 1) * stride] = 0.0
-    term_slack = np.array([i * stride + nz + s + len(soft) + np.arange(len(
-        split.terminal_soft)) for i in range(N - 1)], dtype=int).ravel()
-    ubx[term_slack] = 0.0  # terminal slacks: only the last stage's are free
-    states = [sig.name for sig in plant.states]
-    for c in simple:  # hard state constraints: simple bounds on x_1..x_N (scaled)
-        j = states.index(c.signal)
-        for i in range(1, N + 1):
-            k = i * stride + j
-            lbx[k] = max(lbx[k], (c.lower - vx_off[j]) / vx_sc[j])
-            ubx[k] = min(ubx[k], (c.upper - vx_off[j]) / vx_sc[j])
 
-    # shift by one stage: z_i <- z_{i+1}, w_i <- w_{i+1}; the last w is zero (hold the
-    # input), z_N repeats
-    j = np.arange(V.numel())
-    shift_idx = np.where(j < (N - 1) * stride + nz, j + stride, j)
-    keep = np.ones(V.numel())
-    keep[(N - 1) * stride + nz: N * stride] = 0.0
-    keep[term_slack] = 0.0
-    g_stride = nz + nr
-    jg = np.arange(N * g_stride + nt)
-    shift_g = np.where(jg < (N - 1) * g_stride, jg + g_stride, jg)
-    structure = {"N": N, "nx": [nz] * (N + 1), "nu": [nw] * N + [0],
-                 "ng": [nr] * (N - 1) + [nr + nt] + [0]}
-    curv = [2 * spec.constraint_weight_sq if n_slack else 0.0]
-    return Ocp(
-        nlp=nlp, nz=nz, nw=nw, N=N, lbx=lbx, ubx=ubx, z0_idx=np.arange(nz), u_idx=u_idx,
-        up_idx=up_idx, w_idx=w_idx,
-        shift_idx=shift_idx, shift_keep=keep, shift_g_idx=shift_g, lbg=lbg, ubg=ubg,
-        z_scale=z_sc, z_offset=z_off, u_scale=vu_sc, u_offset=vu_off, structure=structure,
-        Q=Q, R=R, S=S, residual=ca.vertcat(*res), cost_scale=max(1.0, float(np.max(
-            np.concatenate([2 * Q * vx_sc[idx] ** 2, 2 * (spec.r + spec.s_effort) * (
-                2 * vu_sc / du_c) ** 2, curv])))),
-        least_squares=obj is None, n_terminal_rows=nt,
-        slack_weights=split.weights(spec.constraint_weight),
-    )
+def _row_bounds(layout: StageLayout, rows: np.ndarray, terminal: np.ndarray) -> np.ndarray:
+    """One side of the constraint vector's bounds: gaps 0, then each stage's rows."""
+    return np.concatenate([np.tile(np.concatenate([np.zeros(layout.nz), rows]),
+                                   layout.horizon), terminal])
+
+
+def _variable_bounds(layout: StageLayout, spec: OcpSpec, sc: Scaling, split: ConstraintSplit,
+                     plant: Plant) -> tuple[np.ndarray, np.ndarray]:
+    """Scaled simple bounds: inputs of z_1..z_N, rates (``du_max``), slacks >= 0 (the terminal
+    ones 0 before the last stage) and the hard state constraints on x_1..x_N."""
+    N = layout.horizon
+    lbx, ubx = np.full(layout.n_var, -np.inf), np.full(layout.n_var, np.inf)
+    u_lo, u_hi = input_bounds(spec, sc)
+    for i in range(1, N + 1):  # u_min <= u_{i-1} <= u_max (scaled), see bound_margin
+        lbx[layout.u(i)], ubx[layout.u(i)] = u_lo, u_hi
+    rate = rate_bounds(spec, sc)
+    for i in range(N if rate is not None else 0):
+        lbx[layout.rate(i)], ubx[layout.rate(i)] = rate
+    for i in range(N):
+        lbx[layout.slacks(i)] = 0.0
+    ubx[layout.fixed_terminal_slacks()] = 0.0  # terminal slacks: only the last stage's free
+    bound_states(lbx, ubx, (layout.x(i).start for i in range(1, N + 1)), split.simple, plant,
+                 sc)
+    return lbx, ubx
 
 
 def gauss_newton_hessian(ocp: Ocp) -> ca.Function:
@@ -412,34 +487,39 @@ def build_screen(model: DiscreteModel, problem: Problem, spec: OcpSpec, full: Oc
     if spec.constraints == "none" or not problem.plant.constraints:
         return None
     red = build_ocp(model, problem, replace(spec, constraints="none"))
-    N, nz, s = full.N, full.nz, red.nw
-    stride_f, stride_r = nz + full.nw, nz + red.nw
-    var_idx = np.empty(red.n_var, dtype=int)
-    for i in range(N + 1):
-        var_idx[i * stride_r: i * stride_r + nz] = i * stride_f + np.arange(nz)
-        if i < N:
-            var_idx[i * stride_r + nz: (i + 1) * stride_r] = i * stride_f + nz + np.arange(s)
+    assert isinstance(full.layout, StageLayout) and isinstance(red.layout, StageLayout)
+    var_idx, g_idx = red.layout.embedding(full.layout)
     slack_idx = np.setdiff1d(np.arange(full.n_var), var_idx)
-    g_stride = (full.lbg.size - full.n_terminal_rows) // N
-    g_idx = np.concatenate([i * g_stride + np.arange(nz) for i in range(N)])
     row_idx = np.setdiff1d(np.arange(full.lbg.size), g_idx)
     Vr = ca.SX.sym("V_reduced", red.n_var)
     Vf = ca.SX.zeros(full.n_var)  # the lifted plan: slacks 0
     for j, i in enumerate(var_idx):
         Vf[int(i)] = Vr[j]
     g = ca.substitute(full.nlp["g"], full.nlp["x"], Vf)
+    terms = _row_violations(full, g, row_idx) + _bound_violations(full, red, Vr, var_idx)
+    v = ca.mmax(ca.vertcat(*terms)) if terms else ca.SX(-np.inf)
+    return Screen(ocp=red, var_idx=var_idx, g_idx=g_idx, slack_idx=slack_idx,
+                  slack_lam=np.tile(-full.slack_weights, full.N),
+                  violation=ca.Function("nmpc_violation", [Vr], [v]))
+
+
+def _row_violations(full: Ocp, g: ca.SX, row_idx: np.ndarray) -> list[ca.SX]:
+    """The violations of the full problem's constraint rows (finite sides) at ``g``."""
     terms = []
-    for i in row_idx:  # constraint rows of the full problem (finite sides)
+    for i in row_idx:
         if np.isfinite(full.ubg[i]):
             terms.append(g[int(i)] - full.ubg[i])
         if np.isfinite(full.lbg[i]):
             terms.append(full.lbg[i] - g[int(i)])
-    for j, i in enumerate(var_idx):  # bounds tighter than the reduced problem's
+    return terms
+
+
+def _bound_violations(full: Ocp, red: Ocp, Vr: ca.SX, var_idx: np.ndarray) -> list[ca.SX]:
+    """The violations of the full problem's bounds that are tighter than the reduced one's."""
+    terms = []
+    for j, i in enumerate(var_idx):
         if full.ubx[i] < red.ubx[j]:
             terms.append(Vr[j] - full.ubx[i])
         if full.lbx[i] > red.lbx[j]:
             terms.append(full.lbx[i] - Vr[j])
-    v = ca.mmax(ca.vertcat(*terms)) if terms else ca.SX(-np.inf)
-    return Screen(ocp=red, var_idx=var_idx, g_idx=g_idx, slack_idx=slack_idx,
-                  slack_lam=np.tile(-full.slack_weights, N),
-                  violation=ca.Function("nmpc_violation", [Vr], [v]))
+    return terms
