@@ -27,7 +27,9 @@ other solver), all scaled to O(1) (states by the plausible box, inputs by the in
 
 with the input rate as the stage decision ``w_i = u_i - u_{i-1}`` and dynamics
 ``z_{i+1} = (F(x_i, u_{i-1} + w_i, 0), u_{i-1} + w_i)``: the rate cost is then
-stage-separable, which HPIPM requires.
+stage-separable, which HPIPM requires. :class:`.layout.StageLayout` (``Ocp.layout``) names
+every position of this vector and of the constraint vector; nothing here computes an index by
+hand.
 
 No stabilizer (the plant's ``u_st``, quadrotor Appendix A): with the cost and the bounds on
 the total input, writing ``u_i = u_st(x_i, u_{i-1}) + w_i`` is a change of decision variables
@@ -105,14 +107,14 @@ CONSTRAINT_MODES = ("soft", "hard", "as_declared", "none")
 class OcpSpec:
     """What the OCP builder needs, in physical units (filled in by the controller)."""
 
-    horizon: int
+    horizon: int  # N, the prediction horizon in steps
     q: np.ndarray  # (nc,) unit-free tracking weights
-    r: np.ndarray  # (s,) unit-free input-rate weights
-    s_effort: np.ndarray  # (s,) unit-free effort weights
-    u_ref: np.ndarray  # (s,) input the effort term pulls towards, input units
+    r: np.ndarray  # (nu,) unit-free input-rate weights
+    s_effort: np.ndarray  # (nu,) unit-free effort weights
+    u_ref: np.ndarray  # (nu,) input the effort term pulls towards, input units
     box_weight: float  # rho of the soft state box
     bound_margin: float  # fraction of the input range kept free inside each input bound
-    du_max: np.ndarray | None  # (s,) rate bound per step, input units, or None
+    du_max: np.ndarray | None  # (nu,) rate bound per step, input units, or None
     constraints: str = "soft"  # how the plant's constraints enter (module docstring)
     constraint_weight: float = 1e4  # rho of the L1 penalty per scale and step
     constraint_weight_sq: float = 1.0  # quadratic slack weight (strict convexity)
