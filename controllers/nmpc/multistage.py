@@ -18,7 +18,8 @@ The problem is the nominal OCP of :mod:`.ocp` (the same scaling, cost terms, rat
 - the node ``(k, c)`` (stage k, index c of ``M ** min(k, horizon)``) holds ``z = (x, u_prev)``,
   for k >= 1 the slacks of its soft constraints, for k < N its rate ``w``; its parent is
   ``c // M`` when stage k - 1 branches, else ``c``; the edge into it uses combination ``c % M``
-  (do-mpc's ``child_scenario`` and ``branch_offset``);
+  (do-mpc's ``child_scenario`` and ``branch_offset``); :class:`.layout.Tree` is this
+  topology and :class:`.layout.TreeLayout` (``Ocp.layout``) names every node's positions;
 - cost: tracking and input-rate terms weighted by ``1 / (nodes at that stage)`` (equal
   scenario probabilities: the expected cost, do-mpc's ``omega``); the penalties of the
   constraints (L1 slacks, the soft box) are every node's in full, as do-mpc's soft-constraint
