@@ -60,6 +60,174 @@ def _vec(value: Any, n: int, what: str) -> np.ndarray:
     return arr
 
 
+def _read_only(arr: np.ndarray) -> np.ndarray:
+    arr = arr.copy()
+    arr.setflags(write=False)
+    return arr
+
+
+def _noise_gain(name: str, value: Any, n: int) -> np.ndarray:
+    """``G`` as a read-only ``(n, nw)`` matrix of finite numbers (a 1-D row for one state)."""
+    G = np.asarray(value, dtype=float)
+    if G.ndim == 1 and n == 1:
+        G = G.reshape(1, -1)
+    if G.ndim != 2 or G.shape[0] != n or not np.all(np.isfinite(G)):
+        raise ConfigError(
+            f"plant {name}: G has shape {G.shape} but must be an (n, nw) = ({n}, nw) "
+            "matrix of finite numbers: one row per state, one column per process-noise "
+            "component (np.zeros((n, 0)) for none)")
+    return _read_only(G)
+
+
+def _check_noise_dims(p: Plant) -> None:
+    """The process noise has one component per column of ``G``, the measurement noise one per
+    output."""
+    if p.process_noise.dim != p.G.shape[1]:
+        raise ConfigError(
+            f"plant {p.name}: process noise has {p.process_noise.dim} components but "
+            f"G has {p.G.shape[1]} columns"
+        )
+    if p.measurement_noise.dim != len(p.outputs):
+        raise ConfigError(f"plant {p.name}: measurement noise needs {len(p.outputs)} components")
+
+
+def _covariance(name: str, value: Any, n: int) -> np.ndarray:
+    """``P0`` as a read-only symmetric PSD ``(n, n)`` matrix (a 1-D value is its diagonal)."""
+    P0 = np.asarray(value, dtype=float)
+    if P0.ndim == 1:
+        P0 = np.diag(_vec(P0, n, f"{name}.P0 (diagonal)"))
+    if P0.shape != (n, n) or not np.allclose(P0, P0.T) or np.any(np.linalg.eigvalsh(P0) < 0):
+        raise ConfigError(f"{name}.P0 must be a symmetric PSD {n}x{n} matrix or diagonal")
+    return _read_only(P0)
+
+
+def _check_bounds_order(p: Plant) -> None:
+    """``u_min <= u_max`` and ``x_min <= x_max`` in every component."""
+    for lo, hi in (("u_min", "u_max"), ("x_min", "x_max")):
+        bad = np.flatnonzero(getattr(p, lo) > getattr(p, hi))
+        if bad.size:
+            raise ConfigError(
+                f"{p.name}: {lo} > {hi} at index {bad.tolist()}; bounds cross, swap them"
+            )
+
+
+def _check_times(p: Plant) -> None:
+    """``dt`` is positive and ``duration`` at least one sampling time."""
+    if not (np.isfinite(p.dt) and p.dt > 0):
+        raise ConfigError(f"{p.name}: dt = {p.dt} must be a positive number")
+    if not (np.isfinite(p.duration) and p.duration >= p.dt):
+        raise ConfigError(f"{p.name}: duration = {p.duration} must be >= dt = {p.dt}")
+
+
+def _check_initial_states(p: Plant) -> None:
+    """The true initial state and the initial estimate lie in the plausible box."""
+    for key in ("x0", "x_hat0"):
+        val = getattr(p, key)
+        if np.any(val < p.x_min) or np.any(val > p.x_max):
+            raise ConfigError(
+                f"{p.name}: {key} = {val.tolist()} lies outside the plausible state box "
+                f"[{p.x_min.tolist()}, {p.x_max.tolist()}]; move it inside or widen "
+                "x_min/x_max"
+            )
+
+
+def _check_reference(p: Plant) -> None:
+    """The reference controls states of the plant, and every set point lies in the plausible
+    box."""
+    n = len(p.states)
+    if any(i < 0 or i >= n for i in p.reference.indices):
+        raise ConfigError(f"{p.name}: reference indices must lie in 0..{n - 1}")
+    idx = list(p.reference.indices)
+    box_lo, box_hi = p.x_min[idx], p.x_max[idx]
+    names = [p.states[i].name for i in idx]
+    for row in p.reference.values:
+        r = np.asarray(row)
+        if np.any(r < box_lo) or np.any(r > box_hi):
+            raise ConfigError(
+                f"{p.name}: set point {dict(zip(names, r.tolist(), strict=True))} lies "
+                f"outside the plausible state box ("
+                f"{dict(zip(names, box_lo.tolist(), strict=True))} .. "
+                f"{dict(zip(names, box_hi.tolist(), strict=True))}); choose a set point the "
+                "plant can reach, or widen x_min/x_max")
+
+
+def _success_band(p: Plant) -> tuple[float, ...]:
+    """The band per controlled state (none given: inf, any error succeeds); positive."""
+    nc = len(p.reference.indices)
+    given = p.success_band if len(p.success_band) else np.inf
+    band = tuple(float(b) for b in np.broadcast_to(np.asarray(given, float), (nc,)))
+    if any(b <= 0 for b in band):
+        raise ConfigError(f"{p.name}: success_band {band} must be positive")
+    return band
+
+
+def _is_whole(value: Any) -> bool:
+    """Whether ``value`` is a finite whole number >= 0 (an int, or a float such as 3.0; not a
+    bool)."""
+    return (not isinstance(value, bool) and isinstance(value, int | float)
+            and bool(np.isfinite(value)) and int(value) == value and value >= 0)
+
+
+def _preview(name: str, value: Any) -> int | None:
+    """The preview as an int of samples >= 0, or None (not declared)."""
+    if value is None:
+        return None
+    if not _is_whole(value):
+        raise ConfigError(f"{name}: preview = {value!r} must be a whole number "
+                          "of samples >= 0 (or leave it out)")
+    return int(value)
+
+
+def _check_true_model(p: Plant) -> None:
+    """The true plant's integrator is known and takes at least one substep."""
+    if p.true_method not in METHODS or int(p.true_substeps) < 1:
+        raise ConfigError(f"{p.name}: true_method in {METHODS}, true_substeps >= 1")
+
+
+def _check_function(name: str, key: str, fn: Any, n: int, s: int, m: int) -> None:
+    """``fn`` (the plant's ``f`` or ``h``, by ``key``) is a CasADi Function of the declared
+    sizes: ``f(x[n], u[s]) -> [n]``, ``h(x[n]) -> [m]``."""
+    drift = key == "f"
+    want_in, want_out = ((n, s), n) if drift else ((n,), m)
+    sig = f"{key}(x[{n}]{', u[' + str(s) + ']' if drift else ''}) -> [{want_out}]"
+    if not isinstance(fn, ca.Function):
+        raise ConfigError(
+            f"plant {name}: {key} is a {type(fn).__name__}, not a CasADi Function; "
+            f"build it as casadi.Function('{key}', [x{', u' if drift else ''}], "
+            f"[expr]) with the signature {sig}")
+    ins = tuple(fn.numel_in(i) for i in range(fn.n_in()))
+    outs = fn.numel_out(0) if fn.n_out() else None
+    if ins != want_in or outs != want_out or fn.n_out() != 1:
+        raise ConfigError(
+            f"plant {name}: {key} takes inputs of sizes {list(ins)} and returns "
+            f"{[fn.numel_out(i) for i in range(fn.n_out())]}, but the plant declares "
+            f"{n} states, {s} inputs and {m} outputs: {key} must be {sig}")
+
+
+def _check_objectives(p: Plant) -> None:
+    """``objectives`` maps names to :class:`~nmpcbench.core.objective.Objective` s."""
+    from nmpcbench.core.objective import Objective
+
+    if not isinstance(p.objectives, dict) or not all(
+            isinstance(k, str) and isinstance(v, Objective) for k, v in p.objectives.items()):
+        raise ConfigError(f"{p.name}: objectives must map names to "
+                          "nmpcbench.core.objective.Objective objects")
+
+
+def _criteria(p: Plant) -> tuple[str, ...] | None:
+    """``criteria`` (a name or names) as some of the controlled states, each once, in their
+    order; None stays None (all of them)."""
+    if p.criteria is None:
+        return None
+    names = [p.states[i].name for i in p.reference.indices]
+    crit = (p.criteria,) if isinstance(p.criteria, str) else tuple(p.criteria)
+    known = all(isinstance(c, str) and c in names for c in crit)
+    if not crit or not known or len(set(crit)) != len(crit):
+        raise ConfigError(f"{p.name}: criteria = {list(crit)!r}: name some of the "
+                          f"controlled states {names}, each once")
+    return tuple(c for c in names if c in crit)
+
+
 @dataclass(frozen=True, eq=False)
 class Plant:
     """A continuous-time stochastic plant with its scenario defaults.
@@ -67,7 +235,8 @@ class Plant:
     Attributes:
         name, case: registry name and case of this plant (e.g. ``"quadrotor"``, ``"case2"``).
         problem_id: key of the paper's tuning tables (``parameters.csv``) for this problem.
-        states, inputs, outputs: names and units of x (n), u (s) and y (m).
+        states, inputs, outputs: names and units of x (n), u (nu; also ``s``) and y (ny; also
+            ``m``).
         f: CasADi Function ``(x, u) -> dx/dt`` in state units per time unit.
         h: CasADi Function ``x -> y`` (noise-free measurement); measurement noise is additive.
         G: ``(n, nw)`` matrix through which the continuous process noise enters.
@@ -150,108 +319,30 @@ class Plant:
 
     def __post_init__(self) -> None:
         n, s, m = len(self.states), len(self.inputs), len(self.outputs)
-        self._check_functions(n, s, m)
-        G = np.asarray(self.G, dtype=float)
-        if G.ndim == 1 and n == 1:
-            G = G.reshape(1, -1)
-        if G.ndim != 2 or G.shape[0] != n or not np.all(np.isfinite(G)):
-            raise ConfigError(
-                f"plant {self.name}: G has shape {G.shape} but must be an (n, nw) = ({n}, nw) "
-                "matrix of finite numbers: one row per state, one column per process-noise "
-                "component (np.zeros((n, 0)) for none)")
-        G = G.copy()
-        G.setflags(write=False)
-        object.__setattr__(self, "G", G)
-        if self.process_noise.dim != G.shape[1]:
-            raise ConfigError(
-                f"plant {self.name}: process noise has {self.process_noise.dim} components but "
-                f"G has {G.shape[1]} columns"
-            )
-        if self.measurement_noise.dim != m:
-            raise ConfigError(f"plant {self.name}: measurement noise needs {m} components")
+        _check_function(self.name, "f", self.f, n, s, m)
+        _check_function(self.name, "h", self.h, n, s, m)
+        self._set("G", _noise_gain(self.name, self.G, n))
+        _check_noise_dims(self)
         for key, size in (("u_min", s), ("u_max", s), ("x_min", n), ("x_max", n),
                           ("x0", n), ("u0", s), ("x_hat0", n)):
-            object.__setattr__(self, key, _vec(getattr(self, key), size, f"{self.name}.{key}"))
-        P0 = np.asarray(self.P0, dtype=float)
-        if P0.ndim == 1:
-            P0 = np.diag(_vec(P0, n, f"{self.name}.P0 (diagonal)"))
-        if P0.shape != (n, n) or not np.allclose(P0, P0.T) or np.any(np.linalg.eigvalsh(P0) < 0):
-            raise ConfigError(f"{self.name}.P0 must be a symmetric PSD {n}x{n} matrix or diagonal")
-        P0 = P0.copy()
-        P0.setflags(write=False)
-        object.__setattr__(self, "P0", P0)
-        for lo, hi in (("u_min", "u_max"), ("x_min", "x_max")):
-            bad = np.flatnonzero(getattr(self, lo) > getattr(self, hi))
-            if bad.size:
-                raise ConfigError(
-                    f"{self.name}: {lo} > {hi} at index {bad.tolist()}; bounds cross, swap them"
-                )
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise ConfigError(f"{self.name}: dt = {self.dt} must be a positive number")
-        if not (np.isfinite(self.duration) and self.duration >= self.dt):
-            raise ConfigError(f"{self.name}: duration = {self.duration} must be >= dt = {self.dt}")
-        for key in ("x0", "x_hat0"):
-            val = getattr(self, key)
-            if np.any(val < self.x_min) or np.any(val > self.x_max):
-                raise ConfigError(
-                    f"{self.name}: {key} = {val.tolist()} lies outside the plausible state box "
-                    f"[{self.x_min.tolist()}, {self.x_max.tolist()}]; move it inside or widen "
-                    "x_min/x_max"
-                )
-        if any(i < 0 or i >= n for i in self.reference.indices):
-            raise ConfigError(f"{self.name}: reference indices must lie in 0..{n - 1}")
-        idx = list(self.reference.indices)
-        box_lo, box_hi = self.x_min[idx], self.x_max[idx]
-        for row in self.reference.values:
-            r = np.asarray(row)
-            if np.any(r < box_lo) or np.any(r > box_hi):
-                names = [self.states[i].name for i in idx]
-                raise ConfigError(
-                    f"{self.name}: set point {dict(zip(names, r.tolist(), strict=True))} lies "
-                    f"outside the plausible state box ("
-                    f"{dict(zip(names, box_lo.tolist(), strict=True))} .. "
-                    f"{dict(zip(names, box_hi.tolist(), strict=True))}); choose a set point the "
-                    "plant can reach, or widen x_min/x_max")
-        nc = len(self.reference.indices)
-        band = tuple(float(b) for b in np.broadcast_to(
-            np.asarray(self.success_band if len(self.success_band) else np.inf, float), (nc,)))
-        if any(b <= 0 for b in band):
-            raise ConfigError(f"{self.name}: success_band {band} must be positive")
-        object.__setattr__(self, "success_band", band)
-        if self.preview is not None and (
-                isinstance(self.preview, bool) or not isinstance(self.preview, int | float)
-                or not np.isfinite(self.preview) or int(self.preview) != self.preview
-                or self.preview < 0):
-            raise ConfigError(f"{self.name}: preview = {self.preview!r} must be a whole number "
-                              "of samples >= 0 (or leave it out)")
-        if self.preview is not None:
-            object.__setattr__(self, "preview", int(self.preview))
-        if self.true_method not in METHODS or int(self.true_substeps) < 1:
-            raise ConfigError(f"{self.name}: true_method in {METHODS}, true_substeps >= 1")
-        object.__setattr__(self, "constraints", tuple(self.constraints))
-        object.__setattr__(self, "constraints", _constraints.resolved(self))
+            self._set(key, _vec(getattr(self, key), size, f"{self.name}.{key}"))
+        self._set("P0", _covariance(self.name, self.P0, n))
+        _check_bounds_order(self)
+        _check_times(self)
+        _check_initial_states(self)
+        _check_reference(self)
+        self._set("success_band", _success_band(self))
+        self._set("preview", _preview(self.name, self.preview))
+        _check_true_model(self)
+        self._set("constraints", tuple(self.constraints))
+        self._set("constraints", _constraints.resolved(self))
         _constraints.check(self)
-        self._check_criteria()
+        _check_objectives(self)
+        self._set("criteria", _criteria(self))
 
-    def _check_criteria(self) -> None:
-        """``criteria`` names controlled states and ``objectives`` holds Objectives (a
-        ConfigError otherwise)."""
-        from nmpcbench.core.objective import Objective
-
-        if not isinstance(self.objectives, dict) or not all(
-                isinstance(k, str) and isinstance(v, Objective)
-                for k, v in self.objectives.items()):
-            raise ConfigError(f"{self.name}: objectives must map names to "
-                              "nmpcbench.core.objective.Objective objects")
-        if self.criteria is None:
-            return
-        names = [self.states[i].name for i in self.reference.indices]
-        crit = (self.criteria,) if isinstance(self.criteria, str) else tuple(self.criteria)
-        if not crit or any(not isinstance(c, str) or c not in names for c in crit) or len(
-                set(crit)) != len(crit):
-            raise ConfigError(f"{self.name}: criteria = {list(crit)!r}: name some of the "
-                              f"controlled states {names}, each once")
-        object.__setattr__(self, "criteria", tuple(c for c in names if c in crit))
+    def _set(self, key: str, value: Any) -> None:
+        """Store the normalized ``value`` of field ``key`` (the dataclass is frozen)."""
+        object.__setattr__(self, key, value)
 
     @property
     def criteria_indices(self) -> tuple[int, ...]:
@@ -259,24 +350,6 @@ class Plant:
         names = [self.states[i].name for i in self.reference.indices]
         return tuple(range(len(names))) if self.criteria is None else tuple(
             names.index(c) for c in self.criteria)
-
-    def _check_functions(self, n: int, s: int, m: int) -> None:
-        """f and h are CasADi Functions of the declared sizes (states, inputs, outputs)."""
-        for key, want_in, want_out in (("f", (n, s), n), ("h", (n,), m)):
-            fn = getattr(self, key)
-            sig = f"{key}(x[{n}]{', u[' + str(s) + ']' if key == 'f' else ''}) -> [{want_out}]"
-            if not isinstance(fn, ca.Function):
-                raise ConfigError(
-                    f"plant {self.name}: {key} is a {type(fn).__name__}, not a CasADi Function; "
-                    f"build it as casadi.Function('{key}', [x{', u' if key == 'f' else ''}], "
-                    f"[expr]) with the signature {sig}")
-            ins = tuple(fn.numel_in(i) for i in range(fn.n_in()))
-            outs = fn.numel_out(0) if fn.n_out() else None
-            if ins != want_in or outs != want_out or fn.n_out() != 1:
-                raise ConfigError(
-                    f"plant {self.name}: {key} takes inputs of sizes {list(ins)} and returns "
-                    f"{[fn.numel_out(i) for i in range(fn.n_out())]}, but the plant declares "
-                    f"{n} states, {s} inputs and {m} outputs: {key} must be {sig}")
 
     # sizes ---------------------------------------------------------------------------------
     @property
@@ -289,6 +362,16 @@ class Plant:
 
     @property
     def m(self) -> int:
+        return len(self.outputs)
+
+    @property
+    def nu(self) -> int:
+        """Number of inputs u (the field's name; ``s`` is the same, the older name)."""
+        return len(self.inputs)
+
+    @property
+    def ny(self) -> int:
+        """Number of outputs y (the field's name; ``m`` is the same, the older name)."""
         return len(self.outputs)
 
     @property
@@ -422,6 +505,16 @@ class DiscreteModel:
     @property
     def m(self) -> int:
         return self.plant.m
+
+    @property
+    def nu(self) -> int:
+        """Number of inputs u (``s``, the older name)."""
+        return self.plant.nu
+
+    @property
+    def ny(self) -> int:
+        """Number of outputs y (``m``, the older name)."""
+        return self.plant.ny
 
     @property
     def nw(self) -> int:
