@@ -178,3 +178,17 @@ def test_override_changes_a_matching_constraint_or_adds_one():
     out_c = overridden(plant, {"T_meas": {"max": 130.0}})[-1]
     assert (out_c.on, out_c.unit) == ("output", plant.outputs[1].unit)
     assert all(c.signal != "T" for c in overridden(plant, {"T": "none"}))
+
+
+def test_an_added_constraint_needs_a_signal_of_its_kind():
+    # an output named with on = "state", or a path constraint added on an expression's name
+    with pytest.raises(ConfigError, match=r"constraints\.T_meas: no constraint on it to change "
+                                          r"and no state of that name to add one on"):
+        overridden(nb.create_plant("van_de_vusse"), {"T_meas": {"max": 1.0, "on": "state"}})
+    plant = _plant(outputs=(nb.Signal("y", "m"),),
+                   constraints=(Constraint("g", upper=1.0, on="expression", expr="x + u"),))
+    with pytest.raises(ConfigError, match=r"constraints\.g: no constraint on it to change and "
+                                          r"no output of that name"):
+        overridden(plant, {"g": {"max": 0.5, "terminal": True}})
+    with pytest.raises(ConfigError, match=r"on = 'input' must be 'state' or 'output'"):
+        overridden(nb.create_plant("van_de_vusse"), {"T_meas": {"max": 1.0, "on": "input"}})

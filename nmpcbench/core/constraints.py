@@ -65,6 +65,53 @@ KINDS = ("hard", "soft")
 ON = ("state", "output", "expression")
 
 
+def _is_positive(value: Any) -> bool:
+    """Whether ``value`` is a finite number > 0 (an int or a float, not a bool)."""
+    return (not isinstance(value, bool) and isinstance(value, int | float)
+            and math.isfinite(value) and value > 0)
+
+
+def _check_choices(who: str, kind: Any, on: Any) -> None:
+    """``kind`` is one of KINDS and ``on`` one of ON."""
+    if kind not in KINDS:
+        raise ConfigError(f"{who}: kind {kind!r} must be 'hard' or 'soft'")
+    if on not in ON:
+        raise ConfigError(f"{who}: on = {on!r} must be 'state' or 'output'")
+
+
+def _bounds(who: str, lower: Any, upper: Any) -> tuple[float, float]:
+    """``(lower, upper)`` as floats with ``lower < upper``, infinite only on a free side and
+    finite on at least one."""
+    lo, hi = float(lower), float(upper)
+    free_ok = not (math.isinf(lo) and lo > 0) and not (math.isinf(hi) and hi < 0)
+    if math.isnan(lo) or math.isnan(hi) or not lo < hi or not free_ok:
+        raise ConfigError(f"{who}: need lower < upper (infinite on a free side), got "
+                          f"[{lower}, {upper}]")
+    if math.isinf(lo) and math.isinf(hi):
+        raise ConfigError(f"{who}: both bounds are infinite; give at least one")
+    return lo, hi
+
+
+def _check_scale(who: str, scale: Any) -> None:
+    """``scale`` is None (the default) or a positive number."""
+    if scale is not None and not (math.isfinite(scale) and scale > 0):
+        raise ConfigError(f"{who}: scale = {scale} must be a positive number")
+
+
+def _check_weight(who: str, weight: Any) -> None:
+    """``weight`` is None (the controller's) or a positive number."""
+    if weight is not None and not _is_positive(weight):
+        raise ConfigError(f"{who}: weight = {weight!r} must be a positive number (the "
+                          "L1 penalty per scale and step)")
+
+
+def _check_expr(who: str, on: str, expr: str) -> None:
+    """An expression constraint has ``expr``, and no other constraint has one."""
+    if (on == "expression") != bool(expr):
+        raise ConfigError(f"{who}: an expression constraint needs expr (text), and only "
+                          "it: use on = 'expression' with expr = \"...\"")
+
+
 @dataclass(frozen=True)
 class Constraint:
     """``lower <= z <= upper`` on the state or output named ``signal``, in its unit.
@@ -99,29 +146,13 @@ class Constraint:
 
     def __post_init__(self) -> None:
         who = f"constraint on {self.signal!r}"
-        if self.kind not in KINDS:
-            raise ConfigError(f"{who}: kind {self.kind!r} must be 'hard' or 'soft'")
-        if self.on not in ON:
-            raise ConfigError(f"{who}: on = {self.on!r} must be 'state' or 'output'")
-        lo, hi = float(self.lower), float(self.upper)
-        if math.isnan(lo) or math.isnan(hi) or not lo < hi or (math.isinf(lo) and lo > 0) or (
-                math.isinf(hi) and hi < 0):
-            raise ConfigError(f"{who}: need lower < upper (infinite on a free side), got "
-                              f"[{self.lower}, {self.upper}]")
-        if math.isinf(lo) and math.isinf(hi):
-            raise ConfigError(f"{who}: both bounds are infinite; give at least one")
+        _check_choices(who, self.kind, self.on)
+        lo, hi = _bounds(who, self.lower, self.upper)
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", hi)
-        if self.scale is not None and not (math.isfinite(self.scale) and self.scale > 0):
-            raise ConfigError(f"{who}: scale = {self.scale} must be a positive number")
-        if self.weight is not None and (isinstance(self.weight, bool) or not isinstance(
-                self.weight, int | float) or not (math.isfinite(self.weight)
-                                                   and self.weight > 0)):
-            raise ConfigError(f"{who}: weight = {self.weight!r} must be a positive number (the "
-                              "L1 penalty per scale and step)")
-        if (self.on == "expression") != bool(self.expr):
-            raise ConfigError(f"{who}: an expression constraint needs expr (text), and only "
-                              "it: use on = 'expression' with expr = \"...\"")
+        _check_scale(who, self.scale)
+        _check_weight(who, self.weight)
+        _check_expr(who, self.on, self.expr)
         if not isinstance(self.terminal, bool):
             raise ConfigError(f"{who}: terminal = {self.terminal!r} must be true or false")
 
@@ -388,66 +419,110 @@ def overridden(plant: Plant, spec: Any) -> tuple[Constraint, ...]:
     removes the signal's constraints. Validated as the plant's own are."""
     if not isinstance(spec, dict):
         raise ConfigError(f"constraints = {spec!r}: give a table of signal -> {{ min, max, kind "
-                          "}} or 'none'")
-    states = [s.name for s in plant.states]
-    outputs = [s.name for s in plant.outputs]
+                          "} or 'none'")
     out = list(plant.constraints)
-    inputs = [s.name for s in plant.inputs]
     for signal, change in spec.items():
-        if (signal in inputs and isinstance(change, dict) and change.get("terminal") is True
-                and signal not in states and signal not in outputs):
-            raise ConfigError(f"constraints.{signal}: a terminal constraint on the input "
-                              f"{signal!r}; terminal constraints are on the final state (a "
-                              "state or an output); bound inputs with u_min/u_max")
-        named = [c.signal for c in plant.constraints if c.on == "expression"]
-        if signal not in states and signal not in outputs and signal not in named:
-            raise ConfigError(f"constraints.{signal}: plant {plant.name} has no state or output "
-                              f"{signal!r}; its states are {states}, its outputs {outputs}"
-                              + (f", its expression constraints {named}" if named else ""))
+        _check_override_signal(plant, signal, change)
         if change == "none":
             out = [c for c in out if c.signal != signal]
-            continue
-        if not isinstance(change, dict) or not change:
-            raise ConfigError(f"constraints.{signal} = {change!r}: give a table with some of "
-                              f"{list(OVERRIDE_KEYS)}, or 'none'")
-        unknown = sorted(set(change) - set(OVERRIDE_KEYS))
-        if unknown:
-            raise ConfigError(f"constraints.{signal}: unknown keys {unknown}; use "
-                              f"{list(OVERRIDE_KEYS)}")
-        fields: dict[str, Any] = {k: change[k] for k in ("kind", "on") if k in change}
-        if "terminal" in change:
-            if not isinstance(change["terminal"], bool):
-                raise ConfigError(f"constraints.{signal}.terminal = {change['terminal']!r}: "
-                                  "write true or false")
-            fields["terminal"] = change["terminal"]
-        if "weight" in change:
-            w = change["weight"]
-            if isinstance(w, bool) or not isinstance(w, int | float) or not w > 0:
-                raise ConfigError(f"constraints.{signal}.weight = {w!r}: give a positive "
-                                  "number (the L1 penalty per scale and step)")
-            fields["weight"] = float(w)
-        for key, field in (("min", "lower"), ("max", "upper"), ("scale", "scale")):
-            if key in change:
-                v = change[key]
-                if isinstance(v, bool) or not isinstance(v, int | float):
-                    raise ConfigError(f"constraints.{signal}.{key} = {v!r}: give a number in "
-                                      "the signal's unit")
-                fields[field] = float(v)
-        kind = fields.get("kind")
-        terminal = fields.get("terminal", False)
-        mine = [i for i, c in enumerate(out) if c.signal == signal
-                and c.terminal == terminal and (kind is None or c.kind == kind)]
-        if mine:
-            i = mine[0]
-            base = out[i]
-            if ("lower" in fields or "upper" in fields) and "scale" not in fields:
-                fields["scale"] = None  # resolved anew for the new bounds
-            out[i] = replace(base, **fields, reason=f"{base.reason} (changed by the study)"
-                             .strip())
         else:
-            on = fields.pop("on", "state" if signal in states else "output")
-            unit = (plant.states[states.index(signal)].unit if on == "state"
-                    else plant.outputs[outputs.index(signal)].unit)
-            out.append(Constraint(signal, on=on, unit=unit, reason="set by the study",
-                                  **fields))
+            out = _apply_override(plant, out, signal, _override_fields(signal, change))
     return tuple(out)
+
+
+def _check_override_signal(plant: Plant, signal: str, change: Any) -> None:
+    """``signal`` names a state, an output or an expression constraint of ``plant``, and a
+    terminal change is not on an input."""
+    states = [s.name for s in plant.states]
+    outputs = [s.name for s in plant.outputs]
+    inputs = [s.name for s in plant.inputs]
+    signals = (*states, *outputs)
+    if (signal in inputs and isinstance(change, dict) and change.get("terminal") is True
+            and signal not in signals):
+        raise ConfigError(f"constraints.{signal}: a terminal constraint on the input "
+                          f"{signal!r}; terminal constraints are on the final state (a "
+                          "state or an output); bound inputs with u_min/u_max")
+    named = [c.signal for c in plant.constraints if c.on == "expression"]
+    if signal not in signals and signal not in named:
+        raise ConfigError(f"constraints.{signal}: plant {plant.name} has no state or output "
+                          f"{signal!r}; its states are {states}, its outputs {outputs}"
+                          + (f", its expression constraints {named}" if named else ""))
+
+
+def _override_fields(signal: str, change: Any) -> dict[str, Any]:
+    """The :class:`Constraint` fields a study's table for ``signal`` sets (``min``/``max``
+    as ``lower``/``upper``), checked key by key."""
+    if not isinstance(change, dict) or not change:
+        raise ConfigError(f"constraints.{signal} = {change!r}: give a table with some of "
+                          f"{list(OVERRIDE_KEYS)}, or 'none'")
+    unknown = sorted(set(change) - set(OVERRIDE_KEYS))
+    if unknown:
+        raise ConfigError(f"constraints.{signal}: unknown keys {unknown}; use "
+                          f"{list(OVERRIDE_KEYS)}")
+    fields: dict[str, Any] = {k: change[k] for k in ("kind", "on") if k in change}
+    if "terminal" in change:
+        fields["terminal"] = _override_terminal(signal, change["terminal"])
+    if "weight" in change:
+        fields["weight"] = _override_weight(signal, change["weight"])
+    for key, name in (("min", "lower"), ("max", "upper"), ("scale", "scale")):
+        if key in change:
+            fields[name] = _override_number(signal, key, change[key])
+    return fields
+
+
+def _override_terminal(signal: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"constraints.{signal}.terminal = {value!r}: write true or false")
+    return value
+
+
+def _override_weight(signal: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise ConfigError(f"constraints.{signal}.weight = {value!r}: give a positive "
+                          "number (the L1 penalty per scale and step)")
+    return float(value)
+
+
+def _override_number(signal: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"constraints.{signal}.{key} = {value!r}: give a number in "
+                          "the signal's unit")
+    return float(value)
+
+
+def _apply_override(plant: Plant, out: list[Constraint], signal: str,
+                    fields: dict[str, Any]) -> list[Constraint]:
+    """``out`` with the first constraint on ``signal`` of the same terminality (and the
+    table's kind, if it names one) changed by ``fields``, or with a new one added."""
+    kind = fields.get("kind")
+    terminal = fields.get("terminal", False)
+    mine = [i for i, c in enumerate(out) if c.signal == signal
+            and c.terminal == terminal and (kind is None or c.kind == kind)]
+    if not mine:
+        return [*out, _added(plant, signal, fields)]
+    out = list(out)
+    out[mine[0]] = _changed(out[mine[0]], fields)
+    return out
+
+
+def _changed(base: Constraint, fields: dict[str, Any]) -> Constraint:
+    """``base`` with ``fields`` set; new bounds without a scale get the default scale."""
+    if ("lower" in fields or "upper" in fields) and "scale" not in fields:
+        fields = {**fields, "scale": None}  # resolved anew for the new bounds
+    return replace(base, **fields, reason=f"{base.reason} (changed by the study)".strip())
+
+
+def _added(plant: Plant, signal: str, fields: dict[str, Any]) -> Constraint:
+    """A new constraint on ``signal`` (``on`` from its name: a state, else an output), in
+    the signal's unit."""
+    fields = dict(fields)
+    states = [s.name for s in plant.states]
+    on = fields.pop("on", "state" if signal in states else "output")
+    signals = plant.states if on == "state" else plant.outputs
+    names = [s.name for s in signals]
+    if signal not in names:
+        raise ConfigError(f"constraints.{signal}: no constraint on it to change and no {on} "
+                          f"of that name to add one on; its states are {states}, its outputs "
+                          f"{[s.name for s in plant.outputs]}")
+    return Constraint(signal, on=on, unit=signals[names.index(signal)].unit,
+                      reason="set by the study", **fields)
