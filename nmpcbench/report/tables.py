@@ -38,10 +38,11 @@ import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from nmpcbench.core.metrics import CRITERIA, quantities
 from nmpcbench.study.statistics import Difference, Stat
-from nmpcbench.study.summary import Cell, Comparison, Summary
+from nmpcbench.study.summary import Cell, Comparison, PairedRow, PaperRow, Summary
 
 FORMATS = ("md", "tex", "csv")
 
@@ -405,6 +406,21 @@ def csv_table(s: Summary) -> str:
     states = list(dict.fromkeys(nm for comp in s.comparisons for nm in comp.state_names))
     keys = list(dict.fromkeys(v.key for comp in s.comparisons for v in comp.constraints))
     columns = quantities(states, keys)
+    buf = io.StringIO()
+    wr = csv.DictWriter(buf, _csv_fields(columns), lineterminator="\n")
+    wr.writeheader()
+    for comp in s.comparisons:
+        base = _csv_base(s, comp)
+        wr.writerows(_csv_cell(base, c, columns) for c in comp.cells)
+        wr.writerows(_csv_paper(base, p) for p in comp.paper)
+        wr.writerows(_csv_difference(base, block.reference, r)
+                     for block in comp.paired for r in block.rows)
+    return buf.getvalue()
+
+
+def _csv_fields(columns: Sequence[str]) -> list[str]:
+    """The CSV's header: the cell's facts, six statistics per quantity (and the paired
+    interval's for the criteria), the times."""
     fields = ["comparison", "kind", "controller", "reference", "paper", "convention", "unit",
               "time_unit", "allowance", "preview", "expected", "recorded", "finite",
               "success_rate", "outcomes", "stepped", "unsettled"]
@@ -412,46 +428,52 @@ def csv_table(s: Summary) -> str:
         fields += [f"{q}_{x}" for x in ("n", "mean", "std", "median", "q1", "q3")]
         if q in CRITERIA:
             fields += [f"{q}_lo", f"{q}_hi", f"{q}_method", f"{q}_significant"]
-    fields += ["time_median_ms", "time_p95_ms", "run_wall_s"]
-    buf = io.StringIO()
-    wr = csv.DictWriter(buf, fields, lineterminator="\n")
-    wr.writeheader()
-    for comp in s.comparisons:
-        base = {"comparison": comp.label, "convention": s.convention,
-                "unit": comp.report_unit, "time_unit": comp.time_unit,
-                "allowance": _f(comp.allowance),
-                "preview": "" if comp.preview is None else comp.preview}
-        for c in comp.cells:
-            row = {**base, "kind": "ours", "controller": c.controller, "paper": c.paper or "",
-                   "expected": c.expected, "recorded": c.recorded, "finite": c.finite,
-                   "success_rate": _f(c.success_rate),
-                   "outcomes": ";".join(f"{k}={v}" for k, v in c.outcomes.items()),
-                   "stepped": c.stepped, "unsettled": c.unsettled,
-                   "time_median_ms": _f(c.time_median_ms), "time_p95_ms": _f(c.time_p95_ms),
-                   "run_wall_s": _f(c.wall_time_s)}
-            for q in columns:
-                try:
-                    st = c.stat(q)
-                except KeyError:
-                    continue
-                row.update({f"{q}_n": st.n, f"{q}_mean": _f(st.mean), f"{q}_std": _f(st.std),
-                            f"{q}_median": _f(st.median), f"{q}_q1": _f(st.q1),
-                            f"{q}_q3": _f(st.q3)})
-            wr.writerow(row)
-        for p in comp.paper:
-            wr.writerow({**base, "kind": "paper", "controller": p.name, "paper": p.ours or "",
-                         **{f"{k}_mean": _f(p.values[k]) for k in CRITERIA if k in p.values}})
-        for block in comp.paired:
-            for r in block.rows:
-                row = {**base, "kind": "difference", "controller": r.controller,
-                       "reference": block.reference}
-                for k, d in r.differences.items():
-                    row.update({f"{k}_n": d.n, f"{k}_mean": _f(d.mean),
-                                f"{k}_median": _f(d.median), f"{k}_lo": _f(d.lo),
-                                f"{k}_hi": _f(d.hi), f"{k}_method": d.method,
-                                f"{k}_significant": d.significant})
-                wr.writerow(row)
-    return buf.getvalue()
+    return [*fields, "time_median_ms", "time_p95_ms", "run_wall_s"]
+
+
+def _csv_base(s: Summary, comp: Comparison) -> dict[str, Any]:
+    """The columns every row of comparison ``comp`` shares."""
+    return {"comparison": comp.label, "convention": s.convention,
+            "unit": comp.report_unit, "time_unit": comp.time_unit,
+            "allowance": _f(comp.allowance),
+            "preview": "" if comp.preview is None else comp.preview}
+
+
+def _csv_cell(base: dict[str, Any], c: Cell, columns: Sequence[str]) -> dict[str, Any]:
+    """The row of one controller (``kind = ours``): its counts, times and the statistics of
+    every quantity it has."""
+    row = {**base, "kind": "ours", "controller": c.controller, "paper": c.paper or "",
+           "expected": c.expected, "recorded": c.recorded, "finite": c.finite,
+           "success_rate": _f(c.success_rate),
+           "outcomes": ";".join(f"{k}={v}" for k, v in c.outcomes.items()),
+           "stepped": c.stepped, "unsettled": c.unsettled,
+           "time_median_ms": _f(c.time_median_ms), "time_p95_ms": _f(c.time_p95_ms),
+           "run_wall_s": _f(c.wall_time_s)}
+    for q in columns:
+        try:
+            st = c.stat(q)
+        except KeyError:
+            continue
+        row.update({f"{q}_n": st.n, f"{q}_mean": _f(st.mean), f"{q}_std": _f(st.std),
+                    f"{q}_median": _f(st.median), f"{q}_q1": _f(st.q1),
+                    f"{q}_q3": _f(st.q3)})
+    return row
+
+
+def _csv_paper(base: dict[str, Any], p: PaperRow) -> dict[str, Any]:
+    """The row of one of the paper's controllers (``kind = paper``): its reported means."""
+    return {**base, "kind": "paper", "controller": p.name, "paper": p.ours or "",
+            **{f"{k}_mean": _f(p.values[k]) for k in CRITERIA if k in p.values}}
+
+
+def _csv_difference(base: dict[str, Any], reference: str, r: PairedRow) -> dict[str, Any]:
+    """The row of one controller's paired differences from ``reference``."""
+    row = {**base, "kind": "difference", "controller": r.controller, "reference": reference}
+    for k, d in r.differences.items():
+        row.update({f"{k}_n": d.n, f"{k}_mean": _f(d.mean), f"{k}_median": _f(d.median),
+                    f"{k}_lo": _f(d.lo), f"{k}_hi": _f(d.hi), f"{k}_method": d.method,
+                    f"{k}_significant": d.significant})
+    return row
 
 
 def render(s: Summary, fmt: str = "md") -> str:
