@@ -142,6 +142,18 @@ def test_failed_runs_never_enter_a_statistic(results):
     assert {r.controller: r for r in block.rows}["PID"].differences["ISE"].n == 13
 
 
+def test_enters_statistics_admits_ended_runs_of_any_other_outcome():
+    from nmpcbench.study.summary import enters_statistics, value
+
+    ok = {"status": "ok", "outcome": "success", "metrics": {"ISE": 2.0}}
+    assert enters_statistics(ok) and value(ok, "ISE") == 2.0
+    quench = {**ok, "outcome": "quench"}  # a failure mode, but the run ended: its numbers count
+    assert enters_statistics(quench) and value(quench, "ISE") == 2.0
+    for bad in ({**ok, "outcome": "diverged"}, {**ok, "status": "diverged"},
+                {**ok, "status": "error", "outcome": "error"}, {"metrics": {"ISE": 2.0}}):
+        assert not enters_statistics(bad) and math.isnan(value(bad, "ISE"))
+
+
 def test_describe_and_paired_difference_edge_cases(monkeypatch):
     assert describe([]).n == 0 and math.isnan(describe([np.nan]).mean)
     one = describe([2.0, np.nan])

@@ -235,14 +235,14 @@ class Summary:
 
 
 # ----------------------------------------------------------------------------- building
-def counts(record: dict[str, Any]) -> bool:
+def enters_statistics(record: dict[str, Any]) -> bool:
     """Whether a run's numbers enter the statistics (it ended, neither diverged nor error)."""
     return record.get("status") == "ok" and record.get("outcome") not in FAILED
 
 
 def value(record: dict[str, Any], key: str) -> float:
     """Metric ``key`` of a run, NaN if missing or if the run does not count."""
-    v = record.get("metrics", {}).get(key) if counts(record) else None
+    v = record.get("metrics", {}).get(key) if enters_statistics(record) else None
     return math.nan if v is None else float(v)
 
 
