@@ -8,7 +8,8 @@ from bad_input_helpers import assert_refused_at_load
 from plants_testonly import hot_process, oscillator
 
 import nmpcbench as nb
-from nmpcbench.core.constraints import Constraint, overridden, violation_metrics
+from nmpcbench.core.constraint_overrides import overridden
+from nmpcbench.core.constraints import Constraint, violation_metrics
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.outcome import classify

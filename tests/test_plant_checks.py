@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import nmpcbench as nb
-from nmpcbench.core.constraints import Constraint, overridden
+from nmpcbench.core.constraint_overrides import overridden
+from nmpcbench.core.constraints import Constraint
 from nmpcbench.core.errors import ConfigError
 
 

@@ -224,8 +224,8 @@ def create_plant(
 
     Overrides whose key is a scenario field of :class:`Plant` (``Plant.OVERRIDABLE``: dt,
     duration, x0, ...) replace that field; ``constraints`` changes the plant's state and output
-    constraints (:func:`nmpcbench.core.constraints.overridden`); all others go to the plant's
-    own parameters.
+    constraints (:func:`nmpcbench.core.constraint_overrides.overridden`); all others go to the
+    plant's own parameters.
     """
     entry = plant_entry(name)
     case = entry.default_case if case is None else str(case)
@@ -241,7 +241,7 @@ def create_plant(
     plant = entry.make(case=case, noise=noise, **physical)
     if changes is None:
         return plant.with_overrides(**scenario)
-    from nmpcbench.core.constraints import overridden
+    from nmpcbench.core.constraint_overrides import overridden
 
     # the new constraints and the scenario fields together: validated against each other
     return plant.with_overrides(overridden(plant, changes), **scenario)
