@@ -1,16 +1,18 @@
-"""CACC parameters: the user's Config, the named variants, Table 2 defaults.
+"""CACC parameters: the user's Config, the same resolved for one plant (Settings, a Config
+with every field filled), the named variants, Table 2 defaults.
 
-Every field left at ``None`` is filled in :func:`resolve`: the Table 2 values of the paper for
-the plant's ``problem_id`` (``nmpcbench.controllers.paper.paper_parameters``) on the paper's
-problems, values derived from the plant on every other plant
-(:mod:`nmpcbench.controllers.cacc.defaults`), then the preset of the chosen ``variant`` for the
-algorithmic options. Explicit values always win, so a sensitivity
-study (the paper's Fig. 5: w_TE, w_CE, w_CS, T_p, sigma_v, N_t) is a config change only.
+Every field left at ``None`` is filled in :func:`resolve`, one named step per concern: the
+estimator and the mode, the Table 2 values of the paper for the plant's ``problem_id``
+(``nmpcbench.controllers.paper.paper_parameters``) on the paper's problems and values derived
+from the plant on every other plant (:mod:`nmpcbench.controllers.cacc.defaults`), then the
+preset of the chosen ``variant`` for the algorithmic options, then the values derived from the
+others (T_c, w_con, N_t), each checked. Explicit values always win, so a sensitivity study (the
+paper's Fig. 5: w_TE, w_CE, w_CS, T_p, sigma_v, N_t) is a config change only.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Literal
 
 import numpy as np
@@ -196,7 +198,7 @@ class Config:
                         "or leave it out for the default (Table 2, the plant's or the variant's)")
         integer("cacc", "T_p", self.T_p, "give the prediction horizon in steps, or leave it "
                 "out for the default")
-        if not isinstance(self.T_c, str):
+        if self.T_c not in ("full", "auto"):  # a string besides these fails as a non-integer
             integer("cacc", "T_c", self.T_c, "give the control horizon in steps (1..T_p), "
                     "'full' (T_p) or 'auto', or leave it out for the variant's")
         integer("cacc", "N", self.N, "give the number of ants, or leave it out for the default")
@@ -215,111 +217,145 @@ class Config:
 
 
 @dataclass(frozen=True)
-class Settings:
-    """A Config with every value resolved for one plant (recorded in run metadata)."""
+class Settings(Config):
+    """A :class:`Config` with every field resolved for one plant by :func:`resolve` (run
+    metadata records it: :meth:`record`): no ``None`` left, ``mode`` is ``"joint"`` or
+    ``"control_only"``, ``T_c`` an integer in 1..T_p.
 
-    variant: str
-    w_EE: float
-    w_TE: float
-    w_CE: float
-    w_CS: float
-    w_con: float
-    T_p: int
-    T_c: int
-    sigma_v: float | tuple[float, ...]
-    N: int
-    l_max: int
-    N_t: int
-    mode: str
-    estimator: str
-    estimator_params: dict[str, Any]
-    stabilizer: bool
-    bounds: str
-    preview: bool
-    state_init: str
-    init_box: float | None
-    control_init: str
-    control_propagation: str
-    carry_best: bool
-    prediction_noise: bool
-    output: str
-    w_prior: float
-    coupling: str
-    sigma_floor: float
-    eval_path: str
-    inner_loop: str
+    Attributes (beyond Config's):
+        stabilizer: whether ``plant.stabilizer`` is added to the ants' controls.
+        estimator_choice: why ``estimator`` is what it is (``"given"`` when the user named it).
+    """
+
+    stabilizer: bool = False  # type: ignore[assignment]  # resolved from "auto"/"on"/"off"
     estimator_choice: str = ""
+
+    def record(self) -> dict[str, Any]:
+        """The resolved values as run metadata records them (the objective is always the
+        tracking cost of eq. 13, so it is not among them)."""
+        out = asdict(self)
+        del out["objective"]
+        return out
 
 
 def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
     """Fill the ``None`` fields of ``config`` for ``plant`` (sampled every ``dt``, default the
     plant's) and check the values: Table 2 on the paper's problems, the rules of
-    :mod:`nmpcbench.controllers.cacc.defaults` on every other plant."""
-    values = {f.name: getattr(config, f.name) for f in fields(config) if f.name != "objective"}
-    values["estimator_choice"] = "given"
-    if values["estimator"] is None:
-        if has_paper_row(plant.problem_id):
-            values["estimator"], values["estimator_choice"] = "colony", "the paper's problem"
-        elif values["mode"] == "joint":
-            values["estimator"], values["estimator_choice"] = "colony", "mode = 'joint'"
-        else:
-            values["estimator"], values["estimator_choice"] = colony_estimator(
-                plant, plant.dt if dt is None else dt)
-    mode, external = values["mode"], values["estimator"] != "colony"
-    if external and mode == "joint":
-        raise ConfigError(f"cacc: estimator = {values['estimator']!r} estimates the state, so "
+    :mod:`nmpcbench.controllers.cacc.defaults` on every other plant, then the variant's presets
+    and the values derived from the others."""
+    dt = plant.dt if dt is None else dt
+    values = {f.name: getattr(config, f.name) for f in fields(config)}
+    values["estimator"], values["estimator_choice"] = _estimator(config, plant, dt)
+    values["mode"] = _mode(config, values["estimator"], plant)
+    values.update(_table2(values, plant, dt))
+    values.update({k: v for k, v in VARIANTS[config.variant].items() if values[k] is None})
+    values.update(_horizons(values, plant))
+    values["w_con"] = _w_con(values, config.variant)
+    values["N_t"] = _top_ants(values)
+    values.update(_weights(values))
+    values["sigma_v"] = _sigma_v(values["sigma_v"], plant)
+    _check_inner_loop(values["inner_loop"])
+    values["stabilizer"] = _stabilizer(values["stabilizer"], plant)
+    return Settings(**values)
+
+
+def _estimator(config: Config, plant: Plant, dt: float) -> tuple[str, str]:
+    """(estimator, why): the user's, the colony on the paper's problems and in joint mode,
+    else the colony where it sees every state (``defaults.colony_estimator``)."""
+    if config.estimator is not None:
+        return config.estimator, "given"
+    if has_paper_row(plant.problem_id):
+        return "colony", "the paper's problem"
+    if config.mode == "joint":
+        return "colony", "mode = 'joint'"
+    return colony_estimator(plant, dt)
+
+
+def _mode(config: Config, estimator: str, plant: Plant) -> str:
+    """``"joint"`` or ``"control_only"``: a named estimator leaves the colony the controls."""
+    external = estimator != "colony"
+    if external and config.mode == "joint":
+        raise ConfigError(f"cacc: estimator = {estimator!r} estimates the state, so "
                           "the colony searches the controls only; use mode = 'auto' or "
                           "'control_only' (or estimator = 'colony' for the joint search)")
-    if mode == "auto":
-        mode = "control_only" if plant.full_state or external else "joint"
-    values["mode"] = mode
-    if values["estimator_params"] and not external:
+    if config.estimator_params and not external:
         raise ConfigError("cacc: estimator_params given with estimator = 'colony'; name the "
                           "estimator they are for (e.g. estimator = 'pf')")
+    if config.mode == "auto":
+        return "control_only" if plant.full_state or external else "joint"
+    return config.mode
+
+
+def _table2(values: dict[str, Any], plant: Plant, dt: float) -> dict[str, Any]:
+    """The Table 2 parameters left out: the paper's row, or derived from the plant."""
     missing = [k for k in TABLE2 if values[k] is None]
-    if missing:
-        if has_paper_row(plant.problem_id):
-            row = paper_parameters(plant.problem_id)
-        else:
-            row = plant_parameters(plant, plant.dt if dt is None else dt,
-                                   estimate=values["mode"] == "joint")
-        for k in missing:
-            values[k] = row[k]
-    for k, v in VARIANTS[config.variant].items():
-        if values[k] is None:
-            values[k] = v
+    if not missing:
+        return {}
+    if has_paper_row(plant.problem_id):
+        row = paper_parameters(plant.problem_id)
+    else:
+        row = plant_parameters(plant, dt, estimate=values["mode"] == "joint")
+    return {k: row[k] for k in missing}
+
+
+def _horizons(values: dict[str, Any], plant: Plant) -> dict[str, int]:
+    """T_p, N and l_max as integers >= 1, and T_c as an integer in 1..T_p."""
+    out = {}
     for k in ("T_p", "N", "l_max"):
         if float(values[k]) != int(values[k]) or int(values[k]) < 1:
             raise ConfigError(f"cacc: {k} = {values[k]} must be an integer >= 1")
-        values[k] = int(values[k])
-    if values["T_c"] == "full":
-        values["T_c"] = values["T_p"]
-    elif values["T_c"] == "auto":
-        values["T_c"] = control_horizon(values["T_p"], plant.s)
-    if float(values["T_c"]) != int(values["T_c"]) or not 1 <= int(values["T_c"]) <= values["T_p"]:
-        raise ConfigError(f"cacc: T_c = {values['T_c']} must be an integer in 1..T_p = "
-                          f"{values['T_p']}")
-    values["T_c"] = int(values["T_c"])
-    if values["w_con"] is None:
-        preset = W_CON[config.variant]
-        values["w_con"] = (values["w_TE"] + values["w_CE"] + values["w_CS"] if preset is None
-                           else preset)
-    if values["N_t"] is None:
-        values["N_t"] = max(1, round(values["N"] / 5))
-    if not 1 <= values["N_t"] <= values["N"]:
-        raise ConfigError(f"cacc: N_t = {values['N_t']} must lie in 1..N = {values['N']}")
+        out[k] = int(values[k])
+    T_c = values["T_c"]
+    if T_c == "full":
+        T_c = out["T_p"]
+    elif T_c == "auto":
+        T_c = control_horizon(out["T_p"], plant.s)
+    if float(T_c) != int(T_c) or not 1 <= int(T_c) <= out["T_p"]:
+        raise ConfigError(f"cacc: T_c = {T_c} must be an integer in 1..T_p = {out['T_p']}")
+    out["T_c"] = int(T_c)
+    return out
+
+
+def _w_con(values: dict[str, Any], variant: str) -> float:
+    """The constraint weight: given, or the variant's (``W_CON``; None = w_TE + w_CE + w_CS)."""
+    if values["w_con"] is not None:
+        return values["w_con"]
+    preset = W_CON[variant]
+    return values["w_TE"] + values["w_CE"] + values["w_CS"] if preset is None else preset
+
+
+def _top_ants(values: dict[str, Any]) -> int:
+    """N_t: given, or round(N / 5) and at least 1; in 1..N."""
+    N_t = max(1, round(values["N"] / 5)) if values["N_t"] is None else values["N_t"]
+    if not 1 <= N_t <= values["N"]:
+        raise ConfigError(f"cacc: N_t = {N_t} must lie in 1..N = {values['N']}")
+    return N_t
+
+
+def _weights(values: dict[str, Any]) -> dict[str, float]:
+    """The weights and the pheromone floor as floats >= 0."""
+    out = {}
     for k in ("w_EE", "w_TE", "w_CE", "w_CS", "w_con", "w_prior", "sigma_floor"):
-        values[k] = float(values[k])
-        if values[k] < 0:
-            raise ConfigError(f"cacc: {k} = {values[k]} must be >= 0")
-    sigma_v = per_component(values["sigma_v"], plant.s, "cacc: sigma_v")
-    values["sigma_v"] = float(sigma_v[0]) if np.ndim(values["sigma_v"]) == 0 else tuple(
-        float(v) for v in sigma_v)
-    if values["inner_loop"] not in INNER_LOOPS:
-        raise ConfigError(f"cacc: inner_loop = {values['inner_loop']!r}; use one of "
-                          f"{INNER_LOOPS}")
-    if values["stabilizer"] == "on" and plant.stabilizer is None:
+        out[k] = float(values[k])
+        if out[k] < 0:
+            raise ConfigError(f"cacc: {k} = {out[k]} must be >= 0")
+    return out
+
+
+def _sigma_v(value: float | tuple[float, ...], plant: Plant) -> float | tuple[float, ...]:
+    """sigma_v as a float (one for every input) or one float per input."""
+    per_input = per_component(value, plant.s, "cacc: sigma_v")
+    return float(per_input[0]) if np.ndim(value) == 0 else tuple(float(v) for v in per_input)
+
+
+def _check_inner_loop(inner_loop: str) -> None:
+    if inner_loop not in INNER_LOOPS:
+        raise ConfigError(f"cacc: inner_loop = {inner_loop!r}; use one of {INNER_LOOPS}")
+
+
+def _stabilizer(choice: str, plant: Plant) -> bool:
+    """Whether the plant's stabilizer is added: ``"auto"`` where it has one."""
+    if choice == "on" and plant.stabilizer is None:
         raise ConfigError(f"cacc: stabilizer = 'on' but plant {plant.name} ({plant.case}) has "
                           "no stabilizer; use 'auto' or 'off'")
-    values["stabilizer"] = values["stabilizer"] != "off" and plant.stabilizer is not None
-    return Settings(**values)
+    return choice != "off" and plant.stabilizer is not None

@@ -46,7 +46,7 @@ class CACC:
         self.estimating: Estimating | None = None  # a named estimator (``estimator``)
 
     def describe(self) -> dict[str, Any]:
-        out = asdict(self.settings) if self.settings is not None else asdict(self.config)
+        out = self.settings.record() if self.settings is not None else asdict(self.config)
         out["eval_path_used"] = self.eval_path
         if self.estimating is not None:
             out.update(self.estimating.describe())
