@@ -130,46 +130,38 @@ class Rollout:
         path: str = "auto",
         objective: Objective | None = None,
     ) -> None:
-        if int(horizon) != horizon or horizon < 1:
-            raise ConfigError(f"Rollout: horizon = {horizon} must be an integer >= 1")
-        if int(batch) != batch or batch < 1:
-            raise ConfigError(f"Rollout: batch = {batch} must be an integer >= 1")
-        if penalize not in ("decision", "applied"):
-            raise ConfigError(f"Rollout: penalize = {penalize!r}; use 'decision' or 'applied'")
-        plant = model.plant
-        self.model, self.Tp, self.N = model, int(horizon), int(batch)
-        self.tracked = tuple(plant.reference.indices if tracked is None else tracked)
-        if any(i < 0 or i >= model.n for i in self.tracked):
-            raise ConfigError(f"Rollout: tracked {self.tracked} must index states 0..{model.n-1}")
-        if stabilizer is not None and (stabilizer.size1_in(0) != model.n
-                                       or stabilizer.size1_out(0) != model.s):
-            raise ConfigError(f"Rollout: the stabilizer must map (x[{model.n}], u_prev"
-                              f"[{model.s}]) to u_st[{model.s}]")
+        _check_options(model, horizon, batch, tracked, stabilizer, penalize)
+        self.model, self.Tp, self.batch = model, int(horizon), int(batch)
+        self.tracked = tuple(model.plant.reference.indices if tracked is None else tracked)
         self.shared_x0, self.noise, self.path_requested = bool(shared_x0), bool(noise), path
-        self.constraints = plant.constraints
+        self.constraints = model.plant.constraints
         self.objective = objective
-        self.sizes = {
-            "x0": (model.n,) if shared_x0 else (self.N, model.n),
-            "U": (self.N, self.Tp, model.s), "W": (self.N, self.Tp, model.nw),
-            "u_prev": (model.s,), "ua_prev": (model.s,), "y": (model.m,),
-            "r": (self.Tp, len(self.tracked)), "x_prior": (model.n,), "q_meas": (model.m,),
-            "q_prior": (model.n,), "q_track": (len(self.tracked),), "r_effort": (model.s,),
-            "u_ref": (model.s,), "r_rate": (model.s,), "q_con": (len(self.constraints),),
-            "X": (self.N, self.Tp, model.n), "Y": (self.N, self.Tp, model.m),
-            "Y0": (self.N, model.m), "UA": (self.N, self.Tp, model.s),
-            "terms": (self.N, len(TERMS)), "J": (self.N,),
-        }
+        self.sizes = self._sizes()
         self.input_names = tuple(k for k in INPUTS if (k != "W" or self.noise)
                                  and (k != "q_con" or self.constraints))
-        one = self._one_sample(stabilizer, clip_inputs, penalize)
-        per_sample = {"U", "W"} | (set() if shared_x0 else {"x0"})
-        self.per_sample = frozenset(per_sample)
-        shared = [i for i, k in enumerate(self.input_names) if k not in per_sample]
+        #: the inputs with one value per sample (the others are shared by the batch)
+        self.per_sample = frozenset({"U", "W"} | (set() if self.shared_x0 else {"x0"}))
         #: the one-sample Function (inputs ``input_names``, outputs OUTPUTS) and its map over
         #: the batch; both public so that fused loops (CACC) can call them inside their graphs
-        self.one_sample: ca.Function = one
-        self.function: ca.Function = one.map(f"rollout_{self.N}x{self.Tp}", "serial", self.N,
-                                             shared, [])
+        self.one_sample: ca.Function = self._one_sample(stabilizer, clip_inputs, penalize)
+        shared = [i for i, k in enumerate(self.input_names) if k not in self.per_sample]
+        self.function: ca.Function = self.one_sample.map(
+            f"rollout_{self.batch}x{self.Tp}", "serial", self.batch, shared, [])
+
+    def _sizes(self) -> dict[str, tuple[int, ...]]:
+        """The numpy shape of every input and output (module docstring, batch first)."""
+        md, B, Tp, nc = self.model, self.batch, self.Tp, len(self.tracked)
+        return {
+            "x0": (md.n,) if self.shared_x0 else (B, md.n),
+            "U": (B, Tp, md.s), "W": (B, Tp, md.nw),
+            "u_prev": (md.s,), "ua_prev": (md.s,), "y": (md.m,),
+            "r": (Tp, nc), "x_prior": (md.n,), "q_meas": (md.m,),
+            "q_prior": (md.n,), "q_track": (nc,), "r_effort": (md.s,),
+            "u_ref": (md.s,), "r_rate": (md.s,), "q_con": (len(self.constraints),),
+            "X": (B, Tp, md.n), "Y": (B, Tp, md.m),
+            "Y0": (B, md.m), "UA": (B, Tp, md.s),
+            "terms": (B, len(TERMS)), "J": (B,),
+        }
 
     def _one_sample(self, stabilizer, clip_inputs: bool, penalize: str) -> ca.Function:
         """The rollout of one sample with the horizon unrolled (SX)."""
@@ -262,6 +254,29 @@ class Rollout:
     def bind(self, path: str | None = None) -> RolloutBuffers:
         """Preallocated buffers and the (compiled or interpreted) Function bound to them."""
         return _bind(self, self.path_requested if path is None else path)
+
+
+def _check_options(model: DiscreteModel, horizon: int, batch: int,
+                   tracked: Sequence[int] | None, stabilizer: ca.Function | None,
+                   penalize: str) -> None:
+    """Refuse, with one line, what :class:`Rollout` cannot build."""
+    for name, value in (("horizon", horizon), ("batch", batch)):
+        if int(value) != value or value < 1:
+            raise ConfigError(f"Rollout: {name} = {value} must be an integer >= 1")
+    if penalize not in ("decision", "applied"):
+        raise ConfigError(f"Rollout: penalize = {penalize!r}; use 'decision' or 'applied'")
+    indices = tuple(model.plant.reference.indices if tracked is None else tracked)
+    if any(i < 0 or i >= model.n for i in indices):
+        raise ConfigError(f"Rollout: tracked {indices} must index states 0..{model.n-1}")
+    _check_stabilizer(model, stabilizer)
+
+
+def _check_stabilizer(model: DiscreteModel, stabilizer: ca.Function | None) -> None:
+    """The stabilizer, if any, maps (x[n], u_prev[s]) to u_st[s]."""
+    if stabilizer is not None and (stabilizer.size1_in(0) != model.n
+                                   or stabilizer.size1_out(0) != model.s):
+        raise ConfigError(f"Rollout: the stabilizer must map (x[{model.n}], u_prev"
+                          f"[{model.s}]) to u_st[{model.s}]")
 
 
 def estimation_terms(model: DiscreteModel) -> ca.Function:
