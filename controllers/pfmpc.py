@@ -16,7 +16,8 @@ Control filter, one step (``PFMPC.step``), all particles as one batch:
    weights of :mod:`nmpcbench.plugins.weights` (the same normalization as NMPC and MPPI: the
    reference acts as a measurement whose noise std is one success band);
 3. estimate: the weighted mean sequence; apply its first input;
-4. resample (systematic) when the effective sample size drops below ``resample_threshold * N``.
+4. resample (systematic) when the effective sample size drops below
+   ``resample_threshold * particles``.
 
 Choices the source leaves open (documented, overridable):
 - Initial states of the control rollouts (``x0``): ``"particles"`` (default when the state
@@ -138,10 +139,11 @@ class PFMPC:
     def build(self, problem: Problem) -> None:
         c, plant, model = self.config, problem.plant, problem.model
         self.Tp = default_horizon(problem) if c.horizon is None else c.horizon
-        self.N, self.problem, self.plant = c.particles, problem, plant
+        self.n_particles, self.problem, self.plant = c.particles, problem, plant
         check_horizon("pfmpc", "horizon", self.Tp, problem,
                       bytes_per_instruction=rollout_bytes_per_instruction(c.eval_path),
-                      batch_floats_per_step=4 * self.N * (model.n + model.m + 2 * model.s),
+                      batch_floats_per_step=4 * self.n_particles * (model.n + model.m
+                                                                    + 2 * model.s),
                       what="its batched rollout")
         self.sigma_v = (per_component(c.sigma_v, model.s, "pfmpc: sigma_v")
                         * (plant.u_max - plant.u_min))
@@ -152,14 +154,14 @@ class PFMPC:
         self.cloud_of = est if isinstance(est, ParticleEstimator) else None
         self.x0_mode = "particles" if c.x0 == "particles" and self.cloud_of else "mean"
         self.objective = resolve(plant, c.objective, "pfmpc")
-        self.rollout = Rollout(model, self.Tp, self.N, shared_x0=self.x0_mode == "mean",
+        self.rollout = Rollout(model, self.Tp, self.n_particles, shared_x0=self.x0_mode == "mean",
                                path=c.eval_path, objective=self.objective)
         ro = self.ro = self.rollout.bind()
         self.eval_path = ro.path
         ro.q_track[...], ro.r_rate[...], ro.r_effort[...] = Q, R, 0.0
         if ro.q_con is not None:
             ro.q_con[...] = constraint_weights(plant, c.constraint_weight)
-        self.U = ro.U  # the control particles live in the rollout's input (N, Tp, s)
+        self.U = ro.U  # the control particles live in the rollout's input (n_particles, Tp, s)
         self._v = np.empty_like(self.U)  # the random-walk steps, drawn in place
         self._start = np.empty_like(self.U)  # the shifted particles
         self._sigma_v, self._u_min, self._u_max = (
@@ -168,7 +170,7 @@ class PFMPC:
     def reset(self, rng: np.random.Generator) -> None:
         self.estimating.reset(rng)
         self.rng = rng
-        self.logw = np.full(self.N, -np.log(self.N))
+        self.logw = np.full(self.n_particles, -np.log(self.n_particles))
         self.u_applied = self.plant.u0.copy()
 
     def _diffuse(self, start: np.ndarray) -> None:
@@ -178,9 +180,10 @@ class PFMPC:
         np.clip(v, self._u_min, self._u_max, out=self.U)
 
     def _state_particles(self, out: np.ndarray) -> None:
-        """N state particles drawn from the state filter's weighted cloud into ``out`` (N, n)."""
+        """``n_particles`` initial states drawn from the state filter's weighted cloud into
+        ``out`` (n_particles, n)."""
         cloud = self.cloud_of.cloud()
-        np.take(cloud.X, weighted_indices(self.rng, cloud.w, self.N), axis=0, out=out)
+        np.take(cloud.X, weighted_indices(self.rng, cloud.w, self.n_particles), axis=0, out=out)
 
     def step(self, k: int, y: np.ndarray) -> Step:
         c, ro = self.config, self.ro
@@ -190,7 +193,7 @@ class PFMPC:
         else:
             self._diffuse(shift(self.U, axis=1, out=self._start))
         if not c.carry_weights:
-            self.logw[:] = -np.log(self.N)
+            self.logw[:] = -np.log(self.n_particles)
         if self.x0_mode == "mean":                                       # 2. weight update
             ro.x0[...] = x_hat
         else:
@@ -203,9 +206,9 @@ class PFMPC:
         plan = weighted_mean(w, self.U)                                  # 3. estimate
         self.u_applied = np.clip(plan[0], self.plant.u_min, self.plant.u_max)
         ess = effective_sample_size(w)
-        if ess < c.resample_threshold * self.N:                          # 4. resample
+        if ess < c.resample_threshold * self.n_particles:                # 4. resample
             self.U[...] = self.U[systematic(self.rng, w)]
-            self.logw[:] = -np.log(self.N)
+            self.logw[:] = -np.log(self.n_particles)
         else:
             self.logw = np.log(np.maximum(w, 1e-300))
         return Step(u=self.u_applied.copy(), x_hat=x_hat,

@@ -15,12 +15,12 @@ class PlainPF(PF):
 
     def update(self, k, y, u_prev):
         if k > 0:
-            W = self.plant.process_noise.sample(self.rng, self.N).T
+            W = self.plant.process_noise.sample(self.rng, self.n_particles).T
             X, Y = self._propagate.call(self.X, u_prev, W)
             self.X = X.copy()
         else:
             (Y,) = self._measure.call(self.X)
-        Y = Y.reshape(self.m, self.N)
+        Y = Y.reshape(self.m, self.n_particles)
         r = y[:, None] - Y
         std_v = np.asarray(self.plant.measurement_noise.std, float)
         loglik = -0.5 * np.sum((r * (1.0 / std_v)[:, None]) ** 2, axis=0)
@@ -35,13 +35,13 @@ class PlainPF(PF):
         d = self.X - x_hat[:, None]
         self.P = (d * w) @ d.T
         self.ess = effective_sample_size(w)
-        if self.ess < self.config.resample_threshold * self.N:
+        if self.ess < self.config.resample_threshold * self.n_particles:
             self.X = self.X[:, self._resample(self.rng, w)]
             if self._rough > 0:
                 spread = np.ptp(self.X, axis=1)
                 self.X = self.X + (self._rough * spread)[:, None] * self.rng.standard_normal(
                     self.X.shape)
-            self.logw = np.full(self.N, -np.log(self.N))
+            self.logw = np.full(self.n_particles, -np.log(self.n_particles))
             self.n_resampled += 1
         else:
             self.logw = np.log(np.maximum(w, 1e-300))

@@ -83,7 +83,7 @@ class PlainMPPI(MPPI):
         ro.ua_prev[...] = self.u_applied
         ro.r[...] = self.problem.reference_window(k + 1, self.Tp)
         for _ in range(c.iterations):
-            eps = self.rng.standard_normal((self.K, self.Tp, nominal.shape[1]))
+            eps = self.rng.standard_normal((self.n_samples, self.Tp, nominal.shape[1]))
             if c.correlation > 0:
                 from scipy.signal import lfilter
 
@@ -118,12 +118,12 @@ class PlainPFMPC(PFMPC):
         v = self.rng.standard_normal(self.U.shape) * self.sigma_v
         U = np.clip(start + np.cumsum(v, axis=1), self.plant.u_min, self.plant.u_max)
         if not c.carry_weights:
-            self.logw[:] = -np.log(self.N)
+            self.logw[:] = -np.log(self.n_particles)
         if self.x0_mode == "mean":
             ro.x0[...] = x_hat
         else:
             cloud = self.cloud_of.cloud()
-            ro.x0[...] = cloud.X[self.rng.choice(cloud.w.size, size=self.N, p=cloud.w)]
+            ro.x0[...] = cloud.X[self.rng.choice(cloud.w.size, size=self.n_particles, p=cloud.w)]
         ro.U[...] = U
         ro.u_prev[...] = self.u_applied
         ro.ua_prev[...] = self.u_applied
@@ -133,9 +133,9 @@ class PlainPFMPC(PFMPC):
         plan = np.tensordot(w, U, axes=1)
         self.u_applied = np.clip(plan[0], self.plant.u_min, self.plant.u_max)
         ess = sampling.effective_sample_size(w)
-        if ess < c.resample_threshold * self.N:
+        if ess < c.resample_threshold * self.n_particles:
             ro.U[...] = U[sampling.systematic(self.rng, w)]
-            self.logw[:] = -np.log(self.N)
+            self.logw[:] = -np.log(self.n_particles)
         else:
             self.logw = np.log(np.maximum(w, 1e-300))
         return Step(u=self.u_applied.copy(), x_hat=x_hat,

@@ -57,7 +57,7 @@ class CACC:
         plant, model = problem.plant, problem.model
         st = self.settings = resolve(self.config, plant, problem.dt)
         self.model, self.problem, self.plant = model, problem, plant
-        n, N, Tp, Tc = model.n, st.N, st.T_p, st.T_c
+        n, n_ants, Tp, Tc = model.n, st.N, st.T_p, st.T_c
         self.estimate = st.mode == "joint"  # the colony estimates the state
         self.sequential = self.estimate and st.coupling == "sequential"
         self.needs_true_state = not self.estimate
@@ -70,7 +70,7 @@ class CACC:
         self.D = self.nx + Tc * model.s  # the augmented state: x(k), u(k..k+T_c-1)
         check_horizon("cacc", "T_p", Tp, problem,
                       bytes_per_instruction=rollout_bytes_per_instruction(st.eval_path),
-                      batch_floats_per_step=N * (st.l_max + 4) * (model.n + model.m
+                      batch_floats_per_step=n_ants * (st.l_max + 4) * (model.n + model.m
                                                                  + 3 * model.s),
                       what="its colony's rollout")
         self.stab = plant.stabilizer if st.stabilizer else None
@@ -83,7 +83,8 @@ class CACC:
             weights[:2] = 0.0
         # zero-intensity noise (the quadrotor's default) would only cost draws
         noisy = model.nw > 0 and any(sd > 0 for sd in plant.process_noise.std)
-        self.rollout = Rollout(model, Tp, N, shared_x0=not (self.estimate and not self.sequential),
+        shared_x0 = not (self.estimate and not self.sequential)
+        self.rollout = Rollout(model, Tp, n_ants, shared_x0=shared_x0,
                                noise=st.prediction_noise and noisy, stabilizer=self.stab,
                                path=st.eval_path)
         floor_x = st.sigma_floor * np.sqrt(np.diag(plant.P0))[:self.nx]
@@ -150,8 +151,8 @@ class CACC:
 
     def _initialize(self, rng: np.random.Generator) -> None:
         """k = 0: ants in the augmented box (uniform) or around the initial estimate."""
-        st, plant, nx, N = self.settings, self.plant, self.nx, self.settings.N
-        u01 = rng.random((N, self.D))
+        st, plant, nx, n_ants = self.settings, self.plant, self.nx, self.settings.N
+        u01 = rng.random((n_ants, self.D))
         chi = self.box.uniform(u01)
         if self.estimate and st.state_init == "uniform" and st.init_box is not None:
             half = st.init_box * np.sqrt(np.diag(plant.P0))[:nx]
@@ -159,10 +160,10 @@ class CACC:
             hi = np.minimum(plant.x_hat0[:nx] + half, plant.x_max[:nx])
             chi[:, :nx] = lo + u01[:, :nx] * (hi - lo)
         if self.estimate and st.state_init == "prior":
-            chi[:, :nx] = plant.x_hat0 + rng.standard_normal((N, nx)) @ self._chol0.T
+            chi[:, :nx] = plant.x_hat0 + rng.standard_normal((n_ants, nx)) @ self._chol0.T
         if st.control_init == "walk":  # eq. 10 from u(-1)
-            steps = rng.standard_normal((N, st.T_c, self.model.s)) * self.sigma_v
-            chi[:, nx:] = (self.u_dec + np.cumsum(steps, axis=1)).reshape(N, -1)
+            steps = rng.standard_normal((n_ants, st.T_c, self.model.s)) * self.sigma_v
+            chi[:, nx:] = (self.u_dec + np.cumsum(steps, axis=1)).reshape(n_ants, -1)
         np.clip(chi, self.box.lo, self.box.hi, out=chi)
         self.chi[...] = chi
         self.loop.x_prior[...] = plant.x_hat0

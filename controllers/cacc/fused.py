@@ -133,7 +133,7 @@ class FusedLoop:
         self.sequential = sequential
         self.n_terms = weights.size
         self.floor = floor if np.any(floor > 0) else None
-        self.N, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.s
+        self.n_ants, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.s
         self.resample, self.noise = st.bounds == "resample", rollout.noise
         self.shared = [k for k in rollout.input_names if k not in rollout.per_sample]
         fn, in_shapes, out_shapes = self._build()
@@ -200,23 +200,24 @@ class FusedLoop:
 
     # graph -------------------------------------------------------------------------------------
     def _build(self) -> tuple[ca.Function, dict, dict]:
-        ro, N, L, D, nx = self.rollout, self.N, self.L, self.D, self.nx
+        ro, n_ants, L, D, nx = self.rollout, self.n_ants, self.L, self.D, self.nx
         nW = ro.Tp * ro.model.nw
         top = [k for k in self.shared if not (self.sequential and k == "x0")]
-        sym = {"chi": ca.MX.sym("chi", D, N), "Z": ca.MX.sym("Z", D, L * N)}
+        sym = {"chi": ca.MX.sym("chi", D, n_ants), "Z": ca.MX.sym("Z", D, L * n_ants)}
         if self.resample:
-            sym["u01"] = ca.MX.sym("u01", D, L * N)
+            sym["u01"] = ca.MX.sym("u01", D, L * n_ants)
         if self.noise:
-            sym["W"] = ca.MX.sym("W", nW, L * N)
+            sym["W"] = ca.MX.sym("W", nW, L * n_ants)
         for k in top:
             sym[k] = ca.MX.sym(k, int(np.prod(ro.sizes[k])))
         sym["weights"] = ca.MX.sym("weights", self.n_terms)
         Tc, s, n = self.st.T_c, ro.model.s, ro.model.n
-        sym["propagate"], sym["V"] = ca.MX.sym("propagate"), ca.MX.sym("V", Tc * s, N)
+        sym["propagate"], sym["V"] = ca.MX.sym("propagate"), ca.MX.sym("V", Tc * s, n_ants)
         if nx:
-            sym["w_prop"], sym["x_hat"] = ca.MX.sym("w_prop", ro.model.nw, N), ca.MX.sym("x_hat", n)
+            sym["w_prop"] = ca.MX.sym("w_prop", ro.model.nw, n_ants)
+            sym["x_hat"] = ca.MX.sym("x_hat", n)
         if self.resample:
-            sym["u01_prop"] = ca.MX.sym("u01_prop", D, N)
+            sym["u01_prop"] = ca.MX.sym("u01_prop", D, n_ants)
         P = {k: sym[k] for k in top}
         W = sym.get("W")
         u01 = sym.get("u01")
@@ -245,26 +246,26 @@ class FusedLoop:
                                    chi, Z, u01, w)
             outs = [p, b, self._output(p, J, b), ca.mmin(J)]
         names_in = list(sym)
-        fn = ca.Function(f"cacc_fused_{N}x{ro.Tp}x{L}", [sym[k] for k in names_in], outs,
+        fn = ca.Function(f"cacc_fused_{n_ants}x{ro.Tp}x{L}", [sym[k] for k in names_in], outs,
                          names_in, ["chi_out", "best", "chi_hat", "J_min"])
-        in_shapes = {"chi": (N, D), "Z": (L, N, D), "u01": (L, N, D),
-                     "W": (L, N, ro.Tp, ro.model.nw), "weights": (self.n_terms,),
-                     "propagate": (1,), "V": (N, Tc, s), "w_prop": (N, ro.model.nw),
-                     "x_hat": (n,), "u01_prop": (N, D)}
+        in_shapes = {"chi": (n_ants, D), "Z": (L, n_ants, D), "u01": (L, n_ants, D),
+                     "W": (L, n_ants, ro.Tp, ro.model.nw), "weights": (self.n_terms,),
+                     "propagate": (1,), "V": (n_ants, Tc, s), "w_prop": (n_ants, ro.model.nw),
+                     "x_hat": (n,), "u01_prop": (n_ants, D)}
         in_shapes |= {k: ro.sizes[k] for k in top}
-        out_shapes = {"chi_out": (N, D), "best": (D,), "chi_hat": (D,), "J_min": (1,)}
+        out_shapes = {"chi_out": (n_ants, D), "best": (D,), "chi_hat": (D,), "J_min": (1,)}
         return fn, in_shapes, out_shapes
 
     def _propagated(self, sym: dict[str, ca.MX], P: dict[str, ca.MX]) -> ca.MX:
         """:class:`~.propagation.Propagation` of the colony ``chi`` (D, N) from the drawn
         steps ``V``, noise ``w_prop`` and uniforms ``u01_prop``; the carried point is
         already ant 0 (:meth:`propagate`)."""
-        ro, nx, D, N = self.rollout, self.nx, self.D, self.N
+        ro, nx, D, n_ants = self.rollout, self.nx, self.D, self.n_ants
         chi = sym["chi"]
         part = fg.propagate_controls(chi[nx:, :], sym["V"], P["u_prev"], ro.model.s,
                                      self.st.control_propagation)
         if nx:  # eq. 9: the states through F with u(k-1) and process noise
-            x = ro.model.F_map(N)(chi[:nx, :], P["ua_prev"], sym["w_prop"])
+            x = ro.model.F_map(n_ants)(chi[:nx, :], P["ua_prev"], sym["w_prop"])
             part = ca.vertcat(x, part)
         return fg.box_apply(part, self.box, slice(0, D), sym.get("u01_prop"))
 
@@ -296,7 +297,7 @@ class FusedLoop:
 
     def _estimation(self, part: ca.MX, W: ca.MX | None, P: dict[str, ca.MX]) -> ca.MX:
         """Innovation (eq. 14) and arrival-cost terms of the state block, (2, N)."""
-        est = estimation_terms(self.rollout.model).map(self.N)
+        est = estimation_terms(self.rollout.model).map(self.n_ants)
         _, innovation, prior = est(part, *(P[k] for k in _EST_PARAMS))
         return ca.vertcat(innovation, prior)
 
@@ -309,13 +310,13 @@ class FusedLoop:
                 weights: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
         """The l_max iterations on the block ``rows``: final ants (d, N), their J (1, N) and
         the best point (d, 1)."""
-        N, L = self.N, self.L
+        n_ants, L = self.n_ants, self.L
         first, later = self._iteration_functions(name, rows, evaluate, P, W is not None,
                                                  int(weights.numel()))
         params = [*P.values(), weights]
 
         def cols(M: ca.MX, it: int) -> ca.MX:
-            return M[:, it * N:(it + 1) * N]
+            return M[:, it * n_ants:(it + 1) * n_ants]
 
         def noise(it: int) -> list[ca.MX]:
             return [cols(W, it)] if W is not None else []
@@ -335,23 +336,23 @@ class FusedLoop:
 
         Both return ``(part, J, best, best_terms, sigma)``: the rollout (an MX call) between
         the sampling and the ranking of :func:`~.fused_graph.iteration_parts`."""
-        N = self.N
+        n_ants = self.n_ants
         d = rows.stop - rows.start
         P = {k: ca.MX.sym(k, v.size1(), v.size2()) for k, v in P_outer.items()}
         w = ca.MX.sym("weights", n_terms)
-        W = ca.MX.sym("W", self.rollout.Tp * self.rollout.model.nw, N) if noise else None
+        W = ca.MX.sym("W", self.rollout.Tp * self.rollout.model.nw, n_ants) if noise else None
         extra = ([W] if noise else []) + [*P.values(), w]
         names = ["part_out", "J", "best_out", "best_terms_out", "sigma_out"]
         sample, score_first, score_later = fg.iteration_parts(
-            name, N, rows, n_terms, self.box, self.floor, self.resample)
+            name, n_ants, rows, n_terms, self.box, self.floor, self.resample)
 
-        part0 = ca.MX.sym("part", d, N)
+        part0 = ca.MX.sym("part", d, n_ants)
         first = ca.Function(f"{name}_first", [part0, *extra],
                             [part0, *score_first(part0, evaluate(part0, W, P), w)],
                             ["part", *(["W"] if noise else []), *P, "weights"], names)
         best, terms_prev = ca.MX.sym("best", d), ca.MX.sym("best_terms", n_terms)
-        sigma, Z = ca.MX.sym("sigma", d), ca.MX.sym("Z", d, N)
-        u01 = ca.MX.sym("u01", d, N) if self.resample else None
+        sigma, Z = ca.MX.sym("sigma", d), ca.MX.sym("Z", d, n_ants)
+        u01 = ca.MX.sym("u01", d, n_ants) if self.resample else None
         part = sample(best, sigma, Z, *([u01] if u01 is not None else []))  # eq. 18 sampling
         ins = [best, terms_prev, sigma, Z, *([u01] if u01 is not None else []), *extra]
         in_names = ["best", "best_terms", "sigma", "Z", *(["u01"] if u01 is not None else []),

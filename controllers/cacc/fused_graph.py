@@ -21,8 +21,8 @@ import numpy as np
 from nmpcbench.controllers.cacc.colony import Box
 
 
-def _index_row(N: int) -> ca.DM:
-    return ca.DM(np.arange(N, dtype=float)).T
+def _index_row(n_ants: int) -> ca.DM:
+    return ca.DM(np.arange(n_ants, dtype=float)).T
 
 
 def pick(M: ca.MX, hot: ca.MX) -> ca.MX:
@@ -33,8 +33,8 @@ def pick(M: ca.MX, hot: ca.MX) -> ca.MX:
 def first_min(J: ca.MX, free: ca.MX | None = None) -> tuple[ca.MX, ca.MX]:
     """The minimum of the row ``J`` (1, N) over the ``free`` ants (mask, default all) and the
     one-hot row of the lowest-index ant attaining it (``np.argmin``'s tie-break)."""
-    N = J.size2()
-    idx_row = _index_row(N)
+    n_ants = J.size2()
+    idx_row = _index_row(n_ants)
     Jf = J if free is None else ca.if_else(free, J, ca.inf)
     m = ca.mmin(Jf)
     hit = Jf == m if free is None else ca.logic_and(Jf == m, free)
@@ -44,10 +44,10 @@ def first_min(J: ca.MX, free: ca.MX | None = None) -> tuple[ca.MX, ca.MX]:
 
 def box_apply(part: ca.MX, box: Box, rows: slice, u01: ca.MX | None) -> ca.MX:
     """``Box.apply`` on the block ``rows`` of the augmented state; ``part`` is (d, N)."""
-    N = part.size2()
+    n_ants = part.size2()
 
     def col(v: np.ndarray) -> ca.DM:
-        return ca.repmat(ca.DM(np.asarray(v, float)[rows]), 1, N)
+        return ca.repmat(ca.DM(np.asarray(v, float)[rows]), 1, n_ants)
 
     lo, hi = col(box.lo), col(box.hi)
     if box.method == "clip" or (box.method == "resample" and u01 is None):
@@ -99,11 +99,11 @@ def width_from_weights(part: ca.MX, best: ca.MX, w: ca.MX, J_best: ca.MX) -> ca.
     The weights come in as their own expression (computed in another Function by the fused
     loop): folded into one expression, ``dev2 * (1 / gap)`` may be simplified into ``dev2 /
     gap``, which rounds differently from the numpy path."""
-    N = part.size2()
-    dev2 = (part - ca.repmat(best, 1, N)) ** 2
+    n_ants = part.size2()
+    dev2 = (part - ca.repmat(best, 1, n_ants)) ** 2
     total = ca.sum2(w)
     weighted = ca.mtimes(dev2, w.T) / total
-    plain = ca.sum2(dev2) / N
+    plain = ca.sum2(dev2) / n_ants
     ok = ca.logic_and(ca.fabs(J_best) < ca.inf, total != 0)
     return ca.sqrt(ca.if_else(ok, weighted, plain))
 
@@ -111,10 +111,10 @@ def width_from_weights(part: ca.MX, best: ca.MX, w: ca.MX, J_best: ca.MX) -> ca.
 def top_mean(part: ca.MX, J: ca.MX, n_top: int) -> ca.MX:
     """Eq. 19 (``colony.top_mean``): the mean column of the ``n_top`` ants of lowest J,
     chosen by repeated masked minima (ties: lowest index first)."""
-    N = part.size2()
-    if n_top >= N:
-        return ca.sum2(part) / N
-    taken = ca.MX.zeros(1, N)
+    n_ants = part.size2()
+    if n_top >= n_ants:
+        return ca.sum2(part) / n_ants
+    taken = ca.MX.zeros(1, n_ants)
     for _ in range(n_top):
         _, hot = first_min(J, 1 - taken)
         taken = taken + hot
@@ -124,8 +124,8 @@ def top_mean(part: ca.MX, J: ca.MX, n_top: int) -> ca.MX:
 def propagate_controls(U: ca.MX, V: ca.MX, u_dec: ca.MX, s: int, method: str) -> ca.MX:
     """The controls' random walk of :class:`~.propagation.Propagation` on ``U`` (T_c s, N)
     with the scaled steps ``V`` (T_c s, N) from ``u_dec`` (s, 1), time-major rows."""
-    N, n_rows = U.size2(), U.size1()
-    anchor = ca.repmat(u_dec, 1, N)
+    n_ants, n_rows = U.size2(), U.size1()
+    anchor = ca.repmat(u_dec, 1, n_ants)
     if method == "eq7":  # element 0 re-anchored at u_hat(k-1), then + v
         return ca.vertcat(anchor + V[:s, :], U[s:, :] + V[s:, :])
     if method == "walk":  # eq. 10: u_hat(k-1) + the running sum of the steps
@@ -137,7 +137,7 @@ def propagate_controls(U: ca.MX, V: ca.MX, u_dec: ca.MX, s: int, method: str) ->
     return ca.vertcat(U[s:, :], U[n_rows - s:, :]) + V  # shift, the last element repeated
 
 
-def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
+def iteration_parts(name: str, n_ants: int, rows: slice, n_terms: int, box: Box,
                     floor: np.ndarray | None,
                     resample: bool) -> tuple[ca.Function, Callable, Callable]:
     """Functions of one iteration of N ants on the block ``rows`` (d dimensions) of the
@@ -170,7 +170,7 @@ def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
             J_best = ca.if_else(better, J_min, J_best)
         return [J, best, best_terms, J_best, pheromone_weights(J, J_best)]
 
-    part, terms = ca.MX.sym("part", d, N), ca.MX.sym("terms", n_terms, N)
+    part, terms = ca.MX.sym("part", d, n_ants), ca.MX.sym("terms", n_terms, n_ants)
     w = ca.MX.sym("weights", n_terms)
     best, terms_prev = ca.MX.sym("best", d), ca.MX.sym("best_terms", n_terms)
     outs = ["J", "best_out", "best_terms_out", "J_best", "eq18_weights"]
@@ -181,7 +181,7 @@ def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
                              rank(part, terms, best, terms_prev, w),
                              ["part", "terms", "best", "best_terms", "weights"], outs)
     # eq. 18 in its own Function: the weights come in as a symbol (width_from_weights)
-    w18, J_best = ca.MX.sym("eq18_weights", 1, N), ca.MX.sym("J_best")
+    w18, J_best = ca.MX.sym("eq18_weights", 1, n_ants), ca.MX.sym("J_best")
     sigma = width_from_weights(part, best, w18, J_best)
     if floor_d is not None:
         sigma = ca.fmax(sigma, floor_d)
@@ -197,9 +197,9 @@ def iteration_parts(name: str, N: int, rows: slice, n_terms: int, box: Box,
         J, best, best_terms, J_best, w18 = rank_later(part, terms, best_prev, terms_prev, w)
         return [J, best, best_terms, width(part, best, w18, J_best)]
 
-    sigma, Z = ca.MX.sym("sigma", d), ca.MX.sym("Z", d, N)
-    u01 = ca.MX.sym("u01", d, N) if resample else None
-    sampled = Z * ca.repmat(sigma, 1, N) + ca.repmat(best, 1, N)  # pheromone sample
+    sigma, Z = ca.MX.sym("sigma", d), ca.MX.sym("Z", d, n_ants)
+    u01 = ca.MX.sym("u01", d, n_ants) if resample else None
+    sampled = Z * ca.repmat(sigma, 1, n_ants) + ca.repmat(best, 1, n_ants)  # pheromone sample
     sampled = box_apply(sampled, box, rows, u01)
     u_in = [u01] if u01 is not None else []
     sample = ca.Function(f"{name}_sample", [best, sigma, Z, *u_in], [sampled],

@@ -104,7 +104,7 @@ class NumpyLoop:
                  floor: np.ndarray, weights: np.ndarray, q_prior: np.ndarray, path: str,
                  q_con: np.ndarray | None = None) -> None:
         self.st, self.box, self.nx, self.sequential = st, box, nx, sequential
-        self.N, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.s
+        self.n_ants, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.s
         # input i of the horizon is the ant's input min(i, T_c - 1) (held after T_c)
         self._hold = np.minimum(np.arange(rollout.Tp), st.T_c - 1)
         self.floor, self.weights = floor, weights
@@ -117,21 +117,21 @@ class NumpyLoop:
             self.ro.q_con[...] = q_con
         self.q_prior = q_prior
         self.x_prior = self.ro.x_prior
-        self.chi = np.zeros((self.N, self.D))
+        self.chi = np.zeros((self.n_ants, self.D))
         if sequential:  # expected measurements of the state block
-            self.meas = Buffered(rollout.model.H_map(self.N), path)
-            self._est_terms = np.zeros((self.N, 2))
+            self.meas = Buffered(rollout.model.H_map(self.n_ants), path)
+            self._est_terms = np.zeros((self.n_ants, 2))
         self._noise_model = rollout.model.plant.process_noise
         self.propagation = Propagation(rollout.model, st, nx, self.chi, self.x_prior, box, path)
-        self.Z = np.zeros((self.L, self.N, self.D))
+        self.Z = np.zeros((self.L, self.n_ants, self.D))
         self.u01: np.ndarray | None = None
         self.W: np.ndarray | None = None
 
     def draw(self, rng: np.random.Generator) -> None:
-        L, N, D = self.L, self.N, self.D
-        self.Z = rng.standard_normal((L, N, D))
-        self.u01 = rng.random((L, N, D)) if self.resample else None
-        self.W = (self._noise_model.sample(rng, (L, N, self.st.T_p)) if self.noise
+        L, n_ants, D = self.L, self.n_ants, self.D
+        self.Z = rng.standard_normal((L, n_ants, D))
+        self.u01 = rng.random((L, n_ants, D)) if self.resample else None
+        self.W = (self._noise_model.sample(rng, (L, n_ants, self.st.T_p)) if self.noise
                   else None)
 
     def propagate(self, rng: np.random.Generator, u_dec: np.ndarray, u_applied: np.ndarray,
@@ -163,13 +163,13 @@ class NumpyLoop:
 
     def _rollout_terms(self, chi: np.ndarray, it: int) -> np.ndarray:
         """Raw cost terms (N, n_terms) of the colony ``chi`` (N, D) at iteration ``it``."""
-        ro, nx, N = self.ro, self.nx, self.N
+        ro, nx, n_ants = self.ro, self.nx, self.n_ants
         if ro.x0.ndim == 2:
             ro.x0[...] = chi[:, :nx]
         if self.st.T_c == ro.rollout.Tp:
-            ro.U.reshape(N, -1)[...] = chi[:, nx:]
+            ro.U.reshape(n_ants, -1)[...] = chi[:, nx:]
         else:
-            ro.U[...] = chi[:, nx:].reshape(N, self.st.T_c, -1)[:, self._hold]
+            ro.U[...] = chi[:, nx:].reshape(n_ants, self.st.T_c, -1)[:, self._hold]
         if self.W is not None and ro.W is not None:
             ro.W[...] = self.W[it]
         ro()

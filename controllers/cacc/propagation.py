@@ -70,27 +70,27 @@ class Propagation:
 
     def __init__(self, model: DiscreteModel, st: Settings, nx: int, chi: np.ndarray,
                  x_prior: np.ndarray, box: Box, path: str) -> None:
-        N, self.method = st.N, st.control_propagation
+        n_ants, self.method = st.N, st.control_propagation
         self.nx, self.chi, self.x_prior, self.box = nx, chi, x_prior, box
         self.sigma = sigma_v(st, model.s)
         self.noise = model.plant.process_noise
-        self.U = chi[:, nx:].reshape(N, st.T_c, model.s)  # a view: writes go to chi
+        self.U = chi[:, nx:].reshape(n_ants, st.T_c, model.s)  # a view: writes go to chi
         if not np.shares_memory(self.U, chi):
             raise RuntimeError("cacc: the colony's controls must be a view on the colony")
         self.V = np.zeros(self.U.shape)
         self.u01 = np.zeros(chi.shape) if st.bounds == "resample" else None
         self.F: Buffered | None = None
         if nx:  # batched F for the ants (eq. 9) and the estimate's prediction (column N)
-            self.F = compiled(model.F_map(N + 1), path)
-            self.F.inputs[2][N] = 0.0  # the estimate's prediction is noise-free
+            self.F = compiled(model.F_map(n_ants + 1), path)
+            self.F.inputs[2][n_ants] = 0.0  # the estimate's prediction is noise-free
 
     def __call__(self, rng: np.random.Generator, u_dec: np.ndarray, u_applied: np.ndarray,
                  x_hat: np.ndarray, carried: np.ndarray | None) -> None:
         """Propagate ``chi``: ``u_dec``/``u_applied`` = the decision and the input of k-1,
         ``x_hat`` = x_hat(k-1), ``carried`` = the previous best point (None: not carried)."""
-        chi, nx, N, F = self.chi, self.nx, self.chi.shape[0], self.F
+        chi, nx, n_ants, F = self.chi, self.nx, self.chi.shape[0], self.F
         draw_propagation(rng, self.sigma, self.V, self.noise,
-                         None if F is None else F.inputs[2][:N], self.u01)
+                         None if F is None else F.inputs[2][:n_ants], self.u01)
         if carried is not None:
             chi[0] = carried
         U, V = self.U, self.V
@@ -103,10 +103,10 @@ class Propagation:
             U[:, :-1] = U[:, 1:]
             U += V
         if F is not None:
-            F.inputs[0][:N] = chi[:, :nx]
-            F.inputs[0][N] = x_hat
+            F.inputs[0][:n_ants] = chi[:, :nx]
+            F.inputs[0][n_ants] = x_hat
             F.inputs[1][...] = u_applied
             F()
-            chi[:, :nx] = F.outputs[0][:N]
-            self.x_prior[...] = F.outputs[0][N]  # F(x_hat(k-1), u(k-1)): arrival cost
+            chi[:, :nx] = F.outputs[0][:n_ants]
+            self.x_prior[...] = F.outputs[0][n_ants]  # F(x_hat(k-1), u(k-1)): arrival cost
         self.box.apply(chi, self.u01)

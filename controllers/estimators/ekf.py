@@ -10,11 +10,11 @@ Per step ONE CasADi call (built once in ``build``, gcc-compiled where a compiler
 the prediction ``x(k|k-1) = F(x, u, 0)``, ``P(k|k-1) = A P A' + Gw Sw Gw' + Q_floor`` and the
 measurement update in filterpy's ``ExtendedKalmanFilter.update`` form:
 
-    S = C P C' + R,   K = P C' S^-1,   x = x + K (y - h(x)),
-    P = (I - K C) P (I - K C)' + K R K'      (Joseph form: P stays symmetric positive)
+    S = C P C' + R,   G = P C' S^-1,   x = x + G (y - h(x)),
+    P = (I - G C) P (I - G C)' + G R G'      (Joseph form: P stays symmetric positive)
 
-with ``C = dh/dx`` at the prediction; k = 0 updates the initial estimate without a
-prediction. The filter's state stays in the compiled Function's buffers, so a step is one
+with ``C = dh/dx`` at the prediction and G the Kalman gain; k = 0 updates the initial estimate
+without a prediction. The filter's state stays in the compiled Function's buffers, so a step is one
 dispatch and a few copies instead of filterpy's dozens of small numpy calls
 (``tests/test_estimators.py`` checks that both give the same estimates).
 ``reset`` only sets the initial estimate (x_hat0, P0).
@@ -119,6 +119,6 @@ def _correct(model, x: ca.SX, P: ca.SX, y: ca.SX, R: np.ndarray,
     C = model.H_jac(x)
     S = C @ P @ C.T + R
     PCt = P @ C.T
-    K = PCt @ ca.inv(S)
-    I_KC = ca.DM.eye(x.numel()) - K @ C
-    return x + K @ (y - model.H(x, v0)), I_KC @ P @ I_KC.T + K @ R @ K.T
+    gain = PCt @ ca.inv(S)
+    I_GC = ca.DM.eye(x.numel()) - gain @ C
+    return x + gain @ (y - model.H(x, v0)), I_GC @ P @ I_GC.T + gain @ R @ gain.T

@@ -40,10 +40,10 @@ def arrival_step(model: DiscreteModel, Q: np.ndarray, R: np.ndarray, mode: str,
     P, u = ca.SX.sym("P", n, n), ca.SX.sym("u", model.s)
     w0 = ca.DM.zeros(model.nw)
     C = model.H_jac(x)
-    K = ca.solve(C @ P @ C.T + R, C @ P).T
-    IKC = ca.DM.eye(n) - K @ C
+    gain = ca.solve(C @ P @ C.T + R, C @ P).T
+    I_GC = ca.DM.eye(n) - gain @ C
     A = model.F_jac(x, u, w0)[0]
-    P_next = A @ (IKC @ P @ IKC.T + K @ R @ K.T) @ A.T + Q
+    P_next = A @ (I_GC @ P @ I_GC.T + gain @ R @ gain.T) @ A.T + Q
     P_next = 0.5 * (P_next + P_next.T)
     x_bar = model.F(xf, u, w0) if mode == "filter" else xn
     S = cholesky(scale * P_next)

@@ -4,20 +4,22 @@ One update (``PF.update``):
 
 1. propagate every particle through the model with a process-noise draw of the plant's own
    kind (Gaussian or uniform) and predict its measurement: **one** mapped CasADi call
-   ``(x, u, w) -> (F(x, u, w), h(F(x, u, w)))`` over all N particles (at k = 0 only h);
+   ``(x, u, w) -> (F(x, u, w), h(F(x, u, w)))`` over all ``n_particles`` particles (at k = 0
+   only h);
 2. weight by the measurement likelihood of the plant's measurement-noise kind
    (``likelihood = "plant"``): Gaussian ``exp(-|r / std_v|^2 / 2)``, or uniform: 1 inside the
    box ``|r_i| <= sqrt(3) std_v,i``, 0 outside; ``likelihood = "gaussian"`` forces the Gaussian
    form (a mismatched filter, for studies);
 3. estimate: the weighted mean and covariance (``P``);
 4. resample when the effective sample size ``1 / sum w^2`` drops below
-   ``resample_threshold * N``, with one of the resamplers of
+   ``resample_threshold * n_particles``, with one of the resamplers of
    :mod:`nmpcbench.controllers.sampling` (systematic by default), then roughen
-   (Gordon et al.'s jitter: normal noise of std ``roughening * (max - min) * N^(-1/n)`` per
-   state), which keeps the cloud alive on plants with (near-)zero process noise (the CSTR's
-   sigma_w = 1e-6, the quadrotor's 0). Default K = 0.5 (Gordon et al. suggest 0.2): the
-   smallest of 0.2, 0.5, 1 whose cloud stays consistent with the truth under uniform noise
-   (the measurement: ``benchmarks/results/estimator_notes.md``).
+   (Gordon et al.'s jitter: normal noise of std
+   ``roughening * (max - min) * n_particles^(-1/n)`` per state), which keeps the cloud alive
+   on plants with (near-)zero process noise (the CSTR's sigma_w = 1e-6, the quadrotor's 0).
+   Default roughening = 0.5 (Gordon et al. suggest 0.2): the smallest of 0.2, 0.5, 1 whose
+   cloud stays consistent with the truth under uniform noise (the measurement:
+   ``benchmarks/results/estimator_notes.md``).
 
 Choices: the initial cloud is drawn from N(x_hat0, P0). If no particle is consistent with a
 measurement (possible with the uniform likelihood), that step is weighted with the Gaussian
@@ -61,8 +63,8 @@ class PF:
 
     @dataclass(frozen=True)
     class Config:
-        """n_particles: N. resample_threshold: resample when ESS < this fraction of N.
-        roughening: Gordon's jitter constant K (0: off)."""
+        """n_particles: the number of particles. resample_threshold: resample when ESS < this
+        fraction of n_particles. roughening: Gordon's jitter constant (0: off)."""
 
         n_particles: int = 500
         resample_threshold: float = 0.5
@@ -86,7 +88,7 @@ class PF:
 
     def build(self, problem: Problem) -> None:
         plant, model, c = problem.plant, problem.model, self.config
-        N, n, m = int(c.n_particles), model.n, model.m
+        n_particles, n, m = int(c.n_particles), model.n, model.m
         std_v = np.asarray(plant.measurement_noise.std, float)
         if np.any(std_v <= 0):
             raise ConfigError(
@@ -98,45 +100,46 @@ class PF:
         x_next = model.F(x, u, w)
         v0 = ca.DM.zeros(m)
         step = ca.Function("pf_propagate", [x, u, w], [x_next, model.H(x_next, v0)])
-        # (X[n, N], u[s] shared, W[nw, N]) -> (X+[n, N], Y[m, N]): one buffered call
-        self._propagate = Buffered(step.map("pf_propagate_N", "serial", N, [1], []))
+        # with p = n_particles: (X[n, p], u[s] shared, W[nw, p]) -> (X+[n, p], Y[m, p]), one
+        # buffered call
+        self._propagate = Buffered(step.map("pf_propagate_N", "serial", n_particles, [1], []))
         self._measure = Buffered(
-            ca.Function("pf_measure", [x], [model.H(x, v0)]).map(N))
-        # the buffers in CasADi's shapes (numpy holds them as (N, n), (N, nw), (N, m)): the
-        # particles (n, N), the input (s,), the noise draws (N, nw) written in place
+            ca.Function("pf_measure", [x], [model.H(x, v0)]).map(n_particles))
+        # the buffers in CasADi's shapes (numpy holds them as (p, n), (p, nw), (p, m)): the
+        # particles (n, p), the input (s,), the noise draws (p, nw) written in place
         (X_in, u_in, self._W_in), (X_out, Y_out) = self._propagate.inputs, self._propagate.outputs
         self._X_in, self._u_in = X_in.T, u_in.reshape(-1)
         self._X_out, self._Y_prop = X_out.T, Y_out.T
         self._X_meas, self._Y_meas = self._measure.inputs[0].T, self._measure.outputs[0].T
         self._chol0 = np.linalg.cholesky(plant.P0 + 1e-12 * np.eye(n))
         self._x0, self._P0 = plant.x_hat0.copy(), plant.P0.copy()
-        # per output and particle, in the residuals' layout (m, N), Fortran order as the view
-        # of the (N, m) output buffer: elementwise at full speed, the same numbers
+        # per output and particle, in the residuals' layout (m, p), Fortran order as the view
+        # of the (p, m) output buffer: elementwise at full speed, the same numbers
         self._inv_std, self._half_width = (
-            np.asfortranarray(np.broadcast_to(a[:, None], (m, N)))
+            np.asfortranarray(np.broadcast_to(a[:, None], (m, n_particles)))
             for a in (1.0 / std_v, np.sqrt(3.0) * std_v))
         self._uniform = c.likelihood == "plant" and plant.measurement_noise.kind == "uniform"
         self._noise = _NoiseDraws(plant.process_noise, self._W_in.shape)
         self._resample = RESAMPLERS[c.resampler]
-        self._rough = c.roughening * N ** (-1.0 / n)
-        self._ess_min = c.resample_threshold * N
-        self._logw_equal = np.full(N, -np.log(N))
+        self._rough = c.roughening * n_particles ** (-1.0 / n)
+        self._ess_min = c.resample_threshold * n_particles
+        self._logw_equal = np.full(n_particles, -np.log(n_particles))
         self._logw_equal.flags.writeable = False  # shared by every resampled step: never mutated
-        self._jitter = np.empty((n, N))
-        self.N, self.n, self.m = N, n, m
+        self._jitter = np.empty((n, n_particles))
+        self.n_particles, self.n, self.m = n_particles, n, m
 
     def reset(self, rng: np.random.Generator) -> None:
-        N, n = self.N, self.n
-        self.X = self._x0[:, None] + self._chol0 @ rng.standard_normal((n, N))  # (n, N)
+        n_particles, n = self.n_particles, self.n
+        self.X = self._x0[:, None] + self._chol0 @ rng.standard_normal((n, n_particles))
         self.logw = self._logw_equal
         self.rng = rng
         self.n_resampled = 0
         self.n_inconsistent = 0
-        self.ess = float(N)
+        self.ess = float(n_particles)
         self.P = self._P0.copy()
 
     def cloud(self) -> WeightedCloud:
-        """The particles (N, n) and their normalized weights after the last update."""
+        """The particles (n_particles, n) and their normalized weights after the last update."""
         return WeightedCloud(self.X.T, normalized_weights(self.logw))
 
     def _loglik(self, r: np.ndarray) -> np.ndarray:
@@ -183,8 +186,8 @@ class PF:
 
 
 class _NoiseDraws:
-    """``NoiseModel.sample(rng, N)`` written into a preallocated (N, dim) array: the same draws
-    from ``rng`` and the same numbers, without a new array and the shape handling per call."""
+    """``NoiseModel.sample(rng, rows)`` written into a preallocated (rows, dim) array: the same
+    draws from ``rng`` and the same numbers, without a new array and the shape handling per call."""
 
     def __init__(self, noise: NoiseModel, shape: tuple[int, ...]) -> None:
         std = np.asarray(noise.std)

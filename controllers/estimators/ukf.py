@@ -9,8 +9,8 @@ whole arrays. One update:
    buffered CasADi call, ``(x, P) = UT(sigmas_f) + Q``, then the sigma points redrawn around
    the prediction;
 2. correct: the sigma points through ``h`` in ONE call, ``(z, S) = UT(sigmas_h) + R``, the
-   cross covariance ``Pxz = sum_i Wc_i (sigma_f,i - x)(sigma_h,i - z)'``, ``K = Pxz S^-1``,
-   ``x += K (y - z)``, ``P -= K S K'`` (then symmetrized for the next Cholesky).
+   cross covariance ``Pxz = sum_i Wc_i (sigma_f,i - x)(sigma_h,i - z)'``, the gain ``G = Pxz S^-1``,
+   ``x += G (y - z)``, ``P -= G S G'`` (then symmetrized for the next Cholesky).
 
 This is filterpy's ``UnscentedKalmanFilter.predict``/``update`` operation for operation (its
 cross covariance summed over the sigma points in the same order), with its per-point Python
@@ -110,9 +110,9 @@ class UKF:
         dx, dz = sigmas_f - x, sigmas_h - zp
         # sum over the sigma points (axis 0) in their order, as filterpy's loop adds them
         Pxz = np.sum(Wc[:, None, None] * (dx[:, :, None] * dz[:, None, :]), axis=0)
-        K = np.dot(Pxz, SI)
-        x = x + np.dot(K, y - zp)
-        P = P - np.dot(K, np.dot(S, K.T))
+        gain = np.dot(Pxz, SI)
+        x = x + np.dot(gain, y - zp)
+        P = P - np.dot(gain, np.dot(S, gain.T))
         self.P = 0.5 * (P + P.T)  # keep the covariance symmetric for the Cholesky
         self.x = x
         return np.asarray(x, dtype=float).ravel().copy()

@@ -1,11 +1,11 @@
 """The batched rollout-and-cost engine shared by sampling controllers and particle methods.
 
-One :class:`Rollout` is built per (model, horizon Tp, batch size N, options). It evaluates, in
-ONE CasADi call, for every sample j = 1..N of a batch: the predicted trajectory from an initial
+One :class:`Rollout` is built per (model, horizon Tp, batch size B, options). It evaluates, in
+ONE CasADi call, for every sample j = 1..B of a batch: the predicted trajectory from an initial
 state x0_j under a control sequence U_j (optionally with process-noise samples W_j), the
 expected measurements, the applied inputs and the per-sample cost terms. Inside, a one-sample
 Function (the horizon unrolled in SX) is mapped over the batch (``Function.map``, serial: on
-two cores ``thread`` maps were slower), so the generated code is a loop, not N copies.
+two cores ``thread`` maps were slower), so the generated code is a loop, not B copies.
 
 Prediction, for i = 0..Tp-1 (``u_prev`` = the decision applied before the horizon,
 ``ua_prev`` = the input actually applied before it)::
@@ -42,12 +42,12 @@ one (``"applied"``); they coincide without stabilizer and clipping.
 
 Layout: numpy arrays batch first, C-order (the codegen module says why)::
 
-    inputs   x0 (N, n) or (n,) with shared_x0   U (N, Tp, s)   W (N, Tp, nw) with noise
+    inputs   x0 (B, n) or (n,) with shared_x0   U (B, Tp, s)   W (B, Tp, nw) with noise
              u_prev, ua_prev (s,)   y (m,)   r (Tp, nc)   x_prior (n,)
              q_meas (m,)  q_prior (n,)  q_track (nc,)  r_effort (s,)  u_ref (s,)  r_rate (s,)
              q_con (n_con,) with constraints
-    outputs  X (N, Tp, n) = x(1..Tp)   Y (N, Tp, m) = h(x(1..Tp))   Y0 (N, m) = h(x(0))
-             UA (N, Tp, s) applied inputs   terms (N, 6) in the order of TERMS   J (N,)
+    outputs  X (B, Tp, n) = x(1..Tp)   Y (B, Tp, m) = h(x(1..Tp))   Y0 (B, m) = h(x(0))
+             UA (B, Tp, s) applied inputs   terms (B, 6) in the order of TERMS   J (B,)
 
 Two ways to call it:
 
@@ -68,8 +68,9 @@ Use by the sampling methods:
   the state particle filter is ``Rollout(model, 1, Np, noise=True)`` with ``U`` filled with the
   applied input: ``b.X[:, 0]`` are the propagated particles and ``b.Y[:, 0]`` their expected
   measurements (or ``innovation`` with ``q_meas = 1 / sigma_v^2`` for Gaussian log-weights).
-- CACC: ``Rollout(model, Tp, N)`` with per-ant x0; the first five terms, normalized per term
-  by the worst ant, are its eqs. 13-17 (the constraint term, normalized the same way, is ours).
+- CACC: ``Rollout(model, Tp, N)`` (N ants) with per-ant x0; the first five terms, normalized
+  per term by the worst ant, are its eqs. 13-17 (the constraint term, normalized the same way,
+  is ours).
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ class Rollout:
     Args:
         model: the shared discrete model.
         horizon: number of predicted steps Tp (>= 1).
-        batch: number of samples N per call (>= 1).
+        batch: number of samples B per call (>= 1).
         tracked: indices of the states in the tracking term (default: the plant's controlled
             states).
         shared_x0: one initial state for the whole batch (MPPI, control-only CACC).
