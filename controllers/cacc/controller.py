@@ -57,52 +57,67 @@ class CACC:
         plant, model = problem.plant, problem.model
         st = self.settings = resolve(self.config, plant, problem.dt)
         self.model, self.problem, self.plant = model, problem, plant
-        n, n_ants, Tp, Tc = model.n, st.N, st.T_p, st.T_c
         self.estimate = st.mode == "joint"  # the colony estimates the state
         self.sequential = self.estimate and st.coupling == "sequential"
-        self.needs_true_state = not self.estimate
-        self.estimating = None
-        if st.estimator != "colony":  # a named estimator gives x_hat(k); the ants search u
-            self.estimating = Estimating("cacc", st.estimator, st.estimator_params)
-            self.estimating.build(problem)
-            self.needs_true_state = self.estimating.needs_true_state
-        self.nx = n if self.estimate else 0
-        self.D = self.nx + Tc * model.s  # the augmented state: x(k), u(k..k+T_c-1)
-        check_horizon("cacc", "T_p", Tp, problem,
+        self._build_estimating(problem)
+        self.nx = model.n if self.estimate else 0
+        self.D = self.nx + st.T_c * model.s  # the augmented state: x(k), u(k..k+T_c-1)
+        check_horizon("cacc", "T_p", st.T_p, problem,
                       bytes_per_instruction=rollout_bytes_per_instruction(st.eval_path),
-                      batch_floats_per_step=n_ants * (st.l_max + 4) * (model.n + model.m
-                                                                 + 3 * model.s),
+                      batch_floats_per_step=st.N * (st.l_max + 4) * (model.n + model.m
+                                                                   + 3 * model.s),
                       what="its colony's rollout")
         self.stab = plant.stabilizer if st.stabilizer else None
-        # eq. 13 weights in the order of the rollout's TERMS; the constraint term only where
-        # it acts (without it the ranking is the paper's, bit for bit)
-        weights = np.array([st.w_EE, st.w_prior, st.w_TE, st.w_CE, st.w_CS, st.w_con])
-        if not (plant.constraints and st.w_con > 0):
-            weights = weights[:5]
-        if not self.estimate:
-            weights[:2] = 0.0
+        weights = self._weights()
         # zero-intensity noise (the quadrotor's default) would only cost draws
         noisy = model.nw > 0 and any(sd > 0 for sd in plant.process_noise.std)
         shared_x0 = not (self.estimate and not self.sequential)
-        self.rollout = Rollout(model, Tp, n_ants, shared_x0=shared_x0,
+        self.rollout = Rollout(model, st.T_p, st.N, shared_x0=shared_x0,
                                noise=st.prediction_noise and noisy, stabilizer=self.stab,
                                path=st.eval_path)
-        floor_x = st.sigma_floor * np.sqrt(np.diag(plant.P0))[:self.nx]
         self.sigma_v = sigma_v(st, model.s)
+        self._build_loop(weights)
+        if self.estimate and st.state_init == "prior":  # initial ants ~ N(x_hat0, P0)
+            self._chol0 = np.linalg.cholesky(plant.P0 + 1e-300 * np.eye(plant.n))
+
+    def _build_estimating(self, problem: Problem) -> None:
+        """A named estimator gives x_hat(k) (the ants search u only); the colony's own needs
+        the measurements."""
+        st = self.settings
+        self.needs_true_state = not self.estimate
+        self.estimating = None
+        if st.estimator != "colony":
+            self.estimating = Estimating("cacc", st.estimator, st.estimator_params)
+            self.estimating.build(problem)
+            self.needs_true_state = self.estimating.needs_true_state
+
+    def _weights(self) -> np.ndarray:
+        """Eq. 13 weights in the order of the rollout's TERMS; the constraint term only where
+        it acts (without it the ranking is the paper's, bit for bit)."""
+        st = self.settings
+        weights = np.array([st.w_EE, st.w_prior, st.w_TE, st.w_CE, st.w_CS, st.w_con])
+        if not (self.plant.constraints and st.w_con > 0):
+            weights = weights[:5]
+        if not self.estimate:
+            weights[:2] = 0.0
+        return weights
+
+    def _build_loop(self, weights: np.ndarray) -> None:
+        """The augmented box, the pheromone floor, the cost scales and the inner loop."""
+        st, plant, nx, Tc = self.settings, self.plant, self.nx, self.settings.T_c
+        floor_x = st.sigma_floor * np.sqrt(np.diag(plant.P0))[:nx]
         floor_u = np.tile(self.sigma_v if st.sigma_floor > 0 else 0.0 * self.sigma_v, Tc)
-        self.box = Box(np.concatenate([plant.x_min[:self.nx], np.tile(plant.u_min, Tc)]),
-                       np.concatenate([plant.x_max[:self.nx], np.tile(plant.u_max, Tc)]),
+        self.box = Box(np.concatenate([plant.x_min[:nx], np.tile(plant.u_min, Tc)]),
+                       np.concatenate([plant.x_max[:nx], np.tile(plant.u_max, Tc)]),
                        st.bounds)
         q_prior = 1.0 / np.maximum(np.diag(plant.P0), 1e-300)  # arrival cost scale P0^-1
         # the constraint term: each violation in its constraint's scale (core.constraints)
         q_con = 1.0 / bounds(plant.constraints)[2] if plant.constraints else None
         self.loop: InnerLoop = LOOP_CLASSES[st.inner_loop](
-            self.rollout, self.box, st, self.nx, self.sequential,
+            self.rollout, self.box, st, nx, self.sequential,
             np.concatenate([floor_x, floor_u]), weights, q_prior, st.eval_path, q_con)
         self.chi = self.loop.chi  # the colony (N, D), in the loop's memory
         self.eval_path = self.loop.path
-        if self.estimate and st.state_init == "prior":  # initial ants ~ N(x_hat0, P0)
-            self._chol0 = np.linalg.cholesky(plant.P0 + 1e-300 * np.eye(plant.n))
 
     def reset(self, rng: np.random.Generator) -> None:
         plant = self.plant
