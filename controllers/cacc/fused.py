@@ -200,54 +200,15 @@ class FusedLoop:
 
     # graph -------------------------------------------------------------------------------------
     def _build(self) -> tuple[ca.Function, dict, dict]:
-        ro, n_ants, L, D, nx = self.rollout, self.n_ants, self.L, self.D, self.nx
-        nW = ro.Tp * ro.model.nw
+        """The Function of one time step and the numpy shapes of its inputs and outputs."""
+        ro, n_ants, L, D = self.rollout, self.n_ants, self.L, self.D
         top = [k for k in self.shared if not (self.sequential and k == "x0")]
-        sym = {"chi": ca.MX.sym("chi", D, n_ants), "Z": ca.MX.sym("Z", D, L * n_ants)}
-        if self.resample:
-            sym["u01"] = ca.MX.sym("u01", D, L * n_ants)
-        if self.noise:
-            sym["W"] = ca.MX.sym("W", nW, L * n_ants)
-        for k in top:
-            sym[k] = ca.MX.sym(k, int(np.prod(ro.sizes[k])))
-        sym["weights"] = ca.MX.sym("weights", self.n_terms)
-        Tc, s, n = self.st.T_c, ro.model.s, ro.model.n
-        sym["propagate"], sym["V"] = ca.MX.sym("propagate"), ca.MX.sym("V", Tc * s, n_ants)
-        if nx:
-            sym["w_prop"] = ca.MX.sym("w_prop", ro.model.nw, n_ants)
-            sym["x_hat"] = ca.MX.sym("x_hat", n)
-        if self.resample:
-            sym["u01_prop"] = ca.MX.sym("u01_prop", D, n_ants)
-        P = {k: sym[k] for k in top}
-        W = sym.get("W")
-        u01 = sym.get("u01")
-        Z, w = sym["Z"], sym["weights"]
-        # the colony of this step: propagated from the previous one, or as given (k = 0);
-        # short-circuit: only the branch taken is evaluated, and copied exactly
-        flag = sym["propagate"]
-        chi = ca.if_else(flag, self._propagated(sym, P), sym["chi"], True)
-        if nx:  # the arrival cost's centre F(x_hat(k-1), u(k-1)), or as given (k = 0)
-            x_prior = ro.model.F(sym["x_hat"], P["ua_prev"], ca.DM.zeros(ro.model.nw))
-            P["x_prior"] = ca.if_else(flag, x_prior, P["x_prior"], True)
-
-        if self.sequential:
-            xr, ur = slice(0, nx), slice(nx, D)
-            est = {k: P[k] for k in _EST_PARAMS}
-            px, Jx, bx = self._search("cacc_x", xr, self._estimation, est, None, chi, Z, u01,
-                                      w[0:2])
-            x_hat = self._output(px, Jx, bx)
-            pu, Ju, bu = self._search("cacc_u", ur, self._rollout(2, control_only=True),
-                                      dict(P, x0=x_hat), W, chi, Z, u01, w[2:])
-            outs = [ca.vertcat(px, pu), ca.vertcat(bx, bu),
-                    ca.vertcat(x_hat, self._output(pu, Ju, bu)), ca.mmin(Ju)]
-        else:
-            full = slice(0, D)
-            p, J, b = self._search("cacc", full, self._rollout(0, control_only=nx == 0), P, W,
-                                   chi, Z, u01, w)
-            outs = [p, b, self._output(p, J, b), ca.mmin(J)]
+        sym = self._symbols(top)
+        outs = self._step_outputs(sym, {k: sym[k] for k in top})
         names_in = list(sym)
         fn = ca.Function(f"cacc_fused_{n_ants}x{ro.Tp}x{L}", [sym[k] for k in names_in], outs,
                          names_in, ["chi_out", "best", "chi_hat", "J_min"])
+        Tc, s, n = self.st.T_c, ro.model.s, ro.model.n
         in_shapes = {"chi": (n_ants, D), "Z": (L, n_ants, D), "u01": (L, n_ants, D),
                      "W": (L, n_ants, ro.Tp, ro.model.nw), "weights": (self.n_terms,),
                      "propagate": (1,), "V": (n_ants, Tc, s), "w_prop": (n_ants, ro.model.nw),
@@ -255,6 +216,53 @@ class FusedLoop:
         in_shapes |= {k: ro.sizes[k] for k in top}
         out_shapes = {"chi_out": (n_ants, D), "best": (D,), "chi_hat": (D,), "J_min": (1,)}
         return fn, in_shapes, out_shapes
+
+    def _symbols(self, top: list[str]) -> dict[str, ca.MX]:
+        """The Function's inputs (module docstring), in its input order; ``top``: the
+        rollout's shared inputs the step takes as parameters."""
+        ro, n_ants, L, D, nx = self.rollout, self.n_ants, self.L, self.D, self.nx
+        sym = {"chi": ca.MX.sym("chi", D, n_ants), "Z": ca.MX.sym("Z", D, L * n_ants)}
+        if self.resample:
+            sym["u01"] = ca.MX.sym("u01", D, L * n_ants)
+        if self.noise:
+            sym["W"] = ca.MX.sym("W", ro.Tp * ro.model.nw, L * n_ants)
+        for k in top:
+            sym[k] = ca.MX.sym(k, int(np.prod(ro.sizes[k])))
+        sym["weights"] = ca.MX.sym("weights", self.n_terms)
+        sym["propagate"] = ca.MX.sym("propagate")
+        sym["V"] = ca.MX.sym("V", self.st.T_c * ro.model.s, n_ants)
+        if nx:
+            sym["w_prop"] = ca.MX.sym("w_prop", ro.model.nw, n_ants)
+            sym["x_hat"] = ca.MX.sym("x_hat", ro.model.n)
+        if self.resample:
+            sym["u01_prop"] = ca.MX.sym("u01_prop", D, n_ants)
+        return sym
+
+    def _step_outputs(self, sym: dict[str, ca.MX], P: dict[str, ca.MX]) -> list[ca.MX]:
+        """(chi_out, best, chi_hat, J_min) of one time step: the colony of this step, then the
+        search over the whole augmented state, or over the state block and then the controls
+        (``coupling = "sequential"``)."""
+        ro, D, nx = self.rollout, self.D, self.nx
+        W, u01, Z, w = sym.get("W"), sym.get("u01"), sym["Z"], sym["weights"]
+        # the colony of this step: propagated from the previous one, or as given (k = 0);
+        # short-circuit: only the branch taken is evaluated, and copied exactly
+        flag = sym["propagate"]
+        chi = ca.if_else(flag, self._propagated(sym, P), sym["chi"], True)
+        if nx:  # the arrival cost's centre F(x_hat(k-1), u(k-1)), or as given (k = 0)
+            x_prior = ro.model.F(sym["x_hat"], P["ua_prev"], ca.DM.zeros(ro.model.nw))
+            P["x_prior"] = ca.if_else(flag, x_prior, P["x_prior"], True)
+        if not self.sequential:
+            p, J, b = self._search("cacc", slice(0, D), self._rollout(0, control_only=nx == 0),
+                                   P, W, chi, Z, u01, w)
+            return [p, b, self._output(p, J, b), ca.mmin(J)]
+        est = {k: P[k] for k in _EST_PARAMS}
+        px, Jx, bx = self._search("cacc_x", slice(0, nx), self._estimation, est, None, chi, Z,
+                                  u01, w[0:2])
+        x_hat = self._output(px, Jx, bx)
+        pu, Ju, bu = self._search("cacc_u", slice(nx, D), self._rollout(2, control_only=True),
+                                  dict(P, x0=x_hat), W, chi, Z, u01, w[2:])
+        return [ca.vertcat(px, pu), ca.vertcat(bx, bu),
+                ca.vertcat(x_hat, self._output(pu, Ju, bu)), ca.mmin(Ju)]
 
     def _propagated(self, sym: dict[str, ca.MX], P: dict[str, ca.MX]) -> ca.MX:
         """:class:`~.propagation.Propagation` of the colony ``chi`` (D, N) from the drawn
