@@ -189,15 +189,11 @@ class Rollout:
             effort += ca.dot(sym["r_effort"], (up - sym["u_ref"]) ** 2)
             rate += ca.dot(sym["r_rate"], (up - u_last) ** 2)
             r_i = sym["r"][i * nc:(i + 1) * nc]
-            if self.objective is None:
-                tracking += ca.dot(sym["q_track"], (r_i - x[list(self.tracked)]) ** 2)
+            for part in self._tracking_parts(sym["q_track"], x, up, up - u_last, r_i,
+                                             i == Tp - 1):
+                tracking += part
             if violation is not None:
                 constraint += violation(x, ua, i == Tp - 1)
-            if self.objective is not None:  # the custom cost in the tracking term's place
-                tracking += self.objective.stage_cost(
-                    md.plant, x, up, up - u_last, r_i, self.tracked)
-                if i == Tp - 1:
-                    tracking += self.objective.terminal_cost(md.plant, x, r_i, self.tracked)
             X.append(x)
             Y.append(md.H(x, ca.DM.zeros(m)))
             UA.append(ua)
@@ -208,6 +204,19 @@ class Rollout:
         outs = [ca.vertcat(*X), ca.vertcat(*Y), y0, ca.vertcat(*UA), terms, ca.sum1(terms)]
         return ca.Function("rollout1", [sym[k] for k in self.input_names], outs,
                            list(self.input_names), list(OUTPUTS))
+
+    def _tracking_parts(self, q_track: ca.SX, x: ca.SX, u: ca.SX, du: ca.SX, r: ca.SX,
+                        last: bool) -> list[Any]:
+        """What stage i adds to the tracking term, each part added in turn: the weighted
+        squared error of the tracked states, or the objective's stage cost (and at the last
+        stage its terminal cost) in that term's place."""
+        if self.objective is None:
+            return [ca.dot(q_track, (r - x[list(self.tracked)]) ** 2)]
+        plant = self.model.plant
+        parts = [self.objective.stage_cost(plant, x, u, du, r, self.tracked)]
+        if last:
+            parts.append(self.objective.terminal_cost(plant, x, r, self.tracked))
+        return parts
 
     def _violation(self, q_con: ca.SX | None) -> Callable[[ca.SX, ca.SX, bool], Any] | None:
         """``(x, u, last) -> sum_c q_con_c v_c(x, u)`` over the plant's constraints (finite
