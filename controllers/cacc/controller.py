@@ -46,7 +46,7 @@ class CACC:
         self.estimating: Estimating | None = None  # a named estimator (``estimator``)
 
     def describe(self) -> dict[str, Any]:
-        out = asdict(self.settings) if self.settings is not None else asdict(self.config)
+        out = self.settings.record() if self.settings is not None else asdict(self.config)
         out["eval_path_used"] = self.eval_path
         if self.estimating is not None:
             out.update(self.estimating.describe())
@@ -57,51 +57,67 @@ class CACC:
         plant, model = problem.plant, problem.model
         st = self.settings = resolve(self.config, plant, problem.dt)
         self.model, self.problem, self.plant = model, problem, plant
-        n, N, Tp, Tc = model.n, st.N, st.T_p, st.T_c
         self.estimate = st.mode == "joint"  # the colony estimates the state
         self.sequential = self.estimate and st.coupling == "sequential"
+        self._build_estimating(problem)
+        self.nx = model.n if self.estimate else 0
+        self.D = self.nx + st.T_c * model.s  # the augmented state: x(k), u(k..k+T_c-1)
+        check_horizon("cacc", "T_p", st.T_p, problem,
+                      bytes_per_instruction=rollout_bytes_per_instruction(st.eval_path),
+                      batch_floats_per_step=st.N * (st.l_max + 4) * (model.n + model.m
+                                                                   + 3 * model.s),
+                      what="its colony's rollout")
+        self.stab = plant.stabilizer if st.stabilizer else None
+        weights = self._weights()
+        # zero-intensity noise (the quadrotor's default) would only cost draws
+        noisy = model.nw > 0 and any(sd > 0 for sd in plant.process_noise.std)
+        shared_x0 = not (self.estimate and not self.sequential)
+        self.rollout = Rollout(model, st.T_p, st.N, shared_x0=shared_x0,
+                               noise=st.prediction_noise and noisy, stabilizer=self.stab,
+                               path=st.eval_path)
+        self.sigma_v = sigma_v(st, model.s)
+        self._build_loop(weights)
+        if self.estimate and st.state_init == "prior":  # initial ants ~ N(x_hat0, P0)
+            self._chol0 = np.linalg.cholesky(plant.P0 + 1e-300 * np.eye(plant.n))
+
+    def _build_estimating(self, problem: Problem) -> None:
+        """A named estimator gives x_hat(k) (the ants search u only); the colony's own needs
+        the measurements."""
+        st = self.settings
         self.needs_true_state = not self.estimate
         self.estimating = None
-        if st.estimator != "colony":  # a named estimator gives x_hat(k); the ants search u
+        if st.estimator != "colony":
             self.estimating = Estimating("cacc", st.estimator, st.estimator_params)
             self.estimating.build(problem)
             self.needs_true_state = self.estimating.needs_true_state
-        self.nx = n if self.estimate else 0
-        self.D = self.nx + Tc * model.s  # the augmented state: x(k), u(k..k+T_c-1)
-        check_horizon("cacc", "T_p", Tp, problem,
-                      bytes_per_instruction=rollout_bytes_per_instruction(st.eval_path),
-                      batch_floats_per_step=N * (st.l_max + 4) * (model.n + model.m
-                                                                 + 3 * model.s),
-                      what="its colony's rollout")
-        self.stab = plant.stabilizer if st.stabilizer else None
-        # eq. 13 weights in the order of the rollout's TERMS; the constraint term only where
-        # it acts (without it the ranking is the paper's, bit for bit)
+
+    def _weights(self) -> np.ndarray:
+        """Eq. 13 weights in the order of the rollout's TERMS; the constraint term only where
+        it acts (without it the ranking is the paper's, bit for bit)."""
+        st = self.settings
         weights = np.array([st.w_EE, st.w_prior, st.w_TE, st.w_CE, st.w_CS, st.w_con])
-        if not (plant.constraints and st.w_con > 0):
+        if not (self.plant.constraints and st.w_con > 0):
             weights = weights[:5]
         if not self.estimate:
             weights[:2] = 0.0
-        # zero-intensity noise (the quadrotor's default) would only cost draws
-        noisy = model.nw > 0 and any(sd > 0 for sd in plant.process_noise.std)
-        self.rollout = Rollout(model, Tp, N, shared_x0=not (self.estimate and not self.sequential),
-                               noise=st.prediction_noise and noisy, stabilizer=self.stab,
-                               path=st.eval_path)
-        floor_x = st.sigma_floor * np.sqrt(np.diag(plant.P0))[:self.nx]
-        self.sigma_v = sigma_v(st, model.s)
+        return weights
+
+    def _build_loop(self, weights: np.ndarray) -> None:
+        """The augmented box, the pheromone floor, the cost scales and the inner loop."""
+        st, plant, nx, Tc = self.settings, self.plant, self.nx, self.settings.T_c
+        floor_x = st.sigma_floor * np.sqrt(np.diag(plant.P0))[:nx]
         floor_u = np.tile(self.sigma_v if st.sigma_floor > 0 else 0.0 * self.sigma_v, Tc)
-        self.box = Box(np.concatenate([plant.x_min[:self.nx], np.tile(plant.u_min, Tc)]),
-                       np.concatenate([plant.x_max[:self.nx], np.tile(plant.u_max, Tc)]),
+        self.box = Box(np.concatenate([plant.x_min[:nx], np.tile(plant.u_min, Tc)]),
+                       np.concatenate([plant.x_max[:nx], np.tile(plant.u_max, Tc)]),
                        st.bounds)
         q_prior = 1.0 / np.maximum(np.diag(plant.P0), 1e-300)  # arrival cost scale P0^-1
         # the constraint term: each violation in its constraint's scale (core.constraints)
         q_con = 1.0 / bounds(plant.constraints)[2] if plant.constraints else None
         self.loop: InnerLoop = LOOP_CLASSES[st.inner_loop](
-            self.rollout, self.box, st, self.nx, self.sequential,
+            self.rollout, self.box, st, nx, self.sequential,
             np.concatenate([floor_x, floor_u]), weights, q_prior, st.eval_path, q_con)
         self.chi = self.loop.chi  # the colony (N, D), in the loop's memory
         self.eval_path = self.loop.path
-        if self.estimate and st.state_init == "prior":  # initial ants ~ N(x_hat0, P0)
-            self._chol0 = np.linalg.cholesky(plant.P0 + 1e-300 * np.eye(plant.n))
 
     def reset(self, rng: np.random.Generator) -> None:
         plant = self.plant
@@ -150,8 +166,8 @@ class CACC:
 
     def _initialize(self, rng: np.random.Generator) -> None:
         """k = 0: ants in the augmented box (uniform) or around the initial estimate."""
-        st, plant, nx, N = self.settings, self.plant, self.nx, self.settings.N
-        u01 = rng.random((N, self.D))
+        st, plant, nx, n_ants = self.settings, self.plant, self.nx, self.settings.N
+        u01 = rng.random((n_ants, self.D))
         chi = self.box.uniform(u01)
         if self.estimate and st.state_init == "uniform" and st.init_box is not None:
             half = st.init_box * np.sqrt(np.diag(plant.P0))[:nx]
@@ -159,10 +175,10 @@ class CACC:
             hi = np.minimum(plant.x_hat0[:nx] + half, plant.x_max[:nx])
             chi[:, :nx] = lo + u01[:, :nx] * (hi - lo)
         if self.estimate and st.state_init == "prior":
-            chi[:, :nx] = plant.x_hat0 + rng.standard_normal((N, nx)) @ self._chol0.T
+            chi[:, :nx] = plant.x_hat0 + rng.standard_normal((n_ants, nx)) @ self._chol0.T
         if st.control_init == "walk":  # eq. 10 from u(-1)
-            steps = rng.standard_normal((N, st.T_c, self.model.s)) * self.sigma_v
-            chi[:, nx:] = (self.u_dec + np.cumsum(steps, axis=1)).reshape(N, -1)
+            steps = rng.standard_normal((n_ants, st.T_c, self.model.s)) * self.sigma_v
+            chi[:, nx:] = (self.u_dec + np.cumsum(steps, axis=1)).reshape(n_ants, -1)
         np.clip(chi, self.box.lo, self.box.hi, out=chi)
         self.chi[...] = chi
         self.loop.x_prior[...] = plant.x_hat0

@@ -1,11 +1,11 @@
 """The batched rollout-and-cost engine shared by sampling controllers and particle methods.
 
-One :class:`Rollout` is built per (model, horizon Tp, batch size N, options). It evaluates, in
-ONE CasADi call, for every sample j = 1..N of a batch: the predicted trajectory from an initial
+One :class:`Rollout` is built per (model, horizon Tp, batch size B, options). It evaluates, in
+ONE CasADi call, for every sample j = 1..B of a batch: the predicted trajectory from an initial
 state x0_j under a control sequence U_j (optionally with process-noise samples W_j), the
 expected measurements, the applied inputs and the per-sample cost terms. Inside, a one-sample
 Function (the horizon unrolled in SX) is mapped over the batch (``Function.map``, serial: on
-two cores ``thread`` maps were slower), so the generated code is a loop, not N copies.
+two cores ``thread`` maps were slower), so the generated code is a loop, not B copies.
 
 Prediction, for i = 0..Tp-1 (``u_prev`` = the decision applied before the horizon,
 ``ua_prev`` = the input actually applied before it)::
@@ -42,12 +42,12 @@ one (``"applied"``); they coincide without stabilizer and clipping.
 
 Layout: numpy arrays batch first, C-order (the codegen module says why)::
 
-    inputs   x0 (N, n) or (n,) with shared_x0   U (N, Tp, s)   W (N, Tp, nw) with noise
+    inputs   x0 (B, n) or (n,) with shared_x0   U (B, Tp, s)   W (B, Tp, nw) with noise
              u_prev, ua_prev (s,)   y (m,)   r (Tp, nc)   x_prior (n,)
              q_meas (m,)  q_prior (n,)  q_track (nc,)  r_effort (s,)  u_ref (s,)  r_rate (s,)
              q_con (n_con,) with constraints
-    outputs  X (N, Tp, n) = x(1..Tp)   Y (N, Tp, m) = h(x(1..Tp))   Y0 (N, m) = h(x(0))
-             UA (N, Tp, s) applied inputs   terms (N, 6) in the order of TERMS   J (N,)
+    outputs  X (B, Tp, n) = x(1..Tp)   Y (B, Tp, m) = h(x(1..Tp))   Y0 (B, m) = h(x(0))
+             UA (B, Tp, s) applied inputs   terms (B, 6) in the order of TERMS   J (B,)
 
 Two ways to call it:
 
@@ -68,8 +68,9 @@ Use by the sampling methods:
   the state particle filter is ``Rollout(model, 1, Np, noise=True)`` with ``U`` filled with the
   applied input: ``b.X[:, 0]`` are the propagated particles and ``b.Y[:, 0]`` their expected
   measurements (or ``innovation`` with ``q_meas = 1 / sigma_v^2`` for Gaussian log-weights).
-- CACC: ``Rollout(model, Tp, N)`` with per-ant x0; the first five terms, normalized per term
-  by the worst ant, are its eqs. 13-17 (the constraint term, normalized the same way, is ours).
+- CACC: ``Rollout(model, Tp, N)`` (N ants) with per-ant x0; the first five terms, normalized
+  per term by the worst ant, are its eqs. 13-17 (the constraint term, normalized the same way,
+  is ours).
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ class Rollout:
     Args:
         model: the shared discrete model.
         horizon: number of predicted steps Tp (>= 1).
-        batch: number of samples N per call (>= 1).
+        batch: number of samples B per call (>= 1).
         tracked: indices of the states in the tracking term (default: the plant's controlled
             states).
         shared_x0: one initial state for the whole batch (MPPI, control-only CACC).
@@ -130,46 +131,38 @@ class Rollout:
         path: str = "auto",
         objective: Objective | None = None,
     ) -> None:
-        if int(horizon) != horizon or horizon < 1:
-            raise ConfigError(f"Rollout: horizon = {horizon} must be an integer >= 1")
-        if int(batch) != batch or batch < 1:
-            raise ConfigError(f"Rollout: batch = {batch} must be an integer >= 1")
-        if penalize not in ("decision", "applied"):
-            raise ConfigError(f"Rollout: penalize = {penalize!r}; use 'decision' or 'applied'")
-        plant = model.plant
-        self.model, self.Tp, self.N = model, int(horizon), int(batch)
-        self.tracked = tuple(plant.reference.indices if tracked is None else tracked)
-        if any(i < 0 or i >= model.n for i in self.tracked):
-            raise ConfigError(f"Rollout: tracked {self.tracked} must index states 0..{model.n-1}")
-        if stabilizer is not None and (stabilizer.size1_in(0) != model.n
-                                       or stabilizer.size1_out(0) != model.s):
-            raise ConfigError(f"Rollout: the stabilizer must map (x[{model.n}], u_prev"
-                              f"[{model.s}]) to u_st[{model.s}]")
+        _check_options(model, horizon, batch, tracked, stabilizer, penalize)
+        self.model, self.Tp, self.batch = model, int(horizon), int(batch)
+        self.tracked = tuple(model.plant.reference.indices if tracked is None else tracked)
         self.shared_x0, self.noise, self.path_requested = bool(shared_x0), bool(noise), path
-        self.constraints = plant.constraints
+        self.constraints = model.plant.constraints
         self.objective = objective
-        self.sizes = {
-            "x0": (model.n,) if shared_x0 else (self.N, model.n),
-            "U": (self.N, self.Tp, model.s), "W": (self.N, self.Tp, model.nw),
-            "u_prev": (model.s,), "ua_prev": (model.s,), "y": (model.m,),
-            "r": (self.Tp, len(self.tracked)), "x_prior": (model.n,), "q_meas": (model.m,),
-            "q_prior": (model.n,), "q_track": (len(self.tracked),), "r_effort": (model.s,),
-            "u_ref": (model.s,), "r_rate": (model.s,), "q_con": (len(self.constraints),),
-            "X": (self.N, self.Tp, model.n), "Y": (self.N, self.Tp, model.m),
-            "Y0": (self.N, model.m), "UA": (self.N, self.Tp, model.s),
-            "terms": (self.N, len(TERMS)), "J": (self.N,),
-        }
+        self.sizes = self._sizes()
         self.input_names = tuple(k for k in INPUTS if (k != "W" or self.noise)
                                  and (k != "q_con" or self.constraints))
-        one = self._one_sample(stabilizer, clip_inputs, penalize)
-        per_sample = {"U", "W"} | (set() if shared_x0 else {"x0"})
-        self.per_sample = frozenset(per_sample)
-        shared = [i for i, k in enumerate(self.input_names) if k not in per_sample]
+        #: the inputs with one value per sample (the others are shared by the batch)
+        self.per_sample = frozenset({"U", "W"} | (set() if self.shared_x0 else {"x0"}))
         #: the one-sample Function (inputs ``input_names``, outputs OUTPUTS) and its map over
         #: the batch; both public so that fused loops (CACC) can call them inside their graphs
-        self.one_sample: ca.Function = one
-        self.function: ca.Function = one.map(f"rollout_{self.N}x{self.Tp}", "serial", self.N,
-                                             shared, [])
+        self.one_sample: ca.Function = self._one_sample(stabilizer, clip_inputs, penalize)
+        shared = [i for i, k in enumerate(self.input_names) if k not in self.per_sample]
+        self.function: ca.Function = self.one_sample.map(
+            f"rollout_{self.batch}x{self.Tp}", "serial", self.batch, shared, [])
+
+    def _sizes(self) -> dict[str, tuple[int, ...]]:
+        """The numpy shape of every input and output (module docstring, batch first)."""
+        md, B, Tp, nc = self.model, self.batch, self.Tp, len(self.tracked)
+        return {
+            "x0": (md.n,) if self.shared_x0 else (B, md.n),
+            "U": (B, Tp, md.s), "W": (B, Tp, md.nw),
+            "u_prev": (md.s,), "ua_prev": (md.s,), "y": (md.m,),
+            "r": (Tp, nc), "x_prior": (md.n,), "q_meas": (md.m,),
+            "q_prior": (md.n,), "q_track": (nc,), "r_effort": (md.s,),
+            "u_ref": (md.s,), "r_rate": (md.s,), "q_con": (len(self.constraints),),
+            "X": (B, Tp, md.n), "Y": (B, Tp, md.m),
+            "Y0": (B, md.m), "UA": (B, Tp, md.s),
+            "terms": (B, len(TERMS)), "J": (B,),
+        }
 
     def _one_sample(self, stabilizer, clip_inputs: bool, penalize: str) -> ca.Function:
         """The rollout of one sample with the horizon unrolled (SX)."""
@@ -196,15 +189,11 @@ class Rollout:
             effort += ca.dot(sym["r_effort"], (up - sym["u_ref"]) ** 2)
             rate += ca.dot(sym["r_rate"], (up - u_last) ** 2)
             r_i = sym["r"][i * nc:(i + 1) * nc]
-            if self.objective is None:
-                tracking += ca.dot(sym["q_track"], (r_i - x[list(self.tracked)]) ** 2)
+            for part in self._tracking_parts(sym["q_track"], x, up, up - u_last, r_i,
+                                             i == Tp - 1):
+                tracking += part
             if violation is not None:
                 constraint += violation(x, ua, i == Tp - 1)
-            if self.objective is not None:  # the custom cost in the tracking term's place
-                tracking += self.objective.stage_cost(
-                    md.plant, x, up, up - u_last, r_i, self.tracked)
-                if i == Tp - 1:
-                    tracking += self.objective.terminal_cost(md.plant, x, r_i, self.tracked)
             X.append(x)
             Y.append(md.H(x, ca.DM.zeros(m)))
             UA.append(ua)
@@ -215,6 +204,19 @@ class Rollout:
         outs = [ca.vertcat(*X), ca.vertcat(*Y), y0, ca.vertcat(*UA), terms, ca.sum1(terms)]
         return ca.Function("rollout1", [sym[k] for k in self.input_names], outs,
                            list(self.input_names), list(OUTPUTS))
+
+    def _tracking_parts(self, q_track: ca.SX, x: ca.SX, u: ca.SX, du: ca.SX, r: ca.SX,
+                        last: bool) -> list[Any]:
+        """What stage i adds to the tracking term, each part added in turn: the weighted
+        squared error of the tracked states, or the objective's stage cost (and at the last
+        stage its terminal cost) in that term's place."""
+        if self.objective is None:
+            return [ca.dot(q_track, (r - x[list(self.tracked)]) ** 2)]
+        plant = self.model.plant
+        parts = [self.objective.stage_cost(plant, x, u, du, r, self.tracked)]
+        if last:
+            parts.append(self.objective.terminal_cost(plant, x, r, self.tracked))
+        return parts
 
     def _violation(self, q_con: ca.SX | None) -> Callable[[ca.SX, ca.SX, bool], Any] | None:
         """``(x, u, last) -> sum_c q_con_c v_c(x, u)`` over the plant's constraints (finite
@@ -262,6 +264,29 @@ class Rollout:
     def bind(self, path: str | None = None) -> RolloutBuffers:
         """Preallocated buffers and the (compiled or interpreted) Function bound to them."""
         return _bind(self, self.path_requested if path is None else path)
+
+
+def _check_options(model: DiscreteModel, horizon: int, batch: int,
+                   tracked: Sequence[int] | None, stabilizer: ca.Function | None,
+                   penalize: str) -> None:
+    """Refuse, with one line, what :class:`Rollout` cannot build."""
+    for name, value in (("horizon", horizon), ("batch", batch)):
+        if int(value) != value or value < 1:
+            raise ConfigError(f"Rollout: {name} = {value} must be an integer >= 1")
+    if penalize not in ("decision", "applied"):
+        raise ConfigError(f"Rollout: penalize = {penalize!r}; use 'decision' or 'applied'")
+    indices = tuple(model.plant.reference.indices if tracked is None else tracked)
+    if any(i < 0 or i >= model.n for i in indices):
+        raise ConfigError(f"Rollout: tracked {indices} must index states 0..{model.n-1}")
+    _check_stabilizer(model, stabilizer)
+
+
+def _check_stabilizer(model: DiscreteModel, stabilizer: ca.Function | None) -> None:
+    """The stabilizer, if any, maps (x[n], u_prev[s]) to u_st[s]."""
+    if stabilizer is not None and (stabilizer.size1_in(0) != model.n
+                                   or stabilizer.size1_out(0) != model.s):
+        raise ConfigError(f"Rollout: the stabilizer must map (x[{model.n}], u_prev"
+                          f"[{model.s}]) to u_st[{model.s}]")
 
 
 def estimation_terms(model: DiscreteModel) -> ca.Function:
