@@ -13,7 +13,7 @@ from nmpcbench.compute.rollout import Rollout
 from nmpcbench.controllers.cacc.colony import Box
 from nmpcbench.controllers.cacc.config import Config, Settings, resolve
 from nmpcbench.controllers.cacc.fused import FusedLoop
-from nmpcbench.controllers.cacc.loops import InnerLoop, NumpyLoop
+from nmpcbench.controllers.cacc.loops import InnerLoop, LoopSpec, NumpyLoop
 from nmpcbench.controllers.cacc.propagation import sigma_v
 from nmpcbench.core.constraints import bounds
 from nmpcbench.core.interfaces import Problem, Step, check_measurement
@@ -113,9 +113,9 @@ class CACC:
         q_prior = 1.0 / np.maximum(np.diag(plant.P0), 1e-300)  # arrival cost scale P0^-1
         # the constraint term: each violation in its constraint's scale (core.constraints)
         q_con = 1.0 / bounds(plant.constraints)[2] if plant.constraints else None
-        self.loop: InnerLoop = LOOP_CLASSES[st.inner_loop](
-            self.rollout, self.box, st, nx, self.sequential,
-            np.concatenate([floor_x, floor_u]), weights, q_prior, st.eval_path, q_con)
+        spec = LoopSpec(self.rollout, self.box, st, nx, self.sequential,
+                        np.concatenate([floor_x, floor_u]), weights, q_prior, st.eval_path, q_con)
+        self.loop: InnerLoop = LOOP_CLASSES[st.inner_loop](spec)
         self.chi = self.loop.chi  # the colony (N, D), in the loop's memory
         self.eval_path = self.loop.path
 

@@ -58,12 +58,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from nmpcbench.compute.rollout import OUTPUTS, WEIGHT_DEFAULTS, Rollout, estimation_terms
+from nmpcbench.compute.rollout import OUTPUTS, WEIGHT_DEFAULTS, estimation_terms
 from nmpcbench.controllers.cacc import fused_graph as fg
-from nmpcbench.controllers.cacc.colony import Box
 from nmpcbench.controllers.cacc.compiling import compiled
-from nmpcbench.controllers.cacc.config import Settings
-from nmpcbench.controllers.cacc.loops import LoopResult
+from nmpcbench.controllers.cacc.loops import LoopResult, LoopSpec
 from nmpcbench.controllers.cacc.propagation import draw_noise, draw_propagation, sigma_v
 
 Evaluate = Callable[[ca.MX, ca.MX | None, dict[str, ca.MX]], ca.MX]
@@ -110,25 +108,15 @@ class FusedBuffers:
 
 
 class FusedLoop:
-    """The fused inner loop of one CACC configuration, bound to numpy buffers.
+    """The fused inner loop of one CACC configuration, bound to numpy buffers, built from a
+    :class:`~nmpcbench.controllers.cacc.loops.LoopSpec` (its ``path`` is the evaluation path
+    for :func:`compiled`)."""
 
-    Args:
-        rollout: the controller's rollout engine (batch N, horizon T_p).
-        box: the augmented-state box and bounds method.
-        st: resolved settings.
-        nx: number of state dimensions in the augmented state (0 in control-only mode).
-        sequential: ``coupling="sequential"`` with a state block.
-        floor: eq. 18 floor per dimension (D,) (zeros: none).
-        weights: eq. 13 weights in the order of the rollout's TERMS: the first five, or all
-            six with the constraint term (the loop ranks by as many terms as it gets weights).
-        q_prior: (n,) arrival-cost weights.
-        path: evaluation path for :func:`compiled`.
-        q_con: (n_con,) weights of the constraint term per constraint (None: no constraints).
-    """
-
-    def __init__(self, rollout: Rollout, box: Box, st: Settings, nx: int, sequential: bool,
-                 floor: np.ndarray, weights: np.ndarray, q_prior: np.ndarray,
-                 path: str, q_con: np.ndarray | None = None) -> None:
+    def __init__(self, spec: LoopSpec) -> None:
+        rollout, box, st, nx, sequential = (spec.rollout, spec.box, spec.st, spec.nx,
+                                            spec.sequential)
+        floor, weights, q_prior, path = spec.floor, spec.weights, spec.q_prior, spec.path
+        q_con = spec.q_con
         self.rollout, self.box, self.st, self.nx = rollout, box, st, nx
         self.sequential = sequential
         self.n_terms = weights.size

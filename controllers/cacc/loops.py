@@ -45,6 +45,36 @@ class LoopResult:
     J_min: float
 
 
+@dataclass(frozen=True)
+class LoopSpec:
+    """What an inner loop is built from (the controller assembles it once, at build).
+
+    Attributes:
+        rollout: the controller's rollout engine (batch N, horizon T_p).
+        box: the augmented-state box and bounds method.
+        st: resolved settings.
+        nx: state dimensions in the augmented state (0 in control-only mode).
+        sequential: ``coupling="sequential"`` with a state block.
+        floor: eq. 18 floor per dimension (D,) (zeros: none).
+        weights: eq. 13 weights in the order of the rollout's TERMS: the first five, or all
+            six with the constraint term (the loop ranks by as many terms as it gets weights).
+        q_prior: (n,) arrival-cost weights.
+        path: evaluation path.
+        q_con: (n_con,) weights of the constraint term per constraint (None: no constraints).
+    """
+
+    rollout: Rollout
+    box: Box
+    st: Settings
+    nx: int
+    sequential: bool
+    floor: np.ndarray
+    weights: np.ndarray
+    q_prior: np.ndarray
+    path: str
+    q_con: np.ndarray | None = None
+
+
 class InnerLoop(Protocol):
     """The l_max iterations of one CACC time step on the colony.
 
@@ -84,25 +114,14 @@ class InnerLoop(Protocol):
 
 
 class NumpyLoop:
-    """The reference inner loop: numpy on whole arrays, one rollout call per iteration.
+    """The reference inner loop: numpy on whole arrays, one rollout call per iteration,
+    built from a :class:`LoopSpec`."""
 
-    Args:
-        rollout: the controller's rollout engine (batch N, horizon T_p).
-        box: the augmented-state box and bounds method.
-        st: resolved settings.
-        nx: state dimensions in the augmented state (0 in control-only mode).
-        sequential: ``coupling="sequential"`` with a state block.
-        floor: eq. 18 floor per dimension (D,) (zeros: none).
-        weights: eq. 13 weights in the order of the rollout's TERMS: the first five, or all
-            six with the constraint term (the loop ranks by as many terms as it gets weights).
-        q_prior: (n,) arrival-cost weights.
-        path: evaluation path.
-        q_con: (n_con,) weights of the constraint term per constraint (None: no constraints).
-    """
-
-    def __init__(self, rollout: Rollout, box: Box, st: Settings, nx: int, sequential: bool,
-                 floor: np.ndarray, weights: np.ndarray, q_prior: np.ndarray, path: str,
-                 q_con: np.ndarray | None = None) -> None:
+    def __init__(self, spec: LoopSpec) -> None:
+        rollout, box, st, nx, sequential = (spec.rollout, spec.box, spec.st, spec.nx,
+                                            spec.sequential)
+        floor, weights, q_prior, path, q_con = (spec.floor, spec.weights, spec.q_prior,
+                                                spec.path, spec.q_con)
         self.st, self.box, self.nx, self.sequential = st, box, nx, sequential
         self.n_ants, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.s
         # input i of the horizon is the ant's input min(i, T_c - 1) (held after T_c)
