@@ -214,11 +214,29 @@ class SolverChain:
 
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray,
               ref: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
-        """The input to apply now (physical units, before clipping) and the step's info."""
+        """The input to apply now (physical units, before clipping) and the step's info.
+
+        The module docstring's steps: :meth:`_prepare` (1), :meth:`_screen` (2), the full
+        problem's :meth:`_solve_full` (2-3: the primary solver, then the retry), and
+        :meth:`_accept_full` or :meth:`_fall_back` (4)."""
+        self._prepare(x_hat, u_prev, ref)
+        info: dict[str, Any] = {}
+        if self._screen(info):
+            return self._apply(True, info, u_prev)
+        used = self._solve_full(info)
+        if used is not None:
+            self._accept_full(used, info)
+        else:
+            self._fall_back()
+        return self._apply(used is not None, info, u_prev)
+
+    def _prepare(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> None:
+        """Step 1: the initial stage (scaled) into the bounds and the warm start, the
+        reference into the parameters, the warm start's rates consistent with its inputs."""
         ocp, inp = self.ocp, self.primary.inp
         if not self.warm:
             self._start_cold()
-        nz, n = ocp.nz, self._n  # 1. initial stage, reference, consistent rates
+        nz, n = ocp.nz, self._n
         z0 = inp[_LBX][:nz]
         np.subtract(x_hat, ocp.z_offset[:n], out=z0[:n])
         np.subtract(u_prev, ocp.z_offset[n:], out=z0[n:])
@@ -227,47 +245,70 @@ class SolverChain:
         inp[_X0][:nz] = z0
         inp[_P][:] = ref
         self._make_consistent()
-        sc, info = self.screen, {}
-        if sc is not None:  # 2. screening: the problem without the constraints first
-            if sc.next:
-                info["screen"] = sc.run(inp)
-                if info["screen"] == "kept":
-                    info.update(status="Solve_Succeeded", success=True, iter=sc.iters,
-                                fallback=False, source="primary")
-                    self._accept(sc.x, sc.lam_x, sc.lam_g)
-                    return self._apply(True, info, u_prev)
-            else:
-                info["screen"] = "skipped"
+
+    def _screen(self, info: dict[str, Any]) -> bool:
+        """Step 2, screening: True where the reduced problem's plan was accepted (it is then
+        the plan and the next warm start, and ``info`` is complete but for ``source``)."""
+        sc = self.screen
+        if sc is None:
+            return False
+        if not sc.next:
+            info["screen"] = "skipped"
+            return False
+        info["screen"] = sc.run(self.primary.inp)
+        if info["screen"] != "kept":
+            return False
+        info.update(status="Solve_Succeeded", success=True, iter=sc.iters, fallback=False,
+                    source="primary")
+        self._accept(sc.x, sc.lam_x, sc.lam_g)
+        return True
+
+    def _solve_full(self, info: dict[str, Any]) -> _Bound | None:
+        """Steps 2-3 on the full problem: the primary solver, and where it fails the retry
+        from the same warm start; the solver whose solution is accepted, or None."""
+        sc = self.screen
         if sc is not None and info["screen"] == "failed" and self.retry is not None:
             # the primary solver did not converge without the constraints: straight to the
             # retry (module docstring)
             ok, status, iters = False, "screen_failed", sc.iters
         else:
-            ok, status, iters = self.primary.run()  # 2. primary solver
+            ok, status, iters = self.primary.run()
         info.update(status=status, success=ok, iter=iters, fallback=not ok)
-        used = self.primary
-        if not ok and self.retry is not None:  # 3. retry from the same warm start
-            rin = self.retry.inp
-            for i in (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0):
-                rin[i][:] = inp[i]
-            ok, info["retry_status"], _ = self.retry.run()
-            used = self.retry
-        if ok:  # 4. accept: new plan, next warm start shifted from it
-            out = used.out
-            if sc is not None:
-                sc.next = sc.inactive(out[_X])
-            self._accept(out[_X], out[_LAM_X], out[_LAM_G])
-            info["source"] = "primary" if used is self.primary else "ipopt_fallback"
-        else:  # ... or fall back, shifting the old warm start
-            if sc is not None:
-                sc.next = True
-            self.n_fallbacks += 1
-            self._plan_pos += 1
-            np.copyto(self._tmp_x, inp[_X0])
-            np.copyto(self._tmp_lx, inp[_LAM_X0])
-            np.copyto(self._tmp_g, inp[_LAM_G0])
-            self._shift(self._tmp_x, self._tmp_lx, self._tmp_g)
-        return self._apply(ok, info, u_prev)
+        if ok:
+            return self.primary
+        if self.retry is None:
+            return None
+        return self.retry if self._retry(info) else None
+
+    def _retry(self, info: dict[str, Any]) -> bool:
+        """Step 3: the retry solver from the primary's inputs; did it succeed?"""
+        inp, rin = self.primary.inp, self.retry.inp
+        for i in (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0):
+            rin[i][:] = inp[i]
+        ok, info["retry_status"], _ = self.retry.run()
+        return ok
+
+    def _accept_full(self, used: _Bound, info: dict[str, Any]) -> None:
+        """Step 4, accepted: ``used``'s solution is the plan and, shifted, the next warm
+        start; screening runs next step where no constraint of the plan is active."""
+        out = used.out
+        if self.screen is not None:
+            self.screen.next = self.screen.inactive(out[_X])
+        self._accept(out[_X], out[_LAM_X], out[_LAM_G])
+        info["source"] = "primary" if used is self.primary else "ipopt_fallback"
+
+    def _fall_back(self) -> None:
+        """Step 4, every solver failed: the old warm start shifted by one stage, the plan one
+        step older (:meth:`_apply` takes its next input or holds)."""
+        inp = self.primary.inp
+        if self.screen is not None:
+            self.screen.next = True
+        self.n_fallbacks += 1
+        self._plan_pos += 1
+        np.copyto(self._tmp_x, inp[_X0])
+        np.copyto(self._tmp_lx, inp[_LAM_X0])
+        np.copyto(self._tmp_g, inp[_LAM_G0])
+        self._shift(self._tmp_x, self._tmp_lx, self._tmp_g)
 
     def _accept(self, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
         """``x`` becomes the plan, and shifted by one stage, the next warm start."""
