@@ -6,7 +6,8 @@
 Cases: the paper's five NMPC cases (CSTR 6.5 and 15 min, cart and spring 16 s, quadrotor case 1
 with the true state and case 2, as ``studies/paper_table5.toml``) and the seven cases of
 ``studies/benchmarks.toml`` with that study's horizons (cart-pole stabilize 50 and swing-up 75
-steps, quadruple tank non-minimum phase 80; elsewhere the controller's default). NMPC with the
+steps, quadruple tank non-minimum phase 80; elsewhere the controller's default; configuration
+``study`` adds the solver that study sets, :data:`STUDY_PARAMS`). NMPC with the
 EKF (quadrotor case 1: the true state), on held-out seeds 10000.. (the studies evaluate seeds
 0..~6000, so nothing here is chosen on them).
 
@@ -18,8 +19,9 @@ Per case and configuration (over all steps of all seeds, the first step of each 
 of the times: it includes CasADi's first-call setup):
 - ``iter``: SQP iterations per step (the screening solve's plus the full problem's, where both
   ran), median, p95 and max; ``iter_fail``: steps where the primary solver failed;
-- ``retry``: steps where the IPOPT retry ran, ``unrecovered``: steps whose input came from no
-  converged solve (plan fallback or hold);
+- ``retry``: steps where a retry ran (``ipopt_runs``: IPOPT among them; ``exact_fallback``:
+  steps whose input the exact-Hessian SQP retry made), ``unrecovered``: steps whose input
+  came from no converged solve (plan fallback or hold);
 - statuses of the primary solver, counted;
 - step time (``controller.step``, estimator included): median, p95, max (ms) and p95/median;
 - ``solver_share``: time inside the NLP solvers (primary, screening and retry ``nlpsol``
@@ -67,8 +69,17 @@ CASES = {  # label: (plant, case, estimator, NMPC parameters of the study)
     "bio-set": ("bioreactor", "setpoint", "ekf", {}),
     "bio-unst": ("bioreactor", "unstable", "ekf", {}),
 }
+#: the solver ``studies/benchmarks.toml`` sets per case (config ``"study"``)
+STUDY_PARAMS = {"cartpole-swing": {"solver": "fatrop"}, "qt-nonmin": {"solver": "fatrop"},
+                "bio-unst": {"solver": "fatrop"}}
 CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
     "default": {},  # the controller's defaults, whatever they are
+    "study": {},  # the defaults and the study's solver (STUDY_PARAMS)
+    "exact-retry": {"retry": "exact-ipopt"},  # GN SQP, then exact-Hessian SQP, then IPOPT
+    "exact-retry-15": {"retry": "exact-ipopt", "max_iter": 15},
+    "exact-retry-10": {"retry": "exact-ipopt", "max_iter": 10},
+    "screen-hpipm": {"screen_qp_solver": "hpipm"},  # screening on HPIPM, as the full problem
+    "screen-qrqp": {"screen_qp_solver": "qrqp"},  # screening on qrqp, the full problem on HPIPM
     "before": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
                "dual_tol": "scaled", "eval_path": "interpreted"},  # the defaults, spelled out
     "compiled": {"eval_path": "compiled"},  # the defaults on compiled NLP functions
@@ -99,6 +110,7 @@ class _Timer:
     def __init__(self) -> None:
         self.solver_s = 0.0
         self.iters = 0
+        self.ipopt_runs = 0
         self._orig = chain._Bound.run
         timer = self
 
@@ -108,6 +120,8 @@ class _Timer:
             timer.solver_s += time.perf_counter() - t0
             if bound.solver.name != "ipopt" or not timer._primary_is_sqp:
                 timer.iters += max(out[2], 0)
+            else:  # the IPOPT retry of another primary solver
+                timer.ipopt_runs += 1
             return out
 
         self._run = run
@@ -126,22 +140,29 @@ class _Timer:
         return out
 
 
+def ctrl_solver(loop: ClosedLoop) -> str:
+    """The NMPC's primary solver (``sqp``, ``rti``, ``ipopt`` or ``fatrop``)."""
+    return loop.controller.config.solver
+
+
 def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]:
     """Every configuration on every seed of ``case``, interleaved by seed."""
     name, plant_case, est, params = CASES[case]
     plant = create_plant(name, plant_case)
     loops = {}
     for c in configs:
-        ctrl = create_controller("nmpc", {**params, **CONFIGS[c], "estimator": est,
+        study = STUDY_PARAMS.get(case, {}) if c == "study" else {}
+        ctrl = create_controller("nmpc", {**params, **CONFIGS[c], **study, "estimator": est,
                                           "stats": "always"})
         loops[c] = ClosedLoop(plant, ctrl)
-    per = {c: {"iter": [], "fail": 0, "retry": 0, "unrec": 0, "status": Counter(),
+    per = {c: {"iter": [], "fail": 0, "retry": 0, "ipopt": 0, "exact": 0, "unrec": 0,
+               "status": Counter(),
                "step": [], "solver": [], "cpu": [], "ise": []} for c in configs}
     timer = _Timer()
     for seed in seeds:
         for c in configs:
             loop, acc = loops[c], per[c]
-            timer._primary_is_sqp = CONFIGS[c].get("solver", "sqp") != "ipopt"
+            timer._primary_is_sqp = ctrl_solver(loop) != "ipopt"
             ctrl = loop.controller
             orig_step = ctrl.step
             solver_t: list[float] = []
@@ -159,13 +180,16 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
                 return out
 
             ctrl.step = step
+            ipopt_before = timer.ipopt_runs
             with timer:
                 run = loop.run(seed)
+            acc["ipopt"] += timer.ipopt_runs - ipopt_before
             del ctrl.step
             infos = run.info
             acc["iter"] += iters[1:]
             acc["fail"] += sum(bool(i["fallback"]) for i in infos)
             acc["retry"] += sum("retry_status" in i for i in infos)
+            acc["exact"] += sum(i["source"] == "exact_fallback" for i in infos)
             acc["unrec"] += sum(i["source"] in ("plan_fallback", "hold") for i in infos)
             acc["status"].update(str(i["status"]) for i in infos)
             acc["step"] += run.step_time[1:].tolist()
@@ -183,7 +207,8 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
             "steps": int(st.size + len(seeds)),
             "iter_median": float(np.median(it)), "iter_p95": float(np.percentile(it, 95)),
             "iter_max": int(it.max()), "iter_mean": float(it.mean()),
-            "iter_fail": a["fail"], "retry": a["retry"], "unrecovered": a["unrec"],
+            "iter_fail": a["fail"], "retry": a["retry"], "ipopt_runs": a["ipopt"],
+            "exact_fallback": a["exact"], "unrecovered": a["unrec"],
             "status": dict(a["status"].most_common()),
             "step_ms_median": float(np.median(st)), "step_ms_p95": float(np.percentile(st, 95)),
             "step_ms_max": float(st.max()),
@@ -202,14 +227,15 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
 
 def print_table(case: str, rows: dict[str, dict]) -> None:
     print(f"\n{case}:")
-    print(f"  {'config':8s} {'steps':>6s} {'it med':>6s} {'it p95':>6s} {'it max':>6s} "
-          f"{'fail':>5s} {'retry':>5s} {'unrec':>5s} {'med ms':>7s} {'p95 ms':>7s} "
+    print(f"  {'config':14s} {'steps':>6s} {'it med':>6s} {'it p95':>6s} {'it max':>6s} "
+          f"{'fail':>5s} {'retry':>5s} {'ipopt':>5s} {'unrec':>5s} {'med ms':>7s} {'p95 ms':>7s} "
           f"{'max ms':>8s} {'p95/med':>7s} {'solver':>6s} {'cpu med':>7s} {'cpu p95':>7s} "
           f"{'cpu p/m':>7s} {'ISE mean':>10s} {'dISE':>8s}  status")
     for c, r in rows.items():
         d = next((v for k, v in r.items() if k.startswith("ise_rel_diff")), np.nan)
-        print(f"  {c:8s} {r['steps']:6d} {r['iter_median']:6.1f} {r['iter_p95']:6.1f} "
-              f"{r['iter_max']:6d} {r['iter_fail']:5d} {r['retry']:5d} {r['unrecovered']:5d} "
+        print(f"  {c:14s} {r['steps']:6d} {r['iter_median']:6.1f} {r['iter_p95']:6.1f} "
+              f"{r['iter_max']:6d} {r['iter_fail']:5d} {r['retry']:5d} {r['ipopt_runs']:5d} "
+              f"{r['unrecovered']:5d} "
               f"{r['step_ms_median']:7.3f} {r['step_ms_p95']:7.3f} {r['step_ms_max']:8.2f} "
               f"{r['p95_over_median']:7.2f} {r['solver_share']:6.1%} {r['cpu_ms_median']:7.3f} "
               f"{r['cpu_ms_p95']:7.3f} {r['cpu_p95_over_median']:7.2f} {r['ise_mean']:10.5g} "

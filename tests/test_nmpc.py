@@ -180,6 +180,42 @@ def test_failed_fast_solve_is_retried_with_ipopt_from_the_same_warm_start(cstr):
     np.testing.assert_allclose(st.u, plan[1])
 
 
+def test_exact_ipopt_retry_runs_the_exact_sqp_first_then_ipopt(cstr):
+    y = np.array([449.0])
+    ctrl = _reset(cstr, {"solver": "sqp", "retry": "exact-ipopt"})
+    ref = _reset(cstr, {"solver": "ipopt"})
+    exact, ipopt = ctrl.chain.retries
+    assert exact.solver.name == "sqp" and ipopt.solver.name == "ipopt"
+    assert ctrl.chain.retry is ipopt  # the last resort
+    for k in range(3):
+        ctrl.step(k, y), ref.step(k, y)
+    _fail(ctrl.chain.primary)
+    st = ctrl.step(3, y)
+    assert st.info["source"] == "exact_fallback" and st.info["fallback"]
+    for mine, theirs in zip(exact.inp, ctrl.chain.primary.seen, strict=True):
+        np.testing.assert_array_equal(mine, theirs)  # the exact SQP started where GN did
+    np.testing.assert_allclose(st.u, ref.step(3, y).u, rtol=1e-6)
+    _fail(exact)  # the exact SQP fails too: IPOPT, from the same warm start
+    st = ctrl.step(4, y)
+    assert st.info["source"] == "ipopt_fallback"
+    for mine, theirs in zip(ipopt.inp, ctrl.chain.primary.seen, strict=True):
+        np.testing.assert_array_equal(mine, theirs)
+    np.testing.assert_allclose(st.u, ref.step(4, y).u, rtol=1e-6)
+    _fail(ipopt)  # all three fail: the plan IPOPT made
+    plan = ctrl.chain.plan.copy()
+    st = ctrl.step(5, y)
+    assert st.info["source"] == "plan_fallback" and st.info["retry_status"] == "forced failure"
+    np.testing.assert_allclose(st.u, plan[1])
+
+
+def test_exact_ipopt_retry_needs_a_gauss_newton_sqp(cstr):
+    """Where the primary is not the Gauss-Newton SQP, the exact SQP is no retry: IPOPT only."""
+    for params in ({"solver": "sqp", "hessian": "exact"}, {"solver": "fatrop"},
+                   {"solver": "rti"}):
+        ctrl = _reset(cstr, {**params, "retry": "exact-ipopt"})
+        assert [b.solver.name for b in ctrl.chain.retries] == ["ipopt"], params
+
+
 @pytest.mark.parametrize("solver", ["sqp", "fatrop"])
 def test_stats_on_failure_only_changes_the_record(cstr, solver):
     runs = {st: simulate(cstr, create_controller("nmpc", {"solver": solver, "stats": st}), 0,

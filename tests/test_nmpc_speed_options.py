@@ -6,6 +6,8 @@
 - ``qp_solver``: ``qrqp`` and the default ``hpipm`` give the same closed loop within the
   solver tolerance where no constraint binds (measured, CSTR 6.5 min, seed 10000: inputs within
   1e-7 of the input range; asserted 1e-5).
+- ``screen_qp_solver = "qrqp"``: the same for the screening solve alone (the full problem
+  stays on HPIPM).
 - ``solver_options = {"qpsol_options": {...}}`` is merged into the QP solver's options (HPIPM
   keeps its stage structure: without it HPIPM refuses the problem) and does not move the
   solution beyond the tolerance.
@@ -69,6 +71,24 @@ def test_qrqp_and_hpipm_give_the_same_closed_loop(cstr):
         assert not any(i["fallback"] for i in run.info)
         u[qp] = run.u
     assert np.max(np.abs(u["qrqp"] - u["hpipm"])) < 1e-5 * float(np.max(cstr.u_max - cstr.u_min))
+
+
+def test_screening_on_qrqp_keeps_the_closed_loop(cstr):
+    """``screen_qp_solver``: the screening solve on qrqp, the full problem on HPIPM; the same
+    plans within the tolerance (as qrqp against hpipm above)."""
+    u = {}
+    for qp in ("same", "qrqp"):
+        ctrl = create_controller("nmpc", {"screen_qp_solver": qp})
+        run = ClosedLoop(cstr, ctrl).run(10000)
+        assert not any(i["fallback"] for i in run.info)
+        assert {i["screen"] for i in run.info} == {"kept"}  # the screening solve ran
+        names = (ctrl.chain.screen.bound.solver.fn.name(), ctrl.chain.primary.solver.fn.name())
+        assert names == ({"same": "nmpc_sqp_hpipm", "qrqp": "nmpc_sqp_qrqp"}[qp],
+                         "nmpc_sqp_hpipm")
+        u[qp] = run.u
+    assert np.max(np.abs(u["qrqp"] - u["same"])) < 1e-5 * float(np.max(cstr.u_max - cstr.u_min))
+    with pytest.raises(ConfigError, match="screen_qp_solver"):
+        create_controller("nmpc", {"screen_qp_solver": "daqp"})
 
 
 def test_qp_options_are_merged_into_the_qp_solvers_own(cstr):

@@ -19,16 +19,18 @@ Per call of :meth:`SolverChain.solve` (steps 2-4 of the controller's step):
    filter; the primary's ``status`` is then ``"screen_failed"``), ``"skipped"``;
    then run the primary solver from the warm start (the previous solution and multipliers
    shifted by one stage, or the cold guess with ``warm_start = "none"``);
-3. if it fails (its own status, an exception, or a non-finite result) and a retry solver is
-   given (IPOPT by default), run that from the *same* warm start;
+3. if it fails (its own status, an exception, or a non-finite result) and retry solvers are
+   given (IPOPT by default; ``retry = "exact-ipopt"``: the SQP with the exact Hessian, then
+   IPOPT), run them in turn from the *same* warm start until one succeeds;
 4. an accepted solution becomes the plan and, shifted by one stage, the next warm start;
    otherwise apply the next input of the last accepted plan (``fallback = "plan"``) or hold
    u(k-1) (``"hold"``, also once the plan is used up), and shift the old warm start.
 
 ``info`` of every step: ``status``, ``iter``, ``success`` of the primary solver, ``fallback``
 (the primary failed), ``source``: which produced the applied input, one of
-:data:`SOURCES` (``"primary"``, ``"ipopt_fallback"``, ``"plan_fallback"``, ``"hold"``), and
-``retry_status`` where the retry ran. Study tables count these values per run.
+:data:`SOURCES` (``"primary"``, ``"exact_fallback"``, ``"ipopt_fallback"``,
+``"plan_fallback"``, ``"hold"``), and ``retry_status`` where a retry ran (the last one's
+status). Study tables count these values per run.
 
 Speed: every array the solvers read is a preallocated buffer (``Function.buffer``), written in
 place; shifting is ``np.take`` into those buffers. Nothing is allocated per step but the
@@ -37,6 +39,7 @@ info dict, the applied input and what numpy's small operations allocate.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -46,7 +49,9 @@ from nmpcbench.compute.codegen import Buffered
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
 from nmpcbench.controllers.nmpc.solvers import NlpSolver
 
-SOURCES = ("primary", "ipopt_fallback", "plan_fallback", "hold")
+SOURCES = ("primary", "exact_fallback", "ipopt_fallback", "plan_fallback", "hold")
+#: ``source`` of a step whose input a retry solver made, by the solver's name
+_RETRY_SOURCE = {"sqp": "exact_fallback", "ipopt": "ipopt_fallback"}
 
 # nlpsol's input and output order
 _X0, _P, _LBX, _UBX, _LBG, _UBG, _LAM_X0, _LAM_G0 = range(8)
@@ -115,7 +120,8 @@ class SolverChain:
     Args:
         ocp: the built problem.
         primary: the solver tried first; retry: tried from the same warm start when the
-            primary fails (None: no retry).
+            primary fails, a solver or several in turn (None or empty: no retry; an SQP
+            retry is the exact-Hessian one, an ``"exact_fallback"``).
         fallback: ``"plan"`` or ``"hold"`` when every solver failed.
         warm: shift the last solution into the next warm start (False: the cold guess
             every step, multipliers zero).
@@ -125,12 +131,16 @@ class SolverChain:
         tol: the solvers' tolerance: a row within it of its bound counts as active.
     """
 
-    def __init__(self, ocp: Ocp, primary: NlpSolver, retry: NlpSolver | None, fallback: str,
+    def __init__(self, ocp: Ocp, primary: NlpSolver,
+                 retry: NlpSolver | Sequence[NlpSolver] | None, fallback: str,
                  warm: bool, cold_guess: np.ndarray,
                  screen: tuple[Screen, NlpSolver] | None = None, tol: float = 1e-6) -> None:
         self.ocp, self.fallback, self.warm = ocp, fallback, warm
         self.primary = _Bound(primary)
-        self.retry = _Bound(retry) if retry is not None else None
+        solvers = () if retry is None else (retry,) if isinstance(retry, NlpSolver) else retry
+        self.retries = tuple(_Bound(r) for r in solvers)
+        #: the last resort (IPOPT by default), or None
+        self.retry = self.retries[-1] if self.retries else None
         self.screen: _Screening | None = (
             _Screening(ocp, screen[0], screen[1], tol) if screen is not None else None)
         self._cold = cold_guess.copy()
@@ -151,9 +161,7 @@ class SolverChain:
     def reset(self) -> None:
         """A new episode: the cold guess, zero multipliers, no accepted plan yet."""
         ocp = self.ocp
-        for b in (self.primary, self.retry):
-            if b is None:
-                continue
+        for b in (self.primary, *self.retries):
             b.inp[_LBX][:] = ocp.lbx
             b.inp[_UBX][:] = ocp.ubx
             b.inp[_LBG][:] = ocp.lbg
@@ -267,7 +275,7 @@ class SolverChain:
         """Steps 2-3 on the full problem: the primary solver, and where it fails the retry
         from the same warm start; the solver whose solution is accepted, or None."""
         sc = self.screen
-        if sc is not None and info["screen"] == "failed" and self.retry is not None:
+        if sc is not None and info["screen"] == "failed" and self.retries:
             # the primary solver did not converge without the constraints: straight to the
             # retry (module docstring)
             ok, status, iters = False, "screen_failed", sc.iters
@@ -276,17 +284,20 @@ class SolverChain:
         info.update(status=status, success=ok, iter=iters, fallback=not ok)
         if ok:
             return self.primary
-        if self.retry is None:
-            return None
-        return self.retry if self._retry(info) else None
+        return self._retry(info)
 
-    def _retry(self, info: dict[str, Any]) -> bool:
-        """Step 3: the retry solver from the primary's inputs; did it succeed?"""
-        inp, rin = self.primary.inp, self.retry.inp
-        for i in (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0):
-            rin[i][:] = inp[i]
-        ok, info["retry_status"], _ = self.retry.run()
-        return ok
+    def _retry(self, info: dict[str, Any]) -> _Bound | None:
+        """Step 3: the retry solvers in turn from the primary's inputs; the first that
+        succeeds, or None."""
+        inp = self.primary.inp
+        for retry in self.retries:
+            rin = retry.inp
+            for i in (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0):
+                rin[i][:] = inp[i]
+            ok, info["retry_status"], _ = retry.run()
+            if ok:
+                return retry
+        return None
 
     def _accept_full(self, used: _Bound, info: dict[str, Any]) -> None:
         """Step 4, accepted: ``used``'s solution is the plan and, shifted, the next warm
@@ -295,7 +306,8 @@ class SolverChain:
         if self.screen is not None:
             self.screen.next = self.screen.inactive(out[_X])
         self._accept(out[_X], out[_LAM_X], out[_LAM_G])
-        info["source"] = "primary" if used is self.primary else "ipopt_fallback"
+        info["source"] = ("primary" if used is self.primary
+                          else _RETRY_SOURCE[used.solver.name])
 
     def _fall_back(self) -> None:
         """Step 4, every solver failed: the old warm start shifted by one stage, the plan one

@@ -7,7 +7,8 @@ One control step (``NMPC.step``):
 3. solve the OCP of :mod:`nmpcbench.controllers.nmpc.ocp` (eq. 5) from the warm start (the
    previous solution and multipliers shifted by one stage) with the initial stage
    ``z_0 = (x_hat(k), u(k-1))``; if the solver fails, retry with IPOPT from the same warm
-   start (``retry = "ipopt"``);
+   start (``retry = "ipopt"``; ``"exact-ipopt"``: first the SQP with the exact Hessian, then
+   IPOPT, where the primary is the Gauss-Newton SQP);
 4. accept the solution, or fall back: apply the next input of the last accepted plan
    (``fallback = "plan"``, i.e. the previous plan shifted), or hold the last input
    (``"hold"``, also once the plan is used up). Steps 3-4 are
@@ -147,13 +148,14 @@ class NMPC:
         du_max: float | tuple[float, ...] | None = None
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
+        screen_qp_solver: Literal["same", "qrqp", "osqp", "qpoases", "hpipm"] = "same"
         max_iter: int | None = None
         hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
         scaling: Literal["box", "none"] = "box"
         dual_tol: Literal["absolute", "scaled"] = "scaled"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
-        retry: Literal["ipopt", "none"] = "ipopt"
+        retry: Literal["ipopt", "exact-ipopt", "none"] = "ipopt"
         stats: Literal["on_failure", "always"] = "on_failure"
         fallback: Literal["plan", "hold"] = "plan"
         constraints: Literal["soft", "hard", "as_declared", "none"] = "soft"
@@ -234,12 +236,17 @@ class NMPC:
         max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, solver, qp_solver, max_iter, c.tol, warm,
                               c.solver_options, c.stats, self.hessian, c.dual_tol, c.eval_path)
-        retry = (make_solver(ocp, "ipopt", qp_solver, c.max_iter or MAX_ITER["ipopt"], c.tol,
-                             warm)
-                 if c.retry == "ipopt" and solver != "ipopt" else None)
+        retry = []
+        if c.retry == "exact-ipopt" and solver == "sqp" and self.hessian != "exact":
+            retry.append(make_solver(ocp, "sqp", qp_solver, max_iter, c.tol, warm,
+                                     c.solver_options, "always", "exact", c.dual_tol))
+        if c.retry != "none" and solver != "ipopt":
+            retry.append(make_solver(ocp, "ipopt", qp_solver, c.max_iter or MAX_ITER["ipopt"],
+                                     c.tol, warm))
         red = build_screen(model, problem, spec, ocp) if screening == "on" else None
+        screen_qp = qp_solver if c.screen_qp_solver == "same" else c.screen_qp_solver
         screen = None if red is None else (red, make_solver(
-            red.ocp, solver, qp_solver, max_iter, c.tol, warm, c.solver_options,
+            red.ocp, solver, screen_qp, max_iter, c.tol, warm, c.solver_options,
             c.stats, self.hessian, c.dual_tol, c.eval_path))
         self.solver = primary.fn
         self.estimating.build(problem)
