@@ -73,6 +73,8 @@ CONFIGS = {
     "hpipm": {"qp_solver": "hpipm"},
     "compiled": {"eval_path": "compiled"},
     "qrqp-compiled": {"qp_solver": "qrqp", "eval_path": "compiled"},
+    "screen-hpipm": {"screen_qp_solver": "hpipm"},  # screening on HPIPM, as the full problem
+    "screen-qrqp": {"screen_qp_solver": "qrqp"},  # screening on qrqp, the full problem on HPIPM
 }
 
 

@@ -69,10 +69,11 @@ def _first_failed_solve(plant, params, seed):
 
 def test_gauss_newton_converges_where_the_exact_hessian_does_not():
     plant = create_plant("bioreactor", "unstable")
-    # with HPIPM (the QP solver whose QPs of the indefinite exact Hessian fail here; qrqp's
-    # active set copes with this seed)
+    # with HPIPM, the screening solve too (the QP solver whose QPs of the indefinite exact
+    # Hessian fail here; qrqp's active set copes with this seed)
     ctrl, caught = _first_failed_solve(plant, {"hessian": "exact", "dual_tol": "absolute",
-                                               "qp_solver": "hpipm"}, 10000)
+                                               "qp_solver": "hpipm",
+                                               "screen_qp_solver": "same"}, 10000)
     assert caught, "the exact-Hessian SQP no longer fails on this seed: pick another case"
     bound, inputs, out = caught[0]
     assert out[1] == "Maximum_Iterations_Exceeded" and out[2] == 30

@@ -67,7 +67,8 @@ def test_compiled_path_follows_the_interpreted_override(cstr, monkeypatch):
 def test_qrqp_and_hpipm_give_the_same_closed_loop(cstr):
     u = {}
     for qp in ("qrqp", "hpipm"):
-        run = ClosedLoop(cstr, create_controller("nmpc", {"qp_solver": qp})).run(10000)
+        ctrl = create_controller("nmpc", {"qp_solver": qp, "screen_qp_solver": "same"})
+        run = ClosedLoop(cstr, ctrl).run(10000)
         assert not any(i["fallback"] for i in run.info)
         u[qp] = run.u
     assert np.max(np.abs(u["qrqp"] - u["hpipm"])) < 1e-5 * float(np.max(cstr.u_max - cstr.u_min))

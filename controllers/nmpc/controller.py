@@ -18,23 +18,28 @@ One control step (``NMPC.step``):
 5. apply the first planned input u(k).
 
 The default solver is ``sqp`` (CasADi's ``sqpmethod``) with the Gauss-Newton Hessian of the
-cost's least-squares residuals (``hessian = "gauss-newton"``, :func:`.ocp.gauss_newton_hessian`:
-convex QPs with the stage structure), a dual tolerance scaled by the cost's curvature
-(``dual_tol = "scaled"``: the absolute 1e-6 asked for steps of 1e-10 in the scaled variables),
-the ``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started, with IPOPT as
-the retry. Why: the exact Hessian is indefinite on the harder plants, where the line search
-rejected its steps until the iteration limit and IPOPT retried; Gauss-Newton converges where
-it did not, in the same or fewer iterations everywhere, to the same closed loop within the
-tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active set) takes the same SQP iterations
-at less CPU time per step where no plant constraint binds (CasADi's wheels build HPIPM on
-BLASFEO's generic kernels), but where the L1 slacks of an active soft constraint enter the QP
-it stops short of the SQP's tolerance and the SQP runs into its iteration limit, so it is not
-the default. ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options; ``scaling =
-"none"`` solves in physical units (the same OCP, for comparison). ``fatrop`` has the smallest
-p95 step time on the long-horizon cases (a primal warm start, a few interior-point iterations
-each step), SQP the smallest median elsewhere; ``rti`` one iteration per step; IPOPT stays an
-option. The measurements: ``benchmarks/bench_nmpc_solvers.py``, ``bench_nmpc_cases.py``
-and ``benchmarks/results/nmpc_notes.md``.
+cost's least-squares residuals (``hessian = "gauss-newton"``,
+:func:`.ocp.gauss_newton_hessian`: convex QPs with the stage structure), a dual tolerance
+scaled by the cost's curvature (``dual_tol = "scaled"``: the absolute 1e-6 asked for steps of
+1e-10 in the scaled variables), the ``hpipm`` QP solver (Riccati recursion on the stage
+structure), warm-started, with IPOPT as the retry. Why: the exact Hessian is indefinite on the
+harder plants, where the line search rejected its steps until the iteration limit and IPOPT
+retried; Gauss-Newton converges where it did not, in the same or fewer iterations everywhere,
+to the same closed loop within the tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active
+set) takes the same SQP iterations at less CPU time per step where no plant constraint binds
+(CasADi's wheels build HPIPM on BLASFEO's generic kernels), but where the L1 slacks of an
+active soft constraint enter the QP it stops short of the SQP's tolerance and the SQP runs into
+its iteration limit, so it is not the full problem's default. The screening solve's problem has
+no slacks: it runs on qrqp (``screen_qp_solver = "qrqp"``, default; ``"same"``: on
+``qp_solver``), which cut the median CPU time per step on 9 of the 12 shipped cases (the other
+three, ~0.2 ms steps, moved either way) and the p95 on 10-11 (two held-out seeds; the non-
+minimum-phase quadruple tank's p95 did not fall, see ``nmpc_notes.md``). ``hessian = "exact"``
+and ``dual_tol = "absolute"`` remain options; ``scaling = "none"`` solves in physical units
+(the same OCP, for comparison). ``fatrop`` has the smallest p95 step time on the long-horizon
+cases (a primal warm start, a few interior-point iterations each step), SQP the smallest median
+elsewhere; ``rti`` one iteration per step; IPOPT stays an option. The measurements:
+``benchmarks/bench_nmpc_solvers.py``, ``bench_nmpc_cases.py`` and
+``benchmarks/results/nmpc_notes.md``.
 
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
@@ -134,7 +139,8 @@ class NMPC:
         (None: Table 2's T_p, or from the plant); ``du_max`` in input units per step. Solvers,
         ``retry`` and ``stats``: :mod:`nmpcbench.controllers.nmpc.solvers` and the module
         docstring; ``constraints``, ``constraint_weight`` (rho of the L1 penalty per constraint
-        scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring.
+        scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring;
+        ``screen_qp_solver``: the screening solve's QP solver (``"same"``: ``qp_solver``).
         ``robust``: ``{ parameters = { name = [values, nominal first] }, horizon = 1, solver =
         "sqp" | "ipopt" }``, multi-stage robust NMPC (:mod:`.multistage`); None: nominal."""
 
@@ -148,7 +154,7 @@ class NMPC:
         du_max: float | tuple[float, ...] | None = None
         solver: Literal["ipopt", "sqp", "rti", "fatrop"] = "sqp"
         qp_solver: Literal["qrqp", "osqp", "qpoases", "hpipm"] = "hpipm"
-        screen_qp_solver: Literal["same", "qrqp", "osqp", "qpoases", "hpipm"] = "same"
+        screen_qp_solver: Literal["same", "qrqp", "osqp", "qpoases", "hpipm"] = "qrqp"
         max_iter: int | None = None
         hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
         scaling: Literal["box", "none"] = "box"
