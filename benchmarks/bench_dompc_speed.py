@@ -34,7 +34,9 @@ times over ``--steps`` steps. Timed: the whole ``make_step`` call (do-mpc) and
 first step of each repeat is left out (both build lazily on the first call). Printed:
 median, p95 and max per loop and the ratio of medians do-mpc / ours, wall and CPU (CPU is
 the steadier one on a loaded machine). Every configuration of ``--configs`` is one more of
-our loops in the rotation (``CONFIGS``).
+our loops in the rotation (``CONFIGS``); ``before`` is the default path before the screening
+solve moved to qrqp and the NLP's subexpressions were shared (``solvers.shared_nlp``),
+``no-cse`` the defaults without the sharing.
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ import casadi as ca
 import numpy as np
 from _results import add_output_args, output_path, write_results
 
+from nmpcbench.controllers.nmpc import solvers
 from nmpcbench.core.constraints import Constraint
 from nmpcbench.core.simulate import controller_rng, make_problem
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -75,7 +78,12 @@ CONFIGS = {
     "qrqp-compiled": {"qp_solver": "qrqp", "eval_path": "compiled"},
     "screen-hpipm": {"screen_qp_solver": "hpipm"},  # screening on HPIPM, as the full problem
     "screen-qrqp": {"screen_qp_solver": "qrqp"},  # screening on qrqp, the full problem on HPIPM
+    # the defaults before: screening on HPIPM, the NLP's subexpressions not shared (PLAIN_NLP)
+    "before": {"screen_qp_solver": "hpipm"},
+    "no-cse": {},  # the defaults, the NLP's subexpressions not shared
 }
+#: configurations built on the NLP as the OCP gives it (solvers.shared_nlp switched off)
+PLAIN_NLP = {"before", "no-cse"}
 
 
 def our_plant():
@@ -164,7 +172,13 @@ def run(steps: int, repeats: int, configs: list[str]) -> dict:
         loops = {"do-mpc": build_dompc()}
         for c in configs:
             ctrl = create_controller("nmpc", {**SAME_OCP, **CONFIGS[c]})
-            ctrl.build(problem)
+            shared = solvers.shared_nlp
+            if c in PLAIN_NLP:
+                solvers.shared_nlp = lambda nlp: nlp
+            try:
+                ctrl.build(problem)
+            finally:
+                solvers.shared_nlp = shared
             ctrl.reset(controller_rng(rep))
             loops[c] = ctrl
         x = {n: np.array(X0) for n in names}

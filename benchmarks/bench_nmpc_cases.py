@@ -80,8 +80,9 @@ CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
     "exact-retry-10": {"retry": "exact-ipopt", "max_iter": 10},
     "screen-hpipm": {"screen_qp_solver": "hpipm"},  # screening on HPIPM, as the full problem
     "screen-qrqp": {"screen_qp_solver": "qrqp"},  # screening on qrqp, the full problem on HPIPM
-    "before": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "gauss-newton",
-               "dual_tol": "scaled", "eval_path": "interpreted"},  # the defaults, spelled out
+    # the defaults before the screening solve moved to qrqp, spelled out
+    "before": {"solver": "sqp", "qp_solver": "hpipm", "screen_qp_solver": "hpipm",
+               "hessian": "gauss-newton", "dual_tol": "scaled", "eval_path": "interpreted"},
     "compiled": {"eval_path": "compiled"},  # the defaults on compiled NLP functions
     "qrqp-compiled": {"qp_solver": "qrqp", "eval_path": "compiled"},
     "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",

@@ -8,6 +8,8 @@
   1e-7 of the input range; asserted 1e-5).
 - ``screen_qp_solver = "qrqp"``: the same for the screening solve alone (the full problem
   stays on HPIPM).
+- ``solvers.shared_nlp`` (every solver's NLP): the same numbers to the last bit, fewer
+  instructions where RK4 repeats itself.
 - ``solver_options = {"qpsol_options": {...}}`` is merged into the QP solver's options (HPIPM
   keeps its stage structure: without it HPIPM refuses the problem) and does not move the
   solution beyond the tolerance.
@@ -15,14 +17,15 @@
   badly-scaled one) without the IPOPT retry in most steps and without a plan fallback.
 """
 
+import casadi as ca
 import numpy as np
 import pytest
 from plants_testonly import TESTONLY
 
-from nmpcbench.controllers.nmpc.solvers import make_solver
+from nmpcbench.controllers.nmpc.solvers import make_solver, shared_nlp
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.core.simulate import ClosedLoop
-from nmpcbench.plugins.registry import create_controller
+from nmpcbench.core.simulate import ClosedLoop, make_problem
+from nmpcbench.plugins.registry import create_controller, create_plant
 
 NAMES = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0")
 
@@ -111,3 +114,31 @@ def test_defaults_converge_on_the_testonly_plants(name):
     sources = [i["source"] for i in run.info]
     assert sources.count("primary") >= 0.9 * len(sources), (name, set(sources))
     assert not {"plan_fallback", "hold"} & set(sources)
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_shared_subexpressions_give_the_same_numbers(method):
+    """``solvers.shared_nlp``: the cost, constraints and their derivatives bit for bit as the
+    OCP's own NLP; fewer instructions where the model repeats itself (RK4's stages)."""
+    plant = create_plant("van_de_vusse", "setpoint")
+    problem = make_problem(plant, duration=20 * plant.dt,
+                           model=plant.discretize(plant.dt, method, 2))
+    ctrl = create_controller("nmpc", {"horizon": 10, "screening": "off", "retry": "none"})
+    ctrl.build(problem)
+    nlp = ctrl.ocp.nlp
+    shared = shared_nlp(nlp)
+    x, p = nlp["x"], nlp["p"]
+
+    def fn(n):
+        return ca.Function("f", [x, p], [n["f"], n["g"], ca.jacobian(n["g"], x),
+                                         ca.gradient(n["f"], x)])
+
+    plain, cse = fn(nlp), fn(shared)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        xv, pv = rng.uniform(-0.5, 0.5, x.numel()), rng.uniform(0.0, 1.0, p.numel())
+        for a, b in zip(plain(xv, pv), cse(xv, pv), strict=True):
+            np.testing.assert_array_equal(np.array(a), np.array(b))
+    assert cse.n_instructions() <= plain.n_instructions()
+    if method == "rk4":
+        assert cse.n_instructions() < 0.9 * plain.n_instructions()
