@@ -19,16 +19,18 @@ Per call of :meth:`SolverChain.solve` (steps 2-4 of the controller's step):
    filter; the primary's ``status`` is then ``"screen_failed"``), ``"skipped"``;
    then run the primary solver from the warm start (the previous solution and multipliers
    shifted by one stage, or the cold guess with ``warm_start = "none"``);
-3. if it fails (its own status, an exception, or a non-finite result) and a retry solver is
-   given (IPOPT by default), run that from the *same* warm start;
+3. if it fails (its own status, an exception, or a non-finite result) and retry solvers are
+   given (IPOPT by default; ``retry = "exact-ipopt"``: the SQP with the exact Hessian, then
+   IPOPT), run them in turn from the *same* warm start until one succeeds;
 4. an accepted solution becomes the plan and, shifted by one stage, the next warm start;
    otherwise apply the next input of the last accepted plan (``fallback = "plan"``) or hold
    u(k-1) (``"hold"``, also once the plan is used up), and shift the old warm start.
 
 ``info`` of every step: ``status``, ``iter``, ``success`` of the primary solver, ``fallback``
 (the primary failed), ``source``: which produced the applied input, one of
-:data:`SOURCES` (``"primary"``, ``"ipopt_fallback"``, ``"plan_fallback"``, ``"hold"``), and
-``retry_status`` where the retry ran. Study tables count these values per run.
+:data:`SOURCES` (``"primary"``, ``"exact_fallback"``, ``"ipopt_fallback"``,
+``"plan_fallback"``, ``"hold"``), and ``retry_status`` where a retry ran (the last one's
+status). Study tables count these values per run.
 
 Speed: every array the solvers read is a preallocated buffer (``Function.buffer``), written in
 place; shifting is ``np.take`` into those buffers. Nothing is allocated per step but the
@@ -37,6 +39,7 @@ info dict, the applied input and what numpy's small operations allocate.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -46,7 +49,9 @@ from nmpcbench.compute.codegen import Buffered
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
 from nmpcbench.controllers.nmpc.solvers import NlpSolver
 
-SOURCES = ("primary", "ipopt_fallback", "plan_fallback", "hold")
+SOURCES = ("primary", "exact_fallback", "ipopt_fallback", "plan_fallback", "hold")
+#: ``source`` of a step whose input a retry solver made, by the solver's name
+_RETRY_SOURCE = {"sqp": "exact_fallback", "ipopt": "ipopt_fallback"}
 
 # nlpsol's input and output order
 _X0, _P, _LBX, _UBX, _LBG, _UBG, _LAM_X0, _LAM_G0 = range(8)
@@ -115,7 +120,8 @@ class SolverChain:
     Args:
         ocp: the built problem.
         primary: the solver tried first; retry: tried from the same warm start when the
-            primary fails (None: no retry).
+            primary fails, a solver or several in turn (None or empty: no retry; an SQP
+            retry is the exact-Hessian one, an ``"exact_fallback"``).
         fallback: ``"plan"`` or ``"hold"`` when every solver failed.
         warm: shift the last solution into the next warm start (False: the cold guess
             every step, multipliers zero).
@@ -125,12 +131,16 @@ class SolverChain:
         tol: the solvers' tolerance: a row within it of its bound counts as active.
     """
 
-    def __init__(self, ocp: Ocp, primary: NlpSolver, retry: NlpSolver | None, fallback: str,
+    def __init__(self, ocp: Ocp, primary: NlpSolver,
+                 retry: NlpSolver | Sequence[NlpSolver] | None, fallback: str,
                  warm: bool, cold_guess: np.ndarray,
                  screen: tuple[Screen, NlpSolver] | None = None, tol: float = 1e-6) -> None:
         self.ocp, self.fallback, self.warm = ocp, fallback, warm
         self.primary = _Bound(primary)
-        self.retry = _Bound(retry) if retry is not None else None
+        solvers = () if retry is None else (retry,) if isinstance(retry, NlpSolver) else retry
+        self.retries = tuple(_Bound(r) for r in solvers)
+        #: the last resort (IPOPT by default), or None
+        self.retry = self.retries[-1] if self.retries else None
         self.screen: _Screening | None = (
             _Screening(ocp, screen[0], screen[1], tol) if screen is not None else None)
         self._cold = cold_guess.copy()
@@ -151,9 +161,7 @@ class SolverChain:
     def reset(self) -> None:
         """A new episode: the cold guess, zero multipliers, no accepted plan yet."""
         ocp = self.ocp
-        for b in (self.primary, self.retry):
-            if b is None:
-                continue
+        for b in (self.primary, *self.retries):
             b.inp[_LBX][:] = ocp.lbx
             b.inp[_UBX][:] = ocp.ubx
             b.inp[_LBG][:] = ocp.lbg
@@ -214,11 +222,29 @@ class SolverChain:
 
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray,
               ref: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
-        """The input to apply now (physical units, before clipping) and the step's info."""
+        """The input to apply now (physical units, before clipping) and the step's info.
+
+        The module docstring's steps: :meth:`_prepare` (1), :meth:`_screen` (2), the full
+        problem's :meth:`_solve_full` (2-3: the primary solver, then the retry), and
+        :meth:`_accept_full` or :meth:`_fall_back` (4)."""
+        self._prepare(x_hat, u_prev, ref)
+        info: dict[str, Any] = {}
+        if self._screen(info):
+            return self._apply(True, info, u_prev)
+        used = self._solve_full(info)
+        if used is not None:
+            self._accept_full(used, info)
+        else:
+            self._fall_back()
+        return self._apply(used is not None, info, u_prev)
+
+    def _prepare(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> None:
+        """Step 1: the initial stage (scaled) into the bounds and the warm start, the
+        reference into the parameters, the warm start's rates consistent with its inputs."""
         ocp, inp = self.ocp, self.primary.inp
         if not self.warm:
             self._start_cold()
-        nz, n = ocp.nz, self._n  # 1. initial stage, reference, consistent rates
+        nz, n = ocp.nz, self._n
         z0 = inp[_LBX][:nz]
         np.subtract(x_hat, ocp.z_offset[:n], out=z0[:n])
         np.subtract(u_prev, ocp.z_offset[n:], out=z0[n:])
@@ -227,47 +253,74 @@ class SolverChain:
         inp[_X0][:nz] = z0
         inp[_P][:] = ref
         self._make_consistent()
-        sc, info = self.screen, {}
-        if sc is not None:  # 2. screening: the problem without the constraints first
-            if sc.next:
-                info["screen"] = sc.run(inp)
-                if info["screen"] == "kept":
-                    info.update(status="Solve_Succeeded", success=True, iter=sc.iters,
-                                fallback=False, source="primary")
-                    self._accept(sc.x, sc.lam_x, sc.lam_g)
-                    return self._apply(True, info, u_prev)
-            else:
-                info["screen"] = "skipped"
-        if sc is not None and info["screen"] == "failed" and self.retry is not None:
+
+    def _screen(self, info: dict[str, Any]) -> bool:
+        """Step 2, screening: True where the reduced problem's plan was accepted (it is then
+        the plan and the next warm start, and ``info`` is complete but for ``source``)."""
+        sc = self.screen
+        if sc is None:
+            return False
+        if not sc.next:
+            info["screen"] = "skipped"
+            return False
+        info["screen"] = sc.run(self.primary.inp)
+        if info["screen"] != "kept":
+            return False
+        info.update(status="Solve_Succeeded", success=True, iter=sc.iters, fallback=False,
+                    source="primary")
+        self._accept(sc.x, sc.lam_x, sc.lam_g)
+        return True
+
+    def _solve_full(self, info: dict[str, Any]) -> _Bound | None:
+        """Steps 2-3 on the full problem: the primary solver, and where it fails the retry
+        from the same warm start; the solver whose solution is accepted, or None."""
+        sc = self.screen
+        if sc is not None and info["screen"] == "failed" and self.retries:
             # the primary solver did not converge without the constraints: straight to the
             # retry (module docstring)
             ok, status, iters = False, "screen_failed", sc.iters
         else:
-            ok, status, iters = self.primary.run()  # 2. primary solver
+            ok, status, iters = self.primary.run()
         info.update(status=status, success=ok, iter=iters, fallback=not ok)
-        used = self.primary
-        if not ok and self.retry is not None:  # 3. retry from the same warm start
-            rin = self.retry.inp
+        if ok:
+            return self.primary
+        return self._retry(info)
+
+    def _retry(self, info: dict[str, Any]) -> _Bound | None:
+        """Step 3: the retry solvers in turn from the primary's inputs; the first that
+        succeeds, or None."""
+        inp = self.primary.inp
+        for retry in self.retries:
+            rin = retry.inp
             for i in (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0):
                 rin[i][:] = inp[i]
-            ok, info["retry_status"], _ = self.retry.run()
-            used = self.retry
-        if ok:  # 4. accept: new plan, next warm start shifted from it
-            out = used.out
-            if sc is not None:
-                sc.next = sc.inactive(out[_X])
-            self._accept(out[_X], out[_LAM_X], out[_LAM_G])
-            info["source"] = "primary" if used is self.primary else "ipopt_fallback"
-        else:  # ... or fall back, shifting the old warm start
-            if sc is not None:
-                sc.next = True
-            self.n_fallbacks += 1
-            self._plan_pos += 1
-            np.copyto(self._tmp_x, inp[_X0])
-            np.copyto(self._tmp_lx, inp[_LAM_X0])
-            np.copyto(self._tmp_g, inp[_LAM_G0])
-            self._shift(self._tmp_x, self._tmp_lx, self._tmp_g)
-        return self._apply(ok, info, u_prev)
+            ok, info["retry_status"], _ = retry.run()
+            if ok:
+                return retry
+        return None
+
+    def _accept_full(self, used: _Bound, info: dict[str, Any]) -> None:
+        """Step 4, accepted: ``used``'s solution is the plan and, shifted, the next warm
+        start; screening runs next step where no constraint of the plan is active."""
+        out = used.out
+        if self.screen is not None:
+            self.screen.next = self.screen.inactive(out[_X])
+        self._accept(out[_X], out[_LAM_X], out[_LAM_G])
+        info["source"] = ("primary" if used is self.primary
+                          else _RETRY_SOURCE[used.solver.name])
+
+    def _fall_back(self) -> None:
+        """Step 4, every solver failed: the old warm start shifted by one stage, the plan one
+        step older (:meth:`_apply` takes its next input or holds)."""
+        inp = self.primary.inp
+        if self.screen is not None:
+            self.screen.next = True
+        self.n_fallbacks += 1
+        self._plan_pos += 1
+        np.copyto(self._tmp_x, inp[_X0])
+        np.copyto(self._tmp_lx, inp[_LAM_X0])
+        np.copyto(self._tmp_g, inp[_LAM_G0])
+        self._shift(self._tmp_x, self._tmp_lx, self._tmp_g)
 
     def _accept(self, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
         """``x`` becomes the plan, and shifted by one stage, the next warm start."""
