@@ -152,7 +152,7 @@ class SolverChain:
         self._plan_w = np.empty(n_var)  # last accepted solution (scaled)
         # strided views of the warm start: the inputs u-part of z_0..z_N (N + 1, s) and the
         # rates w_0..w_{N-1} (N, s)
-        x0, stride, step = self.primary.inp[_X0], ocp.nz + ocp.nw, self._tmp_x.itemsize
+        x0, stride, step = self.primary.inp[_X0], ocp.nz + ocp.n_stage, self._tmp_x.itemsize
         if ocp.rates is None:
             self._u_parts = as_strided(x0[self._n:], (ocp.N + 1, s), (stride * step, step))
             self._rates = as_strided(x0[ocp.nz:], (ocp.N, s), (stride * step, step))
@@ -188,7 +188,7 @@ class SolverChain:
         if ocp.z_nodes is not None:  # the tree's node blocks: node (k, 0) of every stage
             starts = [int(nodes[0]) for nodes in ocp.z_nodes]
         else:
-            starts = [i * (ocp.nz + ocp.nw) for i in range(ocp.N + 1)]
+            starts = [i * (ocp.nz + ocp.n_stage) for i in range(ocp.N + 1)]
         z = np.array([self._plan_w[i: i + n] for i in starts])
         return ocp.z_offset[:n] + ocp.z_scale[:n] * z
 

@@ -263,10 +263,7 @@ class NMPC:
         if ocp.z_nodes is not None:
             guess = cold_guess(ocp, plant.x_hat0, plant.u0)
         else:
-            z = ocp.scale_z(plant.x_hat0, plant.u0)
-            guess = np.zeros(ocp.n_var)
-            for i in range(ocp.N + 1):
-                guess[i * (ocp.nz + ocp.nw): i * (ocp.nz + ocp.nw) + ocp.nz] = z
+            guess = ocp.layout.hold(ocp.scale_z(plant.x_hat0, plant.u0))
         self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess, screen, c.tol)
 
     def reset(self, rng: np.random.Generator) -> None:

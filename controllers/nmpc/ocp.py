@@ -208,12 +208,6 @@ class Ocp:
         return self.layout.n_stage
 
     @property
-    def nw(self) -> int:
-        """Deprecated name of :attr:`n_stage` (``nw`` is the model's noise dimension), kept
-        until ``chain.py`` and ``controller.py`` read ``n_stage`` or ``layout``."""
-        return self.layout.n_stage
-
-    @property
     def n_var(self) -> int:
         return self.lbx.size
 
