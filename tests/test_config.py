@@ -124,7 +124,7 @@ def test_per_variant_controller_params_are_validated(tmp_path):
         'controllers = ["PID"]', 'controllers = ["PID"]\ncontroller_params = { PID = '
         '{ estimator = "true" } }')))
     specs = [s for s in expand(ok) if s.variant == "cart_spring"]
-    assert all('"estimator": "true"' in s.params for s in specs)
+    assert all(s.params["estimator"] == "true" for s in specs)
 
 
 @pytest.mark.parametrize("path", STUDIES, ids=[p.name for p in STUDIES])

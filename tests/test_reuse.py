@@ -11,7 +11,8 @@ import pytest
 from nmpcbench.core.simulate import ClosedLoop, simulate
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import create_controller, create_plant, register_controller
-from nmpcbench.study.runner import RunSpec, clear_loop_cache, closed_loop, execute
+from nmpcbench.study.runner import clear_loop_cache, closed_loop, execute
+from nmpcbench.study.runspec import FrozenMap, PlantSpec, RunSpec
 
 #: (plant, case, duration in the plant's time unit, controller, params): every shipped
 #: controller (both CACC variants and both inner loops) and every estimator, on short runs
@@ -59,11 +60,9 @@ MODELS = {("van_de_vusse", "dompc"): {"method": "rk4", "substeps": 2}}
 def _spec(plant, case, duration, name, params, seed):
     return RunSpec(
         variant=f"{plant} {case}", controller=name, seed=seed, index=seed,
-        plant=json.dumps({"name": plant, "case": case, "noise": "gaussian",
-                          "overrides": {"duration": duration}}, sort_keys=True),
-        controller_name=name, params=json.dumps(params, sort_keys=True), band=None,
-        tail=0.25, convention="sum",
-        model=json.dumps(MODELS[(plant, case)], sort_keys=True) if (plant, case) in MODELS else "")
+        plant=PlantSpec.of(plant, case, "gaussian", {"duration": duration}),
+        controller_name=name, params=FrozenMap(params), band=None, tail=0.25,
+        convention="sum", model=FrozenMap(MODELS.get((plant, case), {})))
 
 
 def _results(record):

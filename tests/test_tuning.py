@@ -234,7 +234,7 @@ def test_an_nmpc_cell_is_tuned_from_its_resolved_default_horizon(monkeypatch):
     asked = []
 
     def evaluate(specs):
-        asked.extend(json.loads(s.params) for s in specs)
+        asked.extend(s.controller_params() for s in specs)
         return [{"status": "ok", "metrics": {"ISE": 1.0}} for _ in specs]
 
     start = untuned_point(study, v, "NMPC", cell_dims(study, "NMPC"))

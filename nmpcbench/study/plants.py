@@ -9,7 +9,6 @@ plant built as its runs built it).
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from functools import cache
 from typing import Any
@@ -18,27 +17,26 @@ from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.model import Plant
 from nmpcbench.core.plant_info import PlantInfo
 from nmpcbench.plugins import registry
+from nmpcbench.study.frozen import thaw
+from nmpcbench.study.runspec import PlantSpec
 from nmpcbench.study.spec import Study, Variant
 
 
-def variant_json(v: Variant) -> str:
-    """The canonical JSON of what builds ``v``'s plant: ``{"name", "case", "noise",
-    "overrides"}`` (part of every run's spec)."""
-    return json.dumps({"name": v.plant, "case": v.case, "noise": v.noise,
-                       "overrides": v.overrides}, sort_keys=True)
+def plant_spec(v: Variant) -> PlantSpec:
+    """What builds ``v``'s plant (part of every run's spec)."""
+    return PlantSpec.of(v.plant, v.case, v.noise, v.overrides)
 
 
 @cache
-def plant_from_json(plant_json: str) -> Plant:
-    """The plant of a variant (:func:`variant_json`), built once per process (its
-    discretization and description are cached on it)."""
-    p = json.loads(plant_json)
-    return registry.create_plant(p["name"], p["case"], p["noise"], **p["overrides"])
+def build_plant(spec: PlantSpec) -> Plant:
+    """The plant ``spec`` describes, built once per process (its discretization and
+    description are cached on it)."""
+    return registry.create_plant(spec.name, spec.case, spec.noise, **thaw(spec.overrides))
 
 
 def variant_plant(v: Variant) -> Plant:
     """``v``'s nominal plant (built once per process)."""
-    return plant_from_json(variant_json(v))
+    return build_plant(plant_spec(v))
 
 
 def record_plant(study: Study, record: Mapping[str, Any]) -> PlantInfo:

@@ -35,7 +35,6 @@ with the run.
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import json
 import os
@@ -45,7 +44,7 @@ import time
 import traceback
 from collections import Counter, OrderedDict
 from collections.abc import Iterable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from functools import cache
 from itertools import islice
 from pathlib import Path
@@ -62,48 +61,16 @@ from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.registry import UnknownNameError
 from nmpcbench.study import folder
-from nmpcbench.study.config import Study, Variant, slug
+from nmpcbench.study.config import Study, Variant
 from nmpcbench.study.default_check import saturation
-from nmpcbench.study.plants import plant_from_json, variant_json
+from nmpcbench.study.frozen import FrozenMap
+from nmpcbench.study.plants import build_plant, plant_spec
 from nmpcbench.study.progress import Progress
 from nmpcbench.study.provenance import path_differences, provenance
 from nmpcbench.study.records import FORMAT, run_arrays, write_record
+from nmpcbench.study.runspec import PlantSpec, RunSpec, ScenarioSpec
 from nmpcbench.study.scenario import scenario_of, true_plant_of
 from nmpcbench.study.workers import WorkerDied, WorkerPool
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """Everything one run depends on (JSON strings keep it hashable and canonical)."""
-
-    variant: str
-    controller: str
-    seed: int
-    index: int
-    plant: str  # JSON {"name", "case", "noise", "overrides"}
-    controller_name: str
-    params: str  # JSON of the controller's parameters
-    band: tuple[float, ...] | None
-    tail: float
-    convention: str
-    imports: tuple[str, ...] = ()
-    scenario: str = ""  # JSON {"mismatch", "disturbances"} of the variant, "" without them
-    model: str = ""  # JSON {"method", "substeps"} of the controller's prediction model, "": default
-
-    @property
-    def key(self) -> str:
-        """Record path below ``runs/``: ``variant/controller/seed_000007``."""
-        return f"{slug(self.variant)}/{slug(self.controller)}/seed_{self.seed:06d}"
-
-    @property
-    def hash(self) -> str:
-        """Digest of what determines the run's numbers (a changed study re-runs the cell)."""
-        d = asdict(self)
-        d.pop("index")
-        for key in ("scenario", "model"):  # runs without them keep the digests they had
-            if not d[key]:
-                d.pop(key)
-        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def cell_params(study: Study, v: Variant, label: str) -> dict[str, Any]:
@@ -113,27 +80,24 @@ def cell_params(study: Study, v: Variant, label: str) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class _Cell:
-    """What the runs of one (variant, controller) share, JSON-encoded once."""
+    """What the runs of one (variant, controller) share, typed once."""
 
     variant: str
     controller: str
-    plant: str
+    plant: PlantSpec
     controller_name: str
-    params: str
+    params: FrozenMap
     band: tuple[float, ...] | None
     tail: float
-    scenario: str
-    model: str = ""
+    scenario: ScenarioSpec
+    model: FrozenMap
 
 
 def _cell(study: Study, v: Variant, label: str, extra: dict[str, Any] | None = None) -> _Cell:
-    plant = variant_json(v)
-    scenario = (json.dumps({"mismatch": v.mismatch, "disturbances": list(v.disturbances)},
-                           sort_keys=True) if v.mismatch or v.disturbances else "")
     params = {**cell_params(study, v, label), **(extra or {})}
     c = study.controller(label)
-    return _Cell(v.label, label, plant, c.name, json.dumps(params, sort_keys=True), v.band,
-                 v.tail, scenario, json.dumps(c.model, sort_keys=True) if c.model else "")
+    return _Cell(v.label, label, plant_spec(v), c.name, FrozenMap(params), v.band, v.tail,
+                 ScenarioSpec.of(v.mismatch, v.disturbances), FrozenMap(c.model))
 
 
 def _cells(study: Study) -> list[_Cell]:
@@ -183,14 +147,14 @@ def _run_order(study: Study) -> dict[tuple[str, str], tuple[int, _Cell]]:
 
 def plant_of(spec: RunSpec) -> Plant:
     """The run's nominal plant (built once per process)."""
-    return plant_from_json(spec.plant)
+    return build_plant(spec.plant)
 
 
 @cache
-def _steady(plant_json: str) -> SteadyInputs:
+def _steady(plant: PlantSpec) -> SteadyInputs:
     """The model's steady-state input of every set point of a variant's plant, solved once per
     process (for the effort as a deviation, :mod:`nmpcbench.core.metrics`)."""
-    return SteadyInputs.of(plant_from_json(plant_json))
+    return SteadyInputs.of(build_plant(plant))
 
 
 #: cells whose built closed loops a worker thread keeps (least recently used dropped first).
@@ -207,7 +171,7 @@ def closed_loop(spec: RunSpec) -> ClosedLoop:
 
 def _cached_loop(spec: RunSpec) -> tuple[ClosedLoop, float]:
     """The cell's closed loop and the seconds spent building it now (0 if it was cached)."""
-    cache: OrderedDict[tuple[str, ...], ClosedLoop] | None = getattr(_local, "loops", None)
+    cache: OrderedDict[tuple[Any, ...], ClosedLoop] | None = getattr(_local, "loops", None)
     if cache is None:
         cache = _local.loops = OrderedDict()
     key = (spec.plant, spec.controller_name, spec.params, spec.model)
@@ -216,9 +180,9 @@ def _cached_loop(spec: RunSpec) -> tuple[ClosedLoop, float]:
         cache.move_to_end(key)
         return loop, 0.0
     t0 = time.perf_counter()
-    controller = registry.create_controller(spec.controller_name, json.loads(spec.params))
+    controller = registry.create_controller(spec.controller_name, spec.controller_params())
     plant = plant_of(spec)
-    model = prediction_model(plant, json.loads(spec.model)) if spec.model else None
+    model = prediction_model(plant, spec.model_choice()) if spec.model else None
     loop = ClosedLoop(plant, controller, model=model)
     cache[key] = loop
     while len(cache) > LOOP_CACHE_SIZE:
@@ -279,7 +243,7 @@ def _base_record(spec: RunSpec, plant: Plant | None) -> dict[str, Any]:
     record: dict[str, Any] = {
         "format": FORMAT, "key": spec.key, "spec_hash": spec.hash, "variant": spec.variant,
         "controller": spec.controller, "controller_name": spec.controller_name,
-        "params": json.loads(spec.params), "seed": spec.seed, "index": spec.index,
+        "params": spec.controller_params(), "seed": spec.seed, "index": spec.index,
         "provenance": provenance(spec.imports),
     }
     if plant is not None:  # the plant's typed description (a folder reads without plugins)

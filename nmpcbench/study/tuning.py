@@ -141,7 +141,7 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
     from nmpcbench.core.simulate import ClosedLoop
 
     spec = runner.cell_run(study, v, label, 0, 0)
-    params = json.loads(spec.params)
+    params = spec.controller_params()
     try:
         with codegen.interpreted():  # construction only: nothing to compile for this
             from nmpcbench.plugins import registry

@@ -50,7 +50,7 @@ def automatic_keys(study, v, label: str) -> list[str]:
     from nmpcbench.core.simulate import ClosedLoop
 
     spec = runner.cell_run(study, v, label, 0, 0)
-    params = json.loads(spec.params)
+    params = spec.controller_params()
     with codegen.interpreted():
         loop = ClosedLoop(runner.plant_of(spec),
                           registry.create_controller(spec.controller_name, params))
