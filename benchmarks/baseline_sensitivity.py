@@ -31,7 +31,7 @@ import numpy as np
 from _results import add_output_args, output_path, write_results
 
 from nmpcbench.study import baseline
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import load_records, run_study
 from nmpcbench.study.summary import summarize, summarize_dir
 

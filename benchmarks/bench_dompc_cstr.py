@@ -49,7 +49,7 @@ from _results import add_output_args, output_path, write_results
 
 from nmpcbench.core.simulate import controller_rng, make_problem
 from nmpcbench.plugins.registry import create_controller, create_plant
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 
 STUDY = Path(__file__).resolve().parents[1] / "studies" / "dompc_cstr.toml"
 X0 = np.array([0.8, 0.5, 134.14, 130.0])

@@ -24,7 +24,7 @@ import numpy as np
 from _results import add_output_args, output_path, write_results
 
 from nmpcbench.pipeline import run_study
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 PREVIEW = 10  # samples: Table 2's T_p of the CSTR

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from _results import add_output_args, default_path, output_path, write_results
 
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import cell_run
 from nmpcbench.study.samplers import SAMPLERS, mean_score
 from nmpcbench.study.tuning import evaluator, tune_study

@@ -49,7 +49,7 @@ from nmpcbench.plugins.registry import (
     register_estimator,
     register_plant,
 )
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.spec import Study
 from nmpcbench.study.summary import Summary
 

@@ -23,9 +23,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from nmpcbench.report.tables import FORMATS, render
-from nmpcbench.study.config import load_study, read_text
+from nmpcbench.study.config import read_text
 from nmpcbench.study.default_check import default_warnings
 from nmpcbench.study.folder import locked
+from nmpcbench.study.load import load_study
 from nmpcbench.study.results import Results
 from nmpcbench.study.runner import check_options, load_records, load_study_dir, preflight
 from nmpcbench.study.runner import run_study as execute
@@ -60,7 +61,7 @@ def run_study(study: Study | str | Path, out: str | Path | None = None, *,
         overwrite: replace another study's results in ``out``; ``repair``: re-run the
             damaged records.
         plots: write the study's figures (``out/figures``).
-        runs, seed, force: as in :func:`~nmpcbench.study.config.load_study` (file or name).
+        runs, seed, force: as in :func:`~nmpcbench.study.load.load_study` (file or name).
         log: receives the pipeline's one-line reports (none by default).
     """
     # imported here: the page's figure module selects matplotlib's Agg backend, which must not

@@ -15,7 +15,7 @@ from nmpcbench.core.errors import ConfigError
 from nmpcbench.study import baseline
 from nmpcbench.study.baseline import Row
 from nmpcbench.study.baseline_record import FLOOR, check_path
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import run_study
 from nmpcbench.study.summary import summarize_dir
 

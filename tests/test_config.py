@@ -8,7 +8,8 @@ import pytest
 from test_paper_figures import RUNS
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.study.config import load_study, missing_controllers
+from nmpcbench.study.config import missing_controllers
+from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import expand
 
 STUDIES = sorted((Path(__file__).resolve().parents[1] / "studies").glob("*.toml"))

@@ -204,7 +204,7 @@ def test_tables_show_violation_columns_only_where_the_plant_has_constraints(tmp_
     import robust_helpers  # noqa: F401 (registers lin_t, which has no constraints)
 
     from nmpcbench.report.tables import render
-    from nmpcbench.study.config import load_study
+    from nmpcbench.study.load import load_study
     from nmpcbench.study.runner import load_records, run_study
     from nmpcbench.study.summary import summarize
 

@@ -33,7 +33,7 @@ def test_half_fraction_keeps_mains_and_interactions_orthogonal(fac):
 
 
 def test_labels_round_trip_and_the_study_loads(fac, tmp_path):
-    from nmpcbench.study.config import load_study
+    from nmpcbench.study.load import load_study
 
     X = fac.design()
     assert all((fac.parse_label(fac.label(r)) == r).all() for r in X)

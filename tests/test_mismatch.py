@@ -14,7 +14,7 @@ from nmpcbench.core import mismatch
 from nmpcbench.core.mismatch import ParameterLaw
 from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins.registry import create_plant
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import expand, plant_of, run_study, true_plant_of
 
 STUDY = """

@@ -23,7 +23,7 @@ with warnings.catch_warnings():
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import bench_dompc_cstr as bench
 
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 
 STEPS = 25  # past the temperature's peak (step ~20)
 

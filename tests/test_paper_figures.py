@@ -12,7 +12,7 @@ import pytest
 
 from nmpcbench.cli import main
 from nmpcbench.report import paper_figures as pf
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.results import load_results
 from nmpcbench.study.runner import run_study
 

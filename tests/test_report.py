@@ -13,7 +13,7 @@ import pytest
 from scipy import stats
 
 from nmpcbench.report.tables import render
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import load_records, run_study
 from nmpcbench.study.statistics import MIN_PAIRS, describe, paired_difference
 from nmpcbench.study.summary import Summary, read_summary, summarize, write_summary

@@ -210,7 +210,7 @@ def test_threaded_dask_workers_give_the_serial_numbers(tmp_path):
     directory, and each thread keeps its own built loops."""
     import textwrap
 
-    from nmpcbench.study.config import load_study
+    from nmpcbench.study.load import load_study
     from nmpcbench.study.runner import load_records, run_study
 
     distributed = pytest.importorskip("distributed")

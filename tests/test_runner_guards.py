@@ -19,8 +19,9 @@ import nmpcbench as nb
 from nmpcbench.cli import main
 from nmpcbench.study import folder
 from nmpcbench.study import provenance as prov
-from nmpcbench.study.config import MAX_FILE_BYTES, MAX_RUNS, MAX_SWEEP_VALUES, load_study
+from nmpcbench.study.config import MAX_FILE_BYTES, MAX_RUNS, MAX_SWEEP_VALUES
 from nmpcbench.study.folder import LOCK_NAME
+from nmpcbench.study.load import load_study
 from nmpcbench.study.records import record_paths
 from nmpcbench.study.runner import count_runs, expand, iter_runs, load_records, run_study
 from nmpcbench.study.workers import WorkerPool

@@ -9,7 +9,7 @@ import pytest
 import study_helpers
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.records import record_paths
 from nmpcbench.study.runner import expand, load_records, run_study
 from nmpcbench.study.summary import summarize

@@ -232,7 +232,7 @@ def _write(tmp_path, study="", variant=""):
 
 def test_a_study_declares_preview_and_allowance_and_reports_step_quantities(tmp_path):
     from nmpcbench.report.tables import blocks, render
-    from nmpcbench.study.config import load_study
+    from nmpcbench.study.load import load_study
     from nmpcbench.study.results import load_results
     from nmpcbench.study.runner import run_study
 
@@ -296,7 +296,7 @@ def test_bad_success_options_fail_at_load_with_one_line(tmp_path, capsys, study,
 
 
 def test_without_preview_study_outcomes_and_run_digests_are_unchanged(tmp_path):
-    from nmpcbench.study.config import load_study
+    from nmpcbench.study.load import load_study
     from nmpcbench.study.runner import expand
 
     plain = expand(load_study(_write(tmp_path), build=False))

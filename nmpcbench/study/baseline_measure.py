@@ -30,7 +30,8 @@ import numpy as np
 
 from nmpcbench.compute.codegen import PATHS
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.study.config import Study, load_study
+from nmpcbench.study.config import Study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.plants import variant_plant
 from nmpcbench.study.summary import Summary, summarize_dir
 

@@ -1,4 +1,7 @@
-"""Study files (TOML) -> validated, frozen study objects.
+"""Study files (TOML) -> validated, frozen study objects (:func:`read_study`).
+
+Validation reads the tables, builds the plants and validates every parameter; it builds no
+controller against a plant: that dry run (:mod:`nmpcbench.study.load`) comes before the runs.
 
 A study names plant variants, controllers, the Monte Carlo runs and the base seed, the metric
 convention and, optionally, the paper's values to print beside ours. Swapping a controller or
@@ -81,7 +84,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
-from nmpcbench.compute import codegen
 from nmpcbench.core import mismatch as _mismatch
 from nmpcbench.core.disturbance import Disturbance
 from nmpcbench.core.errors import ConfigError
@@ -89,7 +91,6 @@ from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.core.mismatch import ParameterLaw
 from nmpcbench.core.model import Plant
 from nmpcbench.core.outcome import check_windows
-from nmpcbench.core.simulate import ClosedLoop, prediction_model
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.params import build, suggest
 from nmpcbench.study.schema import (
@@ -101,11 +102,11 @@ from nmpcbench.study.schema import (
     model_choice,
 )
 from nmpcbench.study.shipped import resolve_study
-from nmpcbench.study.spec import ControllerSpec, PaperRows, Study, Variant, slug
+from nmpcbench.study.spec import ControllerSpec, PaperRows, Study, Tuning, Variant, slug
 from nmpcbench.study.tuning_load import check_untuned, need_tuning, read_tuning, tune_space
 
 __all__ = ["FIGURES", "MAX_RUNS", "MAX_SWEEP_VALUES", "ControllerSpec", "PaperRows", "Study",
-           "Variant", "load_study", "slug"]
+           "Variant", "read_study", "read_tables", "slug"]
 
 _TOP_KEYS = ("study", "variant", "controller")
 #: runs of a study (cells x runs) above which it is refused unless forced: 100000 runs of the
@@ -426,35 +427,6 @@ def _variant(f: _File, i: int, v: VariantTable, specs: list[ControllerSpec],
                    mismatch, disturbances, tail)
 
 
-def _build_cells(f: _File, variants: list[Variant], specs: list[ControllerSpec]) -> None:
-    """Build every controller against every variant's plant (construction only, no run), so
-    plant-dependent defaults, missing table rows and range errors fail at load. Nothing is
-    compiled here (:func:`nmpcbench.compute.codegen.interpreted`): the runs compile, in the
-    workers."""
-    with codegen.interpreted():
-        _build_each(f, variants, specs)
-
-
-def _build_each(f: _File, variants: list[Variant], specs: list[ControllerSpec]) -> None:
-    by_label = {c.label: c for c in specs}
-    for v in variants:
-        plant = registry.create_plant(v.plant, v.case, v.noise, **v.overrides)
-        for lab in v.controllers:
-            c = by_label[lab]
-            where = f"{f.path}: variant {v.label!r}, controller {lab!r}"
-            ctrl = registry.create_controller(c.name, {**c.params,
-                                                       **v.controller_params.get(lab, {})},
-                                              where=where)
-            try:
-                ClosedLoop(plant, ctrl, model=prediction_model(plant, c.model))
-            except ConfigError as exc:
-                raise ConfigError(f"{where}: {exc}") from None
-            except Exception as exc:  # a cell that cannot be built cannot run either
-                first = (str(exc).strip().splitlines() or [""])[0]
-                raise ConfigError(f"{where}: building it raised {type(exc).__name__}: "
-                                  f"{first}") from None
-
-
 # ----------------------------------------------------------------------------- the study
 def _counts(f: _File, table: Mapping[str, Any]) -> None:
     for key in _COUNTS:
@@ -466,34 +438,32 @@ def _counts(f: _File, table: Mapping[str, Any]) -> None:
             raise f.error(f"study.{key}", f"{value!r} is not an integer (a count)", fix)
 
 
-def load_study(path: str | Path, *, runs: int | None = None, seed: int | None = None,
-               build: bool = True, force: bool = False) -> Study:
+def read_study(path: str | Path, *, runs: int | None = None, seed: int | None = None,
+               force: bool = False) -> Study:
     """Read and validate a study file (a path, or a shipped study's name such as ``"quick"``:
     :func:`~nmpcbench.study.shipped.resolve_study`); ``runs``/``seed`` override its values.
 
     Plants are built and controller parameters validated here (by the controllers' own
-    Config), and with ``build`` (default) every controller is built against every variant's
-    plant, so a bad name, value or plant-dependent default fails before any run starts.
-    Studies of more than :data:`MAX_RUNS` runs and sweeps of more than
-    :data:`MAX_SWEEP_VALUES` values, and files over :data:`MAX_FILE_BYTES`, are refused
-    unless ``force``; counts (``runs``, ``seed``,
+    Config); no controller is built against a plant (that is the dry run,
+    :func:`nmpcbench.study.load.load_study`). Studies of more than :data:`MAX_RUNS` runs and
+    sweeps of more than :data:`MAX_SWEEP_VALUES` values, and files over
+    :data:`MAX_FILE_BYTES`, are refused unless ``force``; counts (``runs``, ``seed``,
     ``bootstrap``) must be integers, a ``paper_values`` file must exist.
     """
     path = resolve_study(path)
-    return _from_tables(_read(path, force), path, runs=runs, seed=seed, build=build,
-                        force=force)
+    return _from_tables(_read(path, force), path, runs=runs, seed=seed, force=force)
 
 
-def study_from_tables(study: Mapping[str, Any], variants: Sequence[Mapping[str, Any]],
-                      controllers: Sequence[Mapping[str, Any]], *, base: str | Path = ".",
-                      build: bool = True, force: bool = False) -> Study:
-    """A study built in Python, validated exactly as a study file is (``nb.Study.build``).
+def read_tables(study: Mapping[str, Any], variants: Sequence[Mapping[str, Any]],
+                controllers: Sequence[Mapping[str, Any]], *, base: str | Path = ".",
+                force: bool = False) -> Study:
+    """A study built in Python, validated exactly as a study file is by :func:`read_study`.
 
     Args:
         study: the ``[study]`` table (``name`` is required here: there is no file stem).
         variants: the ``[[variant]]`` tables; ``controllers``: the ``[[controller]]`` tables.
         base: the folder relative paths (``paper_values``) resolve against.
-        build, force: as in :func:`load_study`.
+        force: as in :func:`read_study`.
     """
     if not isinstance(study, Mapping) or not study.get("name"):
         raise ConfigError("study: give the study a name, e.g. {'name': 'mine', 'runs': 10}")
@@ -502,52 +472,58 @@ def study_from_tables(study: Mapping[str, Any], variants: Sequence[Mapping[str, 
         if not raw[key]:
             raise ConfigError(f"study {study['name']!r}: no {what}; give at least one")
     where = Path(base) / f"<study {study['name']!r} built in Python>"
-    return _from_tables(raw, where, build=build, force=force)
+    return _from_tables(raw, where, force=force)
 
 
-def _from_tables(raw: dict[str, Any], path: Path, *, runs: int | None = None,
-                 seed: int | None = None, build: bool = True, force: bool = False) -> Study:
-    """The validated study of the tables ``raw`` (``path`` names it in errors; its folder is
-    where relative paths resolve)."""
-    f = _File(path)
-    overrides = {k: v for k, v in (("runs", runs), ("seed", seed)) if v is not None}
-    study_raw = raw.get("study", {})
+def _study_table(f: _File, raw: Any, overrides: Mapping[str, int]
+                 ) -> tuple[StudyTable, Tuning | None]:
+    """``[study]`` (with the ``runs``/``seed`` ``overrides``) and its ``[study.tuning]``."""
     tuning_raw = None
-    if isinstance(study_raw, Mapping):
-        study_raw = dict(study_raw)
-        tuning_raw = study_raw.pop("tuning", None)
-        table = {**study_raw, **overrides}
-    else:
-        table = study_raw
-    _counts(f, table)
-    s = f.table(StudyTable, table, "study")
-    tuning = (read_tuning(str(path), tuning_raw, s.seed, s.runs) if tuning_raw is not None
+    if isinstance(raw, Mapping):
+        raw = dict(raw)
+        tuning_raw = raw.pop("tuning", None)
+        raw = {**raw, **overrides}
+    _counts(f, raw)
+    s = f.table(StudyTable, raw, "study")
+    tuning = (read_tuning(str(f.path), tuning_raw, s.seed, s.runs) if tuning_raw is not None
               else None)
-    _imports(f, s.imports)
-    specs = _controllers(f, [f.table(ControllerTable, c, f"controller[{i}]")
-                             for i, c in enumerate(raw["controller"])], force)
-    if tuning is None and any(c.tune for c in specs):
-        raise need_tuning(str(path), [c.label for c in specs if c.tune])
-    paper_csv = path.parent / s.paper_values if s.paper_values is not None else None
-    if paper_csv is not None and not paper_csv.is_file():
+    return s, tuning
+
+
+def _paper_csv(f: _File, s: StudyTable) -> Path | None:
+    """The paper's values file (relative to the study file), checked to exist."""
+    if s.paper_values is None:
+        return None
+    paper_csv = f.path.parent / s.paper_values
+    if not paper_csv.is_file():
         raise f.error("study.paper_values", f"cannot read {paper_csv} (it does not exist)",
                       "give the path of the paper's CSV relative to the study file, or remove "
                       "the key")
+    return paper_csv
+
+
+def _variants(f: _File, tables: Sequence[Any], specs: list[ControllerSpec],
+              paper_csv: Path | None, s: StudyTable) -> list[Variant]:
+    """Every ``[[variant]]``, validated, with labels that differ (also as folder names)."""
     variants = [_variant(f, i, f.table(VariantTable, v, f"variant[{i}]"), specs, paper_csv, s)
-                for i, v in enumerate(raw["variant"])]
+                for i, v in enumerate(tables)]
     vlabels = [v.label for v in variants]
     for lab in vlabels:
         if vlabels.count(lab) > 1 or [slug(x) for x in vlabels].count(slug(lab)) > 1:
             raise f.error("variant.label", f"label {lab!r} is used twice (or maps to the same "
                           "folder name as another)", "give each [[variant]] its own label")
+    return variants
+
+
+def _check_size(f: _File, s: StudyTable, variants: list[Variant], force: bool) -> None:
     total = sum(len(v.controllers) for v in variants) * s.runs
     if total > MAX_RUNS and not force:
         raise f.error("study.runs", f"{s.runs} runs per cell make {total} runs, more than "
                       f"the cap of {MAX_RUNS}", "give fewer runs, or pass --force "
                       "(force=True) to run them all")
-    if build:
-        _build_cells(f, variants, specs)
-    labels = [c.label for c in specs]
+
+
+def _check_references(f: _File, s: StudyTable, labels: list[str]) -> None:
     for ref in s.references:
         if ref not in labels:
             raise f.error("study.reference", f"no controller labelled {ref!r}"
@@ -555,6 +531,23 @@ def _from_tables(raw: dict[str, Any], path: Path, *, runs: int | None = None,
     if len(set(s.references)) < len(s.references):
         raise f.error("study.reference", f"{list(s.references)} names a label twice",
                       "keep one")
+
+
+def _from_tables(raw: dict[str, Any], path: Path, *, runs: int | None = None,
+                 seed: int | None = None, force: bool = False) -> Study:
+    """The validated study of the tables ``raw`` (``path`` names it in errors; its folder is
+    where relative paths resolve)."""
+    f = _File(path)
+    overrides = {k: v for k, v in (("runs", runs), ("seed", seed)) if v is not None}
+    s, tuning = _study_table(f, raw.get("study", {}), overrides)
+    _imports(f, s.imports)
+    specs = _controllers(f, [f.table(ControllerTable, c, f"controller[{i}]")
+                             for i, c in enumerate(raw["controller"])], force)
+    if tuning is None and any(c.tune for c in specs):
+        raise need_tuning(str(path), [c.label for c in specs if c.tune])
+    variants = _variants(f, raw["variant"], specs, _paper_csv(f, s), s)
+    _check_size(f, s, variants, force)
+    _check_references(f, s, [c.label for c in specs])
     return Study(
         name=s.name or path.stem, path=str(path), description=s.description, runs=s.runs,
         seed=s.seed, convention=s.convention, reference=s.references,

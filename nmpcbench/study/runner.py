@@ -459,7 +459,7 @@ def run_study(
     folder is locked for the call (:func:`nmpcbench.study.folder.locked`).
 
     Args:
-        study: a validated study (:func:`nmpcbench.study.config.load_study`).
+        study: a validated study (:func:`nmpcbench.study.load.load_study`).
         out: results folder; existing records with the same run spec are kept (resume). A
             folder holding another study's results is refused.
         workers: local processes (default: all cores; 1 runs serially in this process).

@@ -52,7 +52,7 @@ class PlantSpec:
 @dataclass(frozen=True)
 class ScenarioSpec:
     """A variant's model mismatch (parameter -> its law's table) and disturbances (one table
-    each), as validated (:func:`nmpcbench.study.config.load_study`); parsed by
+    each), as validated (:func:`nmpcbench.study.config.read_study`); parsed by
     :mod:`nmpcbench.study.scenario`."""
 
     mismatch: FrozenMap = field(default_factory=FrozenMap)

@@ -1,4 +1,4 @@
-"""The validated, frozen form of a study (built by :func:`nmpcbench.study.config.load_study`).
+"""The validated, frozen form of a study (built by :func:`nmpcbench.study.load.load_study`).
 
 A results folder keeps a JSON copy (``study.json``, :meth:`Study.to_json`) so that tables and
 figures can be made from the folder alone.
@@ -138,10 +138,10 @@ class Study:
               controllers: Sequence[Mapping[str, Any]], *, base: str | Path = ".",
               build: bool = True, force: bool = False) -> Study:
         """A study built in Python from the tables a study file holds, validated as a file is
-        (:func:`nmpcbench.study.config.study_from_tables`), e.g.
+        (:func:`nmpcbench.study.load.study_from_tables`), e.g.
         ``nb.Study.build({"name": "mine", "runs": 10}, [{"label": "CSTR", "plant": "cstr"}],
         [{"label": "PID", "name": "pid"}])``."""
-        from nmpcbench.study.config import study_from_tables
+        from nmpcbench.study.load import study_from_tables
 
         return study_from_tables(study, variants, controllers, base=base, build=build,
                                  force=force)
