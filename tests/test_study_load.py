@@ -6,12 +6,12 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from test_layers import _imports
 
 import nmpcbench as nb
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.study.config import read_study
 from nmpcbench.study.load import dry_run, load_study
-from test_layers import _imports
 
 CONFIG = Path(__file__).resolve().parents[1] / "nmpcbench" / "study" / "config.py"
 

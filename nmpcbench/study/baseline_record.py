@@ -58,6 +58,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -203,6 +204,76 @@ def _moves(key, q: str, g, rec: Measurement, paths: list[Measurement], v0: float
     return moves, cell_moves
 
 
+@dataclass(frozen=True)
+class _Scale:
+    """Where a statistic's moves are measured: log for a positive quantity (relative moves),
+    else linear; ``floor`` the smallest tolerance on that scale."""
+
+    log: bool
+    floor: float
+
+    def g(self, x: Any) -> Any:
+        return np.log(x) if self.log else np.asarray(x, float)
+
+    @property
+    def name(self) -> str:
+        return " (log)" if self.log else ""
+
+
+def _scale(every: np.ndarray, per_run: np.ndarray, v0: float) -> _Scale:
+    log = bool(np.all(every > 0) and np.all(per_run > 0))
+    return _Scale(log, FLOOR if log else FLOOR * abs(v0))
+
+
+def _smooth_tolerance(cm: CellMeasure, sc: _Scale) -> tuple[float, str]:
+    """A smooth cell (no run moved on the paths beyond rounding): the floor."""
+    return sc.floor, (f"{'relative' if sc.log else 'absolute'} floor {FLOOR:g}"
+                      f"{'' if sc.log else ' x |value|'}: smooth cell (largest relative "
+                      f"move of a run on the paths {cm.largest_move:.2g})")
+
+
+def _kappa(moves: list[float], per_run: np.ndarray, sc: _Scale, cm: CellMeasure, kind: str
+           ) -> tuple[float, str]:
+    """How far a run moves on a new path, against the spread of the runs (at least 1 for a
+    mean when outcomes flip on the paths), and what the basis says about it."""
+    run_var = float(np.var(sc.g(per_run), ddof=1)) if per_run.size > 1 else 0.0
+    kappa = float(np.sqrt(np.mean(np.square(moves)) / (2 * run_var))) \
+        if moves and run_var else 0.0
+    if cm.flips and kind == "mean":  # a run may land in another regime (quench ...)
+        return max(kappa, 1.0), "; outcomes flip on the paths: kappa >= 1"
+    return kappa, ""
+
+
+def _measured_tolerance(key, q: str, kind: str, rec: Measurement, paths: list[Measurement],
+                        seeds: list[Measurement], cm: CellMeasure, sc: _Scale,
+                        values: tuple[float, list[float], list[float]], per_run: np.ndarray
+                        ) -> tuple[float, str]:
+    """The tolerance of a cell that moved on the paths: the largest of the floor, the paths'
+    own moves (``direct``) and the seed model (``model``), with its basis."""
+    v0, vp, vs = values
+    moves, cell_moves = _moves(key, q, sc.g, rec, paths, v0, vp)
+    path_rms = float(np.sqrt(np.mean(np.square(cell_moves)))) if cell_moves else 0.0
+    kappa, why = _kappa(moves, per_run, sc, cm, kind)
+    seed_sd = float(np.std(sc.g(np.asarray(vs)), ddof=1))
+    direct = _t(len(cell_moves)) * path_rms
+    model = _t(len(seeds)) * kappa * math.sqrt(2) * seed_sd
+    tol = max(sc.floor, direct, model)
+    if tol == model:
+        return tol, (f"t({len(seeds)}) x kappa {kappa:.3g} x sqrt(2) x seed sd {seed_sd:.3g}"
+                     f"{sc.name}; path rms {path_rms:.3g}{why}")
+    if tol == direct:
+        return tol, (f"t({len(cell_moves)}) x path rms {path_rms:.3g}{sc.name}; kappa "
+                     f"{kappa:.3g}, seed sd {seed_sd:.3g}{why}")
+    return tol, f"floor {FLOOR:g}{sc.name}: the measured moves are smaller"
+
+
+def _finite_runs(key, q: str, measurements: list[Measurement]) -> np.ndarray:
+    """``q`` of every finite run of the cell in ``measurements``."""
+    runs = [r for m in measurements for r in m.runs.get(key, {}).values()]
+    per_run = np.asarray([value(r, q) for r in runs])
+    return per_run[np.isfinite(per_run)]
+
+
 def _stat_row(key, q: str, kind: str, rec: Measurement, paths: list[Measurement],
               seeds: list[Measurement], cm: CellMeasure) -> Row | None:
     comp, ctrl = key
@@ -217,40 +288,12 @@ def _stat_row(key, q: str, kind: str, rec: Measurement, paths: list[Measurement]
                    "undefined in every measurement: must stay NaN")
     if np.any(np.isnan(every)):
         return None
-    runs = [r for m in [rec, *seeds] for r in m.runs.get(key, {}).values()]
-    per_run = np.asarray([value(r, q) for r in runs])
-    per_run = per_run[np.isfinite(per_run)]
-    log = bool(np.all(every > 0) and np.all(per_run > 0))
-    g = np.log if log else (lambda x: np.asarray(x, float))
-    scale = " (log)" if log else ""
-    floor = FLOOR if log else FLOOR * abs(v0)
-    if cm.smooth:
-        tol, basis = floor, (f"{'relative' if log else 'absolute'} floor {FLOOR:g}"
-                             f"{'' if log else ' x |value|'}: smooth cell (largest relative "
-                             f"move of a run on the paths {cm.largest_move:.2g})")
-    else:
-        moves, cell_moves = _moves(key, q, g, rec, paths, v0, vp)
-        path_rms = float(np.sqrt(np.mean(np.square(cell_moves)))) if cell_moves else 0.0
-        run_var = float(np.var(g(per_run), ddof=1)) if per_run.size > 1 else 0.0
-        kappa = float(np.sqrt(np.mean(np.square(moves)) / (2 * run_var))) \
-            if moves and run_var else 0.0
-        if cm.flips and kind == "mean":  # a run may land in another regime (quench ...)
-            kappa, why = max(kappa, 1.0), "; outcomes flip on the paths: kappa >= 1"
-        else:
-            why = ""
-        seed_sd = float(np.std(g(np.asarray(vs)), ddof=1))
-        direct = _t(len(cell_moves)) * path_rms
-        model = _t(len(seeds)) * kappa * math.sqrt(2) * seed_sd
-        tol = max(floor, direct, model)
-        if tol == model:
-            basis = (f"t({len(seeds)}) x kappa {kappa:.3g} x sqrt(2) x seed sd {seed_sd:.3g}"
-                     f"{scale}; path rms {path_rms:.3g}{why}")
-        elif tol == direct:
-            basis = (f"t({len(cell_moves)}) x path rms {path_rms:.3g}{scale}; kappa "
-                     f"{kappa:.3g}, seed sd {seed_sd:.3g}{why}")
-        else:
-            basis = f"floor {FLOOR:g}{scale}: the measured moves are smaller"
-    lo, hi = (v0 * math.exp(-tol), v0 * math.exp(tol)) if log else (v0 - tol, v0 + tol)
+    per_run = _finite_runs(key, q, [rec, *seeds])
+    sc = _scale(every, per_run, v0)
+    tol, basis = (_smooth_tolerance(cm, sc) if cm.smooth else
+                  _measured_tolerance(key, q, kind, rec, paths, seeds, cm, sc, (v0, vp, vs),
+                                      per_run))
+    lo, hi = (v0 * math.exp(-tol), v0 * math.exp(tol)) if sc.log else (v0 - tol, v0 + tol)
     return Row(comp, ctrl, kind, q, v0, lo, hi, basis)
 
 

@@ -480,22 +480,32 @@ def run_study(
         if overwrite:
             folder.discard(out)
         if study.tuning is not None:  # the tuning phase first (nmpcbench.study.tuning)
-            from nmpcbench.study.tuning import tune_study
-
-            folder.claim(out, study.name)
-            study = tune_study(study, out, workers=workers, scheduler=scheduler,
-                               progress=progress)
+            study = _tuned(study, out, workers=workers, scheduler=scheduler,
+                           progress=progress)
         plan = preflight(study, out, other_code=other_code, repair=repair)
+        _write_study_json(out, study)
         total = count_runs(study)
-        try:
-            (out / "study.json").write_text(json.dumps(study.to_json(), indent=1))
-        except OSError as exc:
-            raise ConfigError(f"{out}: cannot write study.json ({exc.strerror}); give --out "
-                              "a folder you can write to") from None
-        n_todo = total - len(plan.keep)
         todo = (s for s in iter_runs(study) if s.key not in plan.keep)
-        return _execute_all(study, out, todo, n_todo, total, plan.stale,
+        return _execute_all(study, out, todo, total - len(plan.keep), total, plan.stale,
                             workers=workers, scheduler=scheduler, progress=progress)
+
+
+def _tuned(study: Study, out: Path, *, workers: int, scheduler: str | None, progress: bool
+           ) -> Study:
+    """The study with its ``tune`` cells tuned (or their ``out/tuned.toml`` reused)."""
+    from nmpcbench.study.tuning import tune_study
+
+    folder.claim(out, study.name)
+    return tune_study(study, out, workers=workers, scheduler=scheduler, progress=progress)
+
+
+def _write_study_json(out: Path, study: Study) -> None:
+    """``study.json``: the study as run, so that the folder reads without the study file."""
+    try:
+        (out / "study.json").write_text(json.dumps(study.to_json(), indent=1))
+    except OSError as exc:
+        raise ConfigError(f"{out}: cannot write study.json ({exc.strerror}); give --out "
+                          "a folder you can write to") from None
 
 
 def _execute_all(study: Study, out: Path, todo: Iterator[RunSpec], n_todo: int, total: int,

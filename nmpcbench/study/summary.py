@@ -246,36 +246,60 @@ def value(record: dict[str, Any], key: str) -> float:
     return math.nan if v is None else float(v)
 
 
-def _cell(study: Study, label: str, recs: list[dict], names: Sequence[str],
-          paper: str | None, variant: str = "") -> Cell:
+def _step_times(recs: list[dict]) -> dict[str, float]:
+    """Median and 95th percentile of every step's computation time of the cell (ms)."""
     steps = np.concatenate([np.asarray(r.get("step_time_ms", []), float) for r in recs]
                            or [np.zeros(0)])
+    if not steps.size:
+        return {"time_median_ms": math.nan, "time_p95_ms": math.nan}
+    return {"time_median_ms": float(np.median(steps)),
+            "time_p95_ms": float(np.percentile(steps, 95))}
+
+
+def _criteria(recs: list[dict]) -> dict[str, Any]:
+    """The criteria's statistics and how many runs have all four finite."""
     crit = np.asarray([[value(r, k) for k in CRITERIA] for r in recs], float).reshape(-1, 4)
-    wall = [float(r["wall_time_s"]) for r in recs if r.get("wall_time_s") is not None]
-    c = study.controller(label)
+    return {"finite": int(np.sum(np.all(np.isfinite(crit), axis=1))),
+            "criteria": {k: describe(crit[:, i]) for i, k in enumerate(CRITERIA)}}
+
+
+def _quantities(recs: list[dict], names: Sequence[str]) -> dict[str, Any]:
+    """The statistics of every per-run quantity beside the criteria (RMSE per state, effort,
+    the step-response quantities, smoothness) and the runs with steps and unsettled steps."""
+    def stats(key: str) -> Stat:
+        return describe([value(r, key) for r in recs])
+
+    return {"rmse": {nm: stats(f"rmse_{nm}") for nm in names},
+            "effort": stats("effort"), "effort_abs": stats("effort_abs"),
+            **{q: stats(q) for q in STEP_QUANTITIES},
+            "stepped": sum(value(r, "steps") > 0 for r in recs),
+            "unsettled": sum(value(r, "unsettled_steps") > 0 for r in recs),
+            "smoothness": stats("smoothness")}
+
+
+def _tuning_of(study: Study, variant: str, label: str) -> dict[str, Any]:
+    """The tuned parameters of the cell and their score (none for an untuned cell)."""
     tuned = next((t for t in study.tuned if (t.variant, t.controller) == (variant, label)),
                  None)
+    if tuned is None:
+        return {"tuned": {}, "tuned_value": None}
+    return {"tuned": dict(tuned.params), "tuned_value": tuned.value}
+
+
+def _cell(study: Study, label: str, recs: list[dict], names: Sequence[str],
+          paper: str | None, variant: str = "") -> Cell:
+    wall = [float(r["wall_time_s"]) for r in recs if r.get("wall_time_s") is not None]
+    c = study.controller(label)
     return Cell(
         controller=label, name=c.name, expected=study.runs, recorded=len(recs),
-        finite=int(np.sum(np.all(np.isfinite(crit), axis=1))),
         outcomes=dict(sorted(Counter(r["outcome"] for r in recs).items())),
-        criteria={k: describe(crit[:, i]) for i, k in enumerate(CRITERIA)},
-        rmse={nm: describe([value(r, f"rmse_{nm}") for r in recs]) for nm in names},
-        effort=describe([value(r, "effort") for r in recs]),
-        effort_abs=describe([value(r, "effort_abs") for r in recs]),
-        **{q: describe([value(r, q) for r in recs]) for q in STEP_QUANTITIES},
-        stepped=sum(value(r, "steps") > 0 for r in recs),
-        unsettled=sum(value(r, "unsettled_steps") > 0 for r in recs),
-        smoothness=describe([value(r, "smoothness") for r in recs]),
-        time_median_ms=float(np.median(steps)) if steps.size else math.nan,
-        time_p95_ms=float(np.percentile(steps, 95)) if steps.size else math.nan,
+        **_criteria(recs), **_quantities(recs, names), **_step_times(recs),
         wall_time_s=float(np.mean(wall)) if wall else math.nan,
         info_counts=_sum_counts(r.get("info_counts", {}) for r in recs),
         paper=paper,
         sweep=Sweep(c.base_label, c.sweep_key, c.sweep_value) if c.sweep_key else None,
         violations=_violations(recs),
-        tuned=dict(tuned.params) if tuned else {},
-        tuned_value=tuned.value if tuned else None,
+        **_tuning_of(study, variant, label),
     )
 
 
