@@ -35,8 +35,8 @@ def test_the_study_file_chooses_the_prediction_model(tmp_path):
     (tmp_path / "s.toml").write_text(textwrap.dedent(STUDY))
     study = nb.load_study(tmp_path / "s.toml")
     specs = {s.controller: s for s in expand(study)}
-    assert specs["NMPC euler"].model == ""
-    assert json.loads(specs["NMPC rk4"].model) == {"method": "rk4", "substeps": 2}
+    assert not specs["NMPC euler"].model  # the default model: nothing chosen
+    assert specs["NMPC rk4"].model_choice() == {"method": "rk4", "substeps": 2}
     assert specs["NMPC euler"].hash != specs["NMPC rk4"].hash
     res = nb.run_study(study, tmp_path / "out", workers=1, plots=False)
     rec = {r["controller"]: r for r in res.records}
