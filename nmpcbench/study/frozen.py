@@ -27,13 +27,14 @@ def _tag(value: Any) -> Any:
 class FrozenMap(Mapping[str, Any]):
     """An immutable, hashable mapping with sorted keys and frozen values (:func:`freeze`)."""
 
-    __slots__ = ("_dict", "_items", "_key")
+    __slots__ = ("_dict", "_hash", "_items", "_key")
 
     def __init__(self, items: Mapping[str, Any] | None = None) -> None:
         pairs = tuple(sorted((k, freeze(v)) for k, v in dict(items or {}).items()))
         object.__setattr__(self, "_items", pairs)
         object.__setattr__(self, "_dict", dict(pairs))
         object.__setattr__(self, "_key", tuple((k, _tag(v)) for k, v in pairs))
+        object.__setattr__(self, "_hash", hash(self._key))
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError("FrozenMap is immutable")
@@ -51,7 +52,7 @@ class FrozenMap(Mapping[str, Any]):
         return isinstance(other, FrozenMap) and self._key == other._key
 
     def __hash__(self) -> int:
-        return hash(self._key)
+        return self._hash
 
     def __repr__(self) -> str:
         return f"FrozenMap({thaw(self)!r})"
