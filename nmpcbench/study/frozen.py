@@ -28,6 +28,10 @@ class FrozenMap(Mapping[str, Any]):
     """An immutable, hashable mapping with sorted keys and frozen values (:func:`freeze`)."""
 
     __slots__ = ("_dict", "_hash", "_items", "_key")
+    _dict: dict[str, Any]
+    _hash: int
+    _items: tuple[tuple[str, Any], ...]
+    _key: tuple[Any, ...]
 
     def __init__(self, items: Mapping[str, Any] | None = None) -> None:
         pairs = tuple(sorted((k, freeze(v)) for k, v in dict(items or {}).items()))

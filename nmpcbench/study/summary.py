@@ -246,7 +246,7 @@ def value(record: dict[str, Any], key: str) -> float:
     return math.nan if v is None else float(v)
 
 
-def _step_times(recs: list[dict]) -> dict[str, float]:
+def _step_times(recs: list[dict]) -> dict[str, Any]:
     """Median and 95th percentile of every step's computation time of the cell (ms)."""
     steps = np.concatenate([np.asarray(r.get("step_time_ms", []), float) for r in recs]
                            or [np.zeros(0)])
