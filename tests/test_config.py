@@ -8,7 +8,8 @@ import pytest
 from test_paper_figures import RUNS
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.study.config import load_study, missing_controllers
+from nmpcbench.study.config import missing_controllers
+from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import expand
 
 STUDIES = sorted((Path(__file__).resolve().parents[1] / "studies").glob("*.toml"))
@@ -124,7 +125,7 @@ def test_per_variant_controller_params_are_validated(tmp_path):
         'controllers = ["PID"]', 'controllers = ["PID"]\ncontroller_params = { PID = '
         '{ estimator = "true" } }')))
     specs = [s for s in expand(ok) if s.variant == "cart_spring"]
-    assert all('"estimator": "true"' in s.params for s in specs)
+    assert all(s.params["estimator"] == "true" for s in specs)
 
 
 @pytest.mark.parametrize("path", STUDIES, ids=[p.name for p in STUDIES])
