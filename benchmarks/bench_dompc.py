@@ -71,7 +71,7 @@ def build_dompc(problem, nmpc):
     ocp = nmpc.ocp
     m = do_mpc.model.Model("discrete", "SX")
     x = m.set_variable("_x", "x", (model.n, 1))
-    u = m.set_variable("_u", "u", (model.s, 1))
+    u = m.set_variable("_u", "u", (model.nu, 1))
     m.set_rhs("x", model.F(x, u, ca.DM.zeros(model.nw)), process_noise=True)
     m.set_meas("y", plant.h(x), meas_noise=True)
     m.setup()

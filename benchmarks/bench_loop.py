@@ -48,7 +48,7 @@ def previous_loop(loop: ClosedLoop, seed: int) -> tuple[float, float]:
     """The loop body before buffering (F, H called as CasADi Functions): wall and step time."""
     plant, ctrl, problem = loop.plant, loop.controller, loop.problem
     t_start = time.perf_counter()
-    K, n, s, m = problem.n_steps, plant.n, plant.s, plant.m
+    K, n, s, m = problem.n_steps, plant.n, plant.nu, plant.ny
     W, V = noise_realization(plant, seed, K)
     ctrl.reset(controller_rng(seed))
     x = np.full((K + 1, n), np.nan)

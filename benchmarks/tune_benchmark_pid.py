@@ -47,7 +47,7 @@ def gains(z: np.ndarray, loops: int) -> dict[str, list[float]]:
 
 def tune(name: str, case: str, maxiter: int = 20, popsize: int = 10) -> dict:
     plant = create_plant(name, case)
-    loops = plant.s
+    loops = plant.nu
     bounds = [(-1.0, 1.0), *LOG_RANGE.values()] * loops
 
     def cost(z: np.ndarray) -> float:

@@ -56,7 +56,7 @@ def design_point(plant: Plant) -> tuple[np.ndarray, np.ndarray]:
 
 def linearize(plant: Plant, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Continuous Jacobians ``(A = df/dx, B = df/du)`` of the plant's drift at (x, u)."""
-    xs, us = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s)
+    xs, us = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.nu)
     fx = plant.f(xs, us)
     jac = ca.Function("f_jacobians", [xs, us], [ca.jacobian(fx, xs), ca.jacobian(fx, us)])
     A, B = (np.asarray(M, dtype=float) for M in jac(x, u))

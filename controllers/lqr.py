@@ -131,11 +131,11 @@ class LQR:
         plant, c = model.plant, self.config
         x_ss, u_ss = operating_point(plant, r, "lqr")
         if c.linearization == "c2d":
-            x, u = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s)
+            x, u = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.nu)
             jac = ca.Function("lqr_jac", [x, u], [ca.jacobian(plant.f(x, u), x),
                                                   ca.jacobian(plant.f(x, u), u)])
             A, B = (np.asarray(M) for M in jac(x_ss, u_ss))
-            sysd = control.c2d(control.ss(A, B, np.eye(plant.n), np.zeros((plant.n, plant.s))),
+            sysd = control.c2d(control.ss(A, B, np.eye(plant.n), np.zeros((plant.n, plant.nu))),
                                model.dt, method=c.c2d_method)
             Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
         else:

@@ -143,9 +143,10 @@ class MPPI:
         self.n_samples, self.problem, self.plant = c.samples, problem, plant
         check_horizon("mppi", "horizon", self.Tp, problem,
                       bytes_per_instruction=rollout_bytes_per_instruction(c.eval_path),
-                      batch_floats_per_step=3 * self.n_samples * (model.n + model.m + 2 * model.s),
+                      batch_floats_per_step=(3 * self.n_samples
+                                             * (model.n + model.ny + 2 * model.nu)),
                       what="its batched rollout")
-        self.sigma = per_component(c.sigma, model.s, "mppi: sigma") * (plant.u_max - plant.u_min)
+        self.sigma = per_component(c.sigma, model.nu, "mppi: sigma") * (plant.u_max - plant.u_min)
         Q, R, S = physical_weights(plant, c.q, c.r, c.effort, "mppi")
         self.stab = plant.stabilizer if c.stabilizer else None
         self.objective = resolve(plant, c.objective, "mppi")
@@ -163,7 +164,7 @@ class MPPI:
         if self.stab is not None:  # the decision is a correction on top of u_st: range +- du
             du = plant.u_max - plant.u_min
             self.lo, self.hi = -du, du
-        shape = (self.n_samples, self.Tp, model.s)
+        shape = (self.n_samples, self.Tp, model.nu)
         self._eps = np.empty(shape)  # the perturbations, drawn in place
         self._sigma, self._lo, self._hi = (full_shape(a, shape) for a in (self.sigma, self.lo,
                                                                            self.hi))

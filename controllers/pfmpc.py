@@ -142,10 +142,10 @@ class PFMPC:
         self.n_particles, self.problem, self.plant = c.particles, problem, plant
         check_horizon("pfmpc", "horizon", self.Tp, problem,
                       bytes_per_instruction=rollout_bytes_per_instruction(c.eval_path),
-                      batch_floats_per_step=4 * self.n_particles * (model.n + model.m
-                                                                    + 2 * model.s),
+                      batch_floats_per_step=4 * self.n_particles * (model.n + model.ny
+                                                                    + 2 * model.nu),
                       what="its batched rollout")
-        self.sigma_v = (per_component(c.sigma_v, model.s, "pfmpc: sigma_v")
+        self.sigma_v = (per_component(c.sigma_v, model.nu, "pfmpc: sigma_v")
                         * (plant.u_max - plant.u_min))
         Q, R, _ = physical_weights(plant, c.q, c.r, 0.0, "pfmpc")
         self.estimating.build(problem)

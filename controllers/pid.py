@@ -151,11 +151,11 @@ class PID:
                 "use gains = 'rule'"
             ) from None
         scale = 1.0 / input_gains_on_rates(plant) if source == "paper_scaled" else 1.0
-        return {k: np.full(plant.s, row[k.capitalize()]) * scale for k in ("kp", "ki", "kd")}
+        return {k: np.full(plant.nu, row[k.capitalize()]) * scale for k in ("kp", "ki", "kd")}
 
     def build(self, problem: Problem) -> None:
         plant, c = problem.plant, self.config
-        s = problem.model.s
+        s = problem.model.nu
         if len(problem.controlled) != s:
             raise ConfigError(
                 f"pid: plant {plant.name} has {s} inputs but {len(problem.controlled)} "

@@ -76,7 +76,7 @@ def rate_states(plant: Plant, why: str = "derivative = 'rate'",
     """For each controlled state c, the state j with ``dx_c/dt = x_j`` exactly (the cart's
     velocity, the quadrotor's rates), or a :class:`ConfigError` naming the loop, ``why`` it
     is needed and the ``fix``."""
-    x, u = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s)
+    x, u = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.nu)
     fx = plant.f(x, u)
     out = []
     for c in plant.reference.indices:
@@ -85,7 +85,7 @@ def rate_states(plant: Plant, why: str = "derivative = 'rate'",
         ok = jx.is_constant() and ju.is_constant() and ju.nnz() == 0
         row = np.asarray(ca.DM(jx)).ravel() if ok else np.zeros(plant.n)
         nz = np.flatnonzero(row)
-        at0 = float(ca.Function("f_c", [x, u], [fx[c]])(np.zeros(plant.n), np.zeros(plant.s)))
+        at0 = float(ca.Function("f_c", [x, u], [fx[c]])(np.zeros(plant.n), np.zeros(plant.nu)))
         if not (ok and nz.size == 1 and row[nz[0]] == 1.0 and at0 == 0.0):
             raise ConfigError(
                 f"pid: {why} needs the derivative of each controlled state to be a state "
@@ -117,7 +117,7 @@ def rule_gains(plant: Plant, dt: float, details: list[dict] | None = None
     when given, receives per loop the rate w (1/time unit) and whether the input range
     limited it."""
     A, B = linearize(plant, *design_point(plant))
-    kp, ki, kd = (np.zeros(plant.s) for _ in range(3))
+    kp, ki, kd = (np.zeros(plant.nu) for _ in range(3))
     r0 = np.asarray(plant.reference.values[0], dtype=float)
     for i, c in enumerate(plant.reference.indices):
         e0 = abs(float(r0[i] - plant.x_hat0[c]))
@@ -168,7 +168,7 @@ def closed_loop_matrix(model: DiscreteModel, x: np.ndarray, u: np.ndarray, kp: n
     """The matrix M of the linearized closed loop ``z_{k+1} = M z_k`` (module docstring) of
     the discrete model about (x, u); ``rates`` are the rate states for ``derivative =
     "rate"`` (:func:`rate_states`)."""
-    n, s = model.n, model.s
+    n, s = model.n, model.nu
     Ad, Bd, _ = (np.asarray(M, dtype=float) for M in model.F_jac(x, u, np.zeros(model.nw)))
     idx = list(model.plant.reference.indices)
     C = np.eye(n)[idx]  # (s, n)

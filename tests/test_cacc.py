@@ -181,7 +181,7 @@ def test_robust_blocked_is_robust_with_the_automatic_control_horizon(cstr, quad1
     for plant, T_c in ((cstr, CONTROL_DIMS), (quad1, 2)):
         ctrl = create_controller("cacc", {"variant": "robust_blocked"})
         simulate(plant, ctrl, 0, duration=plant.dt)
-        assert ctrl.describe()["T_c"] == T_c and ctrl.D == ctrl.nx + T_c * plant.s
+        assert ctrl.describe()["T_c"] == T_c and ctrl.D == ctrl.nx + T_c * plant.nu
 
 
 def test_named_estimator_feeds_the_colony_controls(cart):

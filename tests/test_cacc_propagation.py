@@ -22,7 +22,7 @@ def _built(plant, params, loop):
     problem = make_problem(plant)
     c.build(problem)
     c.reset(np.random.default_rng(0))
-    y = np.asarray(problem.model.H(plant.x0, np.zeros(plant.m))).ravel()
+    y = np.asarray(problem.model.H(plant.x0, np.zeros(plant.ny))).ravel()
     return c, (plant.x0 if c.needs_true_state else y)
 
 

@@ -32,7 +32,7 @@ def test_the_testonly_plants_are_hard_in_the_ways_intended():
         p = make()
         lam = np.linalg.eigvals(linearize(p, *operating_point(p, np.array(
             p.reference.values[0])))[0])
-        assert p.m < p.n  # a state is not measured
+        assert p.ny < p.n  # a state is not measured
         # unstable, or lightly damped (damping ratio < 0.1)
         assert lam.real.max() > 0 or np.min(-lam.real / np.abs(lam)) < 0.1, (p.name, lam)
     assert hot_process().x0[0] > 900  # states of order 1e3

@@ -129,7 +129,7 @@ def test_ekf_equals_filterpys_extended_kalman_filter(name, case):
     est = create_estimator("ekf", {"q_floor": 1e-8})
     est.build(problem)
     est.reset(controller_rng(0))
-    kf = ExtendedKalmanFilter(dim_x=model.n, dim_z=model.m)
+    kf = ExtendedKalmanFilter(dim_x=model.n, dim_z=model.ny)
     kf.x, kf.P, kf.R = plant.x_hat0.reshape(-1, 1).copy(), plant.P0.copy(), model.R
     Sw, w0 = plant.process_noise.cov, np.zeros(model.nw)
     W, V = noise_realization(plant, 0, 60)
@@ -141,7 +141,7 @@ def test_ekf_equals_filterpys_extended_kalman_filter(name, case):
             kf.x = np.asarray(model.F(kf.x, u, w0)).reshape(-1, 1)
             kf.P = A @ kf.P @ A.T + Gw @ Sw @ Gw.T + 1e-8 * np.eye(model.n)
         C = np.asarray(model.H_jac(kf.x))
-        hx = np.asarray(model.H(kf.x, np.zeros(model.m))).reshape(-1, 1)
+        hx = np.asarray(model.H(kf.x, np.zeros(model.ny))).reshape(-1, 1)
         kf.update(y.reshape(-1, 1), HJacobian=lambda _x, C=C: C, Hx=lambda _x, hx=hx: hx)
         x_hat = est.update(k, y, u)
         np.testing.assert_allclose(x_hat, kf.x.ravel(), rtol=1e-9, atol=1e-12)

@@ -18,14 +18,14 @@ def plain_run(loop, seed):
     W, V = noise_realization(plant, seed, K)
     ctrl.reset(controller_rng(seed))
     x = np.full((K + 1, plant.n), np.nan)
-    x_hat, y = np.full((K, plant.n), np.nan), np.full((K, plant.m), np.nan)
-    u = np.full((K, plant.s), np.nan)
+    x_hat, y = np.full((K, plant.n), np.nan), np.full((K, plant.ny), np.nan)
+    u = np.full((K, plant.nu), np.nan)
     x[0], n_clipped, diverged_at = plant.x0, 0, None
     for k in range(K):
         y[k] = np.asarray(loop.model.H(x[k], V[k])).ravel()
         st = ctrl.step(k, x[k].copy() if ctrl.needs_true_state else y[k].copy())
         uk = np.asarray(st.u, dtype=float).reshape(-1)
-        assert uk.size == plant.s and np.isfinite(uk).all()
+        assert uk.size == plant.nu and np.isfinite(uk).all()
         clipped = np.minimum(np.maximum(uk, plant.u_min), plant.u_max)
         n_clipped += int((clipped != uk).any())
         u[k] = clipped

@@ -309,7 +309,7 @@ def _horizons(values: dict[str, Any], plant: Plant) -> dict[str, int]:
     if T_c == "full":
         T_c = out["T_p"]
     elif T_c == "auto":
-        T_c = control_horizon(out["T_p"], plant.s)
+        T_c = control_horizon(out["T_p"], plant.nu)
     if float(T_c) != int(T_c) or not 1 <= int(T_c) <= out["T_p"]:
         raise ConfigError(f"cacc: T_c = {T_c} must be an integer in 1..T_p = {out['T_p']}")
     out["T_c"] = int(T_c)
@@ -344,7 +344,7 @@ def _weights(values: dict[str, Any]) -> dict[str, float]:
 
 def _sigma_v(value: float | tuple[float, ...], plant: Plant) -> float | tuple[float, ...]:
     """sigma_v as a float (one for every input) or one float per input."""
-    per_input = per_component(value, plant.s, "cacc: sigma_v")
+    per_input = per_component(value, plant.nu, "cacc: sigma_v")
     return float(per_input[0]) if np.ndim(value) == 0 else tuple(float(v) for v in per_input)
 
 

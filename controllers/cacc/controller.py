@@ -61,11 +61,11 @@ class CACC:
         self.sequential = self.estimate and st.coupling == "sequential"
         self._build_estimating(problem)
         self.nx = model.n if self.estimate else 0
-        self.D = self.nx + st.T_c * model.s  # the augmented state: x(k), u(k..k+T_c-1)
+        self.D = self.nx + st.T_c * model.nu  # the augmented state: x(k), u(k..k+T_c-1)
         check_horizon("cacc", "T_p", st.T_p, problem,
                       bytes_per_instruction=rollout_bytes_per_instruction(st.eval_path),
-                      batch_floats_per_step=st.N * (st.l_max + 4) * (model.n + model.m
-                                                                   + 3 * model.s),
+                      batch_floats_per_step=st.N * (st.l_max + 4) * (model.n + model.ny
+                                                                   + 3 * model.nu),
                       what="its colony's rollout")
         self.stab = plant.stabilizer if st.stabilizer else None
         weights = self._weights()
@@ -75,7 +75,7 @@ class CACC:
         self.rollout = Rollout(model, st.T_p, st.N, shared_x0=shared_x0,
                                noise=st.prediction_noise and noisy, stabilizer=self.stab,
                                path=st.eval_path)
-        self.sigma_v = sigma_v(st, model.s)
+        self.sigma_v = sigma_v(st, model.nu)
         self._build_loop(weights)
         if self.estimate and st.state_init == "prior":  # initial ants ~ N(x_hat0, P0)
             self._chol0 = np.linalg.cholesky(plant.P0 + 1e-300 * np.eye(plant.n))
@@ -136,7 +136,7 @@ class CACC:
     # one time step ---------------------------------------------------------------------------
     def step(self, k: int, y: np.ndarray) -> Step:
         st, rng, loop = self.settings, self.rng, self.loop
-        y = check_measurement(y, self.model.n if self.needs_true_state else self.model.m, k,
+        y = check_measurement(y, self.model.n if self.needs_true_state else self.model.ny, k,
                               "cacc")
         if self.estimating is not None:  # the state the colony's controls predict from
             y = self.estimating.update(k, y, self.u_applied)
@@ -177,7 +177,7 @@ class CACC:
         if self.estimate and st.state_init == "prior":
             chi[:, :nx] = plant.x_hat0 + rng.standard_normal((n_ants, nx)) @ self._chol0.T
         if st.control_init == "walk":  # eq. 10 from u(-1)
-            steps = rng.standard_normal((n_ants, st.T_c, self.model.s)) * self.sigma_v
+            steps = rng.standard_normal((n_ants, st.T_c, self.model.nu)) * self.sigma_v
             chi[:, nx:] = (self.u_dec + np.cumsum(steps, axis=1)).reshape(n_ants, -1)
         np.clip(chi, self.box.lo, self.box.hi, out=chi)
         self.chi[...] = chi

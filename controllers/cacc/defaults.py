@@ -73,7 +73,7 @@ def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, objec
     """The Table 2 parameters for ``plant`` sampled every ``dt`` (module docstring);
     ``estimate``: whether the colony estimates the state (joint mode)."""
     T_p = min(plant_horizon(plant, dt), T_P_MAX)
-    D = (plant.n if estimate else 0) + T_p * plant.s
+    D = (plant.n if estimate else 0) + T_p * plant.nu
     sigma_v = SIGMA_V_FRACTION * (plant.u_max - plant.u_min)
     C = np.asarray(plant.discretize(dt).H_jac(plant.x_hat0), dtype=float)
     s_y = math.sqrt(max(float(np.trace(C @ plant.P0 @ C.T)), 0.0))

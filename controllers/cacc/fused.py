@@ -121,7 +121,7 @@ class FusedLoop:
         self.sequential = sequential
         self.n_terms = weights.size
         self.floor = floor if np.any(floor > 0) else None
-        self.n_ants, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.s
+        self.n_ants, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.nu
         self.resample, self.noise = st.bounds == "resample", rollout.noise
         self.shared = [k for k in rollout.input_names if k not in rollout.per_sample]
         fn, in_shapes, out_shapes = self._build()
@@ -142,7 +142,7 @@ class FusedLoop:
             b.q_con[...] = q_con
         self.chi, self.x_prior = b.chi, b.x_prior
         self._noise_model = rollout.model.plant.process_noise
-        self._sigma_v = sigma_v(st, rollout.model.s)
+        self._sigma_v = sigma_v(st, rollout.model.nu)
         self._eval = self._b._eval
 
     def __call__(self) -> None:
@@ -196,7 +196,7 @@ class FusedLoop:
         names_in = list(sym)
         fn = ca.Function(f"cacc_fused_{n_ants}x{ro.Tp}x{L}", [sym[k] for k in names_in], outs,
                          names_in, ["chi_out", "best", "chi_hat", "J_min"])
-        Tc, s, n = self.st.T_c, ro.model.s, ro.model.n
+        Tc, s, n = self.st.T_c, ro.model.nu, ro.model.n
         in_shapes = {"chi": (n_ants, D), "Z": (L, n_ants, D), "u01": (L, n_ants, D),
                      "W": (L, n_ants, ro.Tp, ro.model.nw), "weights": (self.n_terms,),
                      "propagate": (1,), "V": (n_ants, Tc, s), "w_prop": (n_ants, ro.model.nw),
@@ -218,7 +218,7 @@ class FusedLoop:
             sym[k] = ca.MX.sym(k, int(np.prod(ro.sizes[k])))
         sym["weights"] = ca.MX.sym("weights", self.n_terms)
         sym["propagate"] = ca.MX.sym("propagate")
-        sym["V"] = ca.MX.sym("V", self.st.T_c * ro.model.s, n_ants)
+        sym["V"] = ca.MX.sym("V", self.st.T_c * ro.model.nu, n_ants)
         if nx:
             sym["w_prop"] = ca.MX.sym("w_prop", ro.model.nw, n_ants)
             sym["x_hat"] = ca.MX.sym("x_hat", ro.model.n)
@@ -258,7 +258,7 @@ class FusedLoop:
         already ant 0 (:meth:`propagate`)."""
         ro, nx, D, n_ants = self.rollout, self.nx, self.D, self.n_ants
         chi = sym["chi"]
-        part = fg.propagate_controls(chi[nx:, :], sym["V"], P["u_prev"], ro.model.s,
+        part = fg.propagate_controls(chi[nx:, :], sym["V"], P["u_prev"], ro.model.nu,
                                      self.st.control_propagation)
         if nx:  # eq. 9: the states through F with u(k-1) and process noise
             x = ro.model.F_map(n_ants)(chi[:nx, :], P["ua_prev"], sym["w_prop"])
@@ -269,7 +269,7 @@ class FusedLoop:
         """Cost terms ``first_term:`` of the rollout; the block is the whole augmented state
         (x0 = its state rows) or the controls alone (x0 = the shared ``x0`` parameter)."""
         ro, nx = self.rollout, self.nx
-        s, Tc = ro.model.s, self.st.T_c
+        s, Tc = ro.model.nu, self.st.T_c
 
         def held(U: ca.MX) -> ca.MX:
             """The T_c inputs of each ant (T_c s, N) over the horizon (T_p s, N): the last

@@ -123,7 +123,7 @@ class NumpyLoop:
         floor, weights, q_prior, path, q_con = (spec.floor, spec.weights, spec.q_prior,
                                                 spec.path, spec.q_con)
         self.st, self.box, self.nx, self.sequential = st, box, nx, sequential
-        self.n_ants, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.s
+        self.n_ants, self.L, self.D = st.N, st.l_max, nx + st.T_c * rollout.model.nu
         # input i of the horizon is the ant's input min(i, T_c - 1) (held after T_c)
         self._hold = np.minimum(np.arange(rollout.Tp), st.T_c - 1)
         self.floor, self.weights = floor, weights

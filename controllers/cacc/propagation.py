@@ -72,9 +72,9 @@ class Propagation:
                  x_prior: np.ndarray, box: Box, path: str) -> None:
         n_ants, self.method = st.N, st.control_propagation
         self.nx, self.chi, self.x_prior, self.box = nx, chi, x_prior, box
-        self.sigma = sigma_v(st, model.s)
+        self.sigma = sigma_v(st, model.nu)
         self.noise = model.plant.process_noise
-        self.U = chi[:, nx:].reshape(n_ants, st.T_c, model.s)  # a view: writes go to chi
+        self.U = chi[:, nx:].reshape(n_ants, st.T_c, model.nu)  # a view: writes go to chi
         if not np.shares_memory(self.U, chi):
             raise RuntimeError("cacc: the colony's controls must be a view on the colony")
         self.V = np.zeros(self.U.shape)

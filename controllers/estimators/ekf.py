@@ -62,8 +62,8 @@ class EKF:
 
     def build(self, problem: Problem) -> None:
         plant, model, c = problem.plant, problem.model, self.config
-        n, m, nw = model.n, model.m, model.nw
-        x, u, y = ca.SX.sym("x", n), ca.SX.sym("u", model.s), ca.SX.sym("y", m)
+        n, m, nw = model.n, model.ny, model.nw
+        x, u, y = ca.SX.sym("x", n), ca.SX.sym("u", model.nu), ca.SX.sym("y", m)
         P = ca.SX.sym("P", n, n)
         w0, v0 = ca.DM.zeros(nw), ca.DM.zeros(m)
         R = model.R * c.r_scale

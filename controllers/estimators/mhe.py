@@ -191,7 +191,7 @@ class MHE:
         Q, R = L @ L.T, np.diag(std_v**2)
         self._arrival = Buffered(arrival_step(model, Q, R, c.arrival, c.arrival_scale))
         self._predict = Buffered(ekf_predict(model, Q))
-        self.n, self.m, self.N = n, model.m, nlp.N
+        self.n, self.m, self.N = n, model.ny, nlp.N
         self.x_min, self.x_max = plant.x_min, plant.x_max
         slack = _BOX_SLACK * (plant.x_max - plant.x_min) / 2  # what the soft box lets through
         self._lo, self._hi = plant.x_min - slack, plant.x_max + slack

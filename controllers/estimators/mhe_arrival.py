@@ -37,7 +37,7 @@ def arrival_step(model: DiscreteModel, Q: np.ndarray, R: np.ndarray, mode: str,
     """
     n = model.n
     x, xf, xn = ca.SX.sym("x_lin", n), ca.SX.sym("x_filt", n), ca.SX.sym("x_next", n)
-    P, u = ca.SX.sym("P", n, n), ca.SX.sym("u", model.s)
+    P, u = ca.SX.sym("P", n, n), ca.SX.sym("u", model.nu)
     w0 = ca.DM.zeros(model.nw)
     C = model.H_jac(x)
     gain = ca.solve(C @ P @ C.T + R, C @ P).T
@@ -76,7 +76,7 @@ def forward_solve(L: ca.SX, b: ca.SX) -> ca.SX:
 def ekf_predict(model: DiscreteModel, Q: np.ndarray) -> ca.Function:
     """``(x, P, u) -> (F(x, u, 0), A P A' + Q)``: the EKF prediction (the fallback)."""
     n = model.n
-    x, P, u = ca.SX.sym("x", n), ca.SX.sym("P", n, n), ca.SX.sym("u", model.s)
+    x, P, u = ca.SX.sym("x", n), ca.SX.sym("P", n, n), ca.SX.sym("u", model.nu)
     w0 = ca.DM.zeros(model.nw)
     A = model.F_jac(x, u, w0)[0]
     return ca.Function("mhe_predict", [x, P, u], [model.F(x, u, w0), A @ P @ A.T + Q])

@@ -122,7 +122,7 @@ def build_mhe_nlp(model: DiscreteModel, N: int, L: np.ndarray, R_inv_half: np.nd
         hard_box: the box as constraints in g.
         v_bound: bound on the normalized measurement noise in g (None: none).
     """
-    n, m, s = model.n, model.m, model.s
+    n, m, s = model.n, model.ny, model.nu
     r = L.shape[1]
     nz = n + r * N
     x_off = (x_max + x_min) / 2

@@ -88,7 +88,7 @@ class PF:
 
     def build(self, problem: Problem) -> None:
         plant, model, c = problem.plant, problem.model, self.config
-        n_particles, n, m = int(c.n_particles), model.n, model.m
+        n_particles, n, m = int(c.n_particles), model.n, model.ny
         std_v = np.asarray(plant.measurement_noise.std, float)
         if np.any(std_v <= 0):
             raise ConfigError(
@@ -96,7 +96,7 @@ class PF:
                 "output, so the likelihood is degenerate; use estimator 'true' for a "
                 "noise-free full-state measurement"
             )
-        x, u, w = ca.SX.sym("x", n), ca.SX.sym("u", model.s), ca.SX.sym("w", model.nw)
+        x, u, w = ca.SX.sym("x", n), ca.SX.sym("u", model.nu), ca.SX.sym("w", model.nw)
         x_next = model.F(x, u, w)
         v0 = ca.DM.zeros(m)
         step = ca.Function("pf_propagate", [x, u, w], [x_next, model.H(x_next, v0)])

@@ -73,7 +73,7 @@ class UKF:
 
     def build(self, problem: Problem) -> None:
         plant, model, c = problem.plant, problem.model, self.config
-        n, m = model.n, model.m
+        n, m = model.n, model.ny
         if not n + c.kappa > 0:
             raise ConfigError(f"ukf: kappa = {c.kappa} must be > -n = {-n} for plant "
                               f"{plant.name} (the sigma points need n + kappa > 0); try 0")

@@ -210,7 +210,7 @@ class NMPC:
     # construction ---------------------------------------------------------------------------
     def build(self, problem: Problem) -> None:
         c, plant, model = self.config, problem.plant, problem.model
-        s, nc = model.s, len(problem.controlled)
+        s, nc = model.nu, len(problem.controlled)
         horizon = default_horizon(problem) if c.horizon is None else c.horizon
         check_horizon("nmpc", "horizon", horizon, problem,
                       bytes_per_instruction=NLP_BYTES_PER_INSTRUCTION, what="its OCP")

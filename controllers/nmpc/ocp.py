@@ -259,7 +259,7 @@ def build_ocp(model: DiscreteModel, problem: Problem, spec: OcpSpec) -> Ocp:
     split = split_constraints(problem, spec)
     sc = scaling_of(problem.plant, spec)
     stage = _stage_functions(model, problem, spec, split, sc)
-    layout = StageLayout(horizon=N, nx=model.n, nu=model.s, n_slack=len(split.soft),
+    layout = StageLayout(horizon=N, nx=model.n, nu=model.nu, n_slack=len(split.soft),
                          n_terminal_slack=len(split.terminal_soft), n_rows=stage.rows_lb.size,
                          n_terminal_rows=stage.terminal_lb.size)
     nlp, residual = _transcribe(layout, stage, len(problem.controlled), bool(split.terminal))
@@ -295,7 +295,7 @@ def _stage_functions(model: DiscreteModel, problem: Problem, spec: OcpSpec,
                      split: ConstraintSplit, sc: Scaling) -> _Stage:
     """The Functions of :class:`_Stage` (scaled in, scaled out), mapped over the horizon by
     :func:`_transcribe`."""
-    n, nu, plant = model.n, model.s, problem.plant
+    n, nu, plant = model.n, model.nu, problem.plant
     zs = ca.SX.sym("z", n + nu)
     ws = ca.SX.sym("w", nu + len(split.slacks))
     z = sc.z_off + sc.z_sc * zs

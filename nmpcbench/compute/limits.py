@@ -36,7 +36,7 @@ def stage_instructions(problem: Problem) -> int:
     terms (a few per input and controlled state)."""
     model = problem.model
     return (model.F.n_instructions() + model.H.n_instructions()
-            + 2 * (model.s + len(problem.controlled)))
+            + 2 * (model.nu + len(problem.controlled)))
 
 
 def rollout_bytes_per_instruction(path: str) -> int:

@@ -154,20 +154,20 @@ class Rollout:
         md, B, Tp, nc = self.model, self.batch, self.Tp, len(self.tracked)
         return {
             "x0": (md.n,) if self.shared_x0 else (B, md.n),
-            "U": (B, Tp, md.s), "W": (B, Tp, md.nw),
-            "u_prev": (md.s,), "ua_prev": (md.s,), "y": (md.m,),
-            "r": (Tp, nc), "x_prior": (md.n,), "q_meas": (md.m,),
-            "q_prior": (md.n,), "q_track": (nc,), "r_effort": (md.s,),
-            "u_ref": (md.s,), "r_rate": (md.s,), "q_con": (len(self.constraints),),
-            "X": (B, Tp, md.n), "Y": (B, Tp, md.m),
-            "Y0": (B, md.m), "UA": (B, Tp, md.s),
+            "U": (B, Tp, md.nu), "W": (B, Tp, md.nw),
+            "u_prev": (md.nu,), "ua_prev": (md.nu,), "y": (md.ny,),
+            "r": (Tp, nc), "x_prior": (md.n,), "q_meas": (md.ny,),
+            "q_prior": (md.n,), "q_track": (nc,), "r_effort": (md.nu,),
+            "u_ref": (md.nu,), "r_rate": (md.nu,), "q_con": (len(self.constraints),),
+            "X": (B, Tp, md.n), "Y": (B, Tp, md.ny),
+            "Y0": (B, md.ny), "UA": (B, Tp, md.nu),
             "terms": (B, len(TERMS)), "J": (B,),
         }
 
     def _one_sample(self, stabilizer, clip_inputs: bool, penalize: str) -> ca.Function:
         """The rollout of one sample with the horizon unrolled (SX)."""
         md, Tp = self.model, self.Tp
-        s, m, nw, nc = md.s, md.m, md.nw, len(self.tracked)
+        s, m, nw, nc = md.nu, md.ny, md.nw, len(self.tracked)
         sym = {k: ca.SX.sym(k, int(np.prod(self.sizes[k][-2:] if k in ("U", "W", "r") else
                                            self.sizes[k][-1:]))) for k in self.input_names}
         u_lo, u_hi = ca.DM(md.plant.u_min), ca.DM(md.plant.u_max)
@@ -284,9 +284,9 @@ def _check_options(model: DiscreteModel, horizon: int, batch: int,
 def _check_stabilizer(model: DiscreteModel, stabilizer: ca.Function | None) -> None:
     """The stabilizer, if any, maps (x[n], u_prev[s]) to u_st[s]."""
     if stabilizer is not None and (stabilizer.size1_in(0) != model.n
-                                   or stabilizer.size1_out(0) != model.s):
+                                   or stabilizer.size1_out(0) != model.nu):
         raise ConfigError(f"Rollout: the stabilizer must map (x[{model.n}], u_prev"
-                          f"[{model.s}]) to u_st[{model.s}]")
+                          f"[{model.nu}]) to u_st[{model.nu}]")
 
 
 def estimation_terms(model: DiscreteModel) -> ca.Function:
@@ -297,7 +297,7 @@ def estimation_terms(model: DiscreteModel) -> ca.Function:
     ``prior = sum q_prior (x0 - x_prior)^2`` (arrival cost), exactly as in the rollout's terms.
     Map it (``.map(N)``) to score a batch of states without predicting (CACC's state block).
     """
-    n, m = model.n, model.m
+    n, m = model.n, model.ny
     x0, y, x_prior = ca.SX.sym("x0", n), ca.SX.sym("y", m), ca.SX.sym("x_prior", n)
     q_meas, q_prior = ca.SX.sym("q_meas", m), ca.SX.sym("q_prior", n)
     y0 = model.H(x0, ca.DM.zeros(m))

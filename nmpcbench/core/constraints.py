@@ -272,7 +272,7 @@ def _check_expression(plant: Plant, c: Constraint) -> None:
         if used:
             raise ConfigError(f"{where}: a terminal constraint is on the final state only, "
                               f"but {c.expr!r} uses the input(s) {used}")
-    _expression(plant, c, ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s))
+    _expression(plant, c, ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.nu))
 
 
 def _expression(plant: Plant, c: Constraint, x: Any, u: Any) -> Any:
@@ -315,7 +315,7 @@ def signal_expression(plant: Plant, x: Any, constraints: Sequence[Constraint] | 
 def signal_function(plant: Plant, constraints: Sequence[Constraint] | None = None,
                     h: ca.Function | None = None) -> ca.Function:
     """``(x, u) -> z`` (one entry per constraint), see :func:`signal_expression`."""
-    x, u = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s)
+    x, u = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.nu)
     return ca.Function("constrained_signals", [x, u],
                        [signal_expression(plant, x, constraints, h, u)], ["x", "u"], ["z"])
 
@@ -350,7 +350,7 @@ def violation(plant: Plant, X: np.ndarray, constraints: Sequence[Constraint] | N
     X = np.atleast_2d(np.asarray(X, float))
     if not constraints:
         return np.zeros((X.shape[0], 0))
-    U = np.broadcast_to(plant.u0, (X.shape[0], plant.s)) if U is None else np.atleast_2d(U)
+    U = np.broadcast_to(plant.u0, (X.shape[0], plant.nu)) if U is None else np.atleast_2d(U)
     fn = signal_function(plant, constraints, h)
     Z = np.asarray(fn.map(X.shape[0])(X.T, U.T)).T.reshape(X.shape[0], -1)
     v = excess(Z, *bounds(constraints)[:2])

@@ -156,7 +156,7 @@ def check(plant: Plant, obj: Objective, where: str) -> None:
     ConfigError naming ``where``."""
     import casadi as ca
 
-    x, u, du = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.s), ca.SX.sym("du", plant.s)
+    x, u, du = ca.SX.sym("x", plant.n), ca.SX.sym("u", plant.nu), ca.SX.sym("du", plant.nu)
     idx = tuple(plant.reference.indices)
     r = ca.SX.sym("r", len(idx))
     try:

@@ -29,7 +29,7 @@ def operating_point(plant: Plant, r: np.ndarray, who: str = "controller") -> tup
     Raises an :class:`NmpcbenchError` naming ``who`` when no steady state within the input
     bounds and the plausible box reaches ``r``.
     """
-    n, s = plant.n, plant.s
+    n, s = plant.n, plant.nu
     r = np.asarray(r, dtype=float).reshape(-1)
     idx = list(plant.reference.indices)
     x, u = ca.SX.sym("x", n), ca.SX.sym("u", s)
@@ -84,7 +84,7 @@ class SteadyInputs:
                 inputs.append(tuple(float(v) for v in u))
                 reasons.append("")
             except NmpcbenchError as exc:
-                inputs.append((float("nan"),) * plant.s)
+                inputs.append((float("nan"),) * plant.nu)
                 reasons.append(str(exc))
         return cls(tuple(rows), tuple(inputs), tuple(reasons))
 

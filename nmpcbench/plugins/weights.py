@@ -47,7 +47,7 @@ def error_scale(plant: Plant) -> np.ndarray:
 def physical_weights(plant: Plant, q: Any, r: Any, s: Any = 0.0,
                      who: str = "controller") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Diagonal (Q, R, S) in physical units from unit-free (q, r, s)."""
-    nc, ns = len(plant.reference.indices), plant.s
+    nc, ns = len(plant.reference.indices), plant.nu
     du = plant.u_max - plant.u_min
     if np.any(du <= 0):
         raise ConfigError(f"{who}: every input needs u_max > u_min to normalize weights")

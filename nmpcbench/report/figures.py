@@ -118,7 +118,7 @@ def plot_run(result, plant: Plant, path: str | Path | Sequence[str | Path], titl
     """Closed-loop trajectories like the paper's Figs. 3, 8, 11, 12: every state (true and
     estimated, the measurement where a state is measured directly, the set point where it is
     controlled) and every input with its bounds."""
-    n, s = plant.n, plant.s
+    n, s = plant.n, plant.nu
     rows = n + s
     fig, axes = plt.subplots(rows, 1, figsize=(7, 1.7 * rows + 0.6), sharex=True)
     axes = np.atleast_1d(axes)

@@ -204,7 +204,7 @@ def sensitivity(out: Path, study: Study, records: Sequence[dict],
         for (base, key), members in sweep_groups(v, study).items():
             plant = plant_of(specs[(v.label, members[0].label)])
             idx = list(plant.reference.indices)
-            nc, s = len(idx), plant.s
+            nc, s = len(idx), plant.nu
             fig, axes = plt.subplots(nc + s + 1, 1, figsize=(7, 1.9 * (nc + s + 1) + 0.6))
             ise = []
             for j, c in enumerate(members):
