@@ -48,7 +48,7 @@ BAD = [
     ("[study.tuning]\nbudget = 2\nseeds = [10000, 10001, 10002]", 'tune = "default"',
      r"study.tuning.budget = 2: a candidate costs one run per seed: give a budget >= 3"),
     ("[study.tuning]\nbudget = 6\nmetric = \"ISEE\"", 'tune = "default"',
-     r"study.tuning.metric = 'ISEE': not a criterion \(did you mean 'ISE'\?\)"),
+     r"study.tuning.metric = 'ISEE': not a tuning metric \(did you mean 'ISE'\?\)"),
     ("[study.tuning]\nbudget = 6\nsampler = \"cma\"", 'tune = "default"',
      r"study.tuning.sampler = 'cma' must be one of \['tpe', 'de', 'sobol'\]"),
     ("[study.tuning]\nbudget = 6\nseeds = { start = 10000 }", 'tune = "default"',

@@ -64,7 +64,8 @@ optional)::
     [study.tuning]                 # needed by `tune` (nmpcbench.study.tuning)
     budget = 60                    # closed-loop runs per tuned controller and variant
     seeds = { start = 10000, count = 3 }   # or a list; never the evaluation seeds
-    metric = "ISE"                 # mean over the seeds; a diverged run scores penalty (1e9)
+    metric = "ISE"                 # mean over the seeds; a diverged run scores penalty (1e9);
+                                   # "success+ISE": failed runs first (study.tuning_metric)
     sampler = "tpe"                # or "de", "sobol" (nmpcbench.study.samplers)
 
 The tables' keys and types are the dataclasses of :mod:`nmpcbench.study.schema`, read by the same

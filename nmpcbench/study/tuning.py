@@ -2,8 +2,10 @@
 it runs on, with the same budget on the same held-out seeds, before any evaluation run.
 
 Per (variant, controller) cell: ``[study.tuning] budget // len(seeds)`` candidates, each
-scored by the mean ``metric`` of its closed-loop runs on the tuning seeds (a run that
-diverged, errored or has a non-finite criterion scores ``penalty``), searched by the study's
+scored from its closed-loop runs on the tuning seeds by ``metric``
+(:mod:`nmpcbench.study.tuning_metric`: the mean criterion, a run that diverged, errored or
+has a non-finite criterion scoring ``penalty``; or ``success+...``: failed runs first, then
+the criterion), searched by the study's
 sampler (:mod:`nmpcbench.study.samplers`). The candidates' runs are ordinary runs of the
 study's executor (:func:`nmpcbench.study.runner.execute`: serial, local processes or Dask),
 evaluated in batches whose scores are told in order, so the tuned parameters depend on the
@@ -37,8 +39,9 @@ from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import described
 from nmpcbench.plugins.space import Dimension
 from nmpcbench.study import runner
-from nmpcbench.study.samplers import Params, mean_score, search
+from nmpcbench.study.samplers import Params, search
 from nmpcbench.study.spec import Study, Tuned, Variant
+from nmpcbench.study.tuning_metric import band_edge, candidate_score
 from nmpcbench.study.workers import WorkerDied, WorkerPool
 
 TUNED_FILE = "tuned.toml"
@@ -50,9 +53,17 @@ Evaluate = Callable[[list[runner.RunSpec]], list[dict[str, Any]]]
 
 
 def score_run(spec: runner.RunSpec) -> dict[str, Any]:
-    """One tuning run: its status and criteria (the trajectories stay in the worker)."""
-    record, _ = runner.execute(spec)
-    return {"status": record.get("status"), "metrics": record.get("metrics", {})}
+    """One tuning run: its status, outcome, criteria and the criteria of a run on the success
+    band's edge (:func:`~nmpcbench.study.tuning_metric.band_edge`; the trajectories stay in
+    the worker)."""
+    record, arrays = runner.execute(spec)
+    edge: dict[str, float] = {}
+    if arrays is not None:
+        columns = (record.get("meta") or {}).get("criteria_columns")
+        edge = band_edge(runner.plant_of(spec).info, arrays["t"], spec.convention, spec.band,
+                         columns)
+    return {"status": record.get("status"), "outcome": record.get("outcome"),
+            "metrics": record.get("metrics", {}), "edge": edge}
 
 
 # ----------------------------------------------------------------------------- executors
@@ -121,8 +132,8 @@ def tune_cell(study: Study, v: Variant, label: str, evaluate: Evaluate,
                  for j, p in enumerate(batch) for s in t.seeds]
         scores = evaluate(specs)
         k = len(t.seeds)
-        return [mean_score([_criterion(r, t.metric) for r in scores[j * k:(j + 1) * k]],
-                           t.penalty) for j in range(len(batch))]
+        return [candidate_score(scores[j * k:(j + 1) * k], t.metric, t.penalty)
+                for j in range(len(batch))]
 
     found = search(dims, objective, t.candidates, sampler=t.sampler, seed=t.sampler_seed,
                    batch=t.batch, progress=progress, start=start)
@@ -167,13 +178,6 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
             return None
         point[d.name] = int(value) if d.kind == "int" else value
     return point
-
-
-def _criterion(score: dict[str, Any], metric: str) -> float:
-    if score.get("status") != "ok":
-        return float("nan")
-    value = score.get("metrics", {}).get(metric)
-    return float(value) if isinstance(value, int | float) else float("nan")
 
 
 # ----------------------------------------------------------------------------- the phase

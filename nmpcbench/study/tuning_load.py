@@ -2,9 +2,9 @@
 
 Checked at load, before anything runs: the tuning seeds never overlap the evaluation seeds
 ``seed .. seed + runs - 1`` (tuned parameters are not scored on the noise they were tuned
-on), the metric is a criterion, every tuned key is a tunable field of the controller's Config
-with a non-empty range, a tuned key is not also fixed in ``params`` or swept, and ``tune``
-needs ``[study.tuning]`` (which says the budget).
+on), the metric is a criterion or a ``success+`` one, every tuned key is a tunable field
+of the controller's Config with a non-empty range, a tuned key is not also fixed in
+``params`` or swept, and ``tune`` needs ``[study.tuning]`` (which says the budget).
 """
 
 from __future__ import annotations
@@ -13,12 +13,12 @@ from collections.abc import Mapping
 from typing import Any
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.core.metrics import CRITERIA
 from nmpcbench.plugins import registry
 from nmpcbench.plugins.params import build, suggest
 from nmpcbench.plugins.space import declared_space, parse_space
 from nmpcbench.study.schema import TuningTable
 from nmpcbench.study.spec import Tuning
+from nmpcbench.study.tuning_metric import METRICS
 
 
 def read_tuning(path: str, raw: Any, seed: int, runs: int) -> Tuning:
@@ -28,9 +28,9 @@ def read_tuning(path: str, raw: Any, seed: int, runs: int) -> Tuning:
         raise ConfigError(f"{where}: must be a table, got {raw!r}; write [study.tuning] with "
                           "budget = ...")
     t = build(TuningTable, raw, where, noun="key", sep=".")
-    if t.metric not in CRITERIA:
-        raise ConfigError(f"{where}.metric = {t.metric!r}: not a criterion"
-                          f"{suggest(t.metric, list(CRITERIA))}; use one of {list(CRITERIA)}")
+    if t.metric not in METRICS:
+        raise ConfigError(f"{where}.metric = {t.metric!r}: not a tuning metric"
+                          f"{suggest(t.metric, list(METRICS))}; use one of {list(METRICS)}")
     seeds = t.seed_list
     last = seed + runs - 1
     clash = sorted(s for s in seeds if seed <= s <= last)
