@@ -15,7 +15,7 @@ from nmpcbench.core.plant_info import PlantInfo
 from nmpcbench.core.simulate import simulate
 from nmpcbench.plugins.registry import create_controller, create_plant
 from nmpcbench.study.tuning import tune_study
-from nmpcbench.study.tuning_metric import METRICS, band_edge, candidate_score
+from nmpcbench.study.tuning_metric import METRICS, band_edge, candidate_score, describe
 
 
 def _info(band=(0.1, 0.2), scale=(1.0, 10.0)) -> PlantInfo:
@@ -127,3 +127,8 @@ def test_a_study_tuned_success_first_scores_what_its_runs_give(tmp_path):
 def test_an_unknown_metric_is_refused_at_load(tmp_path, metric):
     with pytest.raises(ConfigError, match="not a tuning metric"):
         _study(tmp_path, metric)
+
+
+def test_the_caption_names_the_metric():
+    assert describe("ISE") == "mean ISE"
+    assert describe("success+ITAE") == "failed seeds first, then ITAE"

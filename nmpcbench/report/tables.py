@@ -42,6 +42,7 @@ from dataclasses import dataclass
 from nmpcbench.core.metrics import CRITERIA, quantities
 from nmpcbench.study.statistics import Difference, Stat
 from nmpcbench.study.summary import Cell, Comparison, Summary
+from nmpcbench.study.tuning_metric import describe
 
 FORMATS = ("md", "tex", "csv")
 
@@ -184,7 +185,8 @@ def tuning_caption(s: Summary, comp: Comparison) -> str:
                                                       for k, v in c.tuned.items())
                       for c in tuned)
     return (f" Tuned on seeds {t.seeds_text()}, budget {t.budget} runs per controller "
-            f"({t.candidates} candidates, mean {t.metric}, sampler {t.sampler}): {cells}.")
+            f"({t.candidates} candidates, {describe(t.metric)}, sampler {t.sampler}): "
+            f"{cells}.")
 
 
 def median_caption(s: Summary, comp: Comparison) -> str:

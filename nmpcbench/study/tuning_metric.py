@@ -44,6 +44,13 @@ def success_aware(metric: str) -> bool:
     return metric.startswith(SUCCESS)
 
 
+def describe(metric: str) -> str:
+    """How a caption names the metric: ``"mean ISE"``, ``"failed seeds first, then ISE"``."""
+    if success_aware(metric):
+        return f"failed seeds first, then {criterion_of(metric)}"
+    return f"mean {metric}"
+
+
 def band_edge(info: PlantInfo, t: np.ndarray, convention: str,
               band: Sequence[float] | None = None,
               columns: Sequence[int] | None = None) -> dict[str, float]:
