@@ -4,16 +4,17 @@ default) or ``success+ISE`` (failed seeds first, :mod:`nmpcbench.study.tuning_me
 Cases: cells of ``studies/benchmarks_tuned.toml`` that failed its equal-budget ISE tuning
 (their settings: that file), by default MPPI on the Van de Vusse set point, PF-MPC on the
 minimum-phase quadruple tank and MPPI on the cart-pole stabilize. Per case and metric the
-study's own tuner (:func:`nmpcbench.study.tuning.tune_cell`, Optuna TPE, sampler seed 0,
-started from the untuned parameters, as ``nmpcbench run`` does) spends ``--budget``
-closed-loop runs on seeds 10000.. (``--seeds`` per candidate); the chosen parameters, and
-the untuned ones beside them, are then run on evaluation seeds 0.. (``--eval``), which no
-tuning saw. Both metrics see the same candidates until their scores first order them
-differently; a run both ask for is run once (same spec, same result: runs are
-deterministic).
+study's own tuner (:func:`nmpcbench.study.tuning.tune_cell`, Optuna TPE, sampler seeds
+0..``--repeats``-1, started from the untuned parameters, as ``nmpcbench run`` does) spends
+``--budget`` closed-loop runs on seeds 10000.. (``--seeds`` per candidate); the chosen
+parameters, and the untuned ones beside them, are then run on evaluation seeds 0..
+(``--eval``), which no tuning saw. Both metrics see the same candidates until their scores
+first order them differently; a run both ask for is run once (same spec, same result: runs
+are deterministic).
 
     python benchmarks/tuning_metrics.py                 # prints the table
     python benchmarks/tuning_metrics.py --record        # and writes the JSON
+    python benchmarks/tuning_metrics.py --repeats 3 --record   # as recorded
 
 Results: benchmarks/results/tuning_metrics.json (with ``--record`` only).
 """
@@ -44,13 +45,15 @@ METRICS = ("ISE", "success+ISE")
 
 
 def _cell(study: Study, variant: str, label: str, metric: str, budget: int,
-          n_seeds: int) -> tuple[Study, Variant]:
-    """The study reduced to one cell, tuned with ``metric`` and ``budget``."""
+          n_seeds: int, sampler_seed: int = 0) -> tuple[Study, Variant]:
+    """The study reduced to one cell, tuned with ``metric``, ``budget`` and the sampler
+    seeded with ``sampler_seed``."""
     assert study.tuning is not None
     v = next(x for x in study.variants if x.label == variant)
     v = dataclasses.replace(v, controllers=(label,))
     t = dataclasses.replace(study.tuning, metric=metric, budget=budget,
-                            seeds=tuple(range(10_000, 10_000 + n_seeds)))
+                            seeds=tuple(range(10_000, 10_000 + n_seeds)),
+                            sampler_seed=sampler_seed)
     return dataclasses.replace(study, variants=(v,), tuning=t), v
 
 
@@ -71,6 +74,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=2, help="tuning seeds per candidate")
     ap.add_argument("--eval", type=int, default=10, help="evaluation seeds 0..EVAL-1")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=1, help="sampler seeds 0..REPEATS-1")
     ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
     add_output_args(ap, "tuning_metrics.json")
     args = ap.parse_args()
@@ -92,30 +96,34 @@ def main() -> None:
             untuned = _held_out(evaluate, study, v, label, None, args.eval)
             print(f"{case}: untuned {untuned['success']}/{args.eval} "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
-            for metric in METRICS:
-                study, v = _cell(base, variant, label, metric, args.budget, args.seeds)
+            for rep, metric in ((r, m) for r in range(args.repeats) for m in METRICS):
+                study, v = _cell(base, variant, label, metric, args.budget, args.seeds, rep)
                 t0 = time.perf_counter()
                 start = untuned_point(study, v, label, cell_dims(study, label))
                 x = tune_cell(study, v, label, evaluate, start=start)
                 held = _held_out(evaluate, study, v, label, x.params, args.eval)
-                rows.append({"case": case, "metric": metric, "params": x.params,
-                             "tuning_value": x.value, "candidates": x.candidates,
-                             "untuned": untuned, "held_out": held,
+                rows.append({"case": case, "metric": metric, "sampler_seed": rep,
+                             "params": x.params, "tuning_value": x.value,
+                             "candidates": x.candidates, "untuned": untuned, "held_out": held,
                              "seconds": time.perf_counter() - t0})
-                print(f"  {metric:12s} held-out success {held['success']}/{args.eval} "
-                      f"(median ISE {held['median_ise']}, failures {held['failures']}), tuned "
-                      f"{x.value:.5g}: {x.params} ({rows[-1]['seconds']:.0f} s)", flush=True)
+                print(f"  {metric:12s} seed {rep} held-out success {held['success']}/"
+                      f"{args.eval} (median ISE {held['median_ise']}, failures "
+                      f"{held['failures']}), tuned {x.value:.5g}: {x.params} "
+                      f"({rows[-1]['seconds']:.0f} s)", flush=True)
     total = {m: sum(r["held_out"]["success"] for r in rows if r["metric"] == m)
              for m in METRICS}
-    n = args.eval * len(args.cases)
-    print("\nheld-out success over the cases: " + ", ".join(
-        f"{m} {k}/{n}" for m, k in total.items()) + f" (untuned: "
-        f"{sum(r['untuned']['success'] for r in rows if r['metric'] == METRICS[0])}/{n}); "
-        f"budget {args.budget} runs on {args.seeds} tuning seeds per case and metric")
+    n = args.eval * len(args.cases) * args.repeats
+    untuned = sum(r["untuned"]["success"] for r in rows
+                  if r["metric"] == METRICS[0] and r["sampler_seed"] == 0)
+    print("\nheld-out success over the cases and sampler seeds: " + ", ".join(
+        f"{m} {k}/{n}" for m, k in total.items()) + f" (untuned: {untuned}/"
+        f"{args.eval * len(args.cases)}); budget {args.budget} runs on {args.seeds} tuning "
+        f"seeds per case, metric and sampler seed ({args.repeats})")
     write_results(output_path(args), {
         "settings": {k: (str(x) if isinstance(x, Path) else x) for k, x in vars(args).items()},
         "note": "measured on a shared, loaded 2-core machine; seconds are wall time",
-        "rows": rows, "held_out_success": total, "held_out_runs": n})
+        "rows": rows, "held_out_success": total, "held_out_runs": n,
+        "untuned_success": untuned, "untuned_runs": args.eval * len(args.cases)})
 
 
 if __name__ == "__main__":
