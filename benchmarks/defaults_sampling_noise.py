@@ -11,6 +11,19 @@ and over the last quarter of each run the controlled variable's error bias (|mea
 jitter (std) in units of the success band (medians over the runs; a diverged run counts in
 the successes only). The JSON ``defaults_sampling_noise.json`` goes to the committed
 ``benchmarks/results/`` only with ``--record``. No default is changed by this script.
+
+Measured (5 seeds 10000-10004, loaded 2-core machine), successes of 5 for MPPI sigma 0.1
+(default) / 0.03 / 0.01 and PF-MPC sigma_v 0.02 (default) / 0.005 / 0.002; NMPC+EKF 5/5 on
+each plant:
+
+- oscillator: MPPI 5 / 2 / 0, PF-MPC 1 / 5 / 0;
+- inverted pendulum: MPPI 3 / 0 / 0, PF-MPC 0 / 0 / 0 (every failed run diverged);
+- hot process: MPPI 0 / 3 / 3, PF-MPC 0 / 0 / 0.
+
+No value is best on all three: a smaller MPPI sigma wins the hot process (0 -> 3) and loses
+the oscillator (5 -> 2) and the pendulum (3 -> 0); PF-MPC's 0.005 wins the oscillator only.
+So the defaults stay: a plant-independent sampling noise that meets the >= 80 % goal on
+these plants does not exist in this sweep.
 """
 
 from __future__ import annotations
