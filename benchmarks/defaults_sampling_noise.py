@@ -17,7 +17,7 @@ Measured (5 seeds 10000-10004, loaded 2-core machine), successes of 5 for MPPI s
 each plant:
 
 - oscillator: MPPI 5 / 2 / 0, PF-MPC 1 / 5 / 0;
-- inverted pendulum: MPPI 3 / 0 / 0, PF-MPC 0 / 0 / 0 (every failed run diverged);
+- inverted pendulum: MPPI 3 / 0 / 0, PF-MPC 0 / 0 / 0 (in each 0-of-5 cell every run diverged);
 - hot process: MPPI 0 / 3 / 3, PF-MPC 0 / 0 / 0.
 
 No value is best on all three: a smaller MPPI sigma wins the hot process (0 -> 3) and loses
