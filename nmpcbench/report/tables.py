@@ -42,7 +42,6 @@ from dataclasses import dataclass
 from nmpcbench.core.metrics import CRITERIA, quantities
 from nmpcbench.study.statistics import Difference, Stat
 from nmpcbench.study.summary import Cell, Comparison, Summary
-from nmpcbench.study.tuning_metric import describe
 
 FORMATS = ("md", "tex", "csv")
 
@@ -173,6 +172,8 @@ def caption(s: Summary, comp: Comparison) -> str:
 def tuning_caption(s: Summary, comp: Comparison) -> str:
     """`` Tuned on seeds 10000-10009, budget 200 runs ...: PID: kp = ...`` (empty without
     tuning)."""
+    from nmpcbench.study.tuning_metric import describe
+
     tuned = [c for c in comp.cells if c.tuned]
     if s.tuning is None or not tuned:
         return ""
