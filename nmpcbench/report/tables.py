@@ -173,6 +173,8 @@ def caption(s: Summary, comp: Comparison) -> str:
 def tuning_caption(s: Summary, comp: Comparison) -> str:
     """`` Tuned on seeds 10000-10009, budget 200 runs ...: PID: kp = ...`` (empty without
     tuning)."""
+    from nmpcbench.study.tuning_metric import describe
+
     tuned = [c for c in comp.cells if c.tuned]
     if s.tuning is None or not tuned:
         return ""
@@ -185,7 +187,8 @@ def tuning_caption(s: Summary, comp: Comparison) -> str:
                                                       for k, v in c.tuned.items())
                       for c in tuned)
     return (f" Tuned on seeds {t.seeds_text()}, budget {t.budget} runs per controller "
-            f"({t.candidates} candidates, mean {t.metric}, sampler {t.sampler}): {cells}.")
+            f"({t.candidates} candidates, {describe(t.metric)}, sampler {t.sampler}): "
+            f"{cells}.")
 
 
 def median_caption(s: Summary, comp: Comparison) -> str:
