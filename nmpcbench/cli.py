@@ -464,9 +464,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_positive,
                    help="simulated time in the plant's time unit")
     p.add_argument("--convention", choices=CONVENTIONS, default="sum")
-    p.add_argument("--model", type=_model, metavar="METHOD[:SUBSTEPS]",
-                   help="the controller's prediction model, e.g. rk4:2 (default: the plant's "
-                        "own discretization; the true plant keeps the scenario's)")
+    p.add_argument("--model", type=_model, metavar="METHOD[:SUBSTEPS[:SCHEME[:DEGREE]]]",
+                   help="the controller's prediction model, e.g. rk4:2 or collocation:1:radau:2 "
+                        "(default: the plant's own discretization; the true plant keeps the "
+                        "scenario's)")
     p.add_argument("--plot", metavar="FILE.png", help="write the trajectories figure")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.set_defaults(func=cmd_simulate)
@@ -503,12 +504,19 @@ def _terminated(signum: int, frame: Any) -> None:
 
 
 def _model(text: str) -> dict[str, Any]:
-    """``--model rk4:2`` -> ``{"method": "rk4", "substeps": 2}`` (validated)."""
+    """``--model rk4:2`` -> ``{"method": "rk4", "substeps": 2}``; ``--model
+    collocation:1:radau:3`` -> ``{..., "scheme": "radau", "degree": 3}`` (validated)."""
     from nmpcbench.study.schema import model_choice
 
-    method, _, sub = text.partition(":")
+    method, *parts = text.split(":")
     try:
-        return model_choice({"method": method, "substeps": int(sub) if sub else 1})
+        if len(parts) > (3 if method == "collocation" else 1):
+            raise ValueError("give METHOD[:SUBSTEPS] or collocation[:SUBSTEPS[:SCHEME[:DEGREE]]]")
+        sub, scheme, degree = (parts + ["", "", ""])[:3]
+        choice: dict[str, Any] = {"method": method, "substeps": int(sub) if sub else 1}
+        choice.update({"scheme": scheme} if scheme else {})
+        choice.update({"degree": int(degree)} if degree else {})
+        return model_choice(choice)
     except (ValueError, NmpcbenchError) as exc:
         raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
 

@@ -182,7 +182,7 @@ def scenario_models(problem: Problem, robust: Robust) -> list[DiscreteModel]:
         except ConfigError as exc:
             raise ConfigError(f"{_WHO}: plant {plant.name} with {combo}: {exc}") from None
         scen = replace(plant, f=rebuilt.f, params=rebuilt.params, _cache={})
-        out.append(scen.discretize(model.dt, model.method, model.substeps))
+        out.append(scen.discretize(model.dt, model.method, model.substeps, **model.options))
     return out
 
 

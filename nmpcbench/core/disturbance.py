@@ -157,7 +157,8 @@ def realization(disturbances: Sequence[Disturbance], plant: Plant, seed: int,
     return D_u, D_x
 
 
-def disturbed_step(plant: Plant, dt: float, method: str, substeps: int) -> ca.Function:
+def disturbed_step(plant: Plant, dt: float, method: str, substeps: int,
+                   **options: Any) -> ca.Function:
     """The true plant's step with disturbance inputs: ``(x, u, w, d_u, d_x) -> x_next`` with
     the drift ``f(x, u + d_u) + d_x`` inside every substep of ``method`` (the discretization
     of :mod:`nmpcbench.core.model`). Interpreted SX: built in about a millisecond, nothing is
@@ -168,6 +169,6 @@ def disturbed_step(plant: Plant, dt: float, method: str, substeps: int) -> ca.Fu
     x, u, w = ca.SX.sym("x", n), ca.SX.sym("u", s), ca.SX.sym("w", nw)
     d_u, d_x = ca.SX.sym("d_u", s), ca.SX.sym("d_x", n)
     x_next = integrate(plant, x, u, w, dt, method, substeps,
-                       f=lambda xk, uk: plant.f(xk, uk + d_u) + d_x)
+                       f=lambda xk, uk: plant.f(xk, uk + d_u) + d_x, **options)
     return ca.Function("F_true", [x, u, w, d_u, d_x], [x_next],
                        ["x", "u", "w", "d_u", "d_x"], ["x_next"])

@@ -16,6 +16,9 @@ length ``dt`` then adds ``G sqrt(dt) w_k`` with ``w_k`` drawn from the plant's n
   variance exact and makes ``substeps = 1`` exactly the paper's scheme.
 - ``rk4``: ``substeps`` classical RK4 steps of the drift, then the noise increment is added once.
   For additive noise this is a strong order-1 scheme with a 4th-order drift.
+- ``collocation``: ``substeps`` collocation elements (implicit Runge-Kutta, options ``degree``
+  and ``scheme``), solved inside the expression by a fixed number of Newton iterations
+  (:mod:`nmpcbench.core.collocation`); the noise increment is added once, as for ``rk4``.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
+from nmpcbench.core import collocation as _collocation
 from nmpcbench.core import constraints as _constraints
 from nmpcbench.core.constraints import Constraint
 from nmpcbench.core.errors import ConfigError
@@ -36,7 +40,7 @@ from nmpcbench.core.reference import Reference
 if TYPE_CHECKING:
     from nmpcbench.core.plant_info import PlantInfo
 
-METHODS = ("euler", "rk4")
+METHODS = ("euler", "rk4", "collocation")
 
 
 @dataclass(frozen=True)
@@ -339,9 +343,11 @@ class Plant:
         )
 
     def discretize(
-        self, dt: float | None = None, method: str = "euler", substeps: int = 1
+        self, dt: float | None = None, method: str = "euler", substeps: int = 1,
+        **options: Any,
     ) -> DiscreteModel:
-        """The discrete model ``x+ = F(x, u, w)``, ``y = H(x, v)``; built once per arguments."""
+        """The discrete model ``x+ = F(x, u, w)``, ``y = H(x, v)``; built once per arguments.
+        ``options``: the method's own settings (collocation: ``degree``, ``scheme``)."""
         dt = self.dt if dt is None else float(dt)
         if not (np.isfinite(dt) and dt > 0):
             raise ConfigError(f"discretize: dt = {dt} must be a positive number")
@@ -349,9 +355,10 @@ class Plant:
             raise ConfigError(f"discretize: method {method!r} is unknown; use one of {METHODS}")
         if int(substeps) != substeps or substeps < 1:
             raise ConfigError(f"discretize: substeps = {substeps} must be an integer >= 1")
-        key = (dt, method, int(substeps))
+        options = method_options(method, options)
+        key = (dt, method, int(substeps), *sorted(options.items()))
         if key not in self._cache:
-            self._cache[key] = DiscreteModel._build(self, dt, method, int(substeps))
+            self._cache[key] = DiscreteModel._build(self, dt, method, int(substeps), options)
         return self._cache[key]
 
     def describe(self) -> dict:
@@ -392,14 +399,21 @@ class DiscreteModel:
     H: ca.Function
     F_jac: ca.Function
     H_jac: ca.Function
+    options: dict = field(default_factory=dict)  # the method's own settings (method_options)
     _maps: dict = field(default_factory=dict, repr=False, compare=False)
 
+    @property
+    def choice(self) -> dict[str, Any]:
+        """``{"method", "substeps", **options}``: the discretization, for records."""
+        return {"method": self.method, "substeps": self.substeps, **self.options}
+
     @staticmethod
-    def _build(plant: Plant, dt: float, method: str, substeps: int) -> DiscreteModel:
+    def _build(plant: Plant, dt: float, method: str, substeps: int,
+               options: dict[str, Any]) -> DiscreteModel:
         n, s, m, nw = plant.n, plant.s, plant.m, plant.nw
         x, u = ca.SX.sym("x", n), ca.SX.sym("u", s)
         w, v = ca.SX.sym("w", nw), ca.SX.sym("v", m)
-        xk = integrate(plant, x, u, w, dt, method, substeps)
+        xk = integrate(plant, x, u, w, dt, method, substeps, **options)
         F = ca.Function("F", [x, u, w], [xk], ["x", "u", "w"], ["x_next"])
         y = plant.h(x) + v
         H = ca.Function("H", [x, v], [y], ["x", "v"], ["y"])
@@ -408,7 +422,7 @@ class DiscreteModel:
             ["x", "u", "w"], ["A", "B", "Gw"],
         )
         H_jac = ca.Function("H_jac", [x], [ca.jacobian(plant.h(x), x)], ["x"], ["C"])
-        return DiscreteModel(plant, dt, method, substeps, F, H, F_jac, H_jac)
+        return DiscreteModel(plant, dt, method, substeps, F, H, F_jac, H_jac, dict(options))
 
     # sizes -------------------------------------------------------------------------------
     @property
@@ -479,15 +493,33 @@ class DiscreteModel:
         return np.asarray(self.H_map(X.shape[0])(X.T, np.atleast_2d(V).T)).T
 
 
+def method_options(method: str, options: dict[str, Any]) -> dict[str, Any]:
+    """The canonical settings of ``method`` (collocation: ``degree`` and ``scheme`` with
+    their defaults; euler and rk4 take none); a ConfigError for anything else."""
+    if method == "collocation":
+        unknown = sorted(set(options) - {"degree", "scheme"})
+        if unknown:
+            raise ConfigError(f"discretize: collocation takes degree and scheme, not {unknown}")
+        return _collocation.options(**options)
+    if options:
+        raise ConfigError(f"discretize: method {method!r} takes no {sorted(options)}")
+    return {}
+
+
 def integrate(plant: Plant, x: Any, u: Any, w: Any, dt: float, method: str, substeps: int,
-              f: Callable[[Any, Any], Any] | None = None) -> Any:
+              f: Callable[[Any, Any], Any] | None = None, **options: Any) -> Any:
     """One sampling interval of the stochastic discretization (module docstring) as a
     symbolic expression: ``x_next`` from ``x``, the held input ``u`` and the noise sample
-    ``w``, with the drift ``f`` (default ``plant.f``; the simulator passes a disturbed one)."""
+    ``w``, with the drift ``f`` (default ``plant.f``; the simulator passes a disturbed one);
+    ``options``: the method's settings (:func:`method_options`)."""
     f = plant.f if f is None else f
     n, nw = plant.n, plant.nw
     h_sub = dt / substeps
     noise = ca.DM(plant.G) @ w * np.sqrt(dt) if nw else ca.SX.zeros(n)
+    if method == "collocation":
+        return _collocation.step(f, x, u, dt, substeps,
+                                 **method_options(method, options)) + noise
+    method_options(method, options)
     xk = x
     for _ in range(substeps):
         if method == "euler":

@@ -115,12 +115,13 @@ def controller_rng(seed: int) -> np.random.Generator:
 
 
 def prediction_model(plant: Plant, model: Mapping[str, Any] | None) -> DiscreteModel | None:
-    """The controller's discrete model for a ``{"method", "substeps"}`` choice (None: the
-    plant's default discretization)."""
+    """The controller's discrete model for a ``{"method", "substeps"[, "degree", "scheme"]}``
+    choice (None: the plant's default discretization)."""
     if not model:
         return None
+    options = {k: v for k, v in model.items() if k not in ("method", "substeps")}
     return plant.discretize(None, str(model.get("method", "euler")),
-                            int(model.get("substeps", 1)))
+                            int(model.get("substeps", 1)), **options)
 
 
 def make_problem(
@@ -227,8 +228,8 @@ class ClosedLoop:
         self.r = plant.reference.at(self.t)
         self._meta: dict[str, Any] = {
             "controller": type(controller).__name__,
-            "true_model": {"method": true_model.method, "substeps": true_model.substeps},
-            "model": {"method": model.method, "substeps": model.substeps},
+            "true_model": true_model.choice,
+            "model": model.choice,
         }
         if plant.criteria is not None:  # the controlled states the criteria use
             self._meta.update(criteria=list(plant.criteria),
@@ -261,11 +262,11 @@ class ClosedLoop:
         tm = self.true_model
         if true_plant is None:  # disturbances on the loop's own plant
             F = BufferedFunction(densified(_disturbance.disturbed_step(
-                truth_plant, tm.dt, tm.method, tm.substeps)))
+                truth_plant, tm.dt, tm.method, tm.substeps, **tm.options)))
             truth = _Truth(truth_plant, F, self._nominal.H, True, self._nominal.signals)
         else:  # another true plant: its step (always with disturbance inputs) and output
             F = BufferedFunction(densified(_disturbance.disturbed_step(
-                truth_plant, tm.dt, tm.method, tm.substeps)))
+                truth_plant, tm.dt, tm.method, tm.substeps, **tm.options)))
             xs, vs = ca.SX.sym("x", truth_plant.n), ca.SX.sym("v", truth_plant.m)
             H = BufferedFunction(densified(ca.Function("H_true", [xs, vs],
                                                        [truth_plant.h(xs) + vs])))

@@ -215,14 +215,17 @@ class ControllerTable:
         model_choice(self.model)
 
 
-#: the keys of a controller's ``model`` table
-MODEL_KEYS = ("method", "substeps")
+#: the keys of a controller's ``model`` table (degree and scheme: collocation only)
+MODEL_KEYS = ("method", "substeps", "degree", "scheme")
 
 
 def model_choice(model: dict[str, Any]) -> dict[str, Any]:
-    """A controller's prediction model, ``{"method": "euler" | "rk4", "substeps": n}``: the
-    discretization of the plant its controller and estimator predict with (the true plant
-    keeps the scenario's). Empty: the plant's default (its own ``discretize()``)."""
+    """A controller's prediction model, ``{"method": "euler" | "rk4" | "collocation",
+    "substeps": n}`` and, for collocation, ``"degree"`` and ``"scheme"`` (defaults filled in:
+    :mod:`nmpcbench.core.collocation`): the discretization of the plant its controller and
+    estimator predict with (the true plant keeps the scenario's). Empty: the plant's default
+    (its own ``discretize()``)."""
+    from nmpcbench.core import collocation
     from nmpcbench.core.model import METHODS
 
     for key in model:
@@ -234,4 +237,18 @@ def model_choice(model: dict[str, Any]) -> dict[str, Any]:
     sub = model.get("substeps", 1)
     if isinstance(sub, bool) or not isinstance(sub, int) or sub < 1:
         raise FieldError("model.substeps", sub, "give an integer >= 1")
-    return {"method": method, "substeps": sub} if model else {}  # one spelling per model
+    extra = {k: model[k] for k in ("degree", "scheme") if k in model}
+    if method != "collocation" and extra:
+        raise FieldError(f"model.{next(iter(extra))}", next(iter(extra.values())),
+                         "only method = \"collocation\" takes degree and scheme")
+    if method == "collocation":
+        degree = extra.get("degree", collocation.DEFAULT_DEGREE)
+        if (isinstance(degree, bool) or not isinstance(degree, int)
+                or not 1 <= degree <= collocation.MAX_DEGREE):
+            raise FieldError("model.degree", degree,
+                             f"give a whole number in 1..{collocation.MAX_DEGREE}")
+        scheme = extra.get("scheme", collocation.DEFAULT_SCHEME)
+        if scheme not in collocation.SCHEMES:
+            raise FieldError("model.scheme", scheme, f"use one of {list(collocation.SCHEMES)}")
+        extra = collocation.options(degree, scheme)
+    return {"method": method, "substeps": sub, **extra} if model else {}  # one spelling
