@@ -512,7 +512,7 @@ def _model(text: str) -> dict[str, Any]:
     try:
         if len(parts) > (3 if method == "collocation" else 1):
             raise ValueError("give METHOD[:SUBSTEPS] or collocation[:SUBSTEPS[:SCHEME[:DEGREE]]]")
-        sub, scheme, degree = (parts + ["", "", ""])[:3]
+        sub, scheme, degree = [*parts, "", "", ""][:3]
         choice: dict[str, Any] = {"method": method, "substeps": int(sub) if sub else 1}
         choice.update({"scheme": scheme} if scheme else {})
         choice.update({"degree": int(degree)} if degree else {})

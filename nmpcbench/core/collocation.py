@@ -32,7 +32,7 @@ the interval's noise increment ``G sqrt(dt) w`` is added once.
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import lru_cache
+from functools import cache
 from typing import Any
 
 import casadi as ca
@@ -67,7 +67,7 @@ def options(degree: Any = None, scheme: Any = None) -> dict[str, Any]:
     return {"degree": int(degree), "scheme": str(scheme)}
 
 
-@lru_cache(maxsize=None)
+@cache
 def coefficients(degree: int, scheme: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(tau (d+1,), C (d+1, d+1), D (d+1,))`` on ``(0, tau_1, .., tau_d)``: ``C[j, r] =
     l_j'(tau_r)`` and ``D[j] = l_j(1)`` for the Lagrange basis ``l_j`` (unitless, per unit
