@@ -23,7 +23,12 @@ expression, and its derivatives (``F_jac``, the OCP's Jacobians) are its exact d
 :data:`NEWTON_ITER` was chosen by measurement (``benchmarks/bench_collocation.py``): on every
 shipped plant at its sampling time, the residual of the collocation equations and the
 difference to an exact (rootfinder, tolerance 1e-14) solution of the same equations after that
-many iterations, on states and inputs sampled along open-loop runs from held-out seeds.
+many iterations, on states and inputs sampled along open-loop runs from held-out seeds
+(10000 and up), for Radau degree 1-3 and Gauss-Legendre degree 2. After 2 iterations the
+Newton error reached 5 % of the collocation step's own discretization error (against CVODES)
+on the worst plant; after 3 it is at most 8e-6 of it, and at most 1e-8 relative to the state
+(mostly 1e-12 or below); a 4th iteration gains nothing measurable. The price: the step's
+expression is 2-90x rk4's (``n_instructions``; degree 2 on Van de Vusse: 3391 against 260).
 
 Noise is handled as for ``rk4`` (:mod:`nmpcbench.core.model`): the drift is integrated, then
 the interval's noise increment ``G sqrt(dt) w`` is added once.
@@ -117,21 +122,27 @@ def predictor(f: Callable[[Any, Any], Any], x: Any, u: Any, h: float, degree: in
     return ca.vertcat(*[x + tau[r] * h * fx for r in range(1, degree + 1)])
 
 
+def newton(f: Callable[[Any, Any], Any], x: Any, u: Any, h: float, degree: int = DEFAULT_DEGREE,
+           scheme: str = DEFAULT_SCHEME, newton_iter: int = NEWTON_ITER) -> tuple[Any, Any]:
+    """``(Z, x_end)`` of one element of length ``h`` from ``x``: the predictor followed by
+    ``newton_iter`` full Newton iterations on the collocation equations, as SX expressions of
+    ``x``, ``u`` and whatever else ``f`` depends on."""
+    n = x.shape[0]
+    xs, Z = ca.SX.sym("xs", n), ca.SX.sym("Z", n * degree)
+    G, x_end = equations(f, xs, u, h, degree, scheme, Z)
+    Z_next = Z - ca.solve(ca.jacobian(G, Z), G)  # one full Newton iteration (as SX)
+    Zk = predictor(f, x, u, h, degree, scheme)
+    for _ in range(newton_iter):
+        Zk = ca.substitute([Z_next], [Z, xs], [Zk, x])[0]
+    return Zk, ca.substitute([x_end], [Z, xs], [Zk, x])[0]
+
+
 def step(f: Callable[[Any, Any], Any], x: Any, u: Any, dt: float, substeps: int,
          degree: int = DEFAULT_DEGREE, scheme: str = DEFAULT_SCHEME,
          newton_iter: int = NEWTON_ITER) -> Any:
     """The drift part of one sampling interval: ``substeps`` collocation elements of length
-    ``dt / substeps``, each solved by the predictor and ``newton_iter`` Newton iterations, as
-    an SX expression of ``x``, ``u`` and whatever else ``f`` depends on."""
-    n = x.shape[0]
-    h = dt / substeps
-    xs, Z = ca.SX.sym("xs", n), ca.SX.sym("Z", n * degree)
-    G, x_end = equations(f, xs, u, h, degree, scheme, Z)
-    Z_next = Z - ca.solve(ca.jacobian(G, Z), G)  # one full Newton iteration (as SX)
+    ``dt / substeps`` (:func:`newton`), as an SX expression."""
     xk = x
     for _ in range(substeps):
-        Zk = predictor(f, xk, u, h, degree, scheme)
-        for _ in range(newton_iter):
-            Zk = ca.substitute([Z_next], [Z, xs], [Zk, xk])[0]
-        xk = ca.substitute([x_end], [Z, xs], [Zk, xk])[0]
+        xk = newton(f, xk, u, dt / substeps, degree, scheme, newton_iter)[1]
     return xk
