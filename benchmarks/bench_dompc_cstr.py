@@ -2,7 +2,7 @@
 
     pip install -e '.[bench]'          # do-mpc (never a runtime dependency of nmpcbench)
     python benchmarks/bench_dompc_cstr.py [--plant mismatch|nominal|both] [--steps 50]
-        [--substeps N] [--out PATH | --record]
+        [--substeps N] [--our-model study|collocation] [--out PATH | --record]
 
 do-mpc's side is its example as shipped (``examples/CSTR`` of do-mpc 5.1.x:
 ``template_model.py``, ``template_mpc.py``, ``template_simulator.py``, ``main.py``), rebuilt
@@ -20,6 +20,12 @@ RK4 of its right-hand side with our substeps), so that the two loops differ by t
 formulation (do-mpc constrains T_R on x_0..x_{N-1}, we on x_1..x_N; our slack's small
 quadratic term; the input bounds' margin) and the solvers only; ``both`` (default) runs
 either.
+
+``--our-model collocation`` gives our controllers do-mpc's prediction model instead of the
+study's RK4: our collocation model (:mod:`nmpcbench.core.collocation`) of do-mpc's scheme,
+Radau of degree 2 with one element per step (``--substeps`` elements if given). With do-mpc's
+own collocation the two sides then predict with the same collocation equations (do-mpc solves
+them as NLP constraints, we by the model's fixed Newton iterations).
 
 Our side: the two controllers of ``studies/dompc_cstr.toml`` (their parameters and prediction
 model read from the file; ``--substeps`` changes the RK4 substeps), on the plant case
@@ -176,8 +182,9 @@ class OurLoop:
         plant = create_plant("van_de_vusse", "dompc")
         true = create_plant("van_de_vusse", "dompc", alpha=alpha, beta=beta)
         sub = int(model.get("substeps", 1)) if substeps is None else substeps
+        options = {k: v for k, v in model.items() if k not in ("method", "substeps")}
         self.problem = make_problem(plant, model=plant.discretize(
-            None, model.get("method", "euler"), sub))
+            None, model.get("method", "euler"), sub, **options))
         self.truth = true.discretize(plant.dt, plant.true_method, plant.true_substeps)
         self.ctrl = create_controller("nmpc", params)
         self.ctrl.build(self.problem)
@@ -247,6 +254,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=50, help="closed-loop steps (do-mpc's 50)")
     ap.add_argument("--substeps", type=int, default=None,
                     help="RK4 substeps of our prediction model (default: the study's)")
+    ap.add_argument("--our-model", choices=["study", "collocation"], default="study",
+                    help="our prediction model: the study's (RK4), or our collocation model "
+                         "of do-mpc's scheme (Radau, degree 2)")
     ap.add_argument("--dompc-model", choices=["collocation", "rk4", "both"], default="both",
                     help="do-mpc's prediction model: its example's Radau collocation, or our "
                          "RK4 (the same discrete model on both sides: then the loops differ "
@@ -259,11 +269,15 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for plant, spec, kind in itertools.product(plants, study.controllers, kinds):
         robust = "robust" in spec.params
-        r = compare(spec.label, dict(spec.params), dict(spec.model), robust, plant,
+        model = dict(spec.model) if args.our_model == "study" else {
+            "method": "collocation", "substeps": 1, "degree": 2, "scheme": "radau"}
+        r = compare(spec.label, dict(spec.params), model, robust, plant,
                     args.steps, args.substeps, kind)
+        r["our_model"] = {**model, **({} if args.substeps is None else
+                                      {"substeps": args.substeps})}
         rows.append(r)
         d, c = r["max_abs_diff"], r["cpu_ms"]
-        print(f"{spec.label:<17} plant {plant:<8} do-mpc {kind:<11} "
+        print(f"{spec.label:<17} plant {plant:<8} ours {model['method']:<11} do-mpc {kind:<11} "
               f"max|dcB| {d['cB']:.2e} mol/l  "
               f"max|dT| {d['T']:.3f} K  T_max do-mpc {r['T_max']['do-mpc']:.2f} ours "
               f"{r['T_max']['ours']:.2f} C  >140: {r['steps_above_140']['do-mpc']} / "
@@ -273,7 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "machine": platform.platform(), "python": sys.version.split()[0],
         "do_mpc": _do_mpc().__version__, "casadi": ca.__version__,
-        "study": str(STUDY.name), "substeps": args.substeps, "rows": rows,
+        "study": str(STUDY.name), "substeps": args.substeps, "our_model": args.our_model,
+        "rows": rows,
         "note": "CPU times on a shared, loaded machine; compare the ratios (side by side)",
     }
     write_results(output_path(args), result)

@@ -56,3 +56,54 @@ def test_only_the_tail_of_each_plateau_counts(cstr):
     assert classify(replace(run, x=x), cstr) == "success"
     x[-1, 0] += 0.02  # the last sample belongs to the last plateau's tail
     assert classify(replace(run, x=x), cstr) == "off_target"
+
+
+def _held_at(plant, offsets):
+    """A real run whose controlled states sit ``offsets`` (per controlled state, its unit)
+    from the set point."""
+    from dataclasses import replace
+
+    run = simulate(plant, ConstantController(plant.u0, needs_true_state=True), 0,
+                   duration=20 * plant.dt)
+    x = run.x.copy()
+    x[:, list(plant.reference.indices)] = run.r + np.asarray(offsets)
+    return replace(run, x=x)
+
+
+def test_success_tests_only_the_criteria_states():
+    """With criteria = ["cB"] the band test ignores T (outcome module docstring): T 2 bands
+    off passes, cB 2 bands off still fails; without criteria both count."""
+    plant = create_plant("van_de_vusse")
+    band = np.asarray(plant.success_band)
+    only_cb = plant.with_overrides(criteria=("cB",))
+    only_t = plant.with_overrides(criteria=("T",))
+    t_off, cb_off = _held_at(plant, [0.5 * band[0], 2 * band[1]]), _held_at(
+        plant, [2 * band[0], 0.5 * band[1]])
+    assert classify(t_off, plant) == "off_target"
+    assert classify(t_off, only_cb) == "success"
+    assert classify(cb_off, only_cb) == "off_target"
+    assert classify(cb_off, only_t) == "success"
+    # a study's band (per controlled state) is cut to the criteria's states as well
+    assert classify(t_off, only_cb, band=(0.4 * band[0], 10 * band[1])) == "off_target"
+    assert classify(t_off, only_cb, band=(band[0], 1e-9)) == "success"
+
+
+def test_corridor_before_a_switch_uses_the_criteria_states_too():
+    """In a preview window only the criteria's states must stay in the corridor."""
+    from dataclasses import replace
+
+    from nmpcbench.core.outcome import windows
+
+    base = create_plant("van_de_vusse")
+    ref = replace(base.reference, times=(0.0, 0.25), values=(
+        base.reference.values[0], tuple(np.asarray(base.reference.values[0]) * 1.01)))
+    plant = replace(base, reference=ref, preview=3, _cache={})
+    full = simulate(plant, ConstantController(plant.u0, needs_true_state=True), 0)
+    x = full.x.copy()
+    idx = list(plant.reference.indices)
+    x[:, idx] = full.r
+    w = next(w for w in windows(full.t, plant) if np.any(w.preview))
+    x[np.flatnonzero(w.preview)[0], idx[1]] += 1e3  # T far outside the corridor there
+    held = replace(full, x=x)
+    assert classify(held, plant) == "off_target"
+    assert classify(held, plant.with_overrides(criteria=("cB",))) == "success"

@@ -17,6 +17,11 @@ interfaces.Problem` enforces it):
 With ``preview = 0`` (a plant that declares none) this is the band over the last ``tail`` of
 every plateau: the test before preview was allowed, unchanged.
 
+*The controlled variables* are those the run's criteria use: every controlled state, or, when
+the plant or the study's variant sets ``criteria = [...]`` (:attr:`~nmpcbench.core.model.
+Plant.criteria`), those only; the others are still tracked by the controllers and shown, but
+neither the criteria (ISE, ...) nor the band and the corridor test them.
+
 A run *succeeds* when every plateau passes and it never violates a hard constraint of the
 plant. Otherwise it is classified by the first matching failure: ``diverged`` (the simulator
 stopped it), ``constraint`` (a hard constraint of :mod:`nmpcbench.core.constraints` was
@@ -146,6 +151,13 @@ def corridor_excess(run, plant, band: np.ndarray, tail: float = 0.25,
     return out
 
 
+def criteria_columns(plant: Any) -> list[int]:
+    """Positions, among the controlled states, of the controlled variables the success test
+    checks: the plant's ``criteria_indices`` (module docstring), or all of them."""
+    cols = getattr(plant, "criteria_indices", None)
+    return list(range(len(plant.reference.indices))) if cols is None else list(cols)
+
+
 def classify(run: Any, plant: Any, band: Sequence[float] | np.ndarray | float | None = None,
              tail: float = 0.25, preview: int | None = None) -> str:
     """``"success"``, ``"diverged"``, ``"constraint"``, a plant failure mode's name, or
@@ -155,8 +167,9 @@ def classify(run: Any, plant: Any, band: Sequence[float] | np.ndarray | float | 
         run: a :class:`~nmpcbench.core.simulate.RunResult`.
         plant: the plant of the run (its reference, ``success_band``, ``failure_modes`` and
             ``preview``).
-        band: allowed |error| per controlled variable in the state's unit (default: the plant's
-            ``success_band``).
+        band: allowed |error| per controlled state in the state's unit (default: the plant's
+            ``success_band``); only the entries of the states the criteria use
+            (:func:`criteria_columns`) are tested.
         tail: fraction of each plateau, at its end, over which the band (and, in the preview
             window, the corridor) must hold; the settling allowance is ``1 - tail``.
         preview: samples of preview allowed before a switch (default: the plant's).
@@ -170,8 +183,10 @@ def classify(run: Any, plant: Any, band: Sequence[float] | np.ndarray | float | 
             return "constraint"
     band = np.broadcast_to(np.asarray(plant.success_band if band is None else band, float),
                            (len(plant.reference.indices),))
-    errs = plateau_errors(run, plant, tail, preview)
-    excess = corridor_excess(run, plant, band, tail, preview)
+    cols = criteria_columns(plant)
+    errs = [e[cols] for e in plateau_errors(run, plant, tail, preview)]
+    excess = [e[cols] for e in corridor_excess(run, plant, band, tail, preview)]
+    band = band[cols]
     if all(np.all(e <= band) for e in errs) and all(np.all(e <= 0) for e in excess):
         return "success"
     last = windows(run.t, plant, tail, preview)[-1]

@@ -34,7 +34,7 @@ optional)::
     band = [0.005]                 # success band per controlled state (default: the plant's)
     allowance = 0.5                # this variant's settling allowance (default: the study's)
     preview = 5                    # this variant's preview in samples (default: the study's)
-    criteria = ["cB"]              # the controlled states the criteria use (default: all)
+    criteria = ["cB"]              # the controlled states the criteria and success use (all)
     controllers = ["PID", "NMPC"]  # subset of the study's controllers (default: all)
     controller_params = { NMPC = { estimator = "true" } }   # per-variant parameter overrides
     mismatch = { k0 = { rel_std = 0.1 }, hA = { rel = -0.05 } }   # true plant != model, per
