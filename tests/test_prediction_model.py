@@ -49,7 +49,10 @@ def test_the_study_file_chooses_the_prediction_model(tmp_path):
 
 
 @pytest.mark.parametrize("bad, match", [
-    ("{ method = 'collocation' }", "model.method"),
+    ("{ method = 'trapezoid' }", "model.method"),
+    ("{ method = 'collocation', scheme = 'gauss' }", "model.scheme"),
+    ("{ method = 'collocation', degree = 0 }", "model.degree"),
+    ("{ method = 'rk4', degree = 2 }", "model.degree"),
     ("{ substeps = 0 }", "model.substeps"),
     ("{ steps = 2 }", "unknown key 'steps'"),
 ])
@@ -69,6 +72,26 @@ def test_simulate_takes_the_model_on_the_command_line(capsys):
     assert "status: ok" in capsys.readouterr().out
     with pytest.raises(SystemExit):
         main(["simulate", "--plant", "cstr", "--controller", "nmpc", "--model", "rk5"])
+
+
+def test_a_collocation_model_runs_and_is_recorded(tmp_path, capsys):
+    """``model = { method = "collocation", ... }``: the defaults are spelled out in the spec,
+    the run records degree and scheme, the loop runs; the same on the command line."""
+    text = textwrap.dedent(STUDY).replace('model = { method = "rk4", substeps = 2 }',
+                                          'model = { method = "collocation", degree = 3 }')
+    (tmp_path / "s.toml").write_text(text)
+    study = nb.load_study(tmp_path / "s.toml")
+    spec = {s.controller: s for s in expand(study)}["NMPC rk4"]
+    assert json.loads(spec.model) == {"method": "collocation", "substeps": 1, "degree": 3,
+                                      "scheme": "radau"}
+    res = nb.run_study(study, tmp_path / "out", workers=1, plots=False)
+    rec = {r["controller"]: r for r in res.records}["NMPC rk4"]
+    assert rec["status"] == "ok"
+    assert rec["meta"]["model"] == {"method": "collocation", "substeps": 1, "degree": 3,
+                                    "scheme": "radau"}
+    assert main(["simulate", "--plant", "cstr", "--controller", "nmpc", "--estimator", "ekf",
+                 "--duration", "0.3", "--model", "collocation:1:legendre:2"]) == 0
+    assert "status: ok" in capsys.readouterr().out
 
 
 def test_one_model_one_digest(tmp_path):
