@@ -169,3 +169,16 @@ def test_options_refused_for_explicit_methods():
 def test_study_model_table_bad_input(model, key):
     with pytest.raises(ConfigError, match=key):
         model_choice(model)
+
+
+@pytest.mark.parametrize("controller", ["mppi", "cacc", "pfmpc"])
+def test_sampling_controllers_roll_out_the_collocation_model(controller):
+    """The batched rollouts (F_map, codegen) take the collocation expression."""
+    from nmpcbench.core.simulate import simulate
+    from nmpcbench.plugins.registry import create_controller
+
+    plant = create_plant("cstr")
+    model = plant.discretize(None, "collocation", 1)
+    run = simulate(plant, create_controller(controller), 0, duration=4 * plant.dt, model=model)
+    assert run.status == "ok" and run.meta["model"]["method"] == "collocation"
+    assert np.all(np.isfinite(run.u[:-1]))
