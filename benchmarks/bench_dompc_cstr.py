@@ -21,9 +21,10 @@ formulation (do-mpc constrains T_R on x_0..x_{N-1}, we on x_1..x_N; our slack's 
 quadratic term; the input bounds' margin) and the solvers only; ``both`` (default) runs
 either.
 
-``--our-model collocation`` gives our controllers do-mpc's prediction model instead of the
-study's RK4: our collocation model (:mod:`nmpcbench.core.collocation`) of do-mpc's scheme,
-Radau of degree 2 with one element per step (``--substeps`` elements if given). With do-mpc's
+``--our-model collocation`` (written to ``bench_dompc_cstr_collocation.json``) gives our
+controllers do-mpc's prediction model instead of the study's RK4: our collocation model
+(:mod:`nmpcbench.core.collocation`) of do-mpc's scheme, Radau of degree 2 with one element
+per step (``--substeps`` elements if given). With do-mpc's
 own collocation the two sides then predict with the same collocation equations (do-mpc solves
 them as NLP constraints, we by the model's fixed Newton iterations).
 
@@ -263,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
                          "by the formulation and the solvers only)")
     add_output_args(ap, "bench_dompc_cstr.json")
     args = ap.parse_args(argv)
+    if args.our_model == "collocation":  # its own committed file beside the RK4 one
+        args.output_name = "bench_dompc_cstr_collocation.json"
     study = load_study(STUDY, build=False)
     plants = ["mismatch", "nominal"] if args.plant == "both" else [args.plant]
     kinds = ["collocation", "rk4"] if args.dompc_model == "both" else [args.dompc_model]
