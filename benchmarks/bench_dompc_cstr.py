@@ -110,9 +110,13 @@ def dompc_model(rk4_substeps: int | None = None):
     return m
 
 
-def dompc_mpc(m, robust: bool):
-    """do-mpc's template_mpc.py (``robust = False``: the nominal values only, n_robust 0)."""
+def dompc_mpc(m, robust: bool, tol: float | None = None):
+    """do-mpc's template_mpc.py (``robust = False``: the nominal values only, n_robust 0);
+    ``tol``: IPOPT's tolerance instead of do-mpc's defaults (also as the acceptable one)."""
     c = _do_mpc().controller.MPC(m)
+    if tol is not None:
+        c.settings.nlpsol_opts.update({"ipopt.tol": tol, "ipopt.acceptable_tol": tol,
+                                       "ipopt.max_iter": 3000})
     c.settings.n_horizon = 20
     c.settings.n_robust = 1 if robust else 0
     c.settings.open_loop = 0
@@ -160,9 +164,9 @@ class DoMpcLoop:
     """do-mpc's main.py loop, one step per call."""
 
     def __init__(self, robust: bool, alpha: float, beta: float,
-                 rk4_substeps: int | None = None) -> None:
+                 rk4_substeps: int | None = None, tol: float | None = None) -> None:
         m = dompc_model(rk4_substeps)
-        self.mpc = dompc_mpc(m, robust)
+        self.mpc = dompc_mpc(m, robust, tol)
         self.sim = dompc_simulator(dompc_model(), alpha, beta)  # CVODES either way
         self.x = X0.reshape(-1, 1)
         self.mpc.x0 = self.sim.x0 = self.x
@@ -201,12 +205,14 @@ class OurLoop:
 
 
 def compare(label: str, params: dict, model: dict, robust: bool, plant: str, steps: int,
-            substeps: int | None, dompc_model: str = "collocation") -> dict:
+            substeps: int | None, dompc_model: str = "collocation",
+            dompc_tol: float | None = None) -> dict:
     """One pair of loops, alternating step by step (module docstring)."""
     alpha, beta = PLANTS[plant]
     sub = int(model.get("substeps", 1)) if substeps is None else substeps
     t0 = time.perf_counter()
-    theirs = DoMpcLoop(robust, alpha, beta, None if dompc_model == "collocation" else sub)
+    theirs = DoMpcLoop(robust, alpha, beta, None if dompc_model == "collocation" else sub,
+                       dompc_tol)
     build_dompc = time.perf_counter() - t0
     t0 = time.perf_counter()
     ours = OurLoop(params, model, alpha, beta, substeps)
@@ -231,6 +237,7 @@ def compare(label: str, params: dict, model: dict, robust: bool, plant: str, ste
     out = {
         "controller": label, "robust": robust, "plant": plant, "alpha": alpha, "beta": beta,
         "steps": steps, "dompc_model": dompc_model, "our_substeps": sub,
+        "dompc_ipopt_tol": dompc_tol,
         "max_abs_diff": {"cA": dx[0], "cB": dx[1], "T": dx[2], "TK": dx[3], "F/V": du[0],
                          "Q_K": du[1]},
         "T_max": {"do-mpc": float(Xd[:, 2].max()), "ours": float(Xo[:, 2].max())},
@@ -262,10 +269,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="do-mpc's prediction model: its example's Radau collocation, or our "
                          "RK4 (the same discrete model on both sides: then the loops differ "
                          "by the formulation and the solvers only)")
+    ap.add_argument("--dompc-tol", type=float, default=None,
+                    help="IPOPT tolerance of do-mpc's MPC (default: do-mpc's settings); its "
+                         "optimum is flat in Q_K, and at its defaults IPOPT stops 20-70 W "
+                         "short of it in the multi-stage problem")
     add_output_args(ap, "bench_dompc_cstr.json")
     args = ap.parse_args(argv)
     if args.our_model == "collocation":  # its own committed file beside the RK4 one
         args.output_name = "bench_dompc_cstr_collocation.json"
+    if args.dompc_tol is not None:
+        args.output_name = args.output_name.replace(".json", "_tight.json")
     study = load_study(STUDY, build=False)
     plants = ["mismatch", "nominal"] if args.plant == "both" else [args.plant]
     kinds = ["collocation", "rk4"] if args.dompc_model == "both" else [args.dompc_model]
@@ -275,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         model = dict(spec.model) if args.our_model == "study" else {
             "method": "collocation", "substeps": 1, "degree": 2, "scheme": "radau"}
         r = compare(spec.label, dict(spec.params), model, robust, plant,
-                    args.steps, args.substeps, kind)
+                    args.steps, args.substeps, kind, args.dompc_tol)
         r["our_model"] = {**model, **({} if args.substeps is None else
                                       {"substeps": args.substeps})}
         rows.append(r)
@@ -291,6 +304,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": platform.platform(), "python": sys.version.split()[0],
         "do_mpc": _do_mpc().__version__, "casadi": ca.__version__,
         "study": str(STUDY.name), "substeps": args.substeps, "our_model": args.our_model,
+        "dompc_ipopt_tol": args.dompc_tol,
         "rows": rows,
         "note": "CPU times on a shared, loaded machine; compare the ratios (side by side)",
     }

@@ -44,6 +44,17 @@ def test_scenario_models_are_the_plant_rebuilt_with_each_combination():
     np.testing.assert_array_equal(models[0].step(x, u), problem.model.step(x, u))
 
 
+def test_scenario_models_keep_a_collocation_models_degree_and_scheme():
+    plant = create_plant("van_de_vusse", "dompc")
+    model = plant.discretize(None, "collocation", 1, degree=3, scheme="legendre")
+    models = scenario_models(make_problem(plant, model=model), Robust.parse(TREE))
+    assert all(m.choice == model.choice for m in models)
+    x, u = plant.x0, np.array([20.0, -2000.0])
+    direct = create_plant("van_de_vusse", "dompc", alpha=0.95, beta=0.9).discretize(
+        None, "collocation", 1, degree=3, scheme="legendre")
+    np.testing.assert_array_equal(models[8].step(x, u), direct.step(x, u))
+
+
 @pytest.mark.parametrize("tree, n_scen, shared", [
     (TREE, 9, 1),  # robust horizon 1: u(0) shared, u(1) each scenario's own
     ({"parameters": {"alpha": [1.0, 0.95], "beta": [1.0, 1.1]}, "horizon": 2}, 16, 2),
