@@ -28,6 +28,14 @@ per step (``--substeps`` elements if given). With do-mpc's
 own collocation the two sides then predict with the same collocation equations (do-mpc solves
 them as NLP constraints, we by the model's fixed Newton iterations).
 
+``--dompc-tol 1e-12`` solves do-mpc's NLP to that IPOPT tolerance (``_tight`` in the file
+name). do-mpc's optimum is flat in the jacket heat Q_K and at its default IPOPT settings the
+robust MPC stops 24 W (of 109) short of it at the first step (measured: its first input
+-108.9 W, at 1e-12 -85.0 W, ours -84.2 W); that, not the formulation, was most of the
+multi-stage gap: with the same collocation model on both sides it falls from 0.34 K to
+0.018 K in T (nominal plant) and from 0.10 K to 0.004 K (mismatch)
+(``results/bench_dompc_cstr_collocation*.json``).
+
 Our side: the two controllers of ``studies/dompc_cstr.toml`` (their parameters and prediction
 model read from the file; ``--substeps`` changes the RK4 substeps), on the plant case
 ``van_de_vusse/dompc``, the true plant RK4 with the case's substeps and the same alpha, beta.
