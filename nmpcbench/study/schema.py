@@ -237,7 +237,7 @@ def model_choice(model: dict[str, Any]) -> dict[str, Any]:
     sub = model.get("substeps", 1)
     if isinstance(sub, bool) or not isinstance(sub, int) or sub < 1:
         raise FieldError("model.substeps", sub, "give an integer >= 1")
-    extra = {k: model[k] for k in ("degree", "scheme") if k in model}
+    extra: dict[str, Any] = {k: model[k] for k in ("degree", "scheme") if k in model}
     if method != "collocation" and extra:
         raise FieldError(f"model.{next(iter(extra))}", next(iter(extra.values())),
                          "only method = \"collocation\" takes degree and scheme")
