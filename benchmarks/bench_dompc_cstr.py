@@ -2,7 +2,7 @@
 
     pip install -e '.[bench]'          # do-mpc (never a runtime dependency of nmpcbench)
     python benchmarks/bench_dompc_cstr.py [--plant mismatch|nominal|both] [--steps 50]
-        [--substeps N] [--out PATH | --record]
+        [--substeps N] [--our-model study|collocation] [--out PATH | --record]
 
 do-mpc's side is its example as shipped (``examples/CSTR`` of do-mpc 5.1.x:
 ``template_model.py``, ``template_mpc.py``, ``template_simulator.py``, ``main.py``), rebuilt
@@ -20,6 +20,21 @@ RK4 of its right-hand side with our substeps), so that the two loops differ by t
 formulation (do-mpc constrains T_R on x_0..x_{N-1}, we on x_1..x_N; our slack's small
 quadratic term; the input bounds' margin) and the solvers only; ``both`` (default) runs
 either.
+
+``--our-model collocation`` (written to ``bench_dompc_cstr_collocation.json``) gives our
+controllers do-mpc's prediction model instead of the study's RK4: our collocation model
+(:mod:`nmpcbench.core.collocation`) of do-mpc's scheme, Radau of degree 2 with one element
+per step (``--substeps`` elements if given). With do-mpc's
+own collocation the two sides then predict with the same collocation equations (do-mpc solves
+them as NLP constraints, we by the model's fixed Newton iterations).
+
+``--dompc-tol 1e-12`` solves do-mpc's NLP to that IPOPT tolerance (``_tight`` in the file
+name). do-mpc's optimum is flat in the jacket heat Q_K and at its default IPOPT settings the
+robust MPC stops 24 W (of 109) short of it at the first step (measured: its first input
+-108.9 W, at 1e-12 -85.0 W, ours -84.2 W); that, not the formulation, was most of the
+multi-stage gap: with the same collocation model on both sides it falls from 0.34 K to
+0.018 K in T (nominal plant) and from 0.10 K to 0.004 K (mismatch)
+(``results/bench_dompc_cstr_collocation*.json``).
 
 Our side: the two controllers of ``studies/dompc_cstr.toml`` (their parameters and prediction
 model read from the file; ``--substeps`` changes the RK4 substeps), on the plant case
@@ -103,9 +118,13 @@ def dompc_model(rk4_substeps: int | None = None):
     return m
 
 
-def dompc_mpc(m, robust: bool):
-    """do-mpc's template_mpc.py (``robust = False``: the nominal values only, n_robust 0)."""
+def dompc_mpc(m, robust: bool, tol: float | None = None):
+    """do-mpc's template_mpc.py (``robust = False``: the nominal values only, n_robust 0);
+    ``tol``: IPOPT's tolerance instead of do-mpc's defaults (also as the acceptable one)."""
     c = _do_mpc().controller.MPC(m)
+    if tol is not None:
+        c.settings.nlpsol_opts.update({"ipopt.tol": tol, "ipopt.acceptable_tol": tol,
+                                       "ipopt.max_iter": 3000})
     c.settings.n_horizon = 20
     c.settings.n_robust = 1 if robust else 0
     c.settings.open_loop = 0
@@ -153,9 +172,9 @@ class DoMpcLoop:
     """do-mpc's main.py loop, one step per call."""
 
     def __init__(self, robust: bool, alpha: float, beta: float,
-                 rk4_substeps: int | None = None) -> None:
+                 rk4_substeps: int | None = None, tol: float | None = None) -> None:
         m = dompc_model(rk4_substeps)
-        self.mpc = dompc_mpc(m, robust)
+        self.mpc = dompc_mpc(m, robust, tol)
         self.sim = dompc_simulator(dompc_model(), alpha, beta)  # CVODES either way
         self.x = X0.reshape(-1, 1)
         self.mpc.x0 = self.sim.x0 = self.x
@@ -176,8 +195,9 @@ class OurLoop:
         plant = create_plant("van_de_vusse", "dompc")
         true = create_plant("van_de_vusse", "dompc", alpha=alpha, beta=beta)
         sub = int(model.get("substeps", 1)) if substeps is None else substeps
+        options = {k: v for k, v in model.items() if k not in ("method", "substeps")}
         self.problem = make_problem(plant, model=plant.discretize(
-            None, model.get("method", "euler"), sub))
+            None, model.get("method", "euler"), sub, **options))
         self.truth = true.discretize(plant.dt, plant.true_method, plant.true_substeps)
         self.ctrl = create_controller("nmpc", params)
         self.ctrl.build(self.problem)
@@ -193,12 +213,14 @@ class OurLoop:
 
 
 def compare(label: str, params: dict, model: dict, robust: bool, plant: str, steps: int,
-            substeps: int | None, dompc_model: str = "collocation") -> dict:
+            substeps: int | None, dompc_model: str = "collocation",
+            dompc_tol: float | None = None) -> dict:
     """One pair of loops, alternating step by step (module docstring)."""
     alpha, beta = PLANTS[plant]
     sub = int(model.get("substeps", 1)) if substeps is None else substeps
     t0 = time.perf_counter()
-    theirs = DoMpcLoop(robust, alpha, beta, None if dompc_model == "collocation" else sub)
+    theirs = DoMpcLoop(robust, alpha, beta, None if dompc_model == "collocation" else sub,
+                       dompc_tol)
     build_dompc = time.perf_counter() - t0
     t0 = time.perf_counter()
     ours = OurLoop(params, model, alpha, beta, substeps)
@@ -223,6 +245,7 @@ def compare(label: str, params: dict, model: dict, robust: bool, plant: str, ste
     out = {
         "controller": label, "robust": robust, "plant": plant, "alpha": alpha, "beta": beta,
         "steps": steps, "dompc_model": dompc_model, "our_substeps": sub,
+        "dompc_ipopt_tol": dompc_tol,
         "max_abs_diff": {"cA": dx[0], "cB": dx[1], "T": dx[2], "TK": dx[3], "F/V": du[0],
                          "Q_K": du[1]},
         "T_max": {"do-mpc": float(Xd[:, 2].max()), "ours": float(Xo[:, 2].max())},
@@ -247,23 +270,38 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=50, help="closed-loop steps (do-mpc's 50)")
     ap.add_argument("--substeps", type=int, default=None,
                     help="RK4 substeps of our prediction model (default: the study's)")
+    ap.add_argument("--our-model", choices=["study", "collocation"], default="study",
+                    help="our prediction model: the study's (RK4), or our collocation model "
+                         "of do-mpc's scheme (Radau, degree 2)")
     ap.add_argument("--dompc-model", choices=["collocation", "rk4", "both"], default="both",
                     help="do-mpc's prediction model: its example's Radau collocation, or our "
                          "RK4 (the same discrete model on both sides: then the loops differ "
                          "by the formulation and the solvers only)")
+    ap.add_argument("--dompc-tol", type=float, default=None,
+                    help="IPOPT tolerance of do-mpc's MPC (default: do-mpc's settings); its "
+                         "optimum is flat in Q_K, and at its defaults IPOPT stops 20-70 W "
+                         "short of it in the multi-stage problem")
     add_output_args(ap, "bench_dompc_cstr.json")
     args = ap.parse_args(argv)
+    if args.our_model == "collocation":  # its own committed file beside the RK4 one
+        args.output_name = "bench_dompc_cstr_collocation.json"
+    if args.dompc_tol is not None:
+        args.output_name = args.output_name.replace(".json", "_tight.json")
     study = load_study(STUDY, build=False)
     plants = ["mismatch", "nominal"] if args.plant == "both" else [args.plant]
     kinds = ["collocation", "rk4"] if args.dompc_model == "both" else [args.dompc_model]
     rows = []
     for plant, spec, kind in itertools.product(plants, study.controllers, kinds):
         robust = "robust" in spec.params
-        r = compare(spec.label, dict(spec.params), dict(spec.model), robust, plant,
-                    args.steps, args.substeps, kind)
+        model = dict(spec.model) if args.our_model == "study" else {
+            "method": "collocation", "substeps": 1, "degree": 2, "scheme": "radau"}
+        r = compare(spec.label, dict(spec.params), model, robust, plant,
+                    args.steps, args.substeps, kind, args.dompc_tol)
+        r["our_model"] = {**model, **({} if args.substeps is None else
+                                      {"substeps": args.substeps})}
         rows.append(r)
         d, c = r["max_abs_diff"], r["cpu_ms"]
-        print(f"{spec.label:<17} plant {plant:<8} do-mpc {kind:<11} "
+        print(f"{spec.label:<17} plant {plant:<8} ours {model['method']:<11} do-mpc {kind:<11} "
               f"max|dcB| {d['cB']:.2e} mol/l  "
               f"max|dT| {d['T']:.3f} K  T_max do-mpc {r['T_max']['do-mpc']:.2f} ours "
               f"{r['T_max']['ours']:.2f} C  >140: {r['steps_above_140']['do-mpc']} / "
@@ -273,7 +311,9 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "machine": platform.platform(), "python": sys.version.split()[0],
         "do_mpc": _do_mpc().__version__, "casadi": ca.__version__,
-        "study": str(STUDY.name), "substeps": args.substeps, "rows": rows,
+        "study": str(STUDY.name), "substeps": args.substeps, "our_model": args.our_model,
+        "dompc_ipopt_tol": args.dompc_tol,
+        "rows": rows,
         "note": "CPU times on a shared, loaded machine; compare the ratios (side by side)",
     }
     write_results(output_path(args), result)
