@@ -49,7 +49,7 @@ def samples(plant, n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def measure(plant, scheme: str, degree: int, pts) -> dict:
-    n, s, h = plant.n, plant.s, plant.dt
+    n, s, h = plant.n, plant.nu, plant.dt
     xs, us = ca.SX.sym("x", n), ca.SX.sym("u", s)
     iters = []
     for k in range(MAX_ITER + 1):

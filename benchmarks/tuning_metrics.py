@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from _results import add_output_args, output_path, write_results
 
-from nmpcbench.study.config import load_study
+from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import RunSpec, cell_run
 from nmpcbench.study.spec import Study, Variant
 from nmpcbench.study.tuning import cell_dims, evaluator, tune_cell, untuned_point

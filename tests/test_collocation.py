@@ -52,7 +52,7 @@ def test_order_of_accuracy_on_a_linear_system(degree, scheme, order):
 def _exact_collocation(plant, x0, u, degree, scheme):
     """The collocation equations of one element solved by a rootfinder to 1e-14."""
     n = plant.n
-    Z, xs, us = ca.MX.sym("Z", n * degree), ca.MX.sym("xs", n), ca.MX.sym("u", plant.s)
+    Z, xs, us = ca.MX.sym("Z", n * degree), ca.MX.sym("xs", n), ca.MX.sym("u", plant.nu)
     G, x_end = collocation.equations(plant.f, xs, us, plant.dt, degree, scheme, Z)
     rf = ca.rootfinder("rf", "newton", ca.Function("g", [Z, ca.vertcat(xs, us)], [G]),
                        {"abstol": 1e-14})
@@ -79,7 +79,7 @@ def test_agrees_with_casadis_collocation_integrator():
     """casadi's integrator('collocation') (Radau, degree 3, 2 finite elements) solves the same
     equations with a rootfinder: ours agrees to the rootfinder's tolerance."""
     plant = create_plant("van_de_vusse", "dompc")
-    x, u = ca.MX.sym("x", plant.n), ca.MX.sym("u", plant.s)
+    x, u = ca.MX.sym("x", plant.n), ca.MX.sym("u", plant.nu)
     ref = ca.integrator("I", "collocation", {"x": x, "p": u, "ode": plant.f(x, u)}, 0,
                         plant.dt, {"interpolation_order": 3, "collocation_scheme": "radau",
                                    "number_of_finite_elements": 2,
@@ -109,7 +109,7 @@ def test_jacobian_matches_finite_differences():
         e[i] = 1e-6 * max(1.0, abs(x0[i]))
         fd = (model.step(x0 + e, u0) - model.step(x0 - e, u0)) / (2 * e[i])
         assert np.allclose(A_[:, i], fd, rtol=1e-5, atol=1e-7)
-    assert B_.shape == (plant.n, plant.s)
+    assert B_.shape == (plant.n, plant.nu)
 
 
 def test_choice_is_recorded_with_defaults_and_cached():

@@ -241,7 +241,7 @@ def build_multistage(models: Sequence[DiscreteModel], problem: Problem, spec: Oc
     split = _tree_constraints(problem, spec)
     sc = scaling_of(plant, spec)
     fns = _node_functions(models, problem, spec, split, sc)
-    layout = TreeLayout(Tree(len(models), robust.horizon, N), nx=model.n, nu=model.s,
+    layout = TreeLayout(Tree(len(models), robust.horizon, N), nx=model.n, nu=model.nu,
                         n_slack=len(split.soft), n_rows=fns.rows_lb.size)
     nlp, residual = _transcribe_tree(layout, fns, len(problem.controlled))
     n_blocks = len(layout.nodes(range(1, N + 1)))

@@ -113,7 +113,7 @@ class Disturbance:
 
     def check(self, plant: Plant, duration: float) -> None:
         """The channel exists on ``plant`` and the disturbance starts within the run."""
-        size = plant.s if self.on == "input" else plant.n
+        size = plant.nu if self.on == "input" else plant.n
         names = [sig.name for sig in (plant.inputs if self.on == "input" else plant.states)]
         if self.index >= size:
             raise ConfigError(f"index = {self.index}: plant {plant.name} has {size} "
@@ -149,7 +149,7 @@ class Disturbance:
 def realization(disturbances: Sequence[Disturbance], plant: Plant, seed: int,
                 t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(D_u (K, s), D_x (K, n))``: the disturbances of a run at the instants ``t`` (K,)."""
-    D_u, D_x = np.zeros((t.size, plant.s)), np.zeros((t.size, plant.n))
+    D_u, D_x = np.zeros((t.size, plant.nu)), np.zeros((t.size, plant.n))
     for j, d in enumerate(disturbances):
         rng = (np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(STREAM, j)))
                if d.kind == "noise" else None)
@@ -165,7 +165,7 @@ def disturbed_step(plant: Plant, dt: float, method: str, substeps: int,
     compiled."""
     from nmpcbench.core.model import integrate
 
-    n, s, nw = plant.n, plant.s, plant.nw
+    n, s, nw = plant.n, plant.nu, plant.nw
     x, u, w = ca.SX.sym("x", n), ca.SX.sym("u", s), ca.SX.sym("w", nw)
     d_u, d_x = ca.SX.sym("d_u", s), ca.SX.sym("d_x", n)
     x_next = integrate(plant, x, u, w, dt, method, substeps,

@@ -185,10 +185,12 @@ class Plant:
 
     @property
     def s(self) -> int:
+        """The older name of :attr:`nu` (kept for plugins written against it)."""
         return len(self.inputs)
 
     @property
     def m(self) -> int:
+        """The older name of :attr:`ny` (kept for plugins written against it)."""
         return len(self.outputs)
 
     @property
@@ -316,7 +318,7 @@ class DiscreteModel:
     @staticmethod
     def _build(plant: Plant, dt: float, method: str, substeps: int,
                options: dict[str, Any]) -> DiscreteModel:
-        n, s, m, nw = plant.n, plant.s, plant.m, plant.nw
+        n, s, m, nw = plant.n, plant.nu, plant.ny, plant.nw
         x, u = ca.SX.sym("x", n), ca.SX.sym("u", s)
         w, v = ca.SX.sym("w", nw), ca.SX.sym("v", m)
         xk = integrate(plant, x, u, w, dt, method, substeps, **options)
@@ -337,11 +339,13 @@ class DiscreteModel:
 
     @property
     def s(self) -> int:
-        return self.plant.s
+        """The older name of :attr:`nu`."""
+        return self.plant.nu
 
     @property
     def m(self) -> int:
-        return self.plant.m
+        """The older name of :attr:`ny`."""
+        return self.plant.ny
 
     @property
     def nu(self) -> int:
@@ -456,7 +460,7 @@ def measured_states(plant: Plant) -> dict[int, int]:
     C = np.asarray(ca.Function("C", [x := ca.SX.sym("x", plant.n)],
                                [ca.jacobian(plant.h(x), x)])(plant.x0))
     out = {}
-    for j in range(plant.m):
+    for j in range(plant.ny):
         nz = np.flatnonzero(np.abs(C[j]) > 0)
         if nz.size == 1 and np.isclose(C[j, nz[0]], 1.0):
             out[int(nz[0])] = j

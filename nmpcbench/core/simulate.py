@@ -253,7 +253,7 @@ class ClosedLoop:
             return self._truths[key]
         truth_plant = self.plant if true_plant is None else true_plant
         if true_plant is not None:
-            sizes = [(p.n, p.s, p.m, p.nw) for p in (self.plant, true_plant)]
+            sizes = [(p.n, p.nu, p.ny, p.nw) for p in (self.plant, true_plant)]
             if sizes[0] != sizes[1]:
                 raise ConfigError(
                     f"true plant {true_plant.name}: (states, inputs, outputs, noise inputs) = "
@@ -267,7 +267,7 @@ class ClosedLoop:
         else:  # another true plant: its step (always with disturbance inputs) and output
             F = BufferedFunction(densified(_disturbance.disturbed_step(
                 truth_plant, tm.dt, tm.method, tm.substeps, **tm.options)))
-            xs, vs = ca.SX.sym("x", truth_plant.n), ca.SX.sym("v", truth_plant.m)
+            xs, vs = ca.SX.sym("x", truth_plant.n), ca.SX.sym("v", truth_plant.ny)
             H = BufferedFunction(densified(ca.Function("H_true", [xs, vs],
                                                        [truth_plant.h(xs) + vs])))
             truth = _Truth(truth_plant, F, H, True, self._signals(truth_plant.h)
@@ -329,7 +329,7 @@ class ClosedLoop:
         """The closed loop, step by step: measure, ``controller.step`` (timed), clip the
         input, advance the true plant; stop where the state leaves the plausible box."""
         plant, controller = self.plant, self.controller
-        K, n, s, m = self.problem.n_steps, plant.n, plant.s, plant.m
+        K, n, s, m = self.problem.n_steps, plant.n, plant.nu, plant.ny
         tr = _Trace(x=np.full((K + 1, n), np.nan), x_hat=np.full((K, n), np.nan),
                     y=np.full((K, m), np.nan), u=np.full((K, s), np.nan),
                     step_time=np.full(K, np.nan))
@@ -394,7 +394,7 @@ class ClosedLoop:
     def _bad_input(self, k: int, u_list: list[float]) -> NmpcbenchError:
         return NmpcbenchError(
             f"{type(self.controller).__name__}.step returned u = {u_list} at step {k}; "
-            f"a controller must return {self.plant.s} finite inputs (fall back to the last "
+            f"a controller must return {self.plant.nu} finite inputs (fall back to the last "
             "input on solver failure)")
 
     def _run_meta(self, seed: int, true_plant: Plant | None,
