@@ -74,12 +74,20 @@ def test_minimal_is_the_paper_with_the_controls_as_a_walk_from_the_last_input(cs
     assert changed == {"control_init", "control_propagation"}
     assert VARIANTS["minimal"]["control_init"] == VARIANTS["minimal"]["control_propagation"] \
         == "walk"
-    ctrl = create_controller("cacc", {"variant": "minimal", "N": 4, "l_max": 1, "T_p": 3})
+    n_ants = 400
+    ctrl = create_controller("cacc", {"variant": "minimal", "N": n_ants, "l_max": 1, "T_p": 3})
     run = simulate(cstr, ctrl, 0, duration=2 * cstr.dt)
-    # after the propagation of step 1, every ant's sequence is a walk of std sigma_v = 0.01
-    # per step from the input applied at step 0
-    walks = np.diff(np.hstack([np.full((4, 1), run.u[0, 0]), ctrl.chi[:, ctrl.nx:]]), axis=1)
-    assert np.all(np.abs(walks) < 10 * 0.01) and np.any(walks != 0)
+    # after the propagation of step 1 (l_max = 1: the colony is not moved after it), every
+    # ant's sequence is a walk of std sigma_v = 0.01 per step from the input applied at step 0:
+    # each of the 3 steps' 400 increments has mean 0 and std 0.01 (std error of the std
+    # 0.01 / sqrt(800) = 3.5e-4, of the mean 5e-4: the bounds are about 3 of them)
+    walks = np.diff(np.hstack([np.full((n_ants, 1), run.u[0, 0]), ctrl.chi[:, ctrl.nx:]]),
+                    axis=1)
+    assert walks.shape == (n_ants, 3)
+    np.testing.assert_allclose(walks.std(axis=0), 0.01, atol=1.1e-3)
+    np.testing.assert_allclose(walks.mean(axis=0), 0.0, atol=1.6e-3)
+    # the steps are independent draws, not one draw repeated along the sequence
+    assert abs(np.corrcoef(walks[:, 0], walks[:, 1])[0, 1]) < 0.2
 
 
 @pytest.mark.parametrize("inner_loop", ["fused", "numpy"])

@@ -8,7 +8,6 @@ import pytest
 from test_paper_figures import RUNS
 
 from nmpcbench.core.errors import ConfigError
-from nmpcbench.study.config import missing_controllers
 from nmpcbench.study.load import load_study
 from nmpcbench.study.runner import expand
 
@@ -130,9 +129,6 @@ def test_per_variant_controller_params_are_validated(tmp_path):
 
 @pytest.mark.parametrize("path", STUDIES, ids=[p.name for p in STUDIES])
 def test_shipped_studies_load(path):
-    missing = missing_controllers(path)
-    if missing:
-        pytest.skip(f"{path.name} names controllers not registered yet: {missing}")
     study = load_study(path)
     assert study.variants and study.controllers
     assert expand(study)
@@ -154,9 +150,6 @@ def test_shipped_studies_run(path, tmp_path):
     from nmpcbench.study.runner import load_records, load_study_dir, run_study
     from nmpcbench.study.summary import summarize
 
-    missing = missing_controllers(path)
-    if missing:
-        pytest.skip(f"{path.name} names controllers not registered yet: {missing}")
     study = load_study(path, runs=1)
     if study.tuning is not None:  # the tuning phase end to end too, on 2 candidates per cell
         study = replace(study, tuning=replace(study.tuning, budget=2,

@@ -8,7 +8,9 @@ off-target and diverged; MPPI 5/5 and 1/5; PF-MPC 5/5 and 3/5; CACC (paper varia
 diverged (since its default falls back to an EKF where the colony's one-sample innovation does
 not see every state, the pendulum's rate: off target in 5/5 instead of diverged). The test
 requires what must hold (NMPC, PID and LQR regulate both, the baselines behave as their
-definition says) on two seeds, and that the others run.
+definition says) on two seeds, that MPPI and PF-MPC regulate the tank, that CACC's default
+estimator falls back to an EKF on the pendulum and keeps it from diverging, and that every
+controller's inputs stay finite.
 """
 
 import numpy as np
@@ -55,6 +57,15 @@ def test_every_controller_runs_with_defaults(plant, name):
         assert outcomes == (["off_target"] * 2 if plant.name == "tank" else ["diverged"] * 2)
     if name == "steady":  # exact steady input: the stable tank settles, the pendulum falls
         assert outcomes == (["success"] * 2 if plant.name == "tank" else ["diverged"] * 2)
+    if name in ("mppi", "pfmpc") and plant.name == "tank":  # 5/5 on seeds 0-4 (docstring)
+        assert outcomes == ["success", "success"], outcomes
+    if name == "cacc":
+        # the colony estimates the tank's one state itself; the pendulum's rate is not seen
+        # by a one-sample innovation, so the default falls back to an EKF, which keeps the
+        # pendulum up (off target, not diverged)
+        used = loop.controller.describe()["estimator"]
+        assert used == ("colony" if plant.name == "tank" else "ekf")
+        assert "diverged" not in outcomes, outcomes
 
 
 def test_the_plants_are_what_the_tests_need():

@@ -556,11 +556,3 @@ def _from_tables(raw: dict[str, Any], path: Path, *, runs: int | None = None,
         imports=s.imports, figures=s.figures, bootstrap=s.bootstrap, confidence=s.confidence,
         variants=tuple(variants), controllers=tuple(specs), tuning=tuning,
     )
-
-
-def missing_controllers(path: str | Path) -> list[str]:
-    """Controller names a study file uses that are not registered (before full validation)."""
-    raw = tomllib.loads(read_text(Path(path)))
-    known = set(registry.names("controller"))
-    return sorted({str(c.get("name")) for c in raw.get("controller", [])
-                   if isinstance(c, Mapping) and c.get("name") not in known})
