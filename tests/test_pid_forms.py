@@ -38,6 +38,35 @@ def test_table4_on_the_cart_is_stable_only_with_the_measured_velocity_and_forwar
     assert _radius(cart, TABLE4_CART, "rate_forward") == pytest.approx(0.91, abs=0.005)
 
 
+def _cart_loop_poles(dt, kp, ki, kd, form):
+    """The closed-loop poles of the cart, derived independently of ``pid_design`` with
+    python-control: the paper's eqs. 23-24 linearized at the origin (K0 = 0.33 N/m, hd =
+    1.1 N s/m, M = 1 kg) and Euler-discretized, under the discrete PID law written out here."""
+    import control
+
+    K0, hd, M = 0.33, 1.1, 1.0
+    A = np.eye(2) + dt * np.array([[0.0, 1.0], [-K0 / M, -hd / M]])
+    B = dt * np.array([[0.0], [1.0 / M]])
+    if form == "default":  # e = -x1; u = kp e + I_k + kd (e_k - e_{k-1}) / dt, I_k backward
+        plant = control.ss(A, B, [[1.0, 0.0]], 0.0, dt)
+        z = control.tf([1.0, 0.0], [1.0], dt)
+        pid = kp + ki * dt * z / (z - 1) + kd * (z - 1) / (dt * z)
+        return control.poles(control.feedback(pid * plant, 1))
+    # rate_forward: u = -kp x1 - kd x2 + I_k, I_{k+1} = I_k - ki dt x1 (the measured velocity)
+    plant = control.ss(A, B, np.eye(2), np.zeros((2, 1)), dt)
+    pid = control.ss([[1.0]], [[-ki * dt, 0.0]], [[1.0]], [[-kp, -kd]], dt)
+    return control.poles(control.feedback(plant, pid, sign=1))
+
+
+@pytest.mark.parametrize("form,radius", [("default", 1.94), ("rate_forward", 0.91)])
+def test_the_cart_radii_agree_with_an_independent_derivation(form, radius):
+    cart = create_plant("cart_spring", "16s")
+    gains = [g[0] for g in TABLE4_CART]
+    independent = float(np.max(np.abs(_cart_loop_poles(cart.dt, *gains, form))))
+    assert independent == pytest.approx(radius, abs=0.005)
+    assert _radius(cart, TABLE4_CART, form) == pytest.approx(independent, rel=1e-9)
+
+
 def test_table4_on_the_quadrotor_is_stable_only_scaled_by_the_inertias():
     quad = create_plant("quadrotor", "case2")
     inertia = 1 / input_gains_on_rates(quad)
