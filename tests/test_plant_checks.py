@@ -52,7 +52,8 @@ def _plant(**over) -> nb.Plant:
     ({"preview": True}, r"t: preview = True must be a whole number"),
     ({"preview": math.inf}, r"t: preview = inf must be a whole number"),
     ({"preview": "3"}, r"t: preview = '3' must be a whole number"),
-    ({"true_method": "rk45"}, r"t: true_method in \('euler', 'rk4'\), true_substeps >= 1"),
+    ({"true_method": "rk45"}, r"t: true_method in \('euler', 'rk4', 'collocation'\), "
+                                r"true_substeps >= 1"),
     ({"true_substeps": 0}, r"t: true_method in .*true_substeps >= 1"),
     ({"constraints": ("x <= 1",)}, r"plant t: constraints must be nmpcbench\.core\.constraints"
                                    r"\.Constraint objects"),
