@@ -31,9 +31,8 @@ set) takes the same SQP iterations at less CPU time per step where no plant cons
 active soft constraint enter the QP it stops short of the SQP's tolerance and the SQP runs into
 its iteration limit, so it is not the full problem's default. The screening solve's problem has
 no slacks: it runs on qrqp (``screen_qp_solver = "qrqp"``, default; ``"same"``: on
-``qp_solver``), which cut the median CPU time per step on 9 of the 12 shipped cases (the other
-three, ~0.2 ms steps, moved either way) and the p95 on 10-11 (two held-out seeds; the
-non-minimum-phase quadruple tank's p95 did not fall, see ``nmpc_notes.md``). ``hessian = "exact"``
+``qp_solver``), which is faster there on most shipped cases and changes no closed loop beyond
+the tolerance (measured in ``nmpc_notes.md``). ``hessian = "exact"``
 and ``dual_tol = "absolute"`` remain options; ``scaling = "none"`` solves in physical units
 (the same OCP, for comparison). ``fatrop`` has the smallest p95 step time on the long-horizon
 cases (a primal warm start, a few interior-point iterations each step), SQP the smallest median
