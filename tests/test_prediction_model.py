@@ -82,7 +82,7 @@ def test_a_collocation_model_runs_and_is_recorded(tmp_path, capsys):
     (tmp_path / "s.toml").write_text(text)
     study = nb.load_study(tmp_path / "s.toml")
     spec = {s.controller: s for s in expand(study)}["NMPC rk4"]
-    assert json.loads(spec.model) == {"method": "collocation", "substeps": 1, "degree": 3,
+    assert spec.model_choice() == {"method": "collocation", "substeps": 1, "degree": 3,
                                       "scheme": "radau"}
     res = nb.run_study(study, tmp_path / "out", workers=1, plots=False)
     rec = {r["controller"]: r for r in res.records}["NMPC rk4"]
