@@ -52,8 +52,11 @@ def _plant(**over) -> nb.Plant:
     ({"preview": True}, r"t: preview = True must be a whole number"),
     ({"preview": math.inf}, r"t: preview = inf must be a whole number"),
     ({"preview": "3"}, r"t: preview = '3' must be a whole number"),
-    ({"true_method": "rk45"}, r"t: true_method in \('euler', 'rk4'\), true_substeps >= 1"),
-    ({"true_substeps": 0}, r"t: true_method in .*true_substeps >= 1"),
+    ({"true_method": "rk45"}, r"t: true_method = 'rk45' is unknown; use one of \['euler', "
+                              r"'rk4', 'collocation'\]"),
+    ({"true_substeps": 0}, r"t: true_substeps = 0 must be a whole number >= 1"),
+    ({"true_substeps": 1.5}, r"t: true_substeps = 1.5 must be a whole number >= 1"),
+    ({"true_substeps": "2"}, r"t: true_substeps = '2' must be a whole number >= 1"),
     ({"constraints": ("x <= 1",)}, r"plant t: constraints must be nmpcbench\.core\.constraints"
                                    r"\.Constraint objects"),
     ({"objectives": {"eco": 1.0}}, r"t: objectives must map names to"),

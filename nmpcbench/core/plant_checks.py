@@ -157,8 +157,12 @@ def check_true_model(p: Plant) -> None:
     """The true plant's integrator is known and takes at least one substep."""
     from nmpcbench.core.model import METHODS
 
-    if p.true_method not in METHODS or int(p.true_substeps) < 1:
-        raise ConfigError(f"{p.name}: true_method in {METHODS}, true_substeps >= 1")
+    if p.true_method not in METHODS:
+        raise ConfigError(f"{p.name}: true_method = {p.true_method!r} is unknown; use one of "
+                          f"{list(METHODS)}")
+    if not _is_whole(p.true_substeps) or p.true_substeps < 1:
+        raise ConfigError(f"{p.name}: true_substeps = {p.true_substeps!r} must be a whole "
+                          "number >= 1")
 
 
 def check_function(name: str, key: str, fn: Any, n: int, s: int, m: int) -> None:
