@@ -14,7 +14,8 @@ One control step (``NMPC.step``):
    (``"hold"``, also once the plan is used up). Steps 3-4 are
    :class:`nmpcbench.controllers.nmpc.chain.SolverChain`; ``Step.info`` records the solver
    status, iterations, whether the primary solver failed, and ``source``: which produced the
-   applied input (``primary``, ``ipopt_fallback``, ``plan_fallback`` or ``hold``);
+   applied input (``primary``, ``exact_fallback``, ``ipopt_fallback``, ``plan_fallback`` or
+   ``hold``);
 5. apply the first planned input u(k).
 
 The default solver is ``sqp`` (CasADi's ``sqpmethod``) with the Gauss-Newton Hessian of the
