@@ -8,7 +8,8 @@ study's own tuner (:func:`nmpcbench.study.tuning.tune_cell`, Optuna TPE, sampler
 0..``--repeats``-1, started from the untuned parameters, as ``nmpcbench run`` does) spends
 ``--budget`` closed-loop runs on seeds 10000.. (``--seeds`` per candidate); the chosen
 parameters, and the untuned ones beside them, are then run on evaluation seeds 0..
-(``--eval``), which no tuning saw. Both metrics see the same candidates until their scores
+(``--eval``), which no tuning saw (but which are the evaluation seeds of
+``studies/benchmarks_tuned_success.toml``, the study whose metric this chose). Both metrics see the same candidates until their scores
 first order them differently; a run both ask for is run once (same spec, same result: runs
 are deterministic).
 
