@@ -82,8 +82,8 @@ def test_a_collocation_model_runs_and_is_recorded(tmp_path, capsys):
     (tmp_path / "s.toml").write_text(text)
     study = nb.load_study(tmp_path / "s.toml")
     spec = {s.controller: s for s in expand(study)}["NMPC rk4"]
-    assert json.loads(spec.model) == {"method": "collocation", "substeps": 1, "degree": 3,
-                                      "scheme": "radau"}
+    assert spec.model_choice() == {"method": "collocation", "substeps": 1, "degree": 3,
+                                   "scheme": "radau"}
     res = nb.run_study(study, tmp_path / "out", workers=1, plots=False)
     rec = {r["controller"]: r for r in res.records}["NMPC rk4"]
     assert rec["status"] == "ok"
@@ -105,3 +105,20 @@ def test_one_model_one_digest(tmp_path):
     ha = {s.controller: s.hash for s in expand(nb.load_study(tmp_path / "a.toml"))}
     hb = {s.controller: s.hash for s in expand(nb.load_study(tmp_path / "b.toml"))}
     assert ha == hb
+
+
+def test_collocation_degree_and_scheme_reach_the_digest(tmp_path):
+    """Degree and scheme change the numbers, so they change the run's digest (resume, the
+    tuned cells); the defaults spelled out or left out are one model, one digest."""
+    def hashes(model):
+        text = textwrap.dedent(STUDY).replace('model = { method = "rk4", substeps = 2 }',
+                                              f"model = {model}")
+        path = tmp_path / f"s{abs(hash(model))}.toml"
+        path.write_text(text)
+        return {s.controller: s.hash for s in expand(nb.load_study(path, build=False))}
+
+    default = hashes('{ method = "collocation" }')
+    assert default == hashes('{ method = "collocation", degree = 2, scheme = "radau" }')
+    for other in ('{ method = "collocation", degree = 3 }',
+                  '{ method = "collocation", scheme = "legendre" }'):
+        assert hashes(other)["NMPC rk4"] != default["NMPC rk4"]
