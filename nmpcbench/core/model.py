@@ -292,8 +292,8 @@ class DiscreteModel:
     """The discrete-time model shared by the simulator, controllers and estimators.
 
     CasADi Functions (column vectors; batched forms take one sample per column):
-        F: ``(x[n], u[s], w[nw]) -> x_next[n]``.
-        H: ``(x[n], v[m]) -> y[m]`` with ``y = h(x) + v``.
+        F: ``(x[n], u[nu], w[nw]) -> x_next[n]``.
+        H: ``(x[n], v[ny]) -> y[ny]`` with ``y = h(x) + v``.
         F_jac: ``(x, u, w) -> (A = dF/dx, B = dF/du, Gw = dF/dw)``.
         H_jac: ``x -> C = dh/dx``.
         F_map(N), H_map(N): ``F``/``H`` over N samples in one call (``Function.map``).
@@ -318,9 +318,9 @@ class DiscreteModel:
     @staticmethod
     def _build(plant: Plant, dt: float, method: str, substeps: int,
                options: dict[str, Any]) -> DiscreteModel:
-        n, s, m, nw = plant.n, plant.nu, plant.ny, plant.nw
-        x, u = ca.SX.sym("x", n), ca.SX.sym("u", s)
-        w, v = ca.SX.sym("w", nw), ca.SX.sym("v", m)
+        n, nu, ny, nw = plant.n, plant.nu, plant.ny, plant.nw
+        x, u = ca.SX.sym("x", n), ca.SX.sym("u", nu)
+        w, v = ca.SX.sym("w", nw), ca.SX.sym("v", ny)
         xk = integrate(plant, x, u, w, dt, method, substeps, **options)
         F = ca.Function("F", [x, u, w], [xk], ["x", "u", "w"], ["x_next"])
         y = plant.h(x) + v
@@ -374,14 +374,14 @@ class DiscreteModel:
 
     # batched forms -------------------------------------------------------------------------
     def F_map(self, N: int) -> ca.Function:
-        """``F`` over N samples: ``(x[n,N], u[s,N] or [s,1], w[nw,N]) -> x_next[n,N]``."""
+        """``F`` over N samples: ``(x[n,N], u[nu,N] or [nu,1], w[nw,N]) -> x_next[n,N]``."""
         key = ("F", int(N))
         if key not in self._maps:
             self._maps[key] = self.F.map(int(N))
         return self._maps[key]
 
     def H_map(self, N: int) -> ca.Function:
-        """``H`` over N samples: ``(x[n,N], v[m,N]) -> y[m,N]``."""
+        """``H`` over N samples: ``(x[n,N], v[ny,N]) -> y[ny,N]``."""
         key = ("H", int(N))
         if key not in self._maps:
             self._maps[key] = self.H.map(int(N))
@@ -395,21 +395,22 @@ class DiscreteModel:
 
     def measure(self, x: np.ndarray, v: np.ndarray | None = None) -> np.ndarray:
         """``H(x, v)`` on 1-D numpy arrays (``v = 0`` if omitted)."""
-        v = np.zeros(self.m) if v is None else v
+        v = np.zeros(self.ny) if v is None else v
         return np.asarray(self.H(x, v)).reshape(-1)
 
     def step_batch(self, X: np.ndarray, U: np.ndarray, W: np.ndarray | None = None) -> np.ndarray:
-        """``F`` over rows: ``X (N, n)``, ``U (N, s)`` or ``(s,)``, ``W (N, nw)`` -> ``(N, n)``."""
+        """``F`` over rows: ``X (N, n)``, ``U (N, nu)`` or ``(nu,)``, ``W (N, nw)`` ->
+        ``(N, n)``."""
         X = np.atleast_2d(X)
         N = X.shape[0]
-        U = np.broadcast_to(np.atleast_2d(U), (N, self.s))
+        U = np.broadcast_to(np.atleast_2d(U), (N, self.nu))
         W = np.zeros((N, self.nw)) if W is None else W
         return np.asarray(self.F_map(N)(X.T, U.T, np.atleast_2d(W).T)).T
 
     def measure_batch(self, X: np.ndarray, V: np.ndarray | None = None) -> np.ndarray:
-        """``H`` over rows: ``X (N, n)`` -> ``(N, m)``."""
+        """``H`` over rows: ``X (N, n)`` -> ``(N, ny)``."""
         X = np.atleast_2d(X)
-        V = np.zeros((X.shape[0], self.m)) if V is None else V
+        V = np.zeros((X.shape[0], self.ny)) if V is None else V
         return np.asarray(self.H_map(X.shape[0])(X.T, np.atleast_2d(V).T)).T
 
 
