@@ -28,7 +28,8 @@ many iterations, on states and inputs sampled along open-loop runs from held-out
 Newton error reached 5 % of the collocation step's own discretization error (against CVODES)
 on the worst plant; after 3 it is at most 8e-6 of it, and at most 1e-8 relative to the state
 (mostly 1e-12 or below); a 4th iteration gains nothing measurable. The price: the step's
-expression is 2-90x rk4's (``n_instructions``; degree 2 on Van de Vusse: 3391 against 260).
+expression is 1.6-94x rk4's (``n_instructions``, degree 1-3; degree 2 on Van de Vusse: 3391
+against 260).
 
 Noise is handled as for ``rk4`` (:mod:`nmpcbench.core.model`): the drift is integrated, then
 the interval's noise increment ``G sqrt(dt) w`` is added once.
