@@ -132,3 +132,20 @@ def test_an_unknown_metric_is_refused_at_load(tmp_path, metric):
 def test_the_caption_names_the_metric():
     assert describe("ISE") == "mean ISE"
     assert describe("success+ITAE") == "failed seeds first, then ITAE"
+
+
+def test_the_failed_seeds_read_back_from_a_score():
+    """studies/analysis/tuning_generalization.py reads the failed tuning seeds back from a
+    tuned cell's success+ score: also where every seed diverged (the second term is 1)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "studies" / "analysis" / "tuning_generalization.py"
+    spec = importlib.util.spec_from_file_location("studies_analysis_tuning_generalization", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    diverged = _run("diverged", float("nan"), status="diverged")
+    for runs, failed in (([diverged] * 3, 3), ([_run()] * 3, 0),
+                         ([_run(), _run("off_target", 3.0), diverged], 2),
+                         ([diverged, diverged, _run()], 2)):
+        assert mod.failed_seeds(candidate_score(runs, "success+ISE", 1e9)) == failed, runs

@@ -10,9 +10,12 @@
   ``n_failed`` counts the runs whose outcome is not ``success`` (off target, constraint,
   diverged, error) and ``C_edge`` is the criterion of a run whose error sits on the success
   band's edge at every sample (:func:`band_edge`: the same for every candidate of a cell).
-  The second term lies in [0, 1), so one more failed seed always scores worse than any
-  criterion; among candidates with as many failures, the squashed criterion orders them (0.5
-  is a mean error of one band width). A run without a finite criterion counts 1 there.
+  A run without a finite criterion (or a cell without a band edge) counts 1 there, any
+  other run less than 1: the second term lies in [0, 1], and is 1 only when no run of the
+  candidate has a finite criterion (every seed diverged, say: 3 failed seeds score 4). So a
+  candidate with one more failed seed never scores better, whatever the criteria; among
+  candidates with as many failures, the squashed criterion orders them (0.5 is a mean error
+  of one band width).
 
 The criterion's unit does not enter the ``success+`` score: it is a number of failed seeds
 plus a fraction.

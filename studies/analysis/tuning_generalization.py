@@ -24,6 +24,14 @@ from nmpcbench.study.tuning import TUNED_FILE, cell_dims, evaluator, read_tuned,
 from nmpcbench.study.tuning_metric import success_aware
 
 
+def failed_seeds(value: float) -> int:
+    """The failed tuning seeds in a ``success+`` score: its integer part, but one less where
+    the score is a whole number > 0 (every run without a finite criterion: the second term is
+    1, :mod:`nmpcbench.study.tuning_metric`)."""
+    n = math.floor(value)
+    return n - 1 if n == value and n > 0 else n
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("study")
@@ -55,7 +63,7 @@ def main() -> None:
                     untuned = f"{sum(r.get('outcome') != 'success' for r in res)}/{len(t.seeds)}"
                 r = runs[(runs.variant == v.label) & (runs.controller == lab)]
                 ok = int((r.outcome == "success").sum())
-                lines.append(f"| {v.label} | {lab} | {math.floor(x.value)}/{len(t.seeds)} | "
+                lines.append(f"| {v.label} | {lab} | {failed_seeds(x.value)}/{len(t.seeds)} | "
                              f"{untuned} | {ok}/{len(r)} |")
                 print(lines[-1], flush=True)
     text = "\n".join(lines) + "\n"
