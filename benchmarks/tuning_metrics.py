@@ -9,9 +9,9 @@ study's own tuner (:func:`nmpcbench.study.tuning.tune_cell`, Optuna TPE, sampler
 ``--budget`` closed-loop runs on seeds 10000.. (``--seeds`` per candidate); the chosen
 parameters, and the untuned ones beside them, are then run on evaluation seeds 0..
 (``--eval``), which no tuning saw (but which are the evaluation seeds of
-``studies/benchmarks_tuned_success.toml``, the study whose metric this chose). Both metrics see the same candidates until their scores
-first order them differently; a run both ask for is run once (same spec, same result: runs
-are deterministic).
+``studies/benchmarks_tuned_success.toml``, the study whose metric this chose). Both metrics
+see the same candidates until their scores first order them differently; a run both ask for
+is run once (same spec, same result: runs are deterministic).
 
     python benchmarks/tuning_metrics.py                 # prints the table
     python benchmarks/tuning_metrics.py --record        # and writes the JSON

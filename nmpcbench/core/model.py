@@ -145,13 +145,13 @@ class Plant:
     def __post_init__(self) -> None:
         """Check the definition and normalize its fields (:mod:`~nmpcbench.core.plant_checks`,
         one ConfigError per bad field)."""
-        n, s, m = len(self.states), len(self.inputs), len(self.outputs)
-        checks.check_function(self.name, "f", self.f, n, s, m)
-        checks.check_function(self.name, "h", self.h, n, s, m)
+        n, nu, ny = len(self.states), len(self.inputs), len(self.outputs)
+        checks.check_function(self.name, "f", self.f, n, nu, ny)
+        checks.check_function(self.name, "h", self.h, n, nu, ny)
         self._set("G", checks.noise_gain(self.name, self.G, n))
         checks.check_noise_dims(self)
-        for key, size in (("u_min", s), ("u_max", s), ("x_min", n), ("x_max", n),
-                          ("x0", n), ("u0", s), ("x_hat0", n)):
+        for key, size in (("u_min", nu), ("u_max", nu), ("x_min", n), ("x_max", n),
+                          ("x0", n), ("u0", nu), ("x_hat0", n)):
             self._set(key, checks.vector(getattr(self, key), size, f"{self.name}.{key}"))
         self._set("P0", checks.covariance(self.name, self.P0, n))
         checks.check_bounds_order(self)

@@ -165,12 +165,12 @@ def check_true_model(p: Plant) -> None:
                           "number >= 1")
 
 
-def check_function(name: str, key: str, fn: Any, n: int, s: int, m: int) -> None:
+def check_function(name: str, key: str, fn: Any, n: int, nu: int, ny: int) -> None:
     """``fn`` (the plant's ``f`` or ``h``, by ``key``) is a CasADi Function of the declared
-    sizes: ``f(x[n], u[s]) -> [n]``, ``h(x[n]) -> [m]``."""
+    sizes: ``f(x[n], u[nu]) -> [n]``, ``h(x[n]) -> [ny]``."""
     drift = key == "f"
-    want_in, want_out = ((n, s), n) if drift else ((n,), m)
-    sig = f"{key}(x[{n}]{', u[' + str(s) + ']' if drift else ''}) -> [{want_out}]"
+    want_in, want_out = ((n, nu), n) if drift else ((n,), ny)
+    sig = f"{key}(x[{n}]{', u[' + str(nu) + ']' if drift else ''}) -> [{want_out}]"
     if not isinstance(fn, ca.Function):
         raise ConfigError(
             f"plant {name}: {key} is a {type(fn).__name__}, not a CasADi Function; "
@@ -182,7 +182,7 @@ def check_function(name: str, key: str, fn: Any, n: int, s: int, m: int) -> None
         raise ConfigError(
             f"plant {name}: {key} takes inputs of sizes {list(ins)} and returns "
             f"{[fn.numel_out(i) for i in range(fn.n_out())]}, but the plant declares "
-            f"{n} states, {s} inputs and {m} outputs: {key} must be {sig}")
+            f"{n} states, {nu} inputs and {ny} outputs: {key} must be {sig}")
 
 
 def check_objectives(p: Plant) -> None:
