@@ -107,3 +107,30 @@ def test_corridor_before_a_switch_uses_the_criteria_states_too():
     held = replace(full, x=x)
     assert classify(held, plant) == "off_target"
     assert classify(held, plant.with_overrides(criteria=("cB",))) == "success"
+
+
+def test_step_responses_use_the_criteria_states_too():
+    """Settling, overshoot and the unsettled count follow the criteria as the success test
+    does: T held 2 bands off its set point leaves the step unsettled unless the criteria
+    name cB alone."""
+    from dataclasses import replace
+
+    from nmpcbench.core.metrics import evaluate
+
+    base = create_plant("van_de_vusse")
+    ref = replace(base.reference, times=(0.0, 0.25), values=(
+        base.reference.values[0], tuple(np.asarray(base.reference.values[0]) * 1.01)))
+    plant = replace(base, reference=ref, _cache={})
+    band = np.asarray(plant.success_band)
+    idx = list(plant.reference.indices)
+    unsettled = {}
+    for crit in (None, ("cB",)):
+        p = plant if crit is None else plant.with_overrides(criteria=crit)
+        full = simulate(p, ConstantController(p.u0, needs_true_state=True), 0)
+        x = full.x.copy()
+        x[:, idx] = full.r
+        x[:, idx[1]] += 2 * band[1]
+        m = evaluate(replace(full, x=x), band=band)
+        assert m["steps"] >= 1
+        unsettled[crit] = m["unsettled_steps"]
+    assert unsettled[None] >= 1 and unsettled[("cB",)] == 0

@@ -142,7 +142,9 @@ def evaluate(result: RunResult, convention: str = "sum", *, steady: SteadyInputs
     the state names, u0 (the smoothness' first difference), the preview and the constraints.
     ``steady``: the model's steady-state inputs of the run's set points (for ``effort``; NaN
     without them). ``band``: the success band per controlled state (for the step-response
-    quantities; NaN without it).
+    quantities; NaN without it). A variant's ``criteria`` (``meta["criteria_columns"]``)
+    restricts the criteria and the step-response quantities to those states, as it restricts
+    the success test.
 
     Keys (``convention``: ``sum`` or ``integral``, module docstring): ``status``,
     ``convention``; ``ISE``, ``IAE`` (report unit squared / report unit), ``ITSE``, ``ITAE``
@@ -179,7 +181,10 @@ def evaluate(result: RunResult, convention: str = "sum", *, steady: SteadyInputs
     if band is None:
         out.update({k: float("nan") for k in STEP_QUANTITIES})
     else:
-        out.update(aggregate(step_responses(result.t, result.x[:, idx], result.r, band,
+        cols = list(range(len(idx))) if chosen is None else list(chosen)  # as the criteria
+        band_c = np.broadcast_to(np.asarray(band, float), (len(idx),))[cols]
+        out.update(aggregate(step_responses(result.t, result.x[:, idx][:, cols],
+                                            result.r[:, cols], band_c,
                                             int(plant.preview or 0))))
     out["smoothness"] = smoothness(result.u, np.asarray(plant.u0), convention, dt)
     cons = list(plant.constraints)
