@@ -23,6 +23,7 @@ from nmpcbench.plugins import registry
 from nmpcbench.plugins.params import choices, parse_assignments
 from nmpcbench.report.tables import FORMATS
 from nmpcbench.study.samplers import DEFAULT_SAMPLER, SAMPLERS
+from nmpcbench.study.tuning_metric import METRICS as TUNING_METRICS
 
 
 def _integer_at_least(minimum: int, fix: str) -> Callable[[str], int]:
@@ -479,7 +480,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--range", action="append", metavar="KEY=LOW:HIGH", type=_search_range,
                    help="search range of a parameter; repeatable (default: the controller's "
                         "tune_space)")
-    p.add_argument("--metric", default="ISE", choices=CRITERIA)
+    p.add_argument("--metric", default="ISE", choices=TUNING_METRICS,
+                   help="the mean criterion minimized, or success+C: failed seeds first, then C")
     p.add_argument("--seeds", type=_count, default=3, help="seeds averaged per evaluation")
     p.add_argument("--first-seed", type=_seed, help="first evaluation seed: the runs use seeds "
                    "FIRST .. FIRST+SEEDS-1 (default 10000, apart from every shipped study's "

@@ -33,6 +33,14 @@ def test_cli_tune_uses_the_controller_search_box(capsys):
     assert "6 candidates x 1 seeds (tpe)" in out
 
 
+def test_cli_tune_takes_a_success_aware_metric(capsys):
+    assert main(["tune", "pid", "--plant", "cart_spring", "--case", "6s", "--budget", "4",
+                 "--seeds", "1", "--metric", "success+ISE", "--set",
+                 "plant.duration=1.2"]) == 0
+    out = capsys.readouterr().out
+    assert "best success+ISE" in out and "kp=" in out
+
+
 def test_cli_tune_evaluates_on_the_seeds_it_is_given(monkeypatch, capsys):
     # the command is a one-cell study's tuning phase: its runs are the study runner's
     import nmpcbench.study.tuning as tuning_mod
