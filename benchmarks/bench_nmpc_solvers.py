@@ -46,6 +46,7 @@ import numpy as np
 from _results import add_output_args, output_path, write_results
 from scipy import stats
 
+from nmpcbench.controllers.nmpc.chain import SOURCES
 from nmpcbench.core.metrics import evaluate
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import simulate
@@ -72,7 +73,6 @@ SOLVERS = {  # label: NMPC parameters
 OPTIONAL = {"sqp-osqp": {"solver": "sqp", "qp_solver": "osqp"},
             "sqp-qpoases": {"solver": "sqp", "qp_solver": "qpoases"}}
 REL_TOL = 0.005  # |paired mean ISE difference| / IPOPT's mean ISE that still counts as equal
-SOURCES = ("primary", "ipopt_fallback", "plan_fallback", "hold")
 CRITERION = (
     "same closed-loop criteria as IPOPT on a case: success count >= IPOPT's, finite runs >= "
     "IPOPT's, and the paired mean ISE difference to IPOPT has a 95 % BCa bootstrap interval "

@@ -7,15 +7,15 @@ minimum-phase quadruple tank and MPPI on the cart-pole stabilize. Per case and m
 study's own tuner (:func:`nmpcbench.study.tuning.tune_cell`, Optuna TPE, sampler seeds
 0..``--repeats``-1, started from the untuned parameters, as ``nmpcbench run`` does) spends
 ``--budget`` closed-loop runs on seeds 10000.. (``--seeds`` per candidate); the chosen
-parameters, and the untuned ones beside them, are then run on evaluation seeds 0..
-(``--eval``), which no tuning saw (but which are the evaluation seeds of
-``studies/benchmarks_tuned_success.toml``, the study whose metric this chose). Both metrics
+parameters, and the untuned ones beside them, are then run on evaluation seeds 20000..
+(``--eval``, ``--eval-first-seed``), which no tuning saw and no shipped study evaluates (the
+metric of ``studies/benchmarks_tuned_success.toml`` is chosen from them). Both metrics
 see the same candidates until their scores first order them differently; a run both ask for
 is run once (same spec, same result: runs are deterministic).
 
     python benchmarks/tuning_metrics.py                 # prints the table
     python benchmarks/tuning_metrics.py --record        # and writes the JSON
-    python benchmarks/tuning_metrics.py --repeats 3 --record   # as recorded
+    python benchmarks/tuning_metrics.py --budget 48 --seeds 3 --repeats 3 --record  # recorded
 
 Results: benchmarks/results/tuning_metrics.json (with ``--record`` only).
 """
@@ -59,8 +59,9 @@ def _cell(study: Study, variant: str, label: str, metric: str, budget: int,
 
 
 def _held_out(evaluate: Any, study: Study, v: Variant, label: str, params: dict | None,
-              n_eval: int) -> dict[str, Any]:
-    scores = evaluate([cell_run(study, v, label, s, s, params) for s in range(n_eval)])
+              n_eval: int, first: int) -> dict[str, Any]:
+    seeds = range(first, first + n_eval)
+    scores = evaluate([cell_run(study, v, label, s, i, params) for i, s in enumerate(seeds)])
     outcomes = [str(r.get("outcome")) for r in scores]
     ise = [float(r["metrics"]["ISE"]) for r in scores
            if r.get("status") == "ok" and np.isfinite(r["metrics"].get("ISE", np.nan))]
@@ -73,7 +74,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--budget", type=int, default=24, help="tuning runs per case and metric")
     ap.add_argument("--seeds", type=int, default=2, help="tuning seeds per candidate")
-    ap.add_argument("--eval", type=int, default=10, help="evaluation seeds 0..EVAL-1")
+    ap.add_argument("--eval", type=int, default=10, help="evaluation seeds per case")
+    ap.add_argument("--eval-first-seed", type=int, default=20_000,
+                    help="first evaluation seed (default 20000: apart from the tuning seeds "
+                         "10000.. and from every shipped study's evaluation seeds)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=1, help="sampler seeds 0..REPEATS-1")
     ap.add_argument("--cases", nargs="*", default=list(CASES), choices=list(CASES))
@@ -94,7 +98,7 @@ def main() -> None:
             variant, label = CASES[case]
             study, v = _cell(base, variant, label, METRICS[0], args.budget, args.seeds)
             t0 = time.perf_counter()
-            untuned = _held_out(evaluate, study, v, label, None, args.eval)
+            untuned = _held_out(evaluate, study, v, label, None, args.eval, args.eval_first_seed)
             print(f"{case}: untuned {untuned['success']}/{args.eval} "
                   f"({time.perf_counter() - t0:.0f} s)", flush=True)
             for rep, metric in ((r, m) for r in range(args.repeats) for m in METRICS):
@@ -102,7 +106,8 @@ def main() -> None:
                 t0 = time.perf_counter()
                 start = untuned_point(study, v, label, cell_dims(study, label))
                 x = tune_cell(study, v, label, evaluate, start=start)
-                held = _held_out(evaluate, study, v, label, x.params, args.eval)
+                held = _held_out(evaluate, study, v, label, x.params, args.eval,
+                                args.eval_first_seed)
                 rows.append({"case": case, "metric": metric, "sampler_seed": rep,
                              "params": x.params, "tuning_value": x.value,
                              "candidates": x.candidates, "untuned": untuned, "held_out": held,
