@@ -59,4 +59,4 @@ def test_a_plant_without_a_table2_row_gets_derived_values():
     st = resolve(Config(), tank)
     assert st.estimator_choice != "given" and st.mode in ("joint", "control_only")
     assert isinstance(st.T_p, int) and isinstance(st.N, int) and isinstance(st.sigma_v, tuple)
-    assert len(st.sigma_v) == tank.s
+    assert len(st.sigma_v) == tank.nu

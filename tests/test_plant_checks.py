@@ -85,7 +85,11 @@ def test_plant_checks_normalize_what_they_accept():
 
 def test_nu_and_ny_name_the_input_and_output_sizes():
     p = nb.create_plant("van_de_vusse")
-    assert (p.nu, p.ny) == (p.s, p.m) == (2, 2)
+    assert (p.nu, p.ny) == (2, 2)
+    with pytest.warns(DeprecationWarning, match=r"Plant\.s is the older name of \.nu"):
+        assert p.s == 2
+    with pytest.warns(DeprecationWarning, match=r"DiscreteModel\.m is the older name of \.ny"):
+        assert p.discretize().m == 2
     model = p.discretize()
     assert (model.nu, model.ny) == (2, 2)
 

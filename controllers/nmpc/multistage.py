@@ -279,7 +279,7 @@ def _node_functions(models: Sequence[DiscreteModel], problem: Problem, spec: Ocp
                     split: ConstraintSplit, sc: Scaling) -> _NodeFunctions:
     """One edge per combination, one rate term, one node's cost and rows (the nominal OCP's
     terms, :mod:`.ocp`)."""
-    n, nu, plant = models[0].n, models[0].s, problem.plant
+    n, nu, plant = models[0].n, models[0].nu, problem.plant
     zs, ws, sig, ref = (ca.SX.sym("z", n + nu), ca.SX.sym("w", nu),
                         ca.SX.sym("sigma", len(split.soft)),
                         ca.SX.sym("ref", len(problem.controlled)))

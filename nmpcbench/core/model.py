@@ -23,6 +23,7 @@ length ``dt`` then adds ``G sqrt(dt) w_k`` with ``w_k`` drawn from the plant's n
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
@@ -42,6 +43,11 @@ if TYPE_CHECKING:
     from nmpcbench.core.plant_info import PlantInfo
 
 METHODS = ("euler", "rk4", "collocation")
+
+
+def _older_name(old: str, new: str) -> None:
+    warnings.warn(f"nmpcbench: {old} is the older name of .{new}; use .{new}",
+                  DeprecationWarning, stacklevel=3)
 
 
 @dataclass(frozen=True)
@@ -185,12 +191,14 @@ class Plant:
 
     @property
     def s(self) -> int:
-        """The older name of :attr:`nu` (kept for plugins written against it)."""
+        """Deprecated: the older name of :attr:`nu` (kept for plugins written against it)."""
+        _older_name("Plant.s", "nu")
         return len(self.inputs)
 
     @property
     def m(self) -> int:
-        """The older name of :attr:`ny` (kept for plugins written against it)."""
+        """Deprecated: the older name of :attr:`ny` (kept for plugins written against it)."""
+        _older_name("Plant.m", "ny")
         return len(self.outputs)
 
     @property
@@ -339,12 +347,14 @@ class DiscreteModel:
 
     @property
     def s(self) -> int:
-        """The older name of :attr:`nu`."""
+        """Deprecated: the older name of :attr:`nu`."""
+        _older_name("DiscreteModel.s", "nu")
         return self.plant.nu
 
     @property
     def m(self) -> int:
-        """The older name of :attr:`ny`."""
+        """Deprecated: the older name of :attr:`ny`."""
+        _older_name("DiscreteModel.m", "ny")
         return self.plant.ny
 
     @property
