@@ -3,10 +3,10 @@ executors, tuned.toml and its reuse on resume, and where the tuned parameters ap
 
 import json
 import math
-import textwrap
 
 import numpy as np
 import pytest
+from tuning_helpers import tiny_study
 
 import nmpcbench as nb
 from nmpcbench.core.metrics import evaluate
@@ -17,33 +17,9 @@ from nmpcbench.study import tuning as tuning_mod
 from nmpcbench.study.samplers import SAMPLERS, search
 from nmpcbench.study.tuning import TUNED_FILE, tune_study
 
-TINY = """
-[study]
-name = "tiny"
-runs = 2
-seed = 0
-[study.tuning]
-budget = 8
-seeds = [10000, 10001]
-batch = 2
-sampler = "{sampler}"
-[[variant]]
-label = "cart"
-plant = "cart_spring"
-case = "6s"
-duration = 1.2
-[[controller]]
-label = "PID"
-name = "pid"
-params = {{ ki = 0.5, estimator = "true" }}
-tune = {{ kp = [0.05, 5.0], kd = [0.05, 5.0] }}
-"""
-
 
 def _tiny(tmp_path, sampler="tpe"):
-    path = tmp_path / f"tiny_{sampler}.toml"
-    path.write_text(textwrap.dedent(TINY.format(sampler=sampler)))
-    return nb.load_study(path)
+    return nb.load_study(tiny_study(tmp_path / f"tiny_{sampler}.toml", 1.2, sampler=sampler))
 
 
 def test_dimensions_map_the_unit_interval_onto_their_values():

@@ -2,10 +2,10 @@
 success-aware score's numbers, diverged and errored runs, and a study tuned with it."""
 
 import dataclasses
-import textwrap
 
 import numpy as np
 import pytest
+from tuning_helpers import tiny_study
 
 import nmpcbench as nb
 from nmpcbench.core.errors import ConfigError
@@ -75,33 +75,8 @@ def test_a_criterion_metric_is_the_mean_with_the_penalty_for_a_diverged_run():
     assert "ISE" in METRICS and "success+ITAE" in METRICS
 
 
-STUDY = """
-[study]
-name = "tiny"
-runs = 2
-seed = 0
-[study.tuning]
-budget = 8
-seeds = [10000, 10001]
-batch = 2
-metric = "{metric}"
-[[variant]]
-label = "cart"
-plant = "cart_spring"
-case = "6s"
-duration = 3.0
-[[controller]]
-label = "PID"
-name = "pid"
-params = {{ ki = 0.5, estimator = "true" }}
-tune = {{ kp = [0.05, 5.0], kd = [0.05, 5.0] }}
-"""
-
-
 def _study(tmp_path, metric):
-    path = tmp_path / "tiny.toml"
-    path.write_text(textwrap.dedent(STUDY.format(metric=metric)))
-    return nb.load_study(path)
+    return nb.load_study(tiny_study(tmp_path / "tiny.toml", 3.0, metric=metric))
 
 
 def test_a_study_tuned_success_first_scores_what_its_runs_give(tmp_path):
@@ -135,15 +110,11 @@ def test_the_caption_names_the_metric():
 
 
 def test_the_failed_seeds_read_back_from_a_score():
-    """studies/analysis/tuning_generalization.py reads the failed tuning seeds back from a
-    tuned cell's success+ score: also where every seed diverged (the second term is 1)."""
-    import importlib.util
-    from pathlib import Path
+    """The failed tuning seeds read back from a tuned cell's success+ score (as
+    studies/analysis/tuning_generalization.py reports them): also where every seed diverged
+    (the second term is 1)."""
+    from nmpcbench.study import tuning_metric as mod
 
-    path = Path(__file__).resolve().parents[1] / "studies" / "analysis" / "tuning_generalization.py"
-    spec = importlib.util.spec_from_file_location("studies_analysis_tuning_generalization", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     diverged = _run("diverged", float("nan"), status="diverged")
     for runs, failed in (([diverged] * 3, 3), ([_run()] * 3, 0),
                          ([_run(), _run("off_target", 3.0), diverged], 2),

@@ -94,3 +94,11 @@ def candidate_score(scores: Sequence[dict[str, Any]], metric: str, penalty: floa
         ok = math.isfinite(v) and v >= 0 and math.isfinite(edge) and edge > 0
         squashed.append(v / (v + edge) if ok else 1.0)
     return float(failed + np.mean(squashed))
+
+
+def failed_seeds(value: float) -> int:
+    """The failed tuning seeds in a ``success+`` score (:func:`candidate_score`): its integer
+    part, but one less where the score is a whole number > 0 (every run without a finite
+    criterion: the second term is 1)."""
+    n = math.floor(value)
+    return n - 1 if n == value and n > 0 else n

@@ -15,21 +15,12 @@ tuning seeds' luck, not by a lasting property.
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 import nmpcbench as nb
 from nmpcbench.study.runner import cell_run
 from nmpcbench.study.tuning import TUNED_FILE, cell_dims, evaluator, read_tuned, untuned_point
-from nmpcbench.study.tuning_metric import success_aware
-
-
-def failed_seeds(value: float) -> int:
-    """The failed tuning seeds in a ``success+`` score: its integer part, but one less where
-    the score is a whole number > 0 (every run without a finite criterion: the second term is
-    1, :mod:`nmpcbench.study.tuning_metric`)."""
-    n = math.floor(value)
-    return n - 1 if n == value and n > 0 else n
+from nmpcbench.study.tuning_metric import failed_seeds, success_aware
 
 
 def main() -> None:
