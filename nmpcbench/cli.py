@@ -155,7 +155,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     """A one-cell study's tuning phase (:mod:`nmpcbench.study.tuning`), without evaluation."""
     from nmpcbench.plugins.space import declared_space, parse_space
     from nmpcbench.study.spec import ControllerSpec, Study, Tuning, Variant
-    from nmpcbench.study.tuning import evaluator, tune_cell, untuned_point
+    from nmpcbench.study.tuning import evaluator, plan, tune_cell, untuned_point
+    from nmpcbench.study.tuning_metric import success_aware
     from nmpcbench.tune import TUNING_FIRST_SEED
 
     fixed, plant_over = _split_sets(args.set)
@@ -175,7 +176,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     # the default budget: as many candidates as differential evolution evaluated before
     budget = args.budget or len(seeds) * args.popsize * len(dims) * (args.maxiter + 1)
     tuning = Tuning(budget=budget, seeds=seeds, metric=args.metric, sampler=args.sampler,
-                    sampler_seed=args.seed, batch=8, penalty=1e9)
+                    sampler_seed=args.seed, batch=8, penalty=1e9,
+                    racing=success_aware(args.metric))
     variant = Variant(f"{plant.name} {plant.case}", args.plant, args.case, args.noise,
                       plant_over, None, (args.controller,), {}, None)
     study = Study(name="tune", path=where, description="", runs=1, seed=0, convention="sum",
@@ -188,7 +190,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     def progress(n: int, value: float) -> None:
         print(f"  {n:5d} candidates, best mean {args.metric} {value:.6g}", flush=True)
 
-    print(f"{tuning.candidates} candidates x {len(seeds)} seeds ({args.sampler})", flush=True)
+    print(f"{plan(tuning)} ({args.sampler})", flush=True)
     with evaluator(args.workers) as evaluate:
         res = tune_cell(study, variant, args.controller, evaluate, progress,
                         start=untuned_point(study, variant, args.controller, dims))

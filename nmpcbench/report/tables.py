@@ -183,12 +183,19 @@ def tuning_caption(s: Summary, comp: Comparison) -> str:
     def fmt(v: object) -> str:
         return f"{v:.4g}" if isinstance(v, float) else str(v)
 
-    cells = "; ".join(f"{c.controller}: " + ", ".join(f"{k} = {fmt(v)}"
-                                                      for k, v in c.tuned.items())
+    def tried(c: Cell) -> str:  # racing: each cell tried its own number of candidates
+        if not t.racing or c.tuned_candidates is None:
+            return ""
+        return f" ({c.tuned_candidates} candidates, {c.tuned_pruned_runs} runs pruned)"
+
+    cells = "; ".join(f"{c.controller}{tried(c)}: " + ", ".join(f"{k} = {fmt(v)}"
+                                                                for k, v in c.tuned.items())
                       for c in tuned)
+    how = (f"raced: a candidate stops once its failed seeds exceed the best score, the runs "
+           f"saved buy more candidates, {describe(t.metric)}" if t.racing else
+           f"{t.candidates} candidates, {describe(t.metric)}")
     return (f" Tuned on seeds {t.seeds_text()}, budget {t.budget} runs per controller "
-            f"({t.candidates} candidates, {describe(t.metric)}, sampler {t.sampler}): "
-            f"{cells}.")
+            f"({how}, sampler {t.sampler}): {cells}.")
 
 
 def median_caption(s: Summary, comp: Comparison) -> str:

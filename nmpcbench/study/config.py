@@ -69,6 +69,8 @@ optional)::
     seeds = { start = 10000, count = 3 }   # or a list; never the evaluation seeds
     metric = "ISE"                 # mean over the seeds; a diverged run scores penalty (1e9);
                                    # "success+ISE": failed runs first (study.tuning_metric)
+    racing = true                  # success+ only (and their default): a candidate stops once
+                                   # its failed seeds exceed the best score (study.tuning_race)
     sampler = "tpe"                # or "de", "sobol" (nmpcbench.study.samplers)
 
 The tables' keys and types are the dataclasses of :mod:`nmpcbench.study.schema`, read by the same

@@ -158,6 +158,8 @@ def _cell_rows(summary: Summary) -> list[dict[str, Any]]:
                 row[f"tuned_{k}"] = v
             if c.tuned_value is not None:
                 row["tuned_value"] = c.tuned_value
+                row["tuned_candidates"] = c.tuned_candidates
+                row["tuned_pruned_runs"] = c.tuned_pruned_runs
             for q in quantities(c.rmse, [v.key for v in c.violations]):
                 st = c.stat(q)
                 row.update({f"{q}_mean": st.mean, f"{q}_std": st.std, f"{q}_median": st.median,

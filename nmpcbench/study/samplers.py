@@ -1,8 +1,9 @@
 """Optimizers of a tuning search, each asking for candidates in batches and told their scores.
 
 Every sampler searches the same space (:class:`nmpcbench.plugins.space.Dimension` tuples) for
-a fixed number of candidates, calling ``objective(batch)`` with a list of parameter dicts and
-receiving their scores in the same order. The batches depend only on the sampler, its seed
+a number of candidates (fixed, or as many as a budget of runs allows: ``room``), calling
+``objective(batch)`` with a list of parameter dicts and receiving their scores in the same
+order. The batches depend only on the sampler, its seed
 and the scores told, never on how (or where) a batch is evaluated, so a tuning run gives the
 same parameters serially, on local processes or on Dask.
 
@@ -56,14 +57,22 @@ class _Log:
     """Counts candidates against the budget and keeps every score."""
 
     def __init__(self, objective: Objective, candidates: int,
-                 progress: Callable[[int, float], None] | None) -> None:
-        self.objective, self.left, self.progress = objective, candidates, progress
+                 progress: Callable[[int, float], None] | None,
+                 room: Callable[[], int] | None = None) -> None:
+        self.objective, self.candidates, self.progress = objective, candidates, progress
+        self.room = room
         self.history: list[tuple[Params, float]] = []
+
+    @property
+    def left(self) -> int:
+        """Candidates the budget allows next (``room``, else the count not yet evaluated)."""
+        if self.room is not None:
+            return max(0, self.room())
+        return self.candidates - len(self.history)
 
     def __call__(self, batch: list[Params]) -> list[float]:
         batch = batch[: self.left]
         values = [float(v) for v in self.objective(batch)] if batch else []
-        self.left -= len(batch)
         self.history += list(zip(batch, values, strict=True))
         if self.progress is not None and self.history:
             self.progress(len(self.history), min(v for _, v in self.history))
@@ -141,11 +150,12 @@ def _de(dims: Sequence[Dimension], log: _Log, seed: int, batch: int) -> None:
 def _sobol(dims: Sequence[Dimension], log: _Log, seed: int, batch: int) -> None:
     from scipy.stats import qmc
 
-    with warnings.catch_warnings():  # any count, not only a power of 2 (balance)
-        warnings.simplefilter("ignore", UserWarning)
-        points = qmc.Sobol(len(dims), scramble=True, seed=seed).random(log.left)
-    for start in range(0, len(points), batch):
-        log([decode(dims, z) for z in points[start:start + batch]])
+    engine = qmc.Sobol(len(dims), scramble=True, seed=seed)
+    while log.left > 0:  # the sequence continued batch by batch: the same points as at once
+        with warnings.catch_warnings():  # any count, not only a power of 2 (balance)
+            warnings.simplefilter("ignore", UserWarning)
+            points = engine.random(min(batch, log.left))
+        log([decode(dims, z) for z in points])
 
 
 _RUN = {"tpe": _tpe, "de": _de, "sobol": _sobol}
@@ -154,13 +164,16 @@ _RUN = {"tpe": _tpe, "de": _de, "sobol": _sobol}
 def search(dims: Sequence[Dimension], objective: Objective, candidates: int, *,
            sampler: str = DEFAULT_SAMPLER, seed: int = 0, batch: int = 8,
            progress: Callable[[int, float], None] | None = None,
-           start: Params | None = None) -> Search:
-    """Minimize ``objective`` over ``dims`` with ``candidates`` evaluations.
+           start: Params | None = None, room: Callable[[], int] | None = None) -> Search:
+    """Minimize ``objective`` over ``dims`` with ``candidates`` evaluations (or as many as
+    ``room`` allows).
 
     Args:
         dims: the searched parameters.
         objective: scores of a batch of parameter dicts, in order (lower is better; finite).
-        candidates: parameter sets evaluated in all (>= 1).
+        candidates: parameter sets evaluated in all (>= 1); with ``room``, the number
+            planned, which only sizes the samplers' start (TPE's random trials, DE's
+            population).
         sampler: one of :data:`SAMPLERS`.
         seed: the sampler's seed.
         batch: candidates asked per batch (``tpe``, ``sobol``; ``de`` asks a generation).
@@ -168,12 +181,15 @@ def search(dims: Sequence[Dimension], objective: Objective, candidates: int, *,
         start: the controller's untuned parameters, evaluated first as one of the
             ``candidates`` (so tuning never returns worse than them on the tuning seeds); TPE
             is told its score, the others only compare against it.
+        room: how many candidates the budget allows next, asked before every batch (a
+            budget of runs whose candidates cost unequal numbers of runs:
+            :mod:`nmpcbench.study.tuning_race`); the search ends when it is 0.
     """
     if sampler not in _RUN:
         raise ConfigError(f"sampler {sampler!r}: use one of {list(SAMPLERS)}")
     if candidates < 1 or batch < 1:
         raise ConfigError(f"tuning: candidates = {candidates}, batch = {batch}: give >= 1")
-    log = _Log(objective, candidates, progress)
+    log = _Log(objective, candidates, progress, room)
     if start is not None and log.left > 0:
         log([dict(start)])
     if log.left > 0:

@@ -108,7 +108,9 @@ class TuningTable:
     the same ``budget`` of closed-loop runs on the same held-out ``seeds`` (a list, or
     ``{ start = 10000, count = 3 }``), for the lowest mean ``metric`` (a diverged or non-finite
     run scores ``penalty``); ``sampler`` and its ``sampler_seed``, ``batch`` candidates asked
-    at a time (:mod:`nmpcbench.study.samplers`)."""
+    at a time (:mod:`nmpcbench.study.samplers`); ``racing`` stops a candidate whose failed
+    seeds exceed the best score (``success+`` metrics only, and their default:
+    :mod:`nmpcbench.study.tuning_race`)."""
 
     budget: int
     seeds: tuple[int, ...] | dict[str, int] = field(
@@ -118,6 +120,7 @@ class TuningTable:
     sampler_seed: int = 0
     batch: int = 8
     penalty: float = 1e9
+    racing: bool | None = None  # None: on for a success+ metric, off otherwise
 
     def __post_init__(self) -> None:
         _range(self.budget >= 1, "budget", self.budget,

@@ -32,7 +32,9 @@ class ControllerSpec:
 class Tuning:
     """``[study.tuning]``, validated: ``budget`` closed-loop runs per tuned controller and
     variant on ``seeds`` (apart from the evaluation seeds), the mean ``metric`` minimized
-    (``penalty`` for a diverged run), by ``sampler`` seeded with ``sampler_seed``."""
+    (``penalty`` for a diverged run), by ``sampler`` seeded with ``sampler_seed``; with
+    ``racing`` a candidate's seeds run one round at a time and it stops once it cannot win
+    (:mod:`nmpcbench.study.tuning_race`)."""
 
     budget: int
     seeds: tuple[int, ...]
@@ -41,10 +43,12 @@ class Tuning:
     sampler_seed: int
     batch: int
     penalty: float
+    racing: bool = False  # success+ only: stop a candidate that can no longer win
 
     @property
     def candidates(self) -> int:
-        """Parameter sets evaluated per tuned cell: each costs one run per seed."""
+        """Parameter sets evaluated per tuned cell, each running every seed (with racing the
+        least number: a stopped candidate leaves runs for more)."""
         return self.budget // len(self.seeds)
 
     def seeds_text(self) -> str:
@@ -57,13 +61,18 @@ class Tuning:
 
 @dataclass(frozen=True)
 class Tuned:
-    """The tuned parameters of one (variant, controller) cell and their mean score."""
+    """The tuned parameters of one (variant, controller) cell and their mean score, the
+    candidates tried, the closed-loop runs made and, with racing, the candidates stopped
+    early and the runs they did not make."""
 
     variant: str
     controller: str
     params: dict[str, Any]
     value: float
     candidates: int
+    runs: int = 0
+    pruned: int = 0
+    pruned_runs: int = 0
 
 
 @dataclass(frozen=True)

@@ -117,6 +117,8 @@ class Cell:
     unsettled: int = 0  # counted runs with a step that never settled (NaN settling time)
     tuned: dict[str, Any] = field(default_factory=dict)  # tuned parameters (tuned studies)
     tuned_value: float | None = None  # their mean tuning criterion on the tuning seeds
+    tuned_candidates: int | None = None  # candidates the tuning tried
+    tuned_pruned_runs: int | None = None  # runs racing did not make (0 without racing)
 
     @property
     def success_rate(self) -> float:
@@ -283,7 +285,8 @@ def _tuning_of(study: Study, variant: str, label: str) -> dict[str, Any]:
                  None)
     if tuned is None:
         return {"tuned": {}, "tuned_value": None}
-    return {"tuned": dict(tuned.params), "tuned_value": tuned.value}
+    return {"tuned": dict(tuned.params), "tuned_value": tuned.value,
+            "tuned_candidates": tuned.candidates, "tuned_pruned_runs": tuned.pruned_runs}
 
 
 def _cell(study: Study, label: str, recs: list[dict], names: Sequence[str],

@@ -40,8 +40,9 @@ from nmpcbench.core.interfaces import described
 from nmpcbench.plugins.space import Dimension
 from nmpcbench.study import runner
 from nmpcbench.study.samplers import Params, search
-from nmpcbench.study.spec import Study, Tuned, Variant
+from nmpcbench.study.spec import Study, Tuned, Tuning, Variant
 from nmpcbench.study.tuning_metric import band_edge, candidate_score
+from nmpcbench.study.tuning_race import Race
 from nmpcbench.study.workers import WorkerDied, WorkerPool
 
 TUNED_FILE = "tuned.toml"
@@ -102,9 +103,12 @@ def cell_basis(study: Study, v: Variant, label: str, start: Params | None
     seeds, metric, sampler and its seed, batch, penalty) and the untuned start point."""
     assert study.tuning is not None
     base = runner.cell_run(study, v, label, 0, 0)
+    settings = dataclasses.asdict(study.tuning)
+    if not settings["racing"]:  # the hash of a cell tuned before racing existed still holds
+        del settings["racing"]
     return {"tuner": TUNER_VERSION, "run": base.hash,
             "space": list(study.controller(label).tune),
-            "tuning": dataclasses.asdict(study.tuning), "start": start}
+            "tuning": settings, "start": start}
 
 
 def cell_hash(basis: dict[str, Any]) -> str:
@@ -127,17 +131,27 @@ def tune_cell(study: Study, v: Variant, label: str, evaluate: Evaluate,
     assert t is not None
     dims = cell_dims(study, label)
 
+    k = len(t.seeds)
+
     def objective(batch: list[Params]) -> list[float]:
         specs = [runner.cell_run(study, v, label, s, j, p)
                  for j, p in enumerate(batch) for s in t.seeds]
         scores = evaluate(specs)
-        k = len(t.seeds)
         return [candidate_score(scores[j * k:(j + 1) * k], t.metric, t.penalty)
                 for j in range(len(batch))]
 
-    found = search(dims, objective, t.candidates, sampler=t.sampler, seed=t.sampler_seed,
-                   batch=t.batch, progress=progress, start=start)
-    return Tuned(v.label, label, found.params, found.value, found.evaluated)
+    if not t.racing:
+        found = search(dims, objective, t.candidates, sampler=t.sampler, seed=t.sampler_seed,
+                       batch=t.batch, progress=progress, start=start)
+        return Tuned(v.label, label, found.params, found.value, found.evaluated,
+                     runs=found.evaluated * k)
+    race = Race(lambda triples: evaluate([runner.cell_run(study, v, label, s, j, p)
+                                          for p, j, s in triples]),
+                t.seeds, t.budget, t.metric, t.penalty)
+    found = search(dims, race, t.candidates, sampler=t.sampler, seed=t.sampler_seed,
+                   batch=t.batch, progress=progress, start=start, room=race.room)
+    return Tuned(v.label, label, found.params, found.value, found.evaluated, runs=race.runs,
+                 pruned=race.pruned, pruned_runs=race.pruned_runs)
 
 
 def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension]
@@ -209,14 +223,23 @@ def tune_study(study: Study, out: str | Path | None, *, workers: int = 1,
             if progress:
                 why = ("" if old is None else
                        f" again ({path}: tuned with a different {_changed(old[2], basis)})")
-                print(f"tuning {label!r} on {v.label!r}{why}: {t.candidates} candidates x "
-                      f"{len(t.seeds)} seeds ({t.sampler})", file=sys.stderr, flush=True)
+                print(f"tuning {label!r} on {v.label!r}{why}: {plan(t)} ({t.sampler})",
+                      file=sys.stderr, flush=True)
             done[(v.label, label)] = (basis, tune_cell(study, v, label, evaluate,
                                                        start=start))
             if path is not None:
                 write_tuned(path, study, list(done.values()))
     tuned = tuple(done[(v.label, lab)][1] for v, lab in cells)
     return apply_tuned(study, tuned)
+
+
+def plan(t: Tuning) -> str:
+    """What a cell's tuning will evaluate: ``16 candidates x 3 seeds``, or with racing
+    ``>= 9 candidates x 5 seeds, raced (budget 48 runs)``."""
+    if not t.racing:
+        return f"{t.candidates} candidates x {len(t.seeds)} seeds"
+    return (f">= {t.candidates} candidates x {len(t.seeds)} seeds, raced (budget {t.budget} "
+            "runs)")
 
 
 def _changed(recorded: dict[str, Any], basis: dict[str, Any]) -> str:
@@ -227,6 +250,8 @@ def _changed(recorded: dict[str, Any], basis: dict[str, Any]) -> str:
     parts = [k for k in ("budget", "seeds", "metric", "sampler", "sampler_seed", "batch",
                          "penalty")
              if _plain(recorded.get(k)) != _plain(t[k])]
+    if recorded.get("racing", False) != t.get("racing", False):
+        parts.append("racing")
     if _plain(recorded.get("start", "none")) != _plain(basis["start"] or "none"):
         parts.append("start point")
     if _plain(recorded.get("space")) != _plain(_space_toml(basis["space"])):
@@ -283,13 +308,15 @@ def write_tuned(path: Path, study: Study, cells: Sequence[tuple[dict[str, Any], 
              f"tuner = {TUNER_VERSION}", f"budget = {t.budget}",
              f"seeds = {_toml(list(t.seeds))}", f"metric = {_toml(t.metric)}",
              f"sampler = {_toml(t.sampler)}", f"sampler_seed = {t.sampler_seed}",
-             f"batch = {t.batch}", f"penalty = {_toml(t.penalty)}", ""]
+             f"batch = {t.batch}", f"penalty = {_toml(t.penalty)}",
+             f"racing = {_toml(t.racing)}", ""]
     for basis, x in cells:
         start = basis["start"]
         lines += ["[[cell]]", f"variant = {_toml(x.variant)}",
                   f"controller = {_toml(x.controller)}", f"hash = {_toml(cell_hash(basis))}",
                   f"value = {_toml(x.value)}", f"candidates = {x.candidates}",
-                  f"runs = {x.candidates * len(t.seeds)}", f"params = {_toml(x.params)}",
+                  f"runs = {x.runs}", f"pruned = {x.pruned}",
+                  f"pruned_runs = {x.pruned_runs}", f"params = {_toml(x.params)}",
                   "start = " + ('"none"' if start is None else _toml(start)),
                   f"space = {_toml(_space_toml(basis['space']))}", ""]
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -307,11 +334,13 @@ def read_tuned(path: Path) -> dict[tuple[str, str], tuple[str, Tuned, dict[str, 
     try:
         data = tomllib.loads(path.read_text())
         keys: tuple[str, ...] = ("tuner", "budget", "seeds", "metric", "sampler",
-                                 "sampler_seed", "batch", "penalty")
+                                 "sampler_seed", "batch", "penalty", "racing")
         head: dict[str, Any] = {k: data[k] for k in keys if k in data}
         return {(c["variant"], c["controller"]): (
             c["hash"], Tuned(c["variant"], c["controller"], dict(c["params"]),
-                             float(c["value"]), int(c["candidates"])),
+                             float(c["value"]), int(c["candidates"]),
+                             runs=int(c.get("runs", 0)), pruned=int(c.get("pruned", 0)),
+                             pruned_runs=int(c.get("pruned_runs", 0))),
             {**head, **{k: c[k] for k in ("start", "space") if k in c}})
             for c in data.get("cell", [])}
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:

@@ -2,7 +2,8 @@
 
 Checked at load, before anything runs: the tuning seeds never overlap the evaluation seeds
 ``seed .. seed + runs - 1`` (tuned parameters are not scored on the noise they were tuned
-on), the metric is a criterion or a ``success+`` one, every tuned key is a tunable field
+on), the metric is a criterion or a ``success+`` one (``racing``, on by default for those,
+needs one), every tuned key is a tunable field
 of the controller's Config with a non-empty range, a tuned key is not also fixed in
 ``params`` or swept, and ``tune`` needs ``[study.tuning]`` (which says the budget).
 """
@@ -18,7 +19,7 @@ from nmpcbench.plugins.params import build, suggest
 from nmpcbench.plugins.space import declared_space, parse_space
 from nmpcbench.study.schema import TuningTable
 from nmpcbench.study.spec import Tuning
-from nmpcbench.study.tuning_metric import METRICS
+from nmpcbench.study.tuning_metric import METRICS, success_aware
 
 
 def read_tuning(path: str, raw: Any, seed: int, runs: int) -> Tuning:
@@ -31,6 +32,11 @@ def read_tuning(path: str, raw: Any, seed: int, runs: int) -> Tuning:
     if t.metric not in METRICS:
         raise ConfigError(f"{where}.metric = {t.metric!r}: not a tuning metric"
                           f"{suggest(t.metric, list(METRICS))}; use one of {list(METRICS)}")
+    racing = success_aware(t.metric) if t.racing is None else t.racing
+    if racing and not success_aware(t.metric):
+        raise ConfigError(f"{where}.racing = true: racing needs a success+ metric (it stops a "
+                          "candidate once its failed seeds exceed the best score), not "
+                          f"{t.metric!r}; use metric = \"success+{t.metric}\" or drop racing")
     seeds = t.seed_list
     last = seed + runs - 1
     clash = sorted(s for s in seeds if seed <= s <= last)
@@ -40,7 +46,7 @@ def read_tuning(path: str, raw: Any, seed: int, runs: int) -> Tuning:
                           "; tune on seeds apart from them, e.g. seeds = { start = "
                           f"{max(10_000, last + 1)}, count = {len(seeds)} }}")
     return Tuning(budget=t.budget, seeds=seeds, metric=t.metric, sampler=t.sampler,
-                  sampler_seed=t.sampler_seed, batch=t.batch, penalty=t.penalty)
+                  sampler_seed=t.sampler_seed, batch=t.batch, penalty=t.penalty, racing=racing)
 
 
 def tune_space(path: str, where: str, name: str, tune: Any, params: Mapping[str, Any],
