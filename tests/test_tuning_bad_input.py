@@ -55,6 +55,12 @@ BAD = [
      r"study.tuning.seeds = \{'start': 10000\}: write \{ start = 10000, count = 3 \}"),
     ("[study.tuning]\nbudget = 6\nbudgett = 3", 'tune = "default"',
      r"study.tuning.budgett: unknown key \(did you mean 'budget'\?\)"),
+    ("[study.tuning]\nbudget = 6\nracing = true", 'tune = "default"',
+     r"study.tuning.racing = true: racing needs a success\+ metric \(it stops a candidate "
+     r"once its failed seeds exceed the best score\), not 'ISE'; use metric = "
+     r"\"success\+ISE\" or drop racing"),
+    ("[study.tuning]\nbudget = 6\nracing = \"yes\"", 'tune = "default"',
+     r"study.tuning.racing"),
     ("", 'tune = "default"', r"controller 'PID': tune is given but the study has no "
      r"\[study.tuning\] table"),
 ]

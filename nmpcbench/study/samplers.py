@@ -134,8 +134,11 @@ def _de(dims: Sequence[Dimension], log: _Log, seed: int, batch: int) -> None:
         raise AssertionError
 
     def batch_map(fn: Callable, points: Any) -> list[float]:
-        values = log([decode(dims, z) for z in points])
-        if log.left <= 0:
+        batch = [decode(dims, z) for z in points]
+        values: list[float] = []
+        while len(values) < len(batch) and log.left > 0:  # a generation larger than the
+            values += log(batch[len(values):])  # room asked for: the rest as room allows
+        if len(values) < len(batch) or log.left <= 0:
             raise _Spent
         return values
 
