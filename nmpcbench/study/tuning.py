@@ -1,7 +1,9 @@
 """The tuning phase of a study: every controller with a ``tune`` key is tuned on every variant
 it runs on, with the same budget on the same held-out seeds, before any evaluation run.
 
-Per (variant, controller) cell: ``[study.tuning] budget // len(seeds)`` candidates, each
+Per (variant, controller) cell: ``[study.tuning] budget // len(seeds)`` candidates (with
+``racing``, a ``success+`` metric's default, at least that many: a candidate that can no
+longer win stops early and the runs saved buy more, :mod:`nmpcbench.study.tuning_race`), each
 scored from its closed-loop runs on the tuning seeds by ``metric``
 (:mod:`nmpcbench.study.tuning_metric`: the mean criterion, a run that diverged, errored or
 has a non-finite criterion scoring ``penalty``; or ``success+...``: failed runs first, then

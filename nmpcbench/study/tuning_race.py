@@ -12,8 +12,12 @@ never on the executor or the number of workers.
 Exact: for the same candidate sequence the best candidate is the one found without racing.
 A stopped candidate's true score is >= its failures > the incumbent >= the best complete
 score, and the score it is given (:func:`candidate_score` of the seeds it ran, its failures
-plus their mean) is > the incumbent too; every other candidate's score is the complete one.
-So the minimum, and the first candidate reaching it, are the same.
+plus their mean; the sampler is told it) is > the incumbent too; every other candidate's
+score is the complete one. So the minimum, and the first candidate reaching it, are the
+same. (What the sampler asks next may differ, as it is told a partial score.)
+
+The first batch has no incumbent (unless the untuned start point ran before it), so it runs
+every seed: a small ``batch`` lets racing start early.
 
 The budget counts the runs actually made: :meth:`Race.room` allows as many candidates next as
 could still run every seed, so the runs saved buy more candidates, and no cell exceeds the
