@@ -216,8 +216,10 @@ CLAIMS: tuple[Claim, ...] = tuple(
     + _r("benchmarks", "Van de Vusse set point", "MPPI")
     + _r("benchmarks_tuned", "cart-pole stabilize", "CACC (robust)")
     + _r("benchmarks_tuned", "Van de Vusse set point", "MPPI")
-    + _r("benchmarks_tuned_success", "cart-pole stabilize", "CACC (robust)", "PF-MPC")
+    + _r("benchmarks_tuned_success", "cart-pole stabilize", "CACC (robust)", "MPPI", "PF-MPC")
+    + _r("benchmarks_tuned_success", "cart-pole swing-up", "CACC (robust)")
     + _r("benchmarks_tuned_success", "Van de Vusse set point", "MPPI", "PF-MPC")
+    + _r("benchmarks_tuned_success", "quadruple tank minimum phase", "MPPI", "PF-MPC")
     + [Claim(ABL, "CSTR 6.5 min", "robust w/o control_init walk", "ISE"),
        Claim(ABL, "CSTR 6.5 min", "robust", "ISE"),
        Claim("cstr_montecarlo", "CSTR 6.5 min", "CACC", "rmse_C")]
