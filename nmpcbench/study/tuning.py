@@ -132,7 +132,6 @@ def tune_cell(study: Study, v: Variant, label: str, evaluate: Evaluate,
     t = study.tuning
     assert t is not None
     dims = cell_dims(study, label)
-
     k = len(t.seeds)
 
     def objective(batch: list[Params]) -> list[float]:
