@@ -19,6 +19,8 @@ Per case and configuration (over all steps of all seeds, the first step of each 
 of the times: it includes CasADi's first-call setup):
 - ``iter``: SQP iterations per step (the screening solve's plus the full problem's, where both
   ran), median, p95 and max; ``iter_fail``: steps where the primary solver failed;
+- ``continued``: solves the exact-Hessian continuation took over (``continued_ok``: and
+  finished);
 - ``retry``: steps where a retry ran (``ipopt_runs``: IPOPT among them; ``exact_fallback``:
   steps whose input the exact-Hessian SQP retry made), ``unrecovered``: steps whose input
   came from no converged solve (plan fallback or hold);
@@ -83,6 +85,14 @@ CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
     # the defaults before the screening solve moved to qrqp, spelled out
     "before": {"solver": "sqp", "qp_solver": "hpipm", "screen_qp_solver": "hpipm",
                "hessian": "gauss-newton", "dual_tol": "scaled", "eval_path": "interpreted"},
+    # the multipliers of the accepted full solution into the next warm start as returned
+    # (the default before warm_multipliers = "complementary")
+    "as-returned": {"warm_multipliers": "as_returned"},
+    # the exact-Hessian SQP continues an unconverged Gauss-Newton SQP from its iterate, after
+    # max_iter (30) or 15 or 10 Gauss-Newton iterations
+    "cont": {"continuation": "exact"},
+    "cont-15": {"continuation": "exact", "continuation_after": 15},
+    "cont-10": {"continuation": "exact", "continuation_after": 10},
     "compiled": {"eval_path": "compiled"},  # the defaults on compiled NLP functions
     "qrqp-compiled": {"qp_solver": "qrqp", "eval_path": "compiled"},
     "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",
@@ -197,6 +207,11 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
             acc["solver"] += solver_t[1:]
             acc["cpu"] += cpu[1:]
             acc["ise"].append(evaluate(run, "sum")["ISE"] if run.status == "ok" else np.nan)
+    for c in configs:  # solves the exact-Hessian continuation took over, and finished
+        ch = loops[c].controller.chain
+        bounds = [ch.primary] + ([ch.screen.bound] if ch.screen is not None else [])
+        per[c]["continued"] = sum(b.n_continued for b in bounds)
+        per[c]["continued_ok"] = sum(b.n_continued_ok for b in bounds)
     out = {}
     first = configs[0]
     for c in configs:
@@ -210,6 +225,7 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
             "iter_max": int(it.max()), "iter_mean": float(it.mean()),
             "iter_fail": a["fail"], "retry": a["retry"], "ipopt_runs": a["ipopt"],
             "exact_fallback": a["exact"], "unrecovered": a["unrec"],
+            "continued": a["continued"], "continued_ok": a["continued_ok"],
             "status": dict(a["status"].most_common()),
             "step_ms_median": float(np.median(st)), "step_ms_p95": float(np.percentile(st, 95)),
             "step_ms_max": float(st.max()),
@@ -231,7 +247,7 @@ def print_table(case: str, rows: dict[str, dict]) -> None:
     print(f"  {'config':14s} {'steps':>6s} {'it med':>6s} {'it p95':>6s} {'it max':>6s} "
           f"{'fail':>5s} {'retry':>5s} {'ipopt':>5s} {'unrec':>5s} {'med ms':>7s} {'p95 ms':>7s} "
           f"{'max ms':>8s} {'p95/med':>7s} {'solver':>6s} {'cpu med':>7s} {'cpu p95':>7s} "
-          f"{'cpu p/m':>7s} {'ISE mean':>10s} {'dISE':>8s}  status")
+          f"{'cpu p/m':>7s} {'ISE mean':>10s} {'dISE':>8s} {'cont':>7s}  status")
     for c, r in rows.items():
         d = next((v for k, v in r.items() if k.startswith("ise_rel_diff")), np.nan)
         print(f"  {c:14s} {r['steps']:6d} {r['iter_median']:6.1f} {r['iter_p95']:6.1f} "
@@ -240,7 +256,8 @@ def print_table(case: str, rows: dict[str, dict]) -> None:
               f"{r['step_ms_median']:7.3f} {r['step_ms_p95']:7.3f} {r['step_ms_max']:8.2f} "
               f"{r['p95_over_median']:7.2f} {r['solver_share']:6.1%} {r['cpu_ms_median']:7.3f} "
               f"{r['cpu_ms_p95']:7.3f} {r['cpu_p95_over_median']:7.2f} {r['ise_mean']:10.5g} "
-              f"{d:+8.1e}  {r['status']}", flush=True)
+              f"{d:+8.1e} {r['continued_ok']:3d}/{r['continued']:<3d}  {r['status']}",
+              flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

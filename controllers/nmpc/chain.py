@@ -64,16 +64,50 @@ def _flat(arrays: list[np.ndarray]) -> list[np.ndarray]:
 
 
 class _Bound:
-    """A solver bound to its buffers."""
+    """A solver bound to its buffers, and optionally the solver that continues from its
+    unconverged iterate.
 
-    def __init__(self, solver: NlpSolver) -> None:
-        self.solver = solver
-        self.buffered = Buffered(solver.fn, "interpreted")
+    ``solver`` may be a pair ``(first, then)``: where ``first`` fails with a finite iterate
+    (the Gauss-Newton SQP at its iteration limit), ``then`` (the exact-Hessian SQP) starts
+    from that iterate and its multipliers, with the same bounds and parameters; its result,
+    where accepted, replaces ``first``'s in ``out`` (module docstring, step 2).
+    """
+
+    def __init__(self, solver: NlpSolver | tuple[NlpSolver, NlpSolver]) -> None:
+        first, then = solver if isinstance(solver, tuple) else (solver, None)
+        self.solver = first
+        self.buffered = Buffered(first.fn, "interpreted")
         self.inp = _flat(self.buffered.inputs)
         self.out = _flat(self.buffered.outputs)
+        self.then = None if then is None else _Bound(then)
+        #: solves that ``then`` continued, and those of them it finished (accepted)
+        self.n_continued = self.n_continued_ok = 0
 
     def run(self) -> tuple[bool, str, int]:
-        """Evaluate in place; (accepted, status, iterations)."""
+        """Evaluate in place, continued by ``then`` where given and needed; (accepted,
+        status, iterations of both)."""
+        ok, status, iters = self._evaluate()
+        then = self.then
+        if ok or then is None or status.startswith("exception"):
+            return ok, status, iters
+        out = self.out
+        if not (np.isfinite(out[_X]).all() and np.isfinite(out[_LAM_G]).all()):
+            return ok, status, iters
+        self.n_continued += 1
+        for i in (_P, _LBX, _UBX, _LBG, _UBG):
+            np.copyto(then.inp[i], self.inp[i])
+        np.copyto(then.inp[_X0], out[_X])
+        np.copyto(then.inp[_LAM_X0], out[_LAM_X])
+        np.copyto(then.inp[_LAM_G0], out[_LAM_G])
+        ok, status, more = then._evaluate()
+        if ok:
+            self.n_continued_ok += 1
+            for i in (_X, _F, _G, _LAM_X, _LAM_G):
+                np.copyto(out[i], then.out[i])
+        return ok, status, max(iters, 0) + max(more, 0)
+
+    def _evaluate(self) -> tuple[bool, str, int]:
+        """Evaluate ``solver`` in place; (accepted, status, iterations)."""
         try:
             self.buffered()
         except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN in the model)
@@ -131,11 +165,13 @@ class SolverChain:
         tol: the solvers' tolerance: a row within it of its bound counts as active.
     """
 
-    def __init__(self, ocp: Ocp, primary: NlpSolver,
+    def __init__(self, ocp: Ocp, primary: NlpSolver | tuple[NlpSolver, NlpSolver],
                  retry: NlpSolver | Sequence[NlpSolver] | None, fallback: str,
                  warm: bool, cold_guess: np.ndarray,
-                 screen: tuple[Screen, NlpSolver] | None = None, tol: float = 1e-6) -> None:
+                 screen: tuple[Screen, NlpSolver | tuple[NlpSolver, NlpSolver]] | None = None,
+                 tol: float = 1e-6, complementary: bool = True) -> None:
         self.ocp, self.fallback, self.warm = ocp, fallback, warm
+        self.complementary = complementary
         self.primary = _Bound(primary)
         solvers = () if retry is None else (retry,) if isinstance(retry, NlpSolver) else retry
         self.retries = tuple(_Bound(r) for r in solvers)
@@ -143,6 +179,7 @@ class SolverChain:
         self.retry = self.retries[-1] if self.retries else None
         self.screen: _Screening | None = (
             _Screening(ocp, screen[0], screen[1], tol) if screen is not None else None)
+        self.tol = tol
         self._cold = cold_guess.copy()
         n_var, s = ocp.n_var, ocp.u_idx.shape[1]
         self._n = ocp.nz - s  # states in z
@@ -305,9 +342,28 @@ class SolverChain:
         out = used.out
         if self.screen is not None:
             self.screen.next = self.screen.inactive(out[_X])
+        if self.complementary:
+            self._complementary(used)
         self._accept(out[_X], out[_LAM_X], out[_LAM_G])
         info["source"] = ("primary" if used is self.primary
                           else _RETRY_SOURCE[used.solver.name])
+
+    def _complementary(self, used: _Bound) -> None:
+        """Zero ``used``'s multipliers of the bounds and inequality rows that its solution
+        keeps by more than ``tol``, in place, before they become the next warm start.
+
+        At a KKT point those multipliers are zero (complementarity); an interior-point solver
+        (IPOPT, and the SQP's HPIPM QPs) returns them small but nonzero (1e-11..1e-7 on the
+        quadruple tank's horizon 80), and an active-set QP solver (qrqp, the screening solve's
+        default) reads a nonzero multiplier as an active bound, starts from ~160 wrongly
+        active bounds and drops them one per iteration: 400 ms per QP against ~1 ms
+        (``nmpc_notes.md``). Equality rows and fixed variables keep theirs."""
+        out, inp, tol = used.out, used.inp, self.tol
+        x, g = out[_X], out[_G]
+        free_x = (x - inp[_LBX] > tol) & (inp[_UBX] - x > tol)
+        out[_LAM_X][free_x] = 0.0
+        free_g = (g - inp[_LBG] > tol) & (inp[_UBG] - g > tol)
+        out[_LAM_G][free_g] = 0.0
 
     def _fall_back(self) -> None:
         """Step 4, every solver failed: the old warm start shifted by one stage, the plan one
@@ -353,7 +409,8 @@ class SolverChain:
 class _Screening:
     """The reduced problem's solver, its buffers and the lifted plan (module docstring)."""
 
-    def __init__(self, ocp: Ocp, screen: Screen, solver: NlpSolver, tol: float) -> None:
+    def __init__(self, ocp: Ocp, screen: Screen,
+                 solver: NlpSolver | tuple[NlpSolver, NlpSolver], tol: float) -> None:
         self.sc, self.tol = screen, tol
         self.bound = _Bound(solver)
         self.violation = Buffered(screen.violation)

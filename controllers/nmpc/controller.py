@@ -162,6 +162,10 @@ class NMPC:
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "exact-ipopt", "none"] = "ipopt"
+        continuation: Literal["exact", "none"] = "none"
+        continuation_after: int | None = None
+        continuation_max_iter: int = 8
+        warm_multipliers: Literal["complementary", "as_returned"] = "complementary"
         stats: Literal["on_failure", "always"] = "on_failure"
         fallback: Literal["plan", "hold"] = "plan"
         constraints: Literal["soft", "hard", "as_declared", "none"] = "soft"
@@ -190,6 +194,11 @@ class NMPC:
                      "in input units, or leave it out for none")
             integer("nmpc", "max_iter", self.max_iter, "give the solver's iteration limit per "
                     "step, or leave it out for the solver's default (MAX_ITER)")
+            integer("nmpc", "continuation_after", self.continuation_after, "give the "
+                    "Gauss-Newton SQP's iterations before the exact-Hessian SQP continues, or "
+                    "leave it out for max_iter")
+            integer("nmpc", "continuation_max_iter", self.continuation_max_iter, "give the "
+                    "exact-Hessian continuation's iteration limit (8 by default)")
             positive("nmpc", "tol", self.tol, "give the solver's convergence tolerance "
                      "(1e-6 by default)")
             check_choices(self, "nmpc")
@@ -240,8 +249,21 @@ class NMPC:
         # a custom cost is no sum of squares: its Hessian is not Gauss-Newton's
         self.hessian = c.hessian if ocp.least_squares else "exact"
         max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
-        primary = make_solver(ocp, solver, qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats, self.hessian, c.dual_tol, c.eval_path)
+        # the exact-Hessian SQP continues an unconverged Gauss-Newton SQP (chain._Bound)
+        cont = (c.continuation == "exact" and solver == "sqp" and self.hessian != "exact"
+                and c.robust is None)
+        first_iter = (c.continuation_after or max_iter) if cont else max_iter
+
+        def sqp(o, qp: str):  # the primary's kind on ``o``, continued where ``cont``
+            first = make_solver(o, solver, qp, first_iter, c.tol, warm, c.solver_options,
+                                c.stats, self.hessian, c.dual_tol, c.eval_path)
+            if not cont:
+                return first
+            return first, make_solver(o, "sqp", qp, c.continuation_max_iter, c.tol, warm,
+                                      c.solver_options, c.stats, "exact", c.dual_tol,
+                                      c.eval_path)
+
+        primary = sqp(ocp, qp_solver)
         retry = []
         if c.retry == "exact-ipopt" and solver == "sqp" and self.hessian != "exact":
             retry.append(make_solver(ocp, "sqp", qp_solver, max_iter, c.tol, warm,
@@ -251,10 +273,8 @@ class NMPC:
                                      c.tol, warm))
         red = build_screen(model, problem, spec, ocp) if screening == "on" else None
         screen_qp = qp_solver if c.screen_qp_solver == "same" else c.screen_qp_solver
-        screen = None if red is None else (red, make_solver(
-            red.ocp, solver, screen_qp, max_iter, c.tol, warm, c.solver_options,
-            c.stats, self.hessian, c.dual_tol, c.eval_path))
-        self.solver = primary.fn
+        screen = None if red is None else (red, sqp(red.ocp, screen_qp))
+        self.solver = (primary[0] if isinstance(primary, tuple) else primary).fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state
         self.problem, self.N = problem, ocp.N
@@ -264,7 +284,8 @@ class NMPC:
             guess = cold_guess(ocp, plant.x_hat0, plant.u0)
         else:
             guess = ocp.layout.hold(ocp.scale_z(plant.x_hat0, plant.u0))
-        self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess, screen, c.tol)
+        self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess, screen, c.tol,
+                                 complementary=c.warm_multipliers == "complementary")
 
     def reset(self, rng: np.random.Generator) -> None:
         self.estimating.reset(rng)
