@@ -85,14 +85,16 @@ CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
     # the defaults before the screening solve moved to qrqp, spelled out
     "before": {"solver": "sqp", "qp_solver": "hpipm", "screen_qp_solver": "hpipm",
                "hessian": "gauss-newton", "dual_tol": "scaled", "eval_path": "interpreted"},
-    # the multipliers of the accepted full solution into the next warm start as returned
-    # (the default before warm_multipliers = "complementary")
-    "as-returned": {"warm_multipliers": "as_returned"},
+    # the defaults before warm_multipliers = "complementary" and continuation = "exact": the
+    # accepted solution's multipliers into the next warm start as returned, the Gauss-Newton
+    # SQP to max_iter (30), then IPOPT
+    "old-defaults": {"warm_multipliers": "as_returned", "continuation": "none"},
+    "as-returned": {"warm_multipliers": "as_returned"},  # the multipliers as returned only
+    "no-continuation": {"continuation": "none"},  # no exact-Hessian continuation only
     # the exact-Hessian SQP continues an unconverged Gauss-Newton SQP from its iterate, after
-    # max_iter (30) or 15 or 10 Gauss-Newton iterations
-    "cont": {"continuation": "exact"},
-    "cont-15": {"continuation": "exact", "continuation_after": 15},
-    "cont-10": {"continuation": "exact", "continuation_after": 10},
+    # 30 or 15 Gauss-Newton iterations (the default: 10)
+    "cont-30": {"continuation_after": 30},
+    "cont-15": {"continuation_after": 15},
     "compiled": {"eval_path": "compiled"},  # the defaults on compiled NLP functions
     "qrqp-compiled": {"qp_solver": "qrqp", "eval_path": "compiled"},
     "exact": {"solver": "sqp", "qp_solver": "hpipm", "hessian": "exact",

@@ -80,7 +80,7 @@ def test_complementary_warm_start_has_no_multiplier_of_a_free_input(cstr):
 
 def test_continuation_starts_from_the_gauss_newton_iterate(cstr):
     ctrl = _reset(cstr, {"continuation": "exact", "continuation_after": 1, "retry": "none"})
-    ref = _reset(cstr, {})  # the Gauss-Newton SQP to convergence
+    ref = _reset(cstr, {"continuation": "none"})  # the Gauss-Newton SQP to convergence
     primary = ctrl.chain.primary
     assert primary.then is not None and primary.then.solver.name == "sqp"
     evaluate, seen = primary.then._evaluate, []
@@ -127,11 +127,11 @@ def test_a_failed_continuation_hands_the_warm_start_to_the_retry(cstr):
 
 
 def test_continuation_only_continues_a_nominal_gauss_newton_sqp(cstr):
-    screened = create_controller("nmpc", {"continuation": "exact"})
+    screened = create_controller("nmpc", {})  # the default
     screened.build(make_problem(cstr))
     assert screened.chain.screen.bound.then is not None  # the screening solve too
     assert screened.chain.primary.then is not None
-    for params in ({}, {"continuation": "exact", "hessian": "exact"},
+    for params in ({"continuation": "none"}, {"continuation": "exact", "hessian": "exact"},
                    {"continuation": "exact", "solver": "fatrop"},
                    {"continuation": "exact", "solver": "ipopt"},
                    {"continuation": "exact", "solver": "rti"}):

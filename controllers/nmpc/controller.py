@@ -162,8 +162,8 @@ class NMPC:
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "exact-ipopt", "none"] = "ipopt"
-        continuation: Literal["exact", "none"] = "none"
-        continuation_after: int | None = None
+        continuation: Literal["exact", "none"] = "exact"
+        continuation_after: int = 10
         continuation_max_iter: int = 8
         warm_multipliers: Literal["complementary", "as_returned"] = "complementary"
         stats: Literal["on_failure", "always"] = "on_failure"
@@ -195,8 +195,8 @@ class NMPC:
             integer("nmpc", "max_iter", self.max_iter, "give the solver's iteration limit per "
                     "step, or leave it out for the solver's default (MAX_ITER)")
             integer("nmpc", "continuation_after", self.continuation_after, "give the "
-                    "Gauss-Newton SQP's iterations before the exact-Hessian SQP continues, or "
-                    "leave it out for max_iter")
+                    "Gauss-Newton SQP's iterations before the exact-Hessian SQP continues "
+                    "(10 by default)")
             integer("nmpc", "continuation_max_iter", self.continuation_max_iter, "give the "
                     "exact-Hessian continuation's iteration limit (8 by default)")
             positive("nmpc", "tol", self.tol, "give the solver's convergence tolerance "
@@ -252,16 +252,16 @@ class NMPC:
         # the exact-Hessian SQP continues an unconverged Gauss-Newton SQP (chain._Bound)
         cont = (c.continuation == "exact" and solver == "sqp" and self.hessian != "exact"
                 and c.robust is None)
-        first_iter = (c.continuation_after or max_iter) if cont else max_iter
+        first_iter = min(max_iter, c.continuation_after) if cont else max_iter
 
         def sqp(o, qp: str):  # the primary's kind on ``o``, continued where ``cont``
             first = make_solver(o, solver, qp, first_iter, c.tol, warm, c.solver_options,
                                 c.stats, self.hessian, c.dual_tol, c.eval_path)
             if not cont:
                 return first
+            # interpreted, as the IPOPT retry: it runs in few steps, and compiles nothing
             return first, make_solver(o, "sqp", qp, c.continuation_max_iter, c.tol, warm,
-                                      c.solver_options, c.stats, "exact", c.dual_tol,
-                                      c.eval_path)
+                                      c.solver_options, c.stats, "exact", c.dual_tol)
 
         primary = sqp(ocp, qp_solver)
         retry = []
