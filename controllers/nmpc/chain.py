@@ -18,13 +18,19 @@ Per call of :meth:`SolverChain.solve` (steps 2-4 of the controller's step):
    failed in every such step measured, 55 of 55 on quadrotor case 2 with the particle
    filter; the primary's ``status`` is then ``"screen_failed"``), ``"skipped"``;
    then run the primary solver from the warm start (the previous solution and multipliers
-   shifted by one stage, or the cold guess with ``warm_start = "none"``);
+   shifted by one stage, or the cold guess with ``warm_start = "none"``). The screening and
+   the primary solver may each be a pair (:class:`_Bound`): the Gauss-Newton SQP, and the
+   exact-Hessian SQP that continues from its iterate and multipliers where it stops
+   unconverged (``continuation = "exact"``: Gauss-Newton converges linearly where the
+   residuals are large, Newton quadratically once close; the pair's iterations add up);
 3. if it fails (its own status, an exception, or a non-finite result) and retry solvers are
    given (IPOPT by default; ``retry = "exact-ipopt"``: the SQP with the exact Hessian, then
    IPOPT), run them in turn from the *same* warm start until one succeeds;
-4. an accepted solution becomes the plan and, shifted by one stage, the next warm start;
-   otherwise apply the next input of the last accepted plan (``fallback = "plan"``) or hold
-   u(k-1) (``"hold"``, also once the plan is used up), and shift the old warm start.
+4. an accepted solution becomes the plan and, shifted by one stage, the next warm start (a
+   full problem's with the multipliers of the bounds and rows it keeps strictly set to zero,
+   ``complementary``: :meth:`SolverChain._complementary`); otherwise apply the next input of
+   the last accepted plan (``fallback = "plan"``) or hold u(k-1) (``"hold"``, also once the
+   plan is used up), and shift the old warm start.
 
 ``info`` of every step: ``status``, ``iter``, ``success`` of the primary solver, ``fallback``
 (the primary failed), ``source``: which produced the applied input, one of
@@ -163,6 +169,9 @@ class SolverChain:
         screen: the reduced problem and its solver (the primary solver's kind, built on
             ``screen.ocp``), or None: no screening (module docstring).
         tol: the solvers' tolerance: a row within it of its bound counts as active.
+        complementary: zero an accepted full solution's multipliers of the bounds and rows
+            it keeps by more than ``tol`` before the warm start (:meth:`_complementary`);
+            False: the multipliers as the solver returned them.
     """
 
     def __init__(self, ocp: Ocp, primary: NlpSolver | tuple[NlpSolver, NlpSolver],

@@ -20,26 +20,34 @@ One control step (``NMPC.step``):
 
 The default solver is ``sqp`` (CasADi's ``sqpmethod``) with the Gauss-Newton Hessian of the
 cost's least-squares residuals (``hessian = "gauss-newton"``,
-:func:`.ocp.gauss_newton_hessian`: convex QPs with the stage structure), a dual tolerance
-scaled by the cost's curvature (``dual_tol = "scaled"``: the absolute 1e-6 asked for steps of
-1e-10 in the scaled variables), the ``hpipm`` QP solver (Riccati recursion on the stage
-structure), warm-started, with IPOPT as the retry. Why: the exact Hessian is indefinite on the
-harder plants, where the line search rejected its steps until the iteration limit and IPOPT
-retried; Gauss-Newton converges where it did not, in the same or fewer iterations everywhere,
-to the same closed loop within the tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active
-set) takes the same SQP iterations at less CPU time per step where no plant constraint binds
-(CasADi's wheels build HPIPM on BLASFEO's generic kernels), but where the L1 slacks of an
-active soft constraint enter the QP it stops short of the SQP's tolerance and the SQP runs into
-its iteration limit, so it is not the full problem's default. The screening solve's problem has
-no slacks: it runs on qrqp (``screen_qp_solver = "qrqp"``, default; ``"same"``: on
-``qp_solver``), which is faster there on most shipped cases and changes no closed loop beyond
-the tolerance (measured in ``nmpc_notes.md``). ``hessian = "exact"``
-and ``dual_tol = "absolute"`` remain options; ``scaling = "none"`` solves in physical units
-(the same OCP, for comparison). ``fatrop`` has the smallest p95 step time on the long-horizon
-cases (a primal warm start, a few interior-point iterations each step), SQP the smallest median
-elsewhere; ``rti`` one iteration per step; IPOPT stays an option. The measurements:
-``benchmarks/bench_nmpc_solvers.py``, ``bench_nmpc_cases.py`` and
-``benchmarks/results/nmpc_notes.md``.
+:func:`.ocp.gauss_newton_hessian`: convex QPs with the stage structure), continued by the
+exact-Hessian SQP from its iterate where it has not converged after ``continuation_after`` (10)
+iterations (``continuation = "exact"``, at most ``continuation_max_iter`` = 8 more; both the
+screening and the full solve; Gauss-Newton converges only linearly where the residuals of the
+optimum are large, on the non-minimum-phase tank's transient 30 iterations and the IPOPT retry
+in 22 of 600 steps, the continuation 1-3 Newton iterations: 4 retries; ``"none"``: the
+Gauss-Newton SQP to ``max_iter``), a dual tolerance scaled by the cost's curvature (``dual_tol
+= "scaled"``: the absolute 1e-6 asked for steps of 1e-10 in the scaled variables), the
+``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started (the multipliers
+of the bounds and rows an accepted full solution keeps strictly set to zero, ``warm_multipliers
+= "complementary"``: HPIPM's and IPOPT's interior points return them ~1e-8, which the screening
+solve's active-set qrqp read as ~160 active bounds, 400 ms per QP; ``"as_returned"``), with
+IPOPT as the retry. Why: the exact Hessian is indefinite on the harder plants, where the line
+search rejected its steps until the iteration limit and IPOPT retried; Gauss-Newton converges
+where it did not, in the same or fewer iterations everywhere, to the same closed loop within
+the tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active set) takes the same SQP
+iterations at less CPU time per step where no plant constraint binds (CasADi's wheels build
+HPIPM on BLASFEO's generic kernels), but where the L1 slacks of an active soft constraint enter
+the QP it stops short of the SQP's tolerance and the SQP runs into its iteration limit, so it
+is not the full problem's default. The screening solve's problem has no slacks: it runs on qrqp
+(``screen_qp_solver = "qrqp"``, default; ``"same"``: on ``qp_solver``), which is faster there
+on most shipped cases and changes no closed loop beyond the tolerance (measured in
+``nmpc_notes.md``). ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options;
+``scaling = "none"`` solves in physical units (the same OCP, for comparison). ``fatrop`` has
+the smallest p95 step time on the long-horizon cases (a primal warm start, a few interior-point
+iterations each step), SQP the smallest median elsewhere; ``rti`` one iteration per step; IPOPT
+stays an option. The measurements: ``benchmarks/bench_nmpc_solvers.py``,
+``bench_nmpc_cases.py`` and ``benchmarks/results/nmpc_notes.md``.
 
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
