@@ -134,9 +134,11 @@ def test_continuation_only_continues_a_nominal_gauss_newton_sqp(cstr):
     for params in ({"continuation": "none"}, {"continuation": "exact", "hessian": "exact"},
                    {"continuation": "exact", "solver": "fatrop"},
                    {"continuation": "exact", "solver": "ipopt"},
-                   {"continuation": "exact", "solver": "rti"}):
+                   {"continuation": "exact", "solver": "rti"},
+                   {"max_iter": 10}):  # max_iter bounds both: none left to continue
         ctrl = _reset(cstr, params)
         assert ctrl.chain.primary.then is None, params
+    assert _reset(cstr, {"max_iter": 11}).chain.primary.then is not None
 
 
 @pytest.mark.parametrize("params", [

@@ -21,11 +21,12 @@ One control step (``NMPC.step``):
 The default solver is ``sqp`` (CasADi's ``sqpmethod``) with the Gauss-Newton Hessian of the
 cost's least-squares residuals (``hessian = "gauss-newton"``,
 :func:`.ocp.gauss_newton_hessian`: convex QPs with the stage structure), continued by the
-exact-Hessian SQP from its iterate where it has not converged after ``continuation_after`` (10)
-iterations (``continuation = "exact"``, at most ``continuation_max_iter`` = 8 more; both the
-screening and the full solve; Gauss-Newton converges only linearly where the residuals of the
-optimum are large, on the non-minimum-phase tank's transient 30 iterations and the IPOPT retry
-in 22 of 600 steps, the continuation 1-3 Newton iterations: 4 retries; ``"none"``: the
+exact-Hessian SQP from its iterate where it has not converged after ``continuation_after``
+(10) iterations (``continuation = "exact"``, at most ``continuation_max_iter`` = 8 more,
+``max_iter`` in all; the screening and the full solve alike). Gauss-Newton converges only
+linearly where the optimum's residuals are large: on the non-minimum-phase tank's transient it
+ran into its 30 iterations and the IPOPT retry in 21-22 of 600 steps, where the continuation
+needs 1-3 Newton iterations and leaves 4-5 retries (``nmpc_notes.md``); ``"none"``: the
 Gauss-Newton SQP to ``max_iter``), a dual tolerance scaled by the cost's curvature (``dual_tol
 = "scaled"``: the absolute 1e-6 asked for steps of 1e-10 in the scaled variables), the
 ``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started (the multipliers
@@ -258,9 +259,12 @@ class NMPC:
         self.hessian = c.hessian if ocp.least_squares else "exact"
         max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
         # the exact-Hessian SQP continues an unconverged Gauss-Newton SQP (chain._Bound)
+        # (max_iter bounds both together: the Gauss-Newton SQP's and the continuation's)
+        first_iter = min(max_iter, c.continuation_after)
+        cont_iter = min(c.continuation_max_iter, max_iter - first_iter)
         cont = (c.continuation == "exact" and solver == "sqp" and self.hessian != "exact"
-                and c.robust is None)
-        first_iter = min(max_iter, c.continuation_after) if cont else max_iter
+                and c.robust is None and cont_iter >= 1)
+        first_iter = first_iter if cont else max_iter
 
         def sqp(o, qp: str):  # the primary's kind on ``o``, continued where ``cont``
             first = make_solver(o, solver, qp, first_iter, c.tol, warm, c.solver_options,
@@ -268,7 +272,7 @@ class NMPC:
             if not cont:
                 return first
             # interpreted, as the IPOPT retry: it runs in few steps, and compiles nothing
-            return first, make_solver(o, "sqp", qp, c.continuation_max_iter, c.tol, warm,
+            return first, make_solver(o, "sqp", qp, cont_iter, c.tol, warm,
                                       c.solver_options, c.stats, "exact", c.dual_tol)
 
         primary = sqp(ocp, qp_solver)
