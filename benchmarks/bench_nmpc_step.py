@@ -100,6 +100,7 @@ def _instrument(ctrl, clock: dict) -> None:
         chain = ctrl.chain
         bounds = [chain.primary, chain.retry, getattr(getattr(chain, "screen", None), "bound",
                                                       None)]
+        bounds += [getattr(b, "then", None) for b in bounds]  # their continuations
         for b in bounds:  # primary, IPOPT retry and the screening solve (where present)
             if b is not None:
                 b.buffered = _Timed(b.buffered, clock)
