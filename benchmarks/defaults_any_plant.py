@@ -66,12 +66,22 @@ SHIPPED = [("cart_pole", "stabilize"), ("cart_pole", "swingup"), ("van_de_vusse"
            ("quadruple_tank", "minphase"), ("quadruple_tank", "nonminphase"),
            ("bioreactor", "setpoint"), ("bioreactor", "unstable")]
 VARIANTS = ("paper", "minimal", "robust", "robust_blocked")
-CONTROLLERS: list[tuple[str, str, dict]] = (
+CONTROLLERS: list[tuple[str, str, dict | str]] = (
     [("nmpc", "nmpc", {}), ("pid", "pid", {}), ("lqr", "lqr", {}), ("mppi", "mppi", {}),
      ("pfmpc", "pfmpc", {})]
     + [(f"cacc/{v}", "cacc", {"variant": v}) for v in VARIANTS]
     + [(f"cacc/{v}/colony", "cacc", {"variant": v, "estimator": "colony"})
-       for v in ("minimal", "robust")])
+       for v in ("minimal", "robust")]
+    + [(f"cacc/{v}/old", "cacc", v) for v in VARIANTS])
+
+
+def old_cacc(variant: str, plant) -> dict:
+    """The CACC defaults on a plant without a Table 2 row before the plant-adapted walk
+    (main at 212e7c3), as explicit parameters: sigma_v 5 % of the input range, l_max 10, the
+    variant's own control horizon (every input free but in robust_blocked)."""
+    return {"variant": variant, "sigma_v": tuple(float(v) for v in 0.05 * (plant.u_max
+                                                                           - plant.u_min)),
+            "l_max": 10, "T_c": "auto" if variant == "robust_blocked" else "full"}
 
 
 def saturated_fraction(run, plant) -> float:
@@ -123,13 +133,14 @@ def plants(selection: list[str] | None, testonly: bool):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seed0", type=int, default=SEED0, help="first seed (held-out: >= 10000)")
     ap.add_argument("--plants", default="", help="comma-separated names or name:case")
     ap.add_argument("--controllers", default="", help="comma-separated row labels")
     ap.add_argument("--testonly", action="store_true", help="the test-only plants only")
     ap.add_argument("--name", default="run", help="the JSON is defaults_any_plant_NAME.json")
     add_output_args(ap, "defaults_any_plant.json")
     args = ap.parse_args()
-    seeds = list(range(SEED0, SEED0 + args.seeds))
+    seeds = list(range(args.seed0, args.seed0 + args.seeds))
     chosen = [c for c in args.controllers.split(",") if c]
     rows = []
     for label, plant in plants([p for p in args.plants.split(",") if p], args.testonly):
@@ -137,6 +148,8 @@ def main() -> None:
         for row, name, params in CONTROLLERS:
             if chosen and row not in chosen and row != "nmpc":
                 continue
+            if isinstance(params, str):  # a variant's old defaults, for this plant
+                params = old_cacc(params, plant)
             cell = run_cell(plant, name, params, seeds)
             ok = {s for s, kind in cell["per_seed"].items() if kind == "success"}
             if row == "nmpc":

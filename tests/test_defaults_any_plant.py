@@ -14,7 +14,16 @@ from plants_testonly import TESTONLY, hot_process, inverted_pendulum, oscillator
 
 from nmpcbench.controllers.cacc.config import Config as CaccConfig
 from nmpcbench.controllers.cacc.config import resolve
-from nmpcbench.controllers.cacc.defaults import FALLBACK_ESTIMATOR, window_rank
+from nmpcbench.controllers.cacc.defaults import (
+    FALLBACK_ESTIMATOR,
+    L_MAX,
+    SIGMA_V_BANDS,
+    SIGMA_V_FRACTION,
+    T_P_MAX,
+    band_sensitivity,
+    control_horizon,
+    window_rank,
+)
 from nmpcbench.controllers.linearization import linearize, operating_point
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop, make_problem
@@ -152,3 +161,43 @@ def test_a_saturating_default_warns_on_the_testonly_oscillator():
     line = cell_warning([recs[0]])
     assert line is not None and "LQR r=1 on oscillator" in line and "failed 1 of 1" in line
     assert cell_warning([recs[1]]) is None
+
+
+def test_cacc_walk_moves_a_controlled_state_at_most_one_band_over_the_horizon(plant):
+    st = resolve(CaccConfig(), plant)
+    per_band = band_sensitivity(plant, plant.dt, st.T_p)
+    sigma = np.asarray(st.sigma_v, dtype=float)
+    span = plant.u_max - plant.u_min
+    assert np.all(sigma <= SIGMA_V_FRACTION * span * (1 + 1e-12))
+    assert np.all(sigma * per_band <= SIGMA_V_BANDS * (1 + 1e-9))
+    # on every test-only plant the band binds, not the range: a step of the walk held over the
+    # horizon moves the controlled state exactly SIGMA_V_BANDS bands
+    assert np.allclose(sigma * per_band, SIGMA_V_BANDS, rtol=1e-9)
+    # the linearization's step response, by hand for the hot process: one kW held for T_p
+    # steps cools the temperature by more than a band, so sigma_v is far below 5 % of 400 kW
+    if plant.name == "hot_process":
+        assert 0.5 < sigma[0] < 2.0 < SIGMA_V_FRACTION * span[0]
+
+
+def test_cacc_blocks_the_controls_on_plants_without_a_table2_row(plant):
+    for variant in ("paper", "minimal", "robust", "robust_blocked"):
+        st = resolve(CaccConfig(variant=variant), plant)
+        assert st.T_c == control_horizon(st.T_p, plant.nu) < st.T_p
+        assert st.l_max == L_MAX == 20
+        assert st.defaults_source.startswith("derived from the plant")
+    assert resolve(CaccConfig(variant="paper", T_c="full"), plant).T_c == st.T_p  # given wins
+
+
+def test_cacc_keeps_table2_and_the_variants_horizons_on_the_papers_plants():
+    cstr = create_plant("cstr", "6.5min")
+    for variant, T_c in (("paper", 10), ("minimal", 10), ("robust", 10), ("robust_blocked", 6)):
+        st = resolve(CaccConfig(variant=variant), cstr)
+        assert (st.T_p, st.T_c, st.sigma_v, st.l_max) == (10, T_c, 0.01, 10)
+        assert st.defaults_source == "Table 2 (the paper's problem)"
+
+
+def test_cacc_says_where_its_derived_horizon_is_capped():
+    cart = create_plant("cart_pole", "stabilize")  # a 26-step plant horizon, capped at 16
+    note = resolve(CaccConfig(), cart).defaults_source
+    assert f"capped at {T_P_MAX} of the plant's 26-step horizon" in note
+    assert "capped" not in resolve(CaccConfig(), inverted_pendulum()).defaults_source

@@ -19,8 +19,10 @@ import numpy as np
 
 from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.controllers.cacc.defaults import (
+    PLANT_T_C,
     colony_estimator,
     control_horizon,
+    derivation_note,
     plant_parameters,
 )
 from nmpcbench.controllers.paper import has_paper_row, paper_parameters
@@ -97,7 +99,9 @@ class Config:
             inputs of the horizon, and the prediction holds the last of them for the remaining
             T_p - T_c steps (move blocking). ``"full"`` = T_p, every input of the horizon free
             (the paper's eq. 6); ``"auto"``: the largest T_c <= T_p with at most
-            ``defaults.CONTROL_DIMS`` searched inputs (``defaults.control_horizon``).
+            ``defaults.CONTROL_DIMS`` searched inputs (``defaults.control_horizon``). Left
+            out: the variant's preset on the paper's problems, ``defaults.PLANT_T_C``
+            (``"auto"``) for every variant on any other plant.
         N_t: top ants averaged in eq. 19 (not in the paper; default round(N / 5), >= 1).
         mode: ``"joint"`` (estimate x and u), ``"control_only"`` (the state is given: the
             simulator passes x, or ``estimator`` estimates it; the augmented state is the
@@ -225,10 +229,13 @@ class Settings(Config):
     Attributes (beyond Config's):
         stabilizer: whether ``plant.stabilizer`` is added to the ants' controls.
         estimator_choice: why ``estimator`` is what it is (``"given"`` when the user named it).
+        defaults_source: where the Table 2 values left out come from: the paper's row, or the
+            plant (``defaults.derivation_note``); ``"given"`` when none was left out.
     """
 
     stabilizer: bool = False  # type: ignore[assignment]  # resolved from "auto"/"on"/"off"
     estimator_choice: str = ""
+    defaults_source: str = ""
 
     def record(self) -> dict[str, Any]:
         """The resolved values as run metadata records them (the objective is always the
@@ -247,7 +254,10 @@ def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
     values = {f.name: getattr(config, f.name) for f in fields(config)}
     values["estimator"], values["estimator_choice"] = _estimator(config, plant, dt)
     values["mode"] = _mode(config, values["estimator"], plant)
+    values["defaults_source"] = _defaults_source(values, plant, dt)
     values.update(_table2(values, plant, dt))
+    if values["T_c"] is None and not has_paper_row(plant.problem_id):
+        values["T_c"] = PLANT_T_C  # the paper's problems keep the variant's preset
     values.update({k: v for k, v in VARIANTS[config.variant].items() if values[k] is None})
     values.update(_horizons(values, plant))
     values["w_con"] = _w_con(values, config.variant)
@@ -284,6 +294,15 @@ def _mode(config: Config, estimator: str, plant: Plant) -> str:
     if config.mode == "auto":
         return "control_only" if plant.full_state or external else "joint"
     return config.mode
+
+
+def _defaults_source(values: dict[str, Any], plant: Plant, dt: float) -> str:
+    """Where the Table 2 values left out come from (``Settings.defaults_source``)."""
+    if all(values[k] is not None for k in TABLE2):
+        return "given"
+    if has_paper_row(plant.problem_id):
+        return "Table 2 (the paper's problem)"
+    return derivation_note(plant, dt)
 
 
 def _table2(values: dict[str, Any], plant: Plant, dt: float) -> dict[str, Any]:

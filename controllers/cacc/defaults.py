@@ -57,8 +57,14 @@ from nmpcbench.core.model import Plant
 T_P_MAX = 16
 CONTROL_DIMS = 6
 SIGMA_V_FRACTION = 0.05
+#: the walk's std per step moves a controlled state at most this many success bands over the
+#: horizon (the linearization's step response, :func:`band_sensitivity`)
+SIGMA_V_BANDS = 1.0
 N_RANGE = (20, 100)
-L_MAX = 10
+L_MAX = 20
+#: the control horizon of every variant on a plant without a Table 2 row (the variants'
+#: presets keep ``"full"`` on the paper's problems)
+PLANT_T_C = "auto"
 W_TE = 10.0
 W_CS = 0.1
 W_CE = 0.0
@@ -74,7 +80,10 @@ def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, objec
     ``estimate``: whether the colony estimates the state (joint mode)."""
     T_p = min(plant_horizon(plant, dt), T_P_MAX)
     D = (plant.n if estimate else 0) + T_p * plant.nu
-    sigma_v = SIGMA_V_FRACTION * (plant.u_max - plant.u_min)
+    per_band = band_sensitivity(plant, dt, T_p)
+    with np.errstate(divide="ignore"):
+        walk = np.where(per_band > 0, SIGMA_V_BANDS / np.maximum(per_band, 1e-300), np.inf)
+    sigma_v = np.minimum(SIGMA_V_FRACTION * (plant.u_max - plant.u_min), walk)
     C = np.asarray(plant.discretize(dt).H_jac(plant.x_hat0), dtype=float)
     s_y = math.sqrt(max(float(np.trace(C @ plant.P0 @ C.T)), 0.0))
     s_v = math.sqrt(max(float(np.trace(plant.measurement_noise.cov)), 0.0))
@@ -85,6 +94,36 @@ def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, objec
         "w_TE": W_TE, "w_CS": W_CS, "w_CE": W_CE,
         "w_EE": W_TE * float(np.clip(ratio, *W_EE_RATIO)),
     }
+
+
+def derivation_note(plant: Plant, dt: float) -> str:
+    """One line for ``describe()["defaults_source"]`` on a plant without a Table 2 row: where
+    the derived values come from, and the horizon's cap where it binds (measured: the cap is
+    what a plant needing a longer horizon fails by, module docstring)."""
+    h = plant_horizon(plant, dt)
+    cap = (f", capped at {T_P_MAX} of the plant's {h}-step horizon: a plant that needs the "
+           "longer horizon may fail with these defaults (set T_p or tune)") if h > T_P_MAX else ""
+    return (f"derived from the plant (controllers/cacc/defaults.py): T_p = {min(h, T_P_MAX)} "
+            f"steps{cap}; sigma_v moves a controlled state at most {SIGMA_V_BANDS:g} success "
+            f"band over T_p; T_c = {PLANT_T_C!r}; l_max = {L_MAX}")
+
+
+def band_sensitivity(plant: Plant, dt: float, T_p: int) -> np.ndarray:
+    """Per input (s,): the largest move of a controlled state, in success bands, per unit of
+    the input held as a step over ``T_p`` samples of ``dt``: ``max_i max_t |S_t[i, j]| /
+    band_i`` with ``S_t = sum_{k<t} A^k B`` the step response of the discrete linearization at
+    (x_hat0, u0). 0 where an input moves no controlled state (or the band is infinite)."""
+    model = plant.discretize(dt)
+    A, B = (np.asarray(J, dtype=float)
+            for J in model.F_jac(plant.x_hat0, plant.u0, np.zeros(model.nw))[:2])
+    idx = list(plant.reference.indices)
+    band = np.broadcast_to(np.asarray(plant.success_band, dtype=float), (len(idx),))
+    S, M, worst = np.zeros((plant.n, plant.nu)), B, np.zeros(plant.nu)
+    for _ in range(int(T_p)):
+        S = S + M
+        M = A @ M
+        worst = np.maximum(worst, np.max(np.abs(S[idx]) / band[:, None], axis=0))
+    return np.where(np.isfinite(worst), worst, 0.0)
 
 
 def window_rank(plant: Plant, dt: float, window: int = COLONY_WINDOW) -> int:
