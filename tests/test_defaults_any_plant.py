@@ -17,14 +17,18 @@ from nmpcbench.controllers.cacc.config import resolve
 from nmpcbench.controllers.cacc.defaults import (
     FALLBACK_ESTIMATOR,
     L_MAX,
+    NOISE_SPREAD_BANDS,
     SIGMA_V_BANDS,
     SIGMA_V_FRACTION,
+    T_P_INTEGRATING,
     T_P_MAX,
     band_sensitivity,
     control_horizon,
+    integrating,
+    noise_spread,
     window_rank,
 )
-from nmpcbench.controllers.linearization import linearize, operating_point
+from nmpcbench.controllers.linearization import linearize, operating_point, plant_horizon
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop, make_problem
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -196,8 +200,33 @@ def test_cacc_keeps_table2_and_the_variants_horizons_on_the_papers_plants():
         assert st.defaults_source == "Table 2 (the paper's problem)"
 
 
-def test_cacc_says_where_its_derived_horizon_is_capped():
-    cart = create_plant("cart_pole", "stabilize")  # a 26-step plant horizon, capped at 16
-    note = resolve(CaccConfig(), cart).defaults_source
-    assert f"capped at {T_P_MAX} of the plant's 26-step horizon" in note
+def test_cacc_derives_a_long_horizon_where_the_plant_integrates_and_says_where_it_caps():
+    cart = create_plant("cart_pole", "stabilize")  # the cart: a double integrator
+    assert integrating(cart) and not any(integrating(make()) for make in TESTONLY.values())
+    st = resolve(CaccConfig(), cart)
+    assert st.T_p == T_P_INTEGRATING == 40 > plant_horizon(cart, cart.dt) == 26
+    assert "the plant integrates" in st.defaults_source
+    hot = resolve(CaccConfig(), hot_process())  # a 39-step plant horizon, capped at 16
+    assert hot.T_p == T_P_MAX and (f"capped at {T_P_MAX} of the plant's 39-step horizon"
+                                   in hot.defaults_source)
     assert "capped" not in resolve(CaccConfig(), inverted_pendulum()).defaults_source
+
+
+def test_cacc_drops_the_prediction_noise_where_it_alone_spreads_the_state_over_the_band(plant):
+    st = resolve(CaccConfig(variant="paper"), plant)
+    spread = noise_spread(plant, plant.dt, st.T_p)
+    assert st.prediction_noise == (spread <= NOISE_SPREAD_BANDS)
+    assert f"prediction noise {'on' if st.prediction_noise else 'off'}" in st.defaults_source
+    # the hot process: 0.5 K per sample on an unstable temperature, a 2 K band
+    assert (plant.name == "hot_process") == (not st.prediction_noise)
+    if plant.name == "hot_process":  # about one band (1.06), the others at most 0.21
+        assert 0.9 < spread < 1.3
+    # given, and in the variants without prediction noise, the preset stays
+    assert resolve(CaccConfig(variant="paper", prediction_noise=True), plant).prediction_noise
+    assert not resolve(CaccConfig(variant="robust"), plant).prediction_noise
+    assert "prediction noise" not in resolve(CaccConfig(variant="robust"), plant).defaults_source
+
+
+def test_cacc_keeps_the_prediction_noise_on_the_papers_plants():
+    for name, case in (("cstr", "6.5min"), ("cart_spring", "6s")):
+        assert resolve(CaccConfig(variant="paper"), create_plant(name, case)).prediction_noise

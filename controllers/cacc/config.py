@@ -24,6 +24,7 @@ from nmpcbench.controllers.cacc.defaults import (
     control_horizon,
     derivation_note,
     plant_parameters,
+    prediction_noise,
 )
 from nmpcbench.controllers.paper import has_paper_row, paper_parameters
 from nmpcbench.core.errors import ConfigError
@@ -256,8 +257,7 @@ def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
     values["mode"] = _mode(config, values["estimator"], plant)
     values["defaults_source"] = _defaults_source(values, plant, dt)
     values.update(_table2(values, plant, dt))
-    if values["T_c"] is None and not has_paper_row(plant.problem_id):
-        values["T_c"] = PLANT_T_C  # the paper's problems keep the variant's preset
+    values.update(_plant_presets(values, config.variant, plant, dt))
     values.update({k: v for k, v in VARIANTS[config.variant].items() if values[k] is None})
     values.update(_horizons(values, plant))
     values["w_con"] = _w_con(values, config.variant)
@@ -303,6 +303,22 @@ def _defaults_source(values: dict[str, Any], plant: Plant, dt: float) -> str:
     if has_paper_row(plant.problem_id):
         return "Table 2 (the paper's problem)"
     return derivation_note(plant, dt)
+
+
+def _plant_presets(values: dict[str, Any], variant: str, plant: Plant, dt: float
+                   ) -> dict[str, Any]:
+    """On a plant without a Table 2 row, the algorithmic options derived from the plant
+    (``defaults``): the control horizon of every variant, and whether a variant that samples
+    the process noise in its predictions keeps it; the paper's problems keep the presets."""
+    if has_paper_row(plant.problem_id):
+        return {}
+    out: dict[str, Any] = {}
+    if values["T_c"] is None:
+        out["T_c"] = PLANT_T_C
+    if values["prediction_noise"] is None and VARIANTS[variant]["prediction_noise"]:
+        out["prediction_noise"], why = prediction_noise(plant, dt, int(values["T_p"]))
+        out["defaults_source"] = f"{values['defaults_source']}; {why}"
+    return out
 
 
 def _table2(values: dict[str, Any], plant: Plant, dt: float) -> dict[str, Any]:

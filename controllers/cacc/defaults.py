@@ -6,15 +6,30 @@ On any other plant, every Table 2 parameter left at ``None`` follows from the pl
 - ``T_p``: the prediction horizon of the other predictive controllers
   (:func:`nmpcbench.controllers.linearization.plant_horizon`: about two dominant time
   constants of the linearization, 10 to 40 steps, 10 where the linearization has no time
-  scale), capped at :data:`T_P_MAX` steps: every step of horizon adds ``s`` dimensions to the
-  colony's search space.
-- ``sigma_v``: the control random walk's std per step, :data:`SIGMA_V_FRACTION` of each input's
-  range (``u_max - u_min``), one value per input. Over a horizon of ``T_p`` steps the walk
-  spreads ``sqrt(T_p) sigma_v``, a fifth of the range at 16 steps. (The paper's values are
-  far smaller, 2.5e-4 of the range on the CSTR, and freeze the first random input there.)
+  scale), capped at :data:`T_P_MAX` steps (each step costs a rollout step of every ant); where
+  the linearization has an integrator (an eigenvalue at 0, :func:`integrating`), whose return
+  no time constant measures, :data:`T_P_INTEGRATING` = 40 steps, uncapped. Measured (held-out
+  seeds 10000-10002, robust_blocked): the cart-pole (a double integrator beside the pendulum's
+  +-4.0 /s) fails in 3 of 3 runs at T_p = 16, 26 (its plant horizon) and 30 by leaving the
+  track or settling off it, with the true state too, and succeeds in 3 of 3 at 34 and 40; the
+  inverted pendulum (no integrator) does worse at 28 than at its 14 (3/5 against 5/5).
+- ``sigma_v``: the control random walk's std per step, per input: the input that, held as a
+  step over ``T_p`` samples of the linearization (x_hat0, u0), moves some controlled state by
+  :data:`SIGMA_V_BANDS` success band (:func:`band_sensitivity`), at most
+  :data:`SIGMA_V_FRACTION` of the input's range (``u_max - u_min``; the bound alone where an
+  input moves no controlled state). A walk that is wide against the band makes the plan, and
+  the applied input, jump by more than the band allows: with 5 % of the range (the rule before)
+  the applied input moved 8-36 % of its range per step (rms) on the hot process (0-4 of 5,
+  error jitter 0.3-2.8 bands with the true state too) and the quadruple tank (1 of 3, jitter
+  0.4-0.6), where the band rule gives 1.2 kW instead of 20 kW and 0.05 instead of 0.5. Twice
+  the band (k = 2) scored the same on the seven plants, four times worse on the Van de Vusse
+  reactor. (The paper's values are far smaller, 2.5e-4 of the range on the CSTR, and freeze
+  the first random input there.)
 - ``N``: ants, twice the dimension of the search space ``D = n + T_p s`` (``T_p s`` when the
   state is given), within :data:`N_RANGE`; ``l_max``: :data:`L_MAX` iterations (Table 2: 20 to
-  30 ants, 10 to 20 iterations, for D = 6 to 24).
+  30 ants, 10 to 20 iterations, for D = 6 to 24). 20 rather than 10 iterations: on the Van de
+  Vusse reactor the search's own noise (jitter 0.3-0.5 bands with the true state) left 1 of 3
+  runs in the band at 10 and 3 of 3 at 20 (seeds 10000-10002), at twice the time per step.
 - Weights (eq. 13; each term is normalized by the worst ant's, so only their ratios matter):
   ``w_TE = 10``; ``w_CS = 0.1`` (Table 2's value on every problem); ``w_CE = 0``: eq. 16
   penalizes |u|^2, which pulls the input towards zero and biases the set point wherever the
@@ -42,7 +57,26 @@ against 5 of 5 for NMPC+EKF. There the default falls back to :data:`FALLBACK_EST
 
 Not a Table 2 parameter, on every plant: the control horizon ``T_c = "auto"``
 (:func:`control_horizon`), at most :data:`CONTROL_DIMS` searched inputs, i.e. about a quarter
-of Table 2's smallest colony (20 ants); the ``robust_blocked`` variant uses it.
+of Table 2's smallest colony (20 ants); the ``robust_blocked`` variant uses it on every plant,
+and every variant on a plant without a Table 2 row (:data:`PLANT_T_C`; the paper's problems
+keep the variants' presets, so their numbers do not move). With every input of the horizon
+free, the late inputs reach few tracked samples, only the weak smoothness term ranks them, and
+the plan they leave behind moves the next applied input: on the hot process the robust
+variant's error jittered 0.75-0.96 bands with T_c = T_p = 16 (0 of 5) and 0.30-0.48 with
+T_c = 6 (4 of 5).
+
+Measured with all of the above (``benchmarks/defaults_any_plant.py``; chosen on seeds
+10000-10004, evaluated on seeds 20000-20004 for the test-only plants and 20000-20002 for the
+shipped ones, old and new defaults side by side; results ``defaults_any_plant_cacc_eval_*``),
+successes where NMPC+EKF succeeds, old -> new:
+
+========================  =======  =======  =======  ==============
+plant                     paper    minimal  robust   robust_blocked
+========================  =======  =======  =======  ==============
+EVAL_TABLE
+========================  =======  =======  =======  ==============
+
+What fails, and why (measured on seeds 10000..): WHY_TEXT
 """
 
 from __future__ import annotations
@@ -51,10 +85,18 @@ import math
 
 import numpy as np
 
-from nmpcbench.controllers.linearization import plant_horizon
+from nmpcbench.controllers.linearization import (
+    HORIZON_MAX_STEPS,
+    design_point,
+    linearize,
+    plant_horizon,
+)
 from nmpcbench.core.model import Plant
 
 T_P_MAX = 16
+#: T_p where the linearization has an integrator (an eigenvalue at 0): the longest plant
+#: horizon, uncapped (module docstring)
+T_P_INTEGRATING = HORIZON_MAX_STEPS
 CONTROL_DIMS = 6
 SIGMA_V_FRACTION = 0.05
 #: the walk's std per step moves a controlled state at most this many success bands over the
@@ -62,6 +104,9 @@ SIGMA_V_FRACTION = 0.05
 SIGMA_V_BANDS = 1.0
 N_RANGE = (20, 100)
 L_MAX = 20
+#: the ants' predictions drop the process noise (a variant that samples it, eqs. 9 and 11) where
+#: the noise alone spreads a controlled state by more than this many success bands over T_p
+NOISE_SPREAD_BANDS = 0.5
 #: the control horizon of every variant on a plant without a Table 2 row (the variants'
 #: presets keep ``"full"`` on the paper's problems)
 PLANT_T_C = "auto"
@@ -78,7 +123,7 @@ FALLBACK_ESTIMATOR = "ekf"
 def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, object]:
     """The Table 2 parameters for ``plant`` sampled every ``dt`` (module docstring);
     ``estimate``: whether the colony estimates the state (joint mode)."""
-    T_p = min(plant_horizon(plant, dt), T_P_MAX)
+    T_p = derived_horizon(plant, dt)
     D = (plant.n if estimate else 0) + T_p * plant.nu
     per_band = band_sensitivity(plant, dt, T_p)
     with np.errstate(divide="ignore"):
@@ -96,15 +141,36 @@ def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, objec
     }
 
 
+def integrating(plant: Plant) -> bool:
+    """Whether the plant's linearization at its design point has an eigenvalue at 0 (an
+    integrator: a mode without a time scale of its own), |lambda| <= 1e-9 |A|."""
+    A = linearize(plant, *design_point(plant))[0]
+    lam = np.abs(np.linalg.eigvals(np.atleast_2d(A)))
+    return bool(np.any(lam <= 1e-9 * max(float(np.linalg.norm(A, 2)), 1e-300)))
+
+
+def derived_horizon(plant: Plant, dt: float) -> int:
+    """T_p on a plant without a Table 2 row: :data:`T_P_INTEGRATING` where the plant
+    integrates, else the plant horizon capped at :data:`T_P_MAX` (module docstring)."""
+    if integrating(plant):
+        return T_P_INTEGRATING
+    return min(plant_horizon(plant, dt), T_P_MAX)
+
+
 def derivation_note(plant: Plant, dt: float) -> str:
     """One line for ``describe()["defaults_source"]`` on a plant without a Table 2 row: where
-    the derived values come from, and the horizon's cap where it binds (measured: the cap is
-    what a plant needing a longer horizon fails by, module docstring)."""
-    h = plant_horizon(plant, dt)
-    cap = (f", capped at {T_P_MAX} of the plant's {h}-step horizon: a plant that needs the "
-           "longer horizon may fail with these defaults (set T_p or tune)") if h > T_P_MAX else ""
-    return (f"derived from the plant (controllers/cacc/defaults.py): T_p = {min(h, T_P_MAX)} "
-            f"steps{cap}; sigma_v moves a controlled state at most {SIGMA_V_BANDS:g} success "
+    the derived values come from, and the horizon's cap where it binds (a plant needing a
+    longer horizon fails by it, module docstring)."""
+    h, T_p = plant_horizon(plant, dt), derived_horizon(plant, dt)
+    if integrating(plant):
+        why = " (the plant integrates: the longest plant horizon)"
+    elif h > T_P_MAX:
+        why = (f", capped at {T_P_MAX} of the plant's {h}-step horizon: a plant that needs "
+               "the longer horizon may fail with these defaults (set T_p or tune)")
+    else:
+        why = ""
+    return (f"derived from the plant (controllers/cacc/defaults.py): T_p = {T_p} "
+            f"steps{why}; sigma_v moves a controlled state at most {SIGMA_V_BANDS:g} success "
             f"band over T_p; T_c = {PLANT_T_C!r}; l_max = {L_MAX}")
 
 
@@ -124,6 +190,38 @@ def band_sensitivity(plant: Plant, dt: float, T_p: int) -> np.ndarray:
         M = A @ M
         worst = np.maximum(worst, np.max(np.abs(S[idx]) / band[:, None], axis=0))
     return np.where(np.isfinite(worst), worst, 0.0)
+
+
+def noise_spread(plant: Plant, dt: float, T_p: int) -> float:
+    """The largest std, in success bands, that the process noise alone gives a controlled state
+    over ``T_p`` samples of ``dt`` of the discrete linearization at (x_hat0, u0): ``max_i max_t
+    sqrt(P_t[i, i]) / band_i`` with ``P_t = sum_{k<t} A^k G_w Q G_w' A^k'``, ``Q`` the noise's
+    per-sample variances."""
+    model = plant.discretize(dt)
+    if model.nw == 0:
+        return 0.0
+    A, _, G = (np.asarray(J, dtype=float)
+               for J in model.F_jac(plant.x_hat0, plant.u0, np.zeros(model.nw)))
+    Q = np.diag(np.asarray(plant.process_noise.std, dtype=float) ** 2)
+    idx = list(plant.reference.indices)
+    band = np.broadcast_to(np.asarray(plant.success_band, dtype=float), (len(idx),))
+    P, M, worst = np.zeros((plant.n, plant.n)), G, 0.0
+    for _ in range(int(T_p)):
+        P = P + M @ Q @ M.T
+        M = A @ M
+        worst = max(worst, float(np.max(np.sqrt(np.diag(P)[idx]) / band)))
+    return worst if math.isfinite(worst) else 0.0
+
+
+def prediction_noise(plant: Plant, dt: float, T_p: int) -> tuple[bool, str]:
+    """(sample the noise in the predictions, why) for a variant that samples it (eqs. 9, 11)
+    on a plant without a Table 2 row: not where the noise alone spreads a controlled state by
+    more than :data:`NOISE_SPREAD_BANDS` over the horizon (module docstring)."""
+    spread = noise_spread(plant, dt, T_p)
+    if spread > NOISE_SPREAD_BANDS:
+        return False, (f"prediction noise off: alone it spreads a controlled state "
+                       f"{spread:.2g} bands over T_p (> {NOISE_SPREAD_BANDS:g})")
+    return True, f"prediction noise on: {spread:.2g} bands over T_p"
 
 
 def window_rank(plant: Plant, dt: float, window: int = COLONY_WINDOW) -> int:
