@@ -53,6 +53,10 @@ from pathlib import Path
 import numpy as np
 from _results import add_output_args, output_path, write_text
 
+from nmpcbench.controllers.cacc.config import VARIANTS as CACC_VARIANTS
+from nmpcbench.controllers.cacc.config import Config as CaccConfig
+from nmpcbench.controllers.cacc.config import resolve
+from nmpcbench.controllers.linearization import plant_horizon
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -76,12 +80,18 @@ CONTROLLERS: list[tuple[str, str, dict | str]] = (
 
 
 def old_cacc(variant: str, plant) -> dict:
-    """The CACC defaults on a plant without a Table 2 row before the plant-adapted walk
-    (main at 212e7c3), as explicit parameters: sigma_v 5 % of the input range, l_max 10, the
-    variant's own control horizon (every input free but in robust_blocked)."""
-    return {"variant": variant, "sigma_v": tuple(float(v) for v in 0.05 * (plant.u_max
-                                                                           - plant.u_min)),
-            "l_max": 10, "T_c": "auto" if variant == "robust_blocked" else "full"}
+    """The CACC defaults on a plant without a Table 2 row before they were adapted to the plant
+    (main at 212e7c3), as explicit parameters: T_p the plant horizon capped at 16 steps, N
+    twice the search dimension of that horizon, sigma_v 5 % of the input range, l_max 10, the
+    variant's own control horizon (every input free but in robust_blocked) and prediction
+    noise."""
+    T_p = min(plant_horizon(plant, plant.dt), 16)
+    joint = resolve(CaccConfig(variant=variant), plant).mode == "joint"
+    D = (plant.n if joint else 0) + T_p * plant.nu
+    return {"variant": variant, "T_p": T_p, "N": int(np.clip(2 * D, 20, 100)), "l_max": 10,
+            "sigma_v": tuple(float(v) for v in 0.05 * (plant.u_max - plant.u_min)),
+            "T_c": "auto" if variant == "robust_blocked" else "full",
+            "prediction_noise": bool(CACC_VARIANTS[variant]["prediction_noise"])}
 
 
 def saturated_fraction(run, plant) -> float:
