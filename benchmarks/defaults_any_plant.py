@@ -2,7 +2,8 @@
 test-only plants of ``tests/plants_testonly.py``) and on the shipped newer plants: success
 counts on held-out seeds 10000.., so a default that fails on a new plant shows.
 
-    python benchmarks/defaults_any_plant.py [--seeds 5] [--plants oscillator,cart_pole:stabilize]
+    python benchmarks/defaults_any_plant.py [--seeds 5] [--seed0 10000]
+                                     [--plants oscillator,cart_pole:stabilize]
                                      [--controllers nmpc,lqr] [--testonly] [--name N] [--record]
 
 Per plant case and controller: successes out of the runs, the failure kinds (``error`` where
@@ -10,7 +11,9 @@ the controller could not be built), the median fraction of steps with an input a
 (``sat``), and ``vs NMPC``: successes among the seeds in which NMPC+EKF succeeded (the goal is
 >= 80 % of them). ``cacc/...`` rows are the variants with their defaults; ``cacc/.../colony``
 forces the colony's own estimate (``estimator = "colony"``), to measure both sides of the
-default's filter fallback. Seeds start at 10000, outside every study's evaluation seeds.
+default's filter fallback; ``cacc/.../old`` pins the variant's defaults of before the
+plant-adapted ones (:func:`old_cacc`), beside the new in the same run. Seeds start at
+``--seed0`` (10000), outside every study's evaluation seeds.
 The JSON ``defaults_any_plant_NAME.json`` (``--name``) goes to the committed
 ``benchmarks/results/`` only with ``--record`` (else ``--out`` or ``results/benchmarks/``).
 
@@ -37,6 +40,18 @@ LQR's input saturated in 98 % of the oscillator's steps before (median), 10 % af
 newer plants the outcomes are unchanged except CACC: paper and minimal variants on the
 bioreactor 0/3 -> 3/3 (setpoint) and 0/3 -> 3/3, 2/3 (unstable), robust_blocked 0/3 -> 1/3 on
 the quadruple tank and 2/3 -> 3/3 on the unstable bioreactor.
+
+The CACC defaults adapted to the plant (``controllers/cacc/defaults.py``: the walk's std from
+the linearization's step response, T_c = "auto" for every variant, l_max 20, T_p 40 where the
+plant integrates, no prediction noise where the noise alone spreads the state over half a band)
+were chosen on seeds 10000-10004 and evaluated, old beside new, on other seeds
+(``cacc_eval_*``: ``--seed0 20000 --seeds 5 --testonly`` and ``--seed0 20000 --seeds 3 --plants
+cart_pole:stabilize,van_de_vusse,quadruple_tank:minphase,bioreactor:setpoint,bioreactor:unstable``,
+``--controllers`` the four variants and their ``/old`` rows). Successes where NMPC+EKF succeeds
+(in every run), paper / minimal / robust / robust_blocked, old -> new: oscillator 4/5/5/5 ->
+5/5/5/5 of 5, inverted pendulum 1/2/5/5 -> 4/5/5/5 of 5, hot process 0/0/0/3 -> 5/5/5/5 of 5;
+cart-pole stabilize 0/0/0/0 -> 3/3/3/3 of 3, Van de Vusse 0/0/0/0 -> 0/2/2/2, quadruple tank
+(minimum phase) 0/0/0/0 -> 3/3/3/3, bioreactor setpoint and unstable 2/3/3/3 -> 3/3/3/3 each.
 """
 
 from __future__ import annotations
