@@ -16,9 +16,11 @@ def test_settings_are_the_config_resolved_with_the_same_keys(cstr):
     st = resolve(Config(variant="robust_blocked"), cstr)
     assert isinstance(st, Settings) and isinstance(st, Config)
     # every user key resolved, in the user's order; the objective (always tracking) is not
-    # recorded, why the estimator was chosen is
+    # recorded, why the estimator was chosen and where the defaults came from are
     record = st.record()
-    assert list(record) == [k for k in user if k != "objective"] + ["estimator_choice"]
+    assert list(record) == [k for k in user if k != "objective"] + ["estimator_choice",
+                                                                    "defaults_source"]
+    assert record["defaults_source"] == "Table 2 (the paper's problem)"
     assert None not in (record[k] for k in record if k != "init_box")
     assert record["mode"] == "joint" and record["estimator_choice"] == "the paper's problem"
     assert record["stabilizer"] is False  # the CSTR has none: "auto" resolves to off
