@@ -104,7 +104,7 @@ and 2: no setting helps both, every one jitters 0.3-0.6 bands. The colony's own 
 against a band of 0.01 mol/l on C_B, not the estimate, the walk or the horizon; three runs per
 cell do not separate more. A stronger smoothness weight damps it but is no rule for every
 plant: w_CS = 1 (w_TE / w_CS = 10) gave 3 of 3 on the Van de Vusse reactor in every variant
-(robust_blocked jitter 0.27 -> 0.13 bands) and kept every other plant at its successes, but
+(robust_blocked jitter 0.27 -> 0.13 bands) and 4-5 of 5 or 3 of 3 on every other plant, but
 lost the cart-pole in every variant (0 of 3: it needs fast input moves); w_CS = 0.3 gave the
 Van de Vusse reactor 3, 2, 3 of 3 (paper, minimal, robust) and the cart-pole 2 of 3 in each
 (held-out seeds; w_CS = 0.1, Table 2's, stays).
