@@ -183,6 +183,21 @@ def test_cacc_walk_moves_a_controlled_state_at_most_one_band_over_the_horizon(pl
         assert 0.5 < sigma[0] < 2.0 < SIGMA_V_FRACTION * span[0]
 
 
+def test_band_sensitivity_is_the_models_step_response_in_bands(plant):
+    """Independent of the Jacobians: a small input step held over T_p samples, propagated by
+    finite differences of the discrete model about (x_hat0, u0), dx(k+1) = F(x_hat0 + dx(k),
+    u0 + du) - F(x_hat0, u0), in bands of the controlled states."""
+    T_p, du = 16, 1e-6 * float(plant.u_max[0] - plant.u_min[0])
+    model, idx = plant.discretize(plant.dt), list(plant.reference.indices)
+    w0 = np.zeros(model.nw)
+    F0 = np.asarray(model.F(plant.x_hat0, plant.u0, w0), dtype=float).ravel()
+    dx, worst = np.zeros(plant.n), 0.0
+    for _ in range(T_p):
+        dx = np.asarray(model.F(plant.x_hat0 + dx, plant.u0 + du, w0), dtype=float).ravel() - F0
+        worst = max(worst, float(np.max(np.abs(dx[idx]) / np.asarray(plant.success_band))))
+    assert band_sensitivity(plant, plant.dt, T_p)[0] == pytest.approx(worst / du, rel=1e-3)
+
+
 def test_cacc_blocks_the_controls_on_plants_without_a_table2_row(plant):
     for variant in ("paper", "minimal", "robust", "robust_blocked"):
         st = resolve(CaccConfig(variant=variant), plant)

@@ -19,6 +19,7 @@ from plant_helpers import pendulum, readme_tank
 
 from nmpcbench.controllers.cacc.config import Config as CaccConfig
 from nmpcbench.controllers.cacc.config import resolve
+from nmpcbench.controllers.cacc.defaults import band_sensitivity
 from nmpcbench.controllers.linearization import (
     default_horizon,
     dominant_time_constant,
@@ -156,9 +157,11 @@ def test_what_cannot_be_derived_names_the_parameter_to_set():
 def test_cacc_parameters_from_the_plant():
     tank = readme_tank()
     st = resolve(CaccConfig(), tank)
-    # T_p = min(20, 16); D = 1 + 16; sigma_v = 0.05 x range 2; w_EE = 10 sqrt(0.1) / 0.05
-    assert (st.T_p, st.N, st.l_max) == (16, 34, 10)
-    assert st.sigma_v == pytest.approx((0.1,))
+    # T_p = min(20, 16); D = 1 + 16; sigma_v: the input that moves the level one band (0.05)
+    # over T_p, below 0.05 x range 2; w_EE = 10 sqrt(0.1) / 0.05
+    assert (st.T_p, st.N, st.l_max, st.T_c) == (16, 34, 20, 6)
+    assert st.sigma_v == pytest.approx((1 / band_sensitivity(tank, tank.dt, 16)[0],))
+    assert st.sigma_v[0] < 0.1
     assert (st.w_TE, st.w_CE, st.w_CS) == (10.0, 0.0, 0.1)
     assert st.w_EE == pytest.approx(10 * np.sqrt(0.1) / 0.05)
     assert resolve(CaccConfig(sigma_v=0.3, T_p=5), tank).sigma_v == 0.3
