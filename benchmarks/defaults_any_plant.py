@@ -2,7 +2,8 @@
 test-only plants of ``tests/plants_testonly.py``) and on the shipped newer plants: success
 counts on held-out seeds 10000.., so a default that fails on a new plant shows.
 
-    python benchmarks/defaults_any_plant.py [--seeds 5] [--plants oscillator,cart_pole:stabilize]
+    python benchmarks/defaults_any_plant.py [--seeds 5] [--seed0 10000]
+                                     [--plants oscillator,cart_pole:stabilize]
                                      [--controllers nmpc,lqr] [--testonly] [--name N] [--record]
 
 Per plant case and controller: successes out of the runs, the failure kinds (``error`` where
@@ -10,7 +11,9 @@ the controller could not be built), the median fraction of steps with an input a
 (``sat``), and ``vs NMPC``: successes among the seeds in which NMPC+EKF succeeded (the goal is
 >= 80 % of them). ``cacc/...`` rows are the variants with their defaults; ``cacc/.../colony``
 forces the colony's own estimate (``estimator = "colony"``), to measure both sides of the
-default's filter fallback. Seeds start at 10000, outside every study's evaluation seeds.
+default's filter fallback; ``cacc/.../old`` pins the variant's defaults of before the
+plant-adapted ones (:func:`old_cacc`), beside the new in the same run. Seeds start at
+``--seed0`` (10000), outside every study's evaluation seeds.
 The JSON ``defaults_any_plant_NAME.json`` (``--name``) goes to the committed
 ``benchmarks/results/`` only with ``--record`` (else ``--out`` or ``results/benchmarks/``).
 
@@ -37,6 +40,18 @@ LQR's input saturated in 98 % of the oscillator's steps before (median), 10 % af
 newer plants the outcomes are unchanged except CACC: paper and minimal variants on the
 bioreactor 0/3 -> 3/3 (setpoint) and 0/3 -> 3/3, 2/3 (unstable), robust_blocked 0/3 -> 1/3 on
 the quadruple tank and 2/3 -> 3/3 on the unstable bioreactor.
+
+The CACC defaults adapted to the plant (``controllers/cacc/defaults.py``: the walk's std from
+the linearization's step response, T_c = "auto" for every variant, l_max 20, T_p 40 where the
+plant integrates, no prediction noise where the noise alone spreads the state over half a band)
+were chosen on seeds 10000-10004 and evaluated, old beside new, on other seeds
+(``cacc_eval_*``: ``--seed0 20000 --seeds 5 --testonly`` and ``--seed0 20000 --seeds 3 --plants
+cart_pole:stabilize,van_de_vusse,quadruple_tank:minphase,bioreactor:setpoint,bioreactor:unstable``,
+``--controllers`` the four variants and their ``/old`` rows). Successes where NMPC+EKF succeeds
+(in every run), paper / minimal / robust / robust_blocked, old -> new: oscillator 4/5/5/5 ->
+5/5/5/5 of 5, inverted pendulum 1/2/5/5 -> 4/5/5/5 of 5, hot process 0/0/0/3 -> 5/5/5/5 of 5;
+cart-pole stabilize 0/0/0/0 -> 3/3/3/3 of 3, Van de Vusse 0/0/0/0 -> 0/2/2/2, quadruple tank
+(minimum phase) 0/0/0/0 -> 3/3/3/3, bioreactor setpoint and unstable 2/3/3/3 -> 3/3/3/3 each.
 """
 
 from __future__ import annotations
@@ -53,6 +68,10 @@ from pathlib import Path
 import numpy as np
 from _results import add_output_args, output_path, write_text
 
+from nmpcbench.controllers.cacc.config import VARIANTS as CACC_VARIANTS
+from nmpcbench.controllers.cacc.config import Config as CaccConfig
+from nmpcbench.controllers.cacc.config import resolve
+from nmpcbench.controllers.linearization import plant_horizon
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -66,12 +85,28 @@ SHIPPED = [("cart_pole", "stabilize"), ("cart_pole", "swingup"), ("van_de_vusse"
            ("quadruple_tank", "minphase"), ("quadruple_tank", "nonminphase"),
            ("bioreactor", "setpoint"), ("bioreactor", "unstable")]
 VARIANTS = ("paper", "minimal", "robust", "robust_blocked")
-CONTROLLERS: list[tuple[str, str, dict]] = (
+CONTROLLERS: list[tuple[str, str, dict | str]] = (
     [("nmpc", "nmpc", {}), ("pid", "pid", {}), ("lqr", "lqr", {}), ("mppi", "mppi", {}),
      ("pfmpc", "pfmpc", {})]
     + [(f"cacc/{v}", "cacc", {"variant": v}) for v in VARIANTS]
     + [(f"cacc/{v}/colony", "cacc", {"variant": v, "estimator": "colony"})
-       for v in ("minimal", "robust")])
+       for v in ("minimal", "robust")]
+    + [(f"cacc/{v}/old", "cacc", v) for v in VARIANTS])
+
+
+def old_cacc(variant: str, plant) -> dict:
+    """The CACC defaults on a plant without a Table 2 row before they were adapted to the plant
+    (main at 212e7c3), as explicit parameters: T_p the plant horizon capped at 16 steps, N
+    twice the search dimension of that horizon, sigma_v 5 % of the input range, l_max 10, the
+    variant's own control horizon (every input free but in robust_blocked) and prediction
+    noise."""
+    T_p = min(plant_horizon(plant, plant.dt), 16)
+    joint = resolve(CaccConfig(variant=variant), plant).mode == "joint"
+    D = (plant.n if joint else 0) + T_p * plant.nu
+    return {"variant": variant, "T_p": T_p, "N": int(np.clip(2 * D, 20, 100)), "l_max": 10,
+            "sigma_v": tuple(float(v) for v in 0.05 * (plant.u_max - plant.u_min)),
+            "T_c": "auto" if variant == "robust_blocked" else "full",
+            "prediction_noise": bool(CACC_VARIANTS[variant]["prediction_noise"])}
 
 
 def saturated_fraction(run, plant) -> float:
@@ -123,13 +158,14 @@ def plants(selection: list[str] | None, testonly: bool):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seed0", type=int, default=SEED0, help="first seed (held-out: >= 10000)")
     ap.add_argument("--plants", default="", help="comma-separated names or name:case")
     ap.add_argument("--controllers", default="", help="comma-separated row labels")
     ap.add_argument("--testonly", action="store_true", help="the test-only plants only")
     ap.add_argument("--name", default="run", help="the JSON is defaults_any_plant_NAME.json")
     add_output_args(ap, "defaults_any_plant.json")
     args = ap.parse_args()
-    seeds = list(range(SEED0, SEED0 + args.seeds))
+    seeds = list(range(args.seed0, args.seed0 + args.seeds))
     chosen = [c for c in args.controllers.split(",") if c]
     rows = []
     for label, plant in plants([p for p in args.plants.split(",") if p], args.testonly):
@@ -137,6 +173,8 @@ def main() -> None:
         for row, name, params in CONTROLLERS:
             if chosen and row not in chosen and row != "nmpc":
                 continue
+            if isinstance(params, str):  # a variant's old defaults, for this plant
+                params = old_cacc(params, plant)
             cell = run_cell(plant, name, params, seeds)
             ok = {s for s, kind in cell["per_seed"].items() if kind == "success"}
             if row == "nmpc":

@@ -14,8 +14,21 @@ from plants_testonly import TESTONLY, hot_process, inverted_pendulum, oscillator
 
 from nmpcbench.controllers.cacc.config import Config as CaccConfig
 from nmpcbench.controllers.cacc.config import resolve
-from nmpcbench.controllers.cacc.defaults import FALLBACK_ESTIMATOR, window_rank
-from nmpcbench.controllers.linearization import linearize, operating_point
+from nmpcbench.controllers.cacc.defaults import (
+    FALLBACK_ESTIMATOR,
+    L_MAX,
+    NOISE_SPREAD_BANDS,
+    SIGMA_V_BANDS,
+    SIGMA_V_FRACTION,
+    T_P_INTEGRATING,
+    T_P_MAX,
+    band_sensitivity,
+    control_horizon,
+    integrating,
+    noise_spread,
+    window_rank,
+)
+from nmpcbench.controllers.linearization import linearize, operating_point, plant_horizon
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop, make_problem
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -152,3 +165,83 @@ def test_a_saturating_default_warns_on_the_testonly_oscillator():
     line = cell_warning([recs[0]])
     assert line is not None and "LQR r=1 on oscillator" in line and "failed 1 of 1" in line
     assert cell_warning([recs[1]]) is None
+
+
+def test_cacc_walk_moves_a_controlled_state_at_most_one_band_over_the_horizon(plant):
+    st = resolve(CaccConfig(), plant)
+    per_band = band_sensitivity(plant, plant.dt, st.T_p)
+    sigma = np.asarray(st.sigma_v, dtype=float)
+    span = plant.u_max - plant.u_min
+    assert np.all(sigma <= SIGMA_V_FRACTION * span * (1 + 1e-12))
+    assert np.all(sigma * per_band <= SIGMA_V_BANDS * (1 + 1e-9))
+    # on every test-only plant the band binds, not the range: a step of the walk held over the
+    # horizon moves the controlled state exactly SIGMA_V_BANDS bands
+    assert np.allclose(sigma * per_band, SIGMA_V_BANDS, rtol=1e-9)
+    # the linearization's step response, by hand for the hot process: one kW held for T_p
+    # steps cools the temperature by more than a band, so sigma_v is far below 5 % of 400 kW
+    if plant.name == "hot_process":
+        assert 0.5 < sigma[0] < 2.0 < SIGMA_V_FRACTION * span[0]
+
+
+def test_band_sensitivity_is_the_models_step_response_in_bands(plant):
+    """Independent of the Jacobians: a small input step held over T_p samples, propagated by
+    finite differences of the discrete model about (x_hat0, u0), dx(k+1) = F(x_hat0 + dx(k),
+    u0 + du) - F(x_hat0, u0), in bands of the controlled states."""
+    T_p, du = 16, 1e-6 * float(plant.u_max[0] - plant.u_min[0])
+    model, idx = plant.discretize(plant.dt), list(plant.reference.indices)
+    w0 = np.zeros(model.nw)
+    F0 = np.asarray(model.F(plant.x_hat0, plant.u0, w0), dtype=float).ravel()
+    dx, worst = np.zeros(plant.n), 0.0
+    for _ in range(T_p):
+        dx = np.asarray(model.F(plant.x_hat0 + dx, plant.u0 + du, w0), dtype=float).ravel() - F0
+        worst = max(worst, float(np.max(np.abs(dx[idx]) / np.asarray(plant.success_band))))
+    assert band_sensitivity(plant, plant.dt, T_p)[0] == pytest.approx(worst / du, rel=1e-3)
+
+
+def test_cacc_blocks_the_controls_on_plants_without_a_table2_row(plant):
+    for variant in ("paper", "minimal", "robust", "robust_blocked"):
+        st = resolve(CaccConfig(variant=variant), plant)
+        assert st.T_c == control_horizon(st.T_p, plant.nu) < st.T_p
+        assert st.l_max == L_MAX == 20
+        assert st.defaults_source.startswith("derived from the plant")
+    assert resolve(CaccConfig(variant="paper", T_c="full"), plant).T_c == st.T_p  # given wins
+
+
+def test_cacc_keeps_table2_and_the_variants_horizons_on_the_papers_plants():
+    cstr = create_plant("cstr", "6.5min")
+    for variant, T_c in (("paper", 10), ("minimal", 10), ("robust", 10), ("robust_blocked", 6)):
+        st = resolve(CaccConfig(variant=variant), cstr)
+        assert (st.T_p, st.T_c, st.sigma_v, st.l_max) == (10, T_c, 0.01, 10)
+        assert st.defaults_source == "Table 2 (the paper's problem)"
+
+
+def test_cacc_derives_a_long_horizon_where_the_plant_integrates_and_says_where_it_caps():
+    cart = create_plant("cart_pole", "stabilize")  # the cart: a double integrator
+    assert integrating(cart) and not any(integrating(make()) for make in TESTONLY.values())
+    st = resolve(CaccConfig(), cart)
+    assert st.T_p == T_P_INTEGRATING == 40 > plant_horizon(cart, cart.dt) == 26
+    assert "the plant integrates" in st.defaults_source
+    hot = resolve(CaccConfig(), hot_process())  # a 39-step plant horizon, capped at 16
+    assert hot.T_p == T_P_MAX and (f"capped at {T_P_MAX} of the plant's 39-step horizon"
+                                   in hot.defaults_source)
+    assert "capped" not in resolve(CaccConfig(), inverted_pendulum()).defaults_source
+
+
+def test_cacc_drops_the_prediction_noise_where_it_alone_spreads_the_state_over_the_band(plant):
+    st = resolve(CaccConfig(variant="paper"), plant)
+    spread = noise_spread(plant, plant.dt, st.T_p)
+    assert st.prediction_noise == (spread <= NOISE_SPREAD_BANDS)
+    assert f"prediction noise {'on' if st.prediction_noise else 'off'}" in st.defaults_source
+    # the hot process: 0.5 K per sample on an unstable temperature, a 2 K band
+    assert (plant.name == "hot_process") == (not st.prediction_noise)
+    if plant.name == "hot_process":  # about one band (1.06), the others at most 0.21
+        assert 0.9 < spread < 1.3
+    # given, and in the variants without prediction noise, the preset stays
+    assert resolve(CaccConfig(variant="paper", prediction_noise=True), plant).prediction_noise
+    assert not resolve(CaccConfig(variant="robust"), plant).prediction_noise
+    assert "prediction noise" not in resolve(CaccConfig(variant="robust"), plant).defaults_source
+
+
+def test_cacc_keeps_the_prediction_noise_on_the_papers_plants():
+    for name, case in (("cstr", "6.5min"), ("cart_spring", "6s")):
+        assert resolve(CaccConfig(variant="paper"), create_plant(name, case)).prediction_noise
