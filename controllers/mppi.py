@@ -24,8 +24,34 @@ input-rate cost plays its part); the horizon defaults to the paper's Table 2 T_p
 and to about two dominant time constants of the linearization elsewhere
 (:func:`nmpcbench.controllers.linearization.default_horizon`); the nominal sequence starts at
 ``u0``. Options beyond the plain algorithm: ``correlation`` (AR(1)-correlated perturbations
-along the horizon, smoother samples that search fewer effective dimensions) and ``iterations``
-(several sample-weight-update passes per step); both off by default.
+along the horizon, smoother samples that search fewer effective dimensions), ``iterations``
+(several sample-weight-update passes per step) and ``adapt`` (below); all off by default.
+
+Plants the paper's tables do not cover (``feedback = "auto"``, the default; issue 17, goal 5):
+the samples are corrections rolled out under an ancillary LQR law
+(:mod:`nmpcbench.controllers.ancillary`: LQR's design at each set point, Williams et al. 2018's
+MPPI with an ancillary controller), ``u = u_law(x) + U``, and one sample of every batch (the
+last, ``law_sample``) is the law itself: the correction that reproduces LQR at each step's set
+point. So the batch always holds the previous plan (sample 0), the law, and K - 2 perturbations
+of the plan. Why (``benchmarks/defaults_sampling_adaptive.py``, held-out seeds 10000-10009 on
+the three test-only plants of ``tests/plants_testonly.py``): the plain algorithm failed there
+on control, not estimation (with the true state as well: oscillator 5/5, inverted pendulum 3/5,
+hot process 0/5 on seeds 10000-10004), by bias and jitter of the error together; the weighted
+mean of open-loop samples of an unstable plant moves slowly in the directions the cost barely
+sees and carries sampling noise in the others. No fixed ``sigma`` fixes both (a smaller one
+wins the hot process and loses the others: ``benchmarks/defaults_sampling_noise.py``); with the
+law and its sample, 10/10 on each. Where no LQR law exists (no steady state reaches a set
+point, or the linearization is not stabilizable) ``auto`` falls back to the plain algorithm
+and ``describe()["feedback_used"]`` says why; ``feedback = "lqr"`` then refuses to build.
+On the paper's problems ``auto`` keeps the plain algorithm (as LQR's input-bound fit does), so
+their tables are unchanged. ``law_sample = None`` (default) means "with the law"; ``True``
+without the law makes the sample u_ss of each step's set point.
+
+``adapt`` (off by default): ``sigma`` per horizon step and input follows the weighted spread
+of the batch about its proposal, ``sigma <- (1 - adapt) sigma + adapt * spread``, bounded by
+``sigma_bounds`` (fractions of the input range), the covariance adaptation of CEM-style MPPI.
+Measured on the same seeds it did not add to the law (10/10 either way) and alone it fell short
+(hot process 5/10, inverted pendulum 8/10), so it stays an option.
 
 Constraints: the plant's state and output constraints (hard and soft alike) enter the cost
 through the shared engine's constraint term, linear in each predicted violation
@@ -38,14 +64,16 @@ keeps them.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
 from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.compute.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.compute.rollout import Rollout
+from nmpcbench.controllers.ancillary import lqr_law
 from nmpcbench.controllers.linearization import default_horizon
+from nmpcbench.controllers.paper import has_paper_row
 from nmpcbench.controllers.sampling import (
     effective_sample_size,
     full_shape,
@@ -56,6 +84,7 @@ from nmpcbench.controllers.sampling import (
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.core.objective import Objective, objective_entries, resolve
+from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
 from nmpcbench.plugins.validation import check_choices, in_range, integer, nonnegative, positive
@@ -76,7 +105,10 @@ class MPPI:
         fraction of each input's range; temperature relative to the batch's mean - min cost (or
         ``temperature_abs`` in cost units); q, r, effort unit-free
         (nmpcbench.plugins.weights); constraint_weight: the cost of a predicted violation
-        of one constraint scale per step."""
+        of one constraint scale per step; feedback: the ancillary LQR law ("auto": on plants
+        without a paper row, where one exists); law_sample: one sample is the law (None: with
+        the law); adapt: sigma follows the batch's weighted spread, within sigma_bounds
+        (fractions of the input range)."""
 
         samples: int = 200
         horizon: int | None = None
@@ -90,11 +122,15 @@ class MPPI:
         correlation: float = 0.0  # AR(1) coefficient of the perturbations along the horizon
         iterations: int = 1  # sample-weight-update passes per control step
         stabilizer: bool = False
+        feedback: Literal["auto", "lqr", "none"] = "auto"
+        law_sample: bool | None = None
         constraint_weight: float = 1e3
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
         eval_path: EvalPath = "auto"
         objective: str | dict | Objective | None = None  # instead of tracking (core.objective)
+        adapt: float = 0.0
+        sigma_bounds: tuple[float, float] = (0.003, 0.3)
 
         def __post_init__(self) -> None:
             integer("mppi", "samples", self.samples, "give the number of sampled sequences K "
@@ -118,7 +154,17 @@ class MPPI:
                         "the constraints)")
             integer("mppi", "iterations", self.iterations, "give the sample-weight-update "
                     "passes per control step")
-            check_choices(self, "mppi")
+            in_range("mppi", "adapt", self.adapt, "give the smoothing factor of the noise "
+                     "adaptation (0 = a fixed sigma)", 0, 1)
+            lo, hi = self.sigma_bounds
+            positive("mppi", "sigma_bounds", lo, "give (lowest, highest) sigma of the "
+                     "adaptation as fractions of the input range")
+            if not hi >= lo:
+                raise ConfigError(f"mppi: sigma_bounds = {list(self.sigma_bounds)} needs "
+                                  "lowest <= highest; give (lowest, highest)")
+            check_choices(self, "mppi", {"feedback": "'auto' uses an LQR law on plants "
+                                         "without a paper row where one exists, 'lqr' "
+                                         "always, 'none' never"})
 
     def __init__(self, config: Config | None = None) -> None:
         self.config = c = config or self.Config()
@@ -131,7 +177,11 @@ class MPPI:
         out = asdict(self.config)
         out.update(objective_entries(self.config.objective, self.objective))
         out.update(horizon_used=getattr(self, "Tp", None), eval_path_used=self.eval_path,
+                   feedback_used=getattr(self, "feedback_used", None),
+                   law_sample_used=getattr(self, "law_sample", None),
                    **self.estimating.describe())
+        if getattr(self, "law", None) is not None:
+            out["feedback_law"] = self.law.describe()
         return out
 
     def build(self, problem: Problem) -> None:
@@ -149,6 +199,15 @@ class MPPI:
         self.sigma = per_component(c.sigma, model.nu, "mppi: sigma") * (plant.u_max - plant.u_min)
         Q, R, S = physical_weights(plant, c.q, c.r, c.effort, "mppi")
         self.stab = plant.stabilizer if c.stabilizer else None
+        self.law, self.feedback_used = None, "plant stabilizer" if c.stabilizer else "none"
+        if not c.stabilizer and self._wants_feedback(plant):
+            self.law, why = lqr_law(problem, "mppi")
+            if self.law is not None:
+                self.stab, self.feedback_used = self.law.function, "lqr"
+            elif c.feedback == "lqr":
+                raise ConfigError(f"{why}; set feedback = 'none' (or 'auto')")
+            else:
+                self.feedback_used = f"none ({why})"
         self.objective = resolve(plant, c.objective, "mppi")
         self.rollout = Rollout(model, self.Tp, self.n_samples, shared_x0=True, stabilizer=self.stab,
                                path=c.eval_path, objective=self.objective)
@@ -168,6 +227,12 @@ class MPPI:
         self._eps = np.empty(shape)  # the perturbations, drawn in place
         self._sigma, self._lo, self._hi = (full_shape(a, shape) for a in (self.sigma, self.lo,
                                                                            self.hi))
+        du = plant.u_max - plant.u_min
+        self._sig_lo, self._sig_hi = c.sigma_bounds[0] * du, c.sigma_bounds[1] * du
+        self.law_sample = self.law is not None if c.law_sample is None else c.law_sample
+        self._u_ss = None  # the law sample's source without feedback: u_ss of each set point
+        if self.law_sample and self.law is None and self.stab is None:
+            self._u_ss = SteadyInputs.of(plant)
         self._lfilter = None
         if c.correlation > 0:  # here: scipy.signal takes ~1 s to import
             from scipy.signal import lfilter
@@ -181,6 +246,24 @@ class MPPI:
         self.u_applied = plant.u0.copy()
         self.u_dec = plant.u0 - (self._u_st(plant.x_hat0) if self.stab is not None else 0.0)
         self.plan = np.tile(self.u_dec, (self.Tp, 1))
+        self.sig = np.tile(self.sigma, (self.Tp, 1))  # (Tp, s): adapted with ``adapt``
+        self._sigma = full_shape(self.sig, self._eps.shape)
+
+    def _wants_feedback(self, plant) -> bool:
+        f = self.config.feedback
+        return f == "lqr" or (f == "auto" and not has_paper_row(plant.problem_id))
+
+    def _law_sample(self, out: np.ndarray, r: np.ndarray) -> None:
+        """The batch's law sample into ``out`` (Tp, s): with the LQR law, the correction that
+        reproduces LQR at each step's set point; without, u_ss of each step's set point (left
+        as the perturbed sample where u_ss is unknown)."""
+        r = r.reshape(self.Tp, -1)
+        if self.law is not None:
+            np.clip(self.law.corrections(r), self._lo[-1], self._hi[-1], out=out)
+        elif self._u_ss is not None:
+            u = self._u_ss.along(r)
+            if np.all(np.isfinite(u)):
+                np.clip(u, self._lo[-1], self._hi[-1], out=out)
 
     def _u_st(self, x_hat: np.ndarray) -> np.ndarray:
         return np.asarray(self.stab(x_hat, self.u_applied)).ravel()
@@ -202,15 +285,23 @@ class MPPI:
             if c.include_nominal:
                 eps[0] = 0.0
             np.clip(np.add(nominal, eps, out=ro.U), self._lo, self._hi, out=ro.U)  # 3. sample
+            if self.law_sample:
+                self._law_sample(ro.U[-1], ro.r)
             ro()                                                       # 4. roll out
             J = ro.J
             J_min = J.min()
             lam = c.temperature_abs or c.temperature * (float(J.mean() - J_min) + 1e-300)
             w = softmin_weights(J, lam, J_min)                         # 5. weight, update
+            if c.adapt > 0:  # the weighted spread about the proposal, per step and input
+                spread = np.sqrt(weighted_mean(w, (ro.U - nominal) ** 2))
+                self.sig = np.clip((1 - c.adapt) * self.sig + c.adapt * spread,
+                                   self._sig_lo, self._sig_hi)
+                self._sigma = full_shape(self.sig, self._eps.shape)
             nominal = weighted_mean(w, ro.U)
         self.plan = nominal
         self.u_dec = self.plan[0].copy()                               # 6. apply
         u = self.u_dec + (self._u_st(x_hat) if self.stab is not None else 0.0)
         self.u_applied = np.clip(u, self.plant.u_min, self.plant.u_max)
         return Step(u=self.u_applied.copy(), x_hat=x_hat,
-                    info={"J_min": float(J_min), "ess": effective_sample_size(w)})
+                    info={"J_min": float(J_min), "ess": effective_sample_size(w),
+                          "sigma": float(self.sig[0, 0])})

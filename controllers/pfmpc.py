@@ -53,7 +53,9 @@ import numpy as np
 from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.compute.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.compute.rollout import Rollout
+from nmpcbench.controllers.ancillary import lqr_law
 from nmpcbench.controllers.linearization import default_horizon
+from nmpcbench.controllers.paper import has_paper_row
 from nmpcbench.controllers.sampling import (
     effective_sample_size,
     full_shape,
@@ -63,8 +65,10 @@ from nmpcbench.controllers.sampling import (
     weighted_indices,
     weighted_mean,
 )
+from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import ParticleEstimator, Problem, Step
 from nmpcbench.core.objective import Objective, objective_entries, resolve
+from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.plugins.estimating import Estimating
 from nmpcbench.plugins.space import DeclaredSpace
 from nmpcbench.plugins.validation import check_choices, in_range, integer, nonnegative, positive
@@ -96,11 +100,13 @@ class PFMPC:
         constraint_weight: float = 1e3
         resample_threshold: float = 0.5
         carry_weights: bool = True
-        x0: Literal["particles", "mean"] = "particles"
+        x0: Literal["auto", "particles", "mean"] = "auto"
         estimator: str = "auto"
         estimator_params: dict = field(default_factory=dict)
         eval_path: EvalPath = "auto"
         objective: str | dict | Objective | None = None  # instead of tracking (core.objective)
+        feedback: Literal["auto", "lqr", "none"] = "auto"
+        law_particle: bool | None = None
 
         def __post_init__(self) -> None:
             integer("pfmpc", "particles", self.particles, "give the number of control "
@@ -133,7 +139,12 @@ class PFMPC:
         out = asdict(self.config)
         out.update(objective_entries(self.config.objective, self.objective))
         out.update(horizon_used=getattr(self, "Tp", None), eval_path_used=self.eval_path,
-                   x0_used=getattr(self, "x0_mode", None), **self.estimating.describe())
+                   x0_used=getattr(self, "x0_mode", None),
+                   feedback_used=getattr(self, "feedback_used", None),
+                   law_particle_used=getattr(self, "law_particle", None),
+                   **self.estimating.describe())
+        if getattr(self, "law", None) is not None:
+            out["feedback_law"] = self.law.describe()
         return out
 
     def build(self, problem: Problem) -> None:
@@ -152,10 +163,20 @@ class PFMPC:
         self.needs_true_state = self.estimating.needs_true_state
         est = self.estimating.estimator
         self.cloud_of = est if isinstance(est, ParticleEstimator) else None
-        self.x0_mode = "particles" if c.x0 == "particles" and self.cloud_of else "mean"
         self.objective = resolve(plant, c.objective, "pfmpc")
+        self.law, self.feedback_used = None, "none"
+        if c.feedback == "lqr" or (c.feedback == "auto" and not has_paper_row(plant.problem_id)):
+            self.law, why = lqr_law(problem, "pfmpc")
+            if self.law is None and c.feedback == "lqr":
+                raise ConfigError(f"{why}; set feedback = 'none' (or 'auto')")
+            self.feedback_used = "lqr" if self.law is not None else f"none ({why})"
+        self.law_particle = (self.law is not None if c.law_particle is None
+                             else c.law_particle)
+        x0 = c.x0 if c.x0 != "auto" else ("mean" if self.law is not None else "particles")
+        self.x0_mode = "particles" if x0 == "particles" and self.cloud_of else "mean"
+        stab = self.law.function if self.law is not None else None
         self.rollout = Rollout(model, self.Tp, self.n_particles, shared_x0=self.x0_mode == "mean",
-                               path=c.eval_path, objective=self.objective)
+                               path=c.eval_path, objective=self.objective, stabilizer=stab)
         ro = self.ro = self.rollout.bind()
         self.eval_path = ro.path
         ro.q_track[...], ro.r_rate[...], ro.r_effort[...] = Q, R, 0.0
@@ -164,14 +185,42 @@ class PFMPC:
         self.U = ro.U  # the control particles live in the rollout's input (n_particles, Tp, s)
         self._v = np.empty_like(self.U)  # the random-walk steps, drawn in place
         self._start = np.empty_like(self.U)  # the shifted particles
+        lo, hi = plant.u_min, plant.u_max
+        if self.law is not None:  # the particles are corrections on top of the law: +- range
+            lo, hi = plant.u_min - plant.u_max, plant.u_max - plant.u_min
         self._sigma_v, self._u_min, self._u_max = (
-            full_shape(a, self.U.shape) for a in (self.sigma_v, plant.u_min, plant.u_max))
+            full_shape(a, self.U.shape) for a in (self.sigma_v, lo, hi))
+        self._u_ss = (SteadyInputs.of(plant) if self.law_particle and self.law is None
+                      else None)
 
     def reset(self, rng: np.random.Generator) -> None:
         self.estimating.reset(rng)
         self.rng = rng
         self.logw = np.full(self.n_particles, -np.log(self.n_particles))
         self.u_applied = self.plant.u0.copy()
+        self.u_dec = self.u_applied.copy()
+
+    def _u_law(self, x_hat: np.ndarray) -> np.ndarray:
+        """The feedback law's input at ``x_hat`` (0 without feedback)."""
+        if self.law is None:
+            return np.zeros_like(self.u_applied)
+        return np.asarray(self.law.function(x_hat, self.u_applied)).ravel()
+
+    def _law_particle(self, r: np.ndarray) -> None:
+        """The last particle becomes the law's sequence (with the LQR law: the correction that
+        reproduces LQR at each step's set point; without: u_ss of each step's set point, kept
+        where u_ss is unknown), with the mean prior weight."""
+        r = r.reshape(self.Tp, -1)
+        if self.law is not None:
+            seq = self.law.corrections(r)
+        elif self._u_ss is not None:
+            seq = self._u_ss.along(r)
+            if not np.all(np.isfinite(seq)):
+                return
+        else:
+            return
+        np.clip(seq, self._u_min[-1], self._u_max[-1], out=self.U[-1])
+        self.logw[-1] = -np.log(self.n_particles)
 
     def _diffuse(self, start: np.ndarray) -> None:
         """Random-walk time update of every particle (eqs. 7 and 10) and clipping."""
@@ -189,7 +238,7 @@ class PFMPC:
         c, ro = self.config, self.ro
         x_hat = self.estimating.update(k, y, self.u_applied)             # state filter
         if k == 0:                                                       # 1. time update
-            self._diffuse(np.broadcast_to(self.plant.u0, self.U.shape))
+            self._diffuse(np.broadcast_to(self.plant.u0 - self._u_law(x_hat), self.U.shape))
         else:
             self._diffuse(shift(self.U, axis=1, out=self._start))
         if not c.carry_weights:
@@ -198,13 +247,17 @@ class PFMPC:
             ro.x0[...] = x_hat
         else:
             self._state_particles(out=ro.x0)
-        ro.u_prev[...] = self.u_applied                                  # (ro.U is self.U)
+        ro.u_prev[...] = self.u_dec                                      # (ro.U is self.U)
         ro.ua_prev[...] = self.u_applied
         ro.r[...] = self.problem.reference_window(k + 1, self.Tp, now=k)
+        if self.law_particle:
+            self._law_particle(ro.r)
         ro()
         w = normalized_weights(self.logw - ro.J / (2 * c.tau))
         plan = weighted_mean(w, self.U)                                  # 3. estimate
-        self.u_applied = np.clip(plan[0], self.plant.u_min, self.plant.u_max)
+        self.u_dec = plan[0].copy()
+        self.u_applied = np.clip(self.u_dec + self._u_law(x_hat), self.plant.u_min,
+                                 self.plant.u_max)
         ess = effective_sample_size(w)
         if ess < c.resample_threshold * self.n_particles:                # 4. resample
             self.U[...] = self.U[systematic(self.rng, w)]
