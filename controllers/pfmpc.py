@@ -20,8 +20,8 @@ Control filter, one step (``PFMPC.step``), all particles as one batch:
    ``resample_threshold * particles``.
 
 Choices the source leaves open (documented, overridable):
-- Initial states of the control rollouts (``x0``): ``"particles"`` (default when the state
-  estimator exposes a weighted cloud, the
+- Initial states of the control rollouts (``x0``): ``"particles"`` (the ``auto`` default
+  without the LQR law, when the state estimator exposes a weighted cloud, the
   :class:`~nmpcbench.core.interfaces.ParticleEstimator` protocol): control particle i is rolled
   out from a state particle drawn from the state filter's weighted cloud, so the weights
   estimate the *expected* cost over the state uncertainty; ``"mean"``: all from ``x_hat``.
@@ -29,6 +29,20 @@ Choices the source leaves open (documented, overridable):
   ``particles = 200`` (the same sample budget as MPPI's K and CACC's N x l_max on the CSTR);
   horizon: the paper's Table 2 T_p on its problems, about two dominant time constants of the
   linearization elsewhere (:func:`nmpcbench.controllers.linearization.default_horizon`).
+- Plants the paper's tables do not cover (``feedback = "auto"``, the default; issue 17, goal
+  5): as MPPI's (``controllers/mppi.py``), the particles are corrections rolled out under the
+  ancillary LQR law of :mod:`nmpcbench.controllers.ancillary`, ``u = u_law(x_hat) + U``, one
+  particle of every step (the last, ``law_particle``, with the mean prior weight) is the law
+  itself, and the rollouts start from ``x_hat`` (``x0 = "auto"`` -> ``"mean"``; ``"particles"``
+  without the law). Chosen on held-out seeds 10000-10009 of the test-only plants
+  (``benchmarks/defaults_sampling_adaptive.py``): the plain filter succeeded in 1/10
+  (oscillator), 0/10 (inverted pendulum, every run diverged) and 0/10 (hot process, ESS ~1:
+  the input is one particle's, jitter 2.8 bands); the law with its particle in 10/10, 10/10
+  and, rolled out from ``x_hat`` (from the state particles: 0/10, their spread through the
+  unstable mode dominates the cost), 10/10; on the cart-pole (stabilize, seeds 10000-10002)
+  the rollouts from ``x_hat`` fell short (0/3 against 3/3 from the particles). Where no LQR
+  law exists ``auto`` keeps the plain filter and ``describe()["feedback_used"]`` says why; on
+  the paper's problems ``auto`` keeps it too, so their tables are unchanged.
 - Weights carry over between steps (sequential importance sampling); the shift changes what a
   particle means, so carrying them is a choice: ``carry_weights = False`` restarts from equal
   weights every step.
@@ -89,7 +103,10 @@ class PFMPC:
         plant); sigma_v: the random-walk std as a fraction of each input's range per step; q, r
         unit-free (nmpcbench.plugins.weights); tau: likelihood temperature (1 = reference
         noise of one success band); constraint_weight: the cost of a predicted violation of one
-        constraint scale per step."""
+        constraint scale per step; feedback: the ancillary LQR law ("auto": on plants without
+        a paper row, where one exists); law_particle: one particle is the law (None: with the
+        law); x0: the rollouts' initial states ("auto": x_hat with the law, the state
+        particles without)."""
 
         particles: int = 200
         horizon: int | None = None
