@@ -23,7 +23,9 @@ each plant:
 No value is best on all three: a smaller MPPI sigma wins the hot process (0 -> 3) and loses
 the oscillator (5 -> 2) and the pendulum (3 -> 0); PF-MPC's 0.005 wins the oscillator only.
 So the defaults stay: a plant-independent sampling noise that meets the >= 80 % goal on
-these plants does not exist in this sweep.
+these plants does not exist in this sweep. (What does: the ancillary LQR law and its sample,
+the defaults since, on plants without a paper row: ``benchmarks/defaults_sampling_adaptive.py``;
+this script's cells now run with those defaults, so its recorded JSON is the plain algorithms'.)
 """
 
 from __future__ import annotations
