@@ -4,11 +4,12 @@ the plant: the README's first-order tank and a non-linear, open-loop-unstable pe
 
 Measured with defaults (seeds 0-4; the README's tank / the pendulum, successes by the plant's
 band): NMPC 5/5 and 5/5, PID 5/5 and 5/5, LQR 5/5 and 5/5; steady 5/5 and diverged; hold
-off-target and diverged; MPPI 5/5 and 1/5; PF-MPC 5/5 and 3/5; CACC (paper variant) 0/5 and
+off-target and diverged; MPPI 5/5 and 1/5, PF-MPC 5/5 and 3/5 as plain algorithms, 5/5 and
+5/5 each on their default LQR law (controllers/ancillary.py); CACC (paper variant) 0/5 and
 diverged (since its default falls back to an EKF where the colony's one-sample innovation does
 not see every state, the pendulum's rate: off target in 5/5 instead of diverged). The test
 requires what must hold (NMPC, PID and LQR regulate both, the baselines behave as their
-definition says) on two seeds, that MPPI and PF-MPC regulate the tank, that CACC's default
+definition says) on two seeds, that MPPI and PF-MPC regulate both, that CACC's default
 estimator falls back to an EKF on the pendulum and keeps it from diverging, and that every
 controller's inputs stay finite.
 """
@@ -57,7 +58,7 @@ def test_every_controller_runs_with_defaults(plant, name):
         assert outcomes == (["off_target"] * 2 if plant.name == "tank" else ["diverged"] * 2)
     if name == "steady":  # exact steady input: the stable tank settles, the pendulum falls
         assert outcomes == (["success"] * 2 if plant.name == "tank" else ["diverged"] * 2)
-    if name in ("mppi", "pfmpc") and plant.name == "tank":  # 5/5 on seeds 0-4 (docstring)
+    if name in ("mppi", "pfmpc"):  # 5/5 on seeds 0-4 on both (docstring)
         assert outcomes == ["success", "success"], outcomes
     if name == "cacc":
         # the colony estimates the tank's one state itself; the pendulum's rate is not seen

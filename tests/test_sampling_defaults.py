@@ -78,6 +78,15 @@ def test_mppi_batch_holds_the_plan_and_the_law():
     assert not np.array_equal(ro.U[1], ro.U[0])  # the others are perturbed
 
 
+def test_mppi_law_sample_without_the_law_is_u_ss():
+    plant = hot_process()
+    ctrl = create_controller("mppi", {"feedback": "none", "law_sample": True})
+    simulate(plant, ctrl, SEEDS[0], duration=3 * plant.dt)
+    u_ss = operating_point(plant, np.asarray(plant.reference.values[0]))[1]
+    assert ctrl.law is None and ctrl.describe()["law_sample_used"] is True
+    assert np.allclose(ctrl.ro.U[-1], np.tile(u_ss, (ctrl.Tp, 1)))
+
+
 @pytest.mark.parametrize("name", ["mppi", "pfmpc"])
 def test_defaults_succeed_on_the_hot_process_where_the_plain_ones_fail(name):
     plant = hot_process()
