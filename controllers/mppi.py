@@ -45,7 +45,11 @@ point, or the linearization is not stabilizable) ``auto`` falls back to the plai
 and ``describe()["feedback_used"]`` says why; ``feedback = "lqr"`` then refuses to build.
 On the paper's problems ``auto`` keeps the plain algorithm (as LQR's input-bound fit does), so
 their tables are unchanged. ``law_sample = None`` (default) means "with the law"; ``True``
-without the law makes the sample u_ss of each step's set point.
+without the law makes the sample u_ss of each step's set point. The plant's own stabilizer
+(``stabilizer = true``) takes precedence over the law. Cost: the law is designed once at build
+(one steady-state solve and one ``dlqr`` per set point); a step took 1.5x the plain one's
+median time (0.53 against 0.35 ms on the test-only plants, K = 200, loaded machine), the
+rollout evaluating the law at every predicted step.
 
 ``adapt`` (off by default): ``sigma`` per horizon step and input follows the weighted spread
 of the batch about its proposal, ``sigma <- (1 - adapt) sigma + adapt * spread``, bounded by
