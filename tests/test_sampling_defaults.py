@@ -118,3 +118,11 @@ def test_mppi_adapted_sigma_stays_in_its_bounds():
 def test_bad_options(name, params, match):
     with pytest.raises(ConfigError, match=match):
         create_controller(name, params)
+
+
+@pytest.mark.parametrize("name", ["mppi", "pfmpc"])
+def test_deterministic_on_the_law(name):
+    plant = inverted_pendulum()
+    a, b, c = (simulate(plant, create_controller(name), seed, duration=1.0)
+               for seed in (SEEDS[0], SEEDS[0], SEEDS[1]))
+    assert np.array_equal(a.u, b.u) and not np.array_equal(a.u, c.u)
