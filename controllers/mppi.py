@@ -306,6 +306,7 @@ class MPPI:
         self.u_dec = self.plan[0].copy()                               # 6. apply
         u = self.u_dec + (self._u_st(x_hat) if self.stab is not None else 0.0)
         self.u_applied = np.clip(u, self.plant.u_min, self.plant.u_max)
-        return Step(u=self.u_applied.copy(), x_hat=x_hat,
-                    info={"J_min": float(J_min), "ess": effective_sample_size(w),
-                          "sigma": float(self.sig[0, 0])})
+        info = {"J_min": float(J_min), "ess": effective_sample_size(w)}
+        if c.adapt > 0:  # the adapted sigma of the first step and input (input units)
+            info["sigma"] = float(self.sig[0, 0])
+        return Step(u=self.u_applied.copy(), x_hat=x_hat, info=info)

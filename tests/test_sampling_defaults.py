@@ -105,7 +105,8 @@ def test_mppi_adapted_sigma_stays_in_its_bounds():
     assert np.all(sig >= 0.01 - 1e-12) and np.all(sig <= 0.05 + 1e-12)
     assert sig[-1] < 0.1  # left the fixed 0.1 at once: the bound applies from the first step
     fixed = simulate(plant, create_controller("mppi"), SEEDS[0], duration=10.0)
-    assert np.allclose([i["sigma"] for i in fixed.info], 0.1 * 400.0)
+    assert all("sigma" not in i for i in fixed.info)  # the fixed sigma is not recorded
+    assert np.allclose(create_controller("mppi").config.sigma, 0.1)
 
 
 @pytest.mark.parametrize("name,params,match", [
