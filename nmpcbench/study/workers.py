@@ -4,9 +4,9 @@
 in every worker, so ``run_study(..., workers=2)`` from a script without an
 ``if __name__ == "__main__":`` guard re-runs the script in each worker (and ends in
 ``BrokenProcessPool``); fork is unsafe with threads. These workers instead start as
-``python -P -m nmpcbench.study.workers``: a clean interpreter with the parent's ``sys.path``, which
-imports nothing of the caller (``-P``: nor anything of the working directory before it has the
-parent's path). They work the same from a script, a notebook or the CLI.
+``python -P -m nmpcbench.study.worker_main``: a clean interpreter with the parent's
+``sys.path``, which imports nothing of the caller (``-P``: nor anything of the working
+directory before it has the parent's path). They work the same from a script, a notebook or the CLI.
 
 Protocol: the parent listens on a local socket (``multiprocessing.connection``, authenticated
 with a random key sent on the worker's stdin); each worker connects, receives the parent's
@@ -64,7 +64,7 @@ class _Worker:
         self.proc = subprocess.Popen(
             # -P: the working directory is not put first on sys.path, so a folder holding
             # another `nmpcbench` cannot shadow the installed package
-            [sys.executable, "-P", "-m", "nmpcbench.study.workers", repr(listener.address)],
+            [sys.executable, "-P", "-m", "nmpcbench.study.worker_main", repr(listener.address)],
             stdin=subprocess.PIPE, env=_worker_env())
         assert self.proc.stdin is not None
         self.proc.stdin.write(key.hex().encode() + b"\n")
@@ -218,7 +218,8 @@ def _die_with_parent() -> None:
         pass
 
 
-def _serve(address: Any, key: bytes) -> None:
+def serve(address: Any, key: bytes) -> None:
+    """A worker's loop (:mod:`nmpcbench.study.worker_main`): connect, then evaluate tasks."""
     _die_with_parent()
     conn = Client(address, authkey=key)
     path, fn_name = conn.recv()
@@ -241,15 +242,3 @@ def _serve(address: Any, key: bytes) -> None:
         conn.send((index, answer))
     conn.close()
 
-
-if __name__ == "__main__":
-    import ast
-
-    _key = bytes.fromhex(sys.stdin.readline().strip())
-    try:
-        _serve(ast.literal_eval(sys.argv[1]), _key)
-    except (KeyboardInterrupt, EOFError, BrokenPipeError, ConnectionResetError):
-        pass
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)  # skip interpreter teardown (CasADi plugins), nothing is left to flush
