@@ -36,7 +36,8 @@ median, p95 and max per loop and the ratio of medians do-mpc / ours, wall and CP
 the steadier one on a loaded machine). Every configuration of ``--configs`` is one more of
 our loops in the rotation (``CONFIGS``); ``before`` is the default path before the screening
 solve moved to qrqp and the NLP's subexpressions were shared (``solvers.shared_nlp``),
-``no-cse`` the defaults without the sharing.
+``no-cse`` the defaults without the sharing, ``ad-casadi`` the defaults with CasADi's own
+choice of AD mode for the SQP's Jacobian (the default before ``jacobian = "auto"``).
 """
 
 from __future__ import annotations
@@ -81,6 +82,9 @@ CONFIGS = {
     # the defaults before: screening on HPIPM, the NLP's subexpressions not shared (PLAIN_NLP)
     "before": {"screen_qp_solver": "hpipm"},
     "no-cse": {},  # the defaults, the NLP's subexpressions not shared
+    # the defaults with CasADi's own AD mode for the SQP's Jacobian (forward here), the
+    # default before jacobian = "auto" (solvers.jacobian_mode)
+    "ad-casadi": {"jacobian": "casadi"},
 }
 #: configurations built on the NLP as the OCP gives it (solvers.shared_nlp switched off)
 PLAIN_NLP = {"before", "no-cse"}

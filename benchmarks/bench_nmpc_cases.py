@@ -74,6 +74,7 @@ STUDY_PARAMS = {"cartpole-swing": {"solver": "fatrop"}, "qt-nonmin": {"solver": 
                 "bio-unst": {"solver": "fatrop"}}
 CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
     "default": {},  # the controller's defaults, whatever they are
+    "ad-casadi": {"jacobian": "casadi"},  # CasADi's AD mode for the SQP's Jacobian (before)
     "study": {},  # the defaults and the study's solver (STUDY_PARAMS)
     "exact-retry": {"retry": "exact-ipopt"},  # GN SQP, then exact-Hessian SQP, then IPOPT
     "exact-retry-15": {"retry": "exact-ipopt", "max_iter": 15},

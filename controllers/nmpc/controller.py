@@ -140,7 +140,8 @@ class NMPC:
         ``retry`` and ``stats``: :mod:`nmpcbench.controllers.nmpc.solvers` and the module
         docstring; ``constraints``, ``constraint_weight`` (rho of the L1 penalty per constraint
         scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring;
-        ``screen_qp_solver``: the screening solve's QP solver (``"same"``: ``qp_solver``).
+        ``screen_qp_solver``: the screening solve's QP solver (``"same"``: ``qp_solver``);
+        ``jacobian``: the AD mode of the SQP's constraint Jacobian (:mod:`.solvers`).
         ``robust``: ``{ parameters = { name = [values, nominal first] }, horizon = 1, solver =
         "sqp" | "ipopt" }``, multi-stage robust NMPC (:mod:`.multistage`); None: nominal."""
 
@@ -159,6 +160,7 @@ class NMPC:
         hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
         scaling: Literal["box", "none"] = "box"
         dual_tol: Literal["absolute", "scaled"] = "scaled"
+        jacobian: Literal["auto", "casadi", "forward", "reverse"] = "auto"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "exact-ipopt", "none"] = "ipopt"
@@ -241,11 +243,13 @@ class NMPC:
         self.hessian = c.hessian if ocp.least_squares else "exact"
         max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
         primary = make_solver(ocp, solver, qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats, self.hessian, c.dual_tol, c.eval_path)
+                              c.solver_options, c.stats, self.hessian, c.dual_tol, c.eval_path,
+                              c.jacobian)
         retry = []
         if c.retry == "exact-ipopt" and solver == "sqp" and self.hessian != "exact":
             retry.append(make_solver(ocp, "sqp", qp_solver, max_iter, c.tol, warm,
-                                     c.solver_options, "always", "exact", c.dual_tol))
+                                     c.solver_options, "always", "exact", c.dual_tol,
+                                     jacobian=c.jacobian))
         if c.retry != "none" and solver != "ipopt":
             retry.append(make_solver(ocp, "ipopt", qp_solver, c.max_iter or MAX_ITER["ipopt"],
                                      c.tol, warm))
@@ -253,7 +257,7 @@ class NMPC:
         screen_qp = qp_solver if c.screen_qp_solver == "same" else c.screen_qp_solver
         screen = None if red is None else (red, make_solver(
             red.ocp, solver, screen_qp, max_iter, c.tol, warm, c.solver_options,
-            c.stats, self.hessian, c.dual_tol, c.eval_path))
+            c.stats, self.hessian, c.dual_tol, c.eval_path, c.jacobian))
         self.solver = primary.fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state

@@ -31,6 +31,17 @@ ocp.cost_scale`` (``tol_pr`` stays ``tol``).
 Every solver gets the NLP with its common subexpressions shared (:func:`shared_nlp`): the same
 numbers, a smaller Jacobian where the model repeats itself (RK4).
 
+``jacobian`` (sqp, rti): how CasADi's algorithmic differentiation builds the constraint
+Jacobian of the SQP's ``nlp_jac_fg`` (:func:`jacobian_mode`). ``"auto"`` (default) builds it in
+forward and in reverse mode and takes the one with fewer instructions (CasADi's own choice where
+they tie); ``"casadi"`` leaves the choice to CasADi's heuristic (forward on every OCP here);
+``"forward"``, ``"reverse"`` force one. The multiple-shooting gaps ``z_{i+1} - phi(z_i, w_i)``
+have as many rows per stage as z has entries, but ``phi`` depends on u(k+i-1) and the rate w_i
+through their sum only, so forward mode pushes ``n + 2 nu`` directions per stage through the
+model and reverse mode ``n`` (plus the trivial input rows): on do-mpc's CSTR (RK4 x 2, horizon
+20) 65.9 k -> 42.1 k instructions, the Jacobian's time -36 %. The same derivatives to rounding
+(1e-14 on that OCP).
+
 A solve is *accepted* when the solver reports success (IPOPT: also "solved to acceptable
 level"; RTI: its single QP step succeeded) and the result is finite; otherwise the controller
 falls back (see :mod:`nmpcbench.controllers.nmpc.chain`). SQP's
@@ -62,6 +73,9 @@ from nmpcbench.controllers.nmpc.ocp import Ocp, gauss_newton_hessian
 SOLVERS = ("ipopt", "sqp", "rti", "fatrop")
 QP_SOLVERS = ("qrqp", "osqp", "qpoases", "hpipm")
 HESSIANS = ("exact", "gauss-newton")
+JACOBIANS = ("auto", "casadi", "forward", "reverse")
+#: SX's ``ad_weight`` of each forced mode (0: forward, 1: reverse)
+_AD_WEIGHT = {"forward": 0.0, "reverse": 1.0}
 
 _IPOPT_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 _RTI_OK = {"Solve_Succeeded", "Maximum_Iterations_Exceeded"}
@@ -107,7 +121,7 @@ def _qp_options(qp_solver: str, ocp: Ocp) -> dict[str, Any]:
 def make_solver(
     ocp: Ocp, solver: str, qp_solver: str, max_iter: int, tol: float, warm: bool,
     extra: dict[str, Any] | None = None, stats: str = "always", hessian: str = "exact",
-    dual_tol: str = "absolute", eval_path: str = "interpreted",
+    dual_tol: str = "absolute", eval_path: str = "interpreted", jacobian: str = "casadi",
 ) -> NlpSolver:
     """The CasADi ``nlpsol`` ``solver`` for ``ocp`` (see the module docstring).
 
@@ -126,8 +140,11 @@ def make_solver(
             ocp.cost_scale``; module docstring).
         eval_path: how the solver evaluates the NLP's functions: ``"interpreted"`` (CasADi's
             virtual machine), ``"compiled"`` or ``"auto"`` (:func:`compiled_nlpsol`).
+        jacobian: one of :data:`JACOBIANS`, the AD mode of the constraint Jacobian (sqp, rti;
+            module docstring, :func:`jacobian_mode`).
     """
     extra = dict(extra or {})
+    nlp = shared_nlp(ocp.nlp)
     raises = stats == "on_failure" and solver in ("sqp", "fatrop")
     base: dict[str, Any] = {"print_time": False, "error_on_fail": raises}
     if hessian == "gauss-newton" and solver in ("sqp", "rti"):  # fatrop takes no hess_lag
@@ -140,7 +157,7 @@ def make_solver(
                          warm_start_bound_push=1e-6, warm_start_mult_bound_push=1e-6,
                          warm_start_slack_bound_push=1e-6)
         ipopt.update(extra.pop("ipopt", {}))
-        fn = _nlpsol("nmpc_ipopt", "ipopt", ocp, {**base, "ipopt": ipopt, **extra}, eval_path)
+        fn = _nlpsol("nmpc_ipopt", "ipopt", nlp, ocp, {**base, "ipopt": ipopt, **extra}, eval_path)
         return NlpSolver("ipopt", fn, lambda st: st.get("return_status") in _IPOPT_OK)
     if solver == "fatrop":
         fatrop: dict[str, Any] = {"print_level": 0, "max_iter": int(max_iter), "tol": tol}
@@ -149,7 +166,7 @@ def make_solver(
         fatrop.update(extra.pop("fatrop", {}))
         opts = {**base, "structure_detection": "manual", **ocp.structure, "fatrop": fatrop,
                 **extra}
-        fn = _nlpsol("nmpc_fatrop", "fatrop", ocp, opts, eval_path)
+        fn = _nlpsol("nmpc_fatrop", "fatrop", nlp, ocp, opts, eval_path)
         return NlpSolver("fatrop", fn, lambda st: bool(st.get("success")), raises)
     qp_opts = _qp_options(qp_solver, ocp)
     for key, value in extra.pop("qpsol_options", {}).items():  # merged, a level deep
@@ -161,14 +178,44 @@ def make_solver(
         "tol_du": tol * ocp.cost_scale if dual_tol == "scaled" else tol,
         "print_header": False, "print_iteration": False, "print_status": False,
         "convexify_strategy": "none",
+        **_jacobian_options(jacobian_mode(nlp, jacobian)),
         **extra,
     }
     if solver == "rti":
         opts["min_iter"] = 1
-    fn = _nlpsol(f"nmpc_{solver}_{qp_solver}", "sqpmethod", ocp, opts, eval_path)
+    fn = _nlpsol(f"nmpc_{solver}_{qp_solver}", "sqpmethod", nlp, ocp, opts, eval_path)
     if solver == "rti":
         return NlpSolver("rti", fn, lambda st: st.get("return_status") in _RTI_OK)
     return NlpSolver("sqp", fn, lambda st: bool(st.get("success")), raises, stall_tol=tol)
+
+
+def jacobian_mode(nlp: dict[str, Any], mode: str = "auto") -> str:
+    """The AD mode of the constraint Jacobian for ``nlp`` (``{"x", "p", "f", "g"}``): ``mode``
+    itself unless ``"auto"``; then ``"reverse"`` where reverse mode builds the Jacobian (of
+    the graph the solver gets, :func:`shared_nlp`) in fewer instructions than forward mode, else
+    ``"casadi"`` (module docstring). Builds both Jacobians once: ~0.1 s of CPU on the largest
+    shipped OCP."""
+    if mode != "auto":
+        return mode
+    if not isinstance(nlp["g"], ca.SX):
+        return "casadi"
+    fn = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["g"]], ["x", "p"], ["g"])
+    size = {m: fn.factory(f"jac_{m}", ["x", "p"], ["jac:g:x"], {},
+                          _ad_options(m)).n_instructions() for m in _AD_WEIGHT}
+    return "reverse" if size["reverse"] < size["forward"] else "casadi"
+
+
+def _ad_options(mode: str) -> dict[str, Any]:
+    """The Jacobian's options (CasADi's ``factory``) that force ``mode`` (none: CasADi's)."""
+    if mode == "casadi":
+        return {}
+    return {"helper_options": {"ad_weight": _AD_WEIGHT[mode]}}
+
+
+def _jacobian_options(mode: str) -> dict[str, Any]:
+    """``sqpmethod``'s options that build its ``nlp_jac_fg`` in ``mode``."""
+    ad = _ad_options(mode)
+    return {"specific_options": {"nlp_jac_fg": ad}} if ad else {}
 
 
 def shared_nlp(nlp: dict[str, Any]) -> dict[str, Any]:
@@ -187,9 +234,10 @@ def shared_nlp(nlp: dict[str, Any]) -> dict[str, Any]:
     return {**nlp, "f": ca.cse(nlp["f"]), "g": ca.cse(nlp["g"])}
 
 
-def _nlpsol(name: str, plugin: str, ocp: Ocp, opts: dict[str, Any],
+def _nlpsol(name: str, plugin: str, nlp: dict[str, Any], ocp: Ocp, opts: dict[str, Any],
             eval_path: str) -> ca.Function:
-    fn = ca.nlpsol(name, plugin, shared_nlp(ocp.nlp), opts)
+    """``nlpsol`` of ``nlp`` (``ocp``'s, shared: :func:`shared_nlp`), compiled or not."""
+    fn = ca.nlpsol(name, plugin, nlp, opts)
     return fn if eval_path == "interpreted" else compiled_nlpsol(fn, plugin, ocp, opts,
                                                                  eval_path)
 
@@ -217,6 +265,7 @@ def compiled_nlpsol(fn: ca.Function, plugin: str, ocp: Ocp, opts: dict[str, Any]
     lib = compile_library(f"nmpc_{plugin}_nlp", fns, path, ("-O1", "-fPIC", "-shared"))
     if lib.path == "interpreted":
         return fn
-    # every function it needs is in the library: its hess_lag among them
+    # every function it needs is in the library: its hess_lag among them, its Jacobian built
+    # as ``specific_options`` said
     return ca.nlpsol(fn.name(), plugin, lib.library,
-                     {k: v for k, v in opts.items() if k != "hess_lag"})
+                     {k: v for k, v in opts.items() if k not in ("hess_lag", "specific_options")})
