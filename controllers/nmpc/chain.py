@@ -114,6 +114,17 @@ class _Bound:
         return str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
 
 
+class _Z0Views:
+    """Views of z_0 in the primary solver's bounds and warm start, of the parameters, and
+    z's offsets and scale: what :meth:`SolverChain._prepare` writes every step."""
+
+    def __init__(self, ocp: Ocp, inp: list[np.ndarray]) -> None:
+        nz, n = ocp.nz, ocp.nz - ocp.u_idx.shape[1]
+        self.lb, self.ub, self.x0, self.p = inp[_LBX][:nz], inp[_UBX][:nz], inp[_X0][:nz], inp[_P]
+        self.lb_x, self.lb_u = self.lb[:n], self.lb[n:]
+        self.x_off, self.u_off, self.scale = ocp.z_offset[:n], ocp.z_offset[n:], ocp.z_scale
+
+
 class SolverChain:
     """The primary solver, an optional retry solver and the plan fallback (module docstring).
 
@@ -156,6 +167,7 @@ class SolverChain:
         if ocp.rates is None:
             self._u_parts = as_strided(x0[self._n:], (ocp.N + 1, s), (stride * step, step))
             self._rates = as_strided(x0[ocp.nz:], (ocp.N, s), (stride * step, step))
+        self._z0_views = _Z0Views(ocp, self.primary.inp)
         self.reset()
 
     def reset(self) -> None:
@@ -241,17 +253,16 @@ class SolverChain:
     def _prepare(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> None:
         """Step 1: the initial stage (scaled) into the bounds and the warm start, the
         reference into the parameters, the warm start's rates consistent with its inputs."""
-        ocp, inp = self.ocp, self.primary.inp
         if not self.warm:
             self._start_cold()
-        nz, n = ocp.nz, self._n
-        z0 = inp[_LBX][:nz]
-        np.subtract(x_hat, ocp.z_offset[:n], out=z0[:n])
-        np.subtract(u_prev, ocp.z_offset[n:], out=z0[n:])
-        z0 /= ocp.z_scale
-        inp[_UBX][:nz] = z0
-        inp[_X0][:nz] = z0
-        inp[_P][:] = ref
+        v = self._z0_views
+        z0 = v.lb
+        np.subtract(x_hat, v.x_off, out=v.lb_x)
+        np.subtract(u_prev, v.u_off, out=v.lb_u)
+        z0 /= v.scale
+        v.ub[:] = z0
+        v.x0[:] = z0
+        v.p[:] = ref
         self._make_consistent()
 
     def _screen(self, info: dict[str, Any]) -> bool:
@@ -364,6 +375,9 @@ class _Screening:
         self.lam_x[screen.slack_idx] = screen.slack_lam  # never overwritten: set once
         self.lam_g = np.zeros(ocp.lbg.size)
         self.iters, self.next = -1, True
+        # views of z_0's bounds in the reduced problem's inputs (run writes them every step)
+        self._nz = nz = screen.ocp.nz
+        self._z0_lb, self._z0_ub = self.bound.inp[_LBX][:nz], self.bound.inp[_UBX][:nz]
 
     def reset(self) -> None:
         red, inp = self.sc.ocp, self.bound.inp
@@ -376,14 +390,13 @@ class _Screening:
     def run(self, full: list[np.ndarray]) -> str:
         """Solve the reduced problem from the full problem's prepared inputs ``full``; on
         ``"kept"`` the lifted plan and multipliers are in ``x``, ``lam_x``, ``lam_g``."""
-        sc, inp = self.sc, self.bound.inp
-        nz = sc.ocp.nz
-        np.take(full[_X0], sc.var_idx, out=inp[_X0])
-        np.take(full[_LAM_X0], sc.var_idx, out=inp[_LAM_X0])
-        np.take(full[_LAM_G0], sc.g_idx, out=inp[_LAM_G0])
+        sc, inp, nz = self.sc, self.bound.inp, self._nz
+        full[_X0].take(sc.var_idx, out=inp[_X0])
+        full[_LAM_X0].take(sc.var_idx, out=inp[_LAM_X0])
+        full[_LAM_G0].take(sc.g_idx, out=inp[_LAM_G0])
         inp[_P][:] = full[_P]
-        inp[_LBX][:nz] = full[_LBX][:nz]
-        inp[_UBX][:nz] = full[_UBX][:nz]
+        self._z0_lb[:] = full[_LBX][:nz]
+        self._z0_ub[:] = full[_UBX][:nz]
         ok, _, self.iters = self.bound.run()
         if not ok:
             return "failed"
