@@ -81,6 +81,11 @@ dynamics is most of an SQP iteration besides the QP), for a compile of tens of s
 OCP at its first build on a machine. ``"interpreted"`` (default) compiles nothing. The IPOPT
 retry always runs interpreted (it is rare).
 
+``jacobian = "auto"`` (default) builds the SQP's constraint Jacobian in reverse mode where that
+takes fewer instructions than CasADi's own (forward) choice: where the OCP has no constraint
+rows, i.e. the screening problem (do-mpc's CSTR with RK4: -36 % of the Jacobian's time), the
+same derivatives to rounding (:func:`.solvers.jacobian_mode`); ``"casadi"`` keeps CasADi's.
+
 Multi-stage robust NMPC (``robust = { parameters = { alpha = [1.0, 1.05, 0.95] }, horizon =
 1 }``, None by default): the OCP over do-mpc's scenario tree of :mod:`.multistage`, solved by
 ``robust.solver`` (SQP with the Gauss-Newton Hessian and the sparse QP solver qrqp by default,
