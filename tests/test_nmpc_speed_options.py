@@ -14,9 +14,10 @@
   keeps its stage structure: without it HPIPM refuses the problem) and does not move the
   solution beyond the tolerance.
 - ``jacobian`` (the AD mode of the SQP's constraint Jacobian): every mode gives the same
-  Jacobian to rounding; ``"auto"`` takes reverse mode where it has fewer instructions (RK4's
-  model on the Van de Vusse reactor: measured 66 k -> 42 k at horizon 20), and the closed loop
-  stays within the tolerance of CasADi's own choice.
+  Jacobian to rounding; ``"auto"`` takes reverse mode where it saves a fifth of the
+  instructions (RK4's model on the Van de Vusse reactor without constraint rows: measured
+  31 k -> 19 k at horizon 10), CasADi's own choice elsewhere (the shipped Euler OCPs: the same
+  solver as before), and the closed loop stays within the tolerance of CasADi's choice.
 - the defaults converge on the test-only plants (an unstable, a lightly damped and a
   badly-scaled one) without the IPOPT retry in most steps and without a plan fallback.
 """
@@ -26,7 +27,12 @@ import numpy as np
 import pytest
 from plants_testonly import TESTONLY
 
-from nmpcbench.controllers.nmpc.solvers import jacobian_mode, make_solver, shared_nlp
+from nmpcbench.controllers.nmpc.solvers import (
+    REVERSE_GAIN,
+    jacobian_mode,
+    make_solver,
+    shared_nlp,
+)
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.simulate import ClosedLoop, make_problem
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -174,7 +180,7 @@ def test_jacobian_modes_give_the_same_jacobian():
                           jacobian=m).fn.get_function("nlp_jac_fg")
            for m in ("casadi", "forward", "reverse", "auto")}
     size = {m: f.n_instructions() for m, f in fns.items()}
-    assert size["auto"] == size["reverse"] < 0.8 * size["forward"]
+    assert size["auto"] == size["reverse"] <= REVERSE_GAIN * size["forward"]
     assert size["casadi"] == size["forward"]  # CasADi's heuristic: forward on this OCP
     rng = np.random.default_rng(1)
     xv = rng.uniform(-0.5, 0.5, ocp.n_var)
@@ -200,3 +206,13 @@ def test_jacobian_auto_keeps_the_closed_loop():
     assert du < 1e-7
     with pytest.raises(ConfigError, match="jacobian"):
         create_controller("nmpc", {"jacobian": "central"})
+
+
+@pytest.mark.parametrize("name, case", [("cstr", "6.5min"), ("cart_pole", "stabilize")])
+def test_jacobian_auto_keeps_casadis_choice_on_euler_ocps(name, case):
+    """The shipped (Euler) OCPs, full and screening: reverse mode saves too little, "auto" is
+    CasADi's choice (the solvers of before)."""
+    ctrl = create_controller("nmpc", {"horizon": 20})
+    ClosedLoop(create_plant(name, case), ctrl)
+    ocps = [ctrl.ocp] + ([ctrl.chain.screen.sc.ocp] if ctrl.chain.screen is not None else [])
+    assert [jacobian_mode(shared_nlp(o.nlp), "auto") for o in ocps] == ["casadi"] * len(ocps)

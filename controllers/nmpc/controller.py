@@ -82,9 +82,10 @@ OCP at its first build on a machine. ``"interpreted"`` (default) compiles nothin
 retry always runs interpreted (it is rare).
 
 ``jacobian = "auto"`` (default) builds the SQP's constraint Jacobian in reverse mode where that
-takes fewer instructions than CasADi's own (forward) choice: where the OCP has no constraint
-rows, i.e. the screening problem (do-mpc's CSTR with RK4: -36 % of the Jacobian's time), the
-same derivatives to rounding (:func:`.solvers.jacobian_mode`); ``"casadi"`` keeps CasADi's.
+saves at least a fifth of the instructions of CasADi's own (forward) choice: RK4 models in an
+OCP without constraint rows, i.e. the screening problem (do-mpc's CSTR: -36 % of the
+Jacobian's time), the same derivatives to rounding (:func:`.solvers.jacobian_mode`); no
+shipped (Euler) OCP qualifies, they keep CasADi's choice. ``"casadi"`` keeps it everywhere.
 
 Multi-stage robust NMPC (``robust = { parameters = { alpha = [1.0, 1.05, 0.95] }, horizon =
 1 }``, None by default): the OCP over do-mpc's scenario tree of :mod:`.multistage`, solved by

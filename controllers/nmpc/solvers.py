@@ -33,9 +33,10 @@ numbers, a smaller Jacobian where the model repeats itself (RK4).
 
 ``jacobian`` (sqp, rti): how CasADi's algorithmic differentiation builds the constraint
 Jacobian of the SQP's ``nlp_jac_fg`` (:func:`jacobian_mode`). ``"auto"`` (default) builds it in
-forward and in reverse mode and takes the one with fewer instructions (CasADi's own choice where
-they tie); ``"casadi"`` leaves the choice to CasADi's heuristic (forward on every OCP here);
-``"forward"``, ``"reverse"`` force one. The multiple-shooting gaps ``z_{i+1} - phi(z_i, w_i)``
+forward and in reverse mode and takes reverse where it needs at most :data:`REVERSE_GAIN` of
+forward mode's instructions, else CasADi's own choice; ``"casadi"`` leaves the choice to
+CasADi's heuristic (forward on every OCP here); ``"forward"``, ``"reverse"`` force one. The
+multiple-shooting gaps ``z_{i+1} - phi(z_i, w_i)``
 have as many rows per stage as z has entries, but ``phi`` depends on u(k+i-1) and the rate w_i
 through their sum only, so forward mode pushes ``n + 2 nu`` directions per stage through the
 model and reverse mode ``n`` (plus the trivial input rows): on do-mpc's CSTR (RK4 x 2, horizon
@@ -74,6 +75,12 @@ SOLVERS = ("ipopt", "sqp", "rti", "fatrop")
 QP_SOLVERS = ("qrqp", "osqp", "qpoases", "hpipm")
 HESSIANS = ("exact", "gauss-newton")
 JACOBIANS = ("auto", "casadi", "forward", "reverse")
+#: ``jacobian = "auto"`` takes reverse mode where it needs at most this fraction of forward
+#: mode's instructions: on the shipped (Euler) OCPs the two modes differ by 0-11 %, within the
+#: timing noise of a Jacobian that is a small part of their step, and they keep CasADi's own
+#: choice (the same numbers as before); on RK4 models without constraint rows reverse mode
+#: needs ~0.64 of them (do-mpc's CSTR)
+REVERSE_GAIN = 0.8
 #: SX's ``ad_weight`` of each forced mode (0: forward, 1: reverse)
 _AD_WEIGHT = {"forward": 0.0, "reverse": 1.0}
 
@@ -192,9 +199,9 @@ def make_solver(
 def jacobian_mode(nlp: dict[str, Any], mode: str = "auto") -> str:
     """The AD mode of the constraint Jacobian for ``nlp`` (``{"x", "p", "f", "g"}``): ``mode``
     itself unless ``"auto"``; then ``"reverse"`` where reverse mode builds the Jacobian (of
-    the graph the solver gets, :func:`shared_nlp`) in fewer instructions than forward mode, else
-    ``"casadi"`` (module docstring). Builds both Jacobians once: ~0.1 s of CPU on the largest
-    shipped OCP."""
+    the graph the solver gets, :func:`shared_nlp`) in at most :data:`REVERSE_GAIN` of forward
+    mode's instructions, else ``"casadi"`` (module docstring). Builds both Jacobians once:
+    <= 0.1 s of CPU on the largest shipped OCP."""
     if mode != "auto":
         return mode
     if not isinstance(nlp["g"], ca.SX):
@@ -202,7 +209,7 @@ def jacobian_mode(nlp: dict[str, Any], mode: str = "auto") -> str:
     fn = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["g"]], ["x", "p"], ["g"])
     size = {m: fn.factory(f"jac_{m}", ["x", "p"], ["jac:g:x"], {},
                           _ad_options(m)).n_instructions() for m in _AD_WEIGHT}
-    return "reverse" if size["reverse"] < size["forward"] else "casadi"
+    return "reverse" if size["reverse"] <= REVERSE_GAIN * size["forward"] else "casadi"
 
 
 def _ad_options(mode: str) -> dict[str, Any]:
