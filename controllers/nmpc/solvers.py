@@ -198,7 +198,7 @@ def make_solver(
 
 def jacobian_mode(nlp: dict[str, Any], mode: str = "auto") -> str:
     """The AD mode of the constraint Jacobian for ``nlp`` (``{"x", "p", "f", "g"}``): ``mode``
-    itself unless ``"auto"``; then ``"reverse"`` where reverse mode builds the Jacobian (of
+    itself unless ``"auto"``; then ``"reverse"`` where reverse mode builds ``nlp_jac_fg`` (of
     the graph the solver gets, :func:`shared_nlp`) in at most :data:`REVERSE_GAIN` of forward
     mode's instructions, else ``"casadi"`` (module docstring). Builds both Jacobians once:
     <= 0.1 s of CPU on the largest shipped OCP."""
@@ -206,9 +206,11 @@ def jacobian_mode(nlp: dict[str, Any], mode: str = "auto") -> str:
         return mode
     if not isinstance(nlp["g"], ca.SX):
         return "casadi"
-    fn = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["g"]], ["x", "p"], ["g"])
-    size = {m: fn.factory(f"jac_{m}", ["x", "p"], ["jac:g:x"], {},
-                          _ad_options(m)).n_instructions() for m in _AD_WEIGHT}
+    fn = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
+    # what sqpmethod's nlp_jac_fg evaluates: the cost, its gradient, g and its Jacobian
+    outs = ["f", "grad:f:x", "g", "jac:g:x"]
+    size = {m: fn.factory(f"jac_{m}", ["x", "p"], outs, {}, _ad_options(m)).n_instructions()
+            for m in _AD_WEIGHT}
     return "reverse" if size["reverse"] <= REVERSE_GAIN * size["forward"] else "casadi"
 
 
