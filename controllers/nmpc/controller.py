@@ -20,26 +20,35 @@ One control step (``NMPC.step``):
 
 The default solver is ``sqp`` (CasADi's ``sqpmethod``) with the Gauss-Newton Hessian of the
 cost's least-squares residuals (``hessian = "gauss-newton"``,
-:func:`.ocp.gauss_newton_hessian`: convex QPs with the stage structure), a dual tolerance
-scaled by the cost's curvature (``dual_tol = "scaled"``: the absolute 1e-6 asked for steps of
-1e-10 in the scaled variables), the ``hpipm`` QP solver (Riccati recursion on the stage
-structure), warm-started, with IPOPT as the retry. Why: the exact Hessian is indefinite on the
-harder plants, where the line search rejected its steps until the iteration limit and IPOPT
-retried; Gauss-Newton converges where it did not, in the same or fewer iterations everywhere,
-to the same closed loop within the tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active
-set) takes the same SQP iterations at less CPU time per step where no plant constraint binds
-(CasADi's wheels build HPIPM on BLASFEO's generic kernels), but where the L1 slacks of an
-active soft constraint enter the QP it stops short of the SQP's tolerance and the SQP runs into
-its iteration limit, so it is not the full problem's default. The screening solve's problem has
-no slacks: it runs on qrqp (``screen_qp_solver = "qrqp"``, default; ``"same"``: on
-``qp_solver``), which is faster there on most shipped cases and changes no closed loop beyond
-the tolerance (measured in ``nmpc_notes.md``). ``hessian = "exact"``
-and ``dual_tol = "absolute"`` remain options; ``scaling = "none"`` solves in physical units
-(the same OCP, for comparison). ``fatrop`` has the smallest p95 step time on the long-horizon
-cases (a primal warm start, a few interior-point iterations each step), SQP the smallest median
-elsewhere; ``rti`` one iteration per step; IPOPT stays an option. The measurements:
-``benchmarks/bench_nmpc_solvers.py``, ``bench_nmpc_cases.py`` and
-``benchmarks/results/nmpc_notes.md``.
+:func:`.ocp.gauss_newton_hessian`: convex QPs with the stage structure), continued by the
+exact-Hessian SQP from its iterate where it has not converged after ``continuation_after``
+(10) iterations (``continuation = "exact"``, at most ``continuation_max_iter`` = 8 more,
+``max_iter`` in all; the screening and the full solve alike). Gauss-Newton converges only
+linearly where the optimum's residuals are large: on the non-minimum-phase tank's transient it
+ran into its 30 iterations and the IPOPT retry in 21-22 of 600 steps, where the continuation
+needs 1-3 Newton iterations and leaves 4-5 retries (``nmpc_notes.md``); ``"none"``: the
+Gauss-Newton SQP to ``max_iter``), a dual tolerance scaled by the cost's curvature (``dual_tol
+= "scaled"``: the absolute 1e-6 asked for steps of 1e-10 in the scaled variables), the
+``hpipm`` QP solver (Riccati recursion on the stage structure), warm-started (the multipliers
+of the bounds and rows an accepted full solution keeps strictly set to zero, ``warm_multipliers
+= "complementary"``: HPIPM's and IPOPT's interior points return them ~1e-8, which the screening
+solve's active-set qrqp read as ~160 active bounds, 400 ms per QP; ``"as_returned"``), with
+IPOPT as the retry. Why: the exact Hessian is indefinite on the harder plants, where the line
+search rejected its steps until the iteration limit and IPOPT retried; Gauss-Newton converges
+where it did not, in the same or fewer iterations everywhere, to the same closed loop within
+the tolerance. ``qp_solver = "qrqp"`` (CasADi's sparse active set) takes the same SQP
+iterations at less CPU time per step where no plant constraint binds (CasADi's wheels build
+HPIPM on BLASFEO's generic kernels), but where the L1 slacks of an active soft constraint enter
+the QP it stops short of the SQP's tolerance and the SQP runs into its iteration limit, so it
+is not the full problem's default. The screening solve's problem has no slacks: it runs on qrqp
+(``screen_qp_solver = "qrqp"``, default; ``"same"``: on ``qp_solver``), which is faster there
+on most shipped cases and changes no closed loop beyond the tolerance (measured in
+``nmpc_notes.md``). ``hessian = "exact"`` and ``dual_tol = "absolute"`` remain options;
+``scaling = "none"`` solves in physical units (the same OCP, for comparison). ``fatrop`` has
+the smallest p95 step time on the long-horizon cases (a primal warm start, a few interior-point
+iterations each step), SQP the smallest median elsewhere; ``rti`` one iteration per step; IPOPT
+stays an option. The measurements: ``benchmarks/bench_nmpc_solvers.py``,
+``bench_nmpc_cases.py`` and ``benchmarks/results/nmpc_notes.md``.
 
 Defaults where the paper is silent: the horizon is Table 2's T_p on the paper's problems and
 about two dominant time constants of the linearization on every other plant
@@ -170,6 +179,10 @@ class NMPC:
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "exact-ipopt", "none"] = "ipopt"
+        continuation: Literal["exact", "none"] = "exact"
+        continuation_after: int = 10
+        continuation_max_iter: int = 8
+        warm_multipliers: Literal["complementary", "as_returned"] = "complementary"
         stats: Literal["on_failure", "always"] = "on_failure"
         fallback: Literal["plan", "hold"] = "plan"
         constraints: Literal["soft", "hard", "as_declared", "none"] = "soft"
@@ -198,6 +211,11 @@ class NMPC:
                      "in input units, or leave it out for none")
             integer("nmpc", "max_iter", self.max_iter, "give the solver's iteration limit per "
                     "step, or leave it out for the solver's default (MAX_ITER)")
+            integer("nmpc", "continuation_after", self.continuation_after, "give the "
+                    "Gauss-Newton SQP's iterations before the exact-Hessian SQP continues "
+                    "(10 by default)")
+            integer("nmpc", "continuation_max_iter", self.continuation_max_iter, "give the "
+                    "exact-Hessian continuation's iteration limit (8 by default)")
             positive("nmpc", "tol", self.tol, "give the solver's convergence tolerance "
                      "(1e-6 by default)")
             check_choices(self, "nmpc")
@@ -248,9 +266,25 @@ class NMPC:
         # a custom cost is no sum of squares: its Hessian is not Gauss-Newton's
         self.hessian = c.hessian if ocp.least_squares else "exact"
         max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
-        primary = make_solver(ocp, solver, qp_solver, max_iter, c.tol, warm,
-                              c.solver_options, c.stats, self.hessian, c.dual_tol, c.eval_path,
-                              c.jacobian)
+        # the exact-Hessian SQP continues an unconverged Gauss-Newton SQP (chain._Bound)
+        # (max_iter bounds both together: the Gauss-Newton SQP's and the continuation's)
+        first_iter = min(max_iter, c.continuation_after)
+        cont_iter = min(c.continuation_max_iter, max_iter - first_iter)
+        cont = (c.continuation == "exact" and solver == "sqp" and self.hessian != "exact"
+                and c.robust is None and cont_iter >= 1)
+        first_iter = first_iter if cont else max_iter
+
+        def sqp(o, qp: str):  # the primary's kind on ``o``, continued where ``cont``
+            first = make_solver(o, solver, qp, first_iter, c.tol, warm, c.solver_options,
+                                c.stats, self.hessian, c.dual_tol, c.eval_path, c.jacobian)
+            if not cont:
+                return first
+            # interpreted, as the IPOPT retry: it runs in few steps, and compiles nothing
+            return first, make_solver(o, "sqp", qp, cont_iter, c.tol, warm,
+                                      c.solver_options, c.stats, "exact", c.dual_tol,
+                                      jacobian=c.jacobian)
+
+        primary = sqp(ocp, qp_solver)
         retry = []
         if c.retry == "exact-ipopt" and solver == "sqp" and self.hessian != "exact":
             retry.append(make_solver(ocp, "sqp", qp_solver, max_iter, c.tol, warm,
@@ -261,10 +295,8 @@ class NMPC:
                                      c.tol, warm))
         red = build_screen(model, problem, spec, ocp) if screening == "on" else None
         screen_qp = qp_solver if c.screen_qp_solver == "same" else c.screen_qp_solver
-        screen = None if red is None else (red, make_solver(
-            red.ocp, solver, screen_qp, max_iter, c.tol, warm, c.solver_options,
-            c.stats, self.hessian, c.dual_tol, c.eval_path, c.jacobian))
-        self.solver = primary.fn
+        screen = None if red is None else (red, sqp(red.ocp, screen_qp))
+        self.solver = (primary[0] if isinstance(primary, tuple) else primary).fn
         self.estimating.build(problem)
         self.needs_true_state = self.estimating.needs_true_state
         self.problem, self.N = problem, ocp.N
@@ -274,7 +306,8 @@ class NMPC:
             guess = cold_guess(ocp, plant.x_hat0, plant.u0)
         else:
             guess = ocp.layout.hold(ocp.scale_z(plant.x_hat0, plant.u0))
-        self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess, screen, c.tol)
+        self.chain = SolverChain(ocp, primary, retry, c.fallback, warm, guess, screen, c.tol,
+                                 complementary=c.warm_multipliers == "complementary")
 
     def reset(self, rng: np.random.Generator) -> None:
         self.estimating.reset(rng)
