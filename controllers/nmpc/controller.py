@@ -90,6 +90,12 @@ dynamics is most of an SQP iteration besides the QP), for a compile of tens of s
 OCP at its first build on a machine. ``"interpreted"`` (default) compiles nothing. The IPOPT
 retry always runs interpreted (it is rare).
 
+``jacobian = "auto"`` (default) builds the SQP's constraint Jacobian in reverse mode where that
+saves at least a fifth of the instructions of CasADi's own (forward) choice: RK4 models in an
+OCP without constraint rows, i.e. the screening problem (do-mpc's CSTR: -36 % of the
+Jacobian's time), the same derivatives to rounding (:func:`.solvers.jacobian_mode`); no
+shipped (Euler) OCP qualifies, they keep CasADi's choice. ``"casadi"`` keeps it everywhere.
+
 Multi-stage robust NMPC (``robust = { parameters = { alpha = [1.0, 1.05, 0.95] }, horizon =
 1 }``, None by default): the OCP over do-mpc's scenario tree of :mod:`.multistage`, solved by
 ``robust.solver`` (SQP with the Gauss-Newton Hessian and the sparse QP solver qrqp by default,
@@ -149,7 +155,8 @@ class NMPC:
         ``retry`` and ``stats``: :mod:`nmpcbench.controllers.nmpc.solvers` and the module
         docstring; ``constraints``, ``constraint_weight`` (rho of the L1 penalty per constraint
         scale and step), ``constraint_weight_sq`` and ``screening``: the module docstring;
-        ``screen_qp_solver``: the screening solve's QP solver (``"same"``: ``qp_solver``).
+        ``screen_qp_solver``: the screening solve's QP solver (``"same"``: ``qp_solver``);
+        ``jacobian``: the AD mode of the SQP's constraint Jacobian (:mod:`.solvers`).
         ``robust``: ``{ parameters = { name = [values, nominal first] }, horizon = 1, solver =
         "sqp" | "ipopt" }``, multi-stage robust NMPC (:mod:`.multistage`); None: nominal."""
 
@@ -168,6 +175,7 @@ class NMPC:
         hessian: Literal["exact", "gauss-newton"] = "gauss-newton"
         scaling: Literal["box", "none"] = "box"
         dual_tol: Literal["absolute", "scaled"] = "scaled"
+        jacobian: Literal["auto", "casadi", "forward", "reverse"] = "auto"
         tol: float = 1e-6
         warm_start: Literal["shift", "none"] = "shift"
         retry: Literal["ipopt", "exact-ipopt", "none"] = "ipopt"
@@ -268,18 +276,20 @@ class NMPC:
 
         def sqp(o, qp: str):  # the primary's kind on ``o``, continued where ``cont``
             first = make_solver(o, solver, qp, first_iter, c.tol, warm, c.solver_options,
-                                c.stats, self.hessian, c.dual_tol, c.eval_path)
+                                c.stats, self.hessian, c.dual_tol, c.eval_path, c.jacobian)
             if not cont:
                 return first
             # interpreted, as the IPOPT retry: it runs in few steps, and compiles nothing
             return first, make_solver(o, "sqp", qp, cont_iter, c.tol, warm,
-                                      c.solver_options, c.stats, "exact", c.dual_tol)
+                                      c.solver_options, c.stats, "exact", c.dual_tol,
+                                      jacobian=c.jacobian)
 
         primary = sqp(ocp, qp_solver)
         retry = []
         if c.retry == "exact-ipopt" and solver == "sqp" and self.hessian != "exact":
             retry.append(make_solver(ocp, "sqp", qp_solver, max_iter, c.tol, warm,
-                                     c.solver_options, "always", "exact", c.dual_tol))
+                                     c.solver_options, "always", "exact", c.dual_tol,
+                                     jacobian=c.jacobian))
         if c.retry != "none" and solver != "ipopt":
             retry.append(make_solver(ocp, "ipopt", qp_solver, c.max_iter or MAX_ITER["ipopt"],
                                      c.tol, warm))
