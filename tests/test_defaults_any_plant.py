@@ -24,11 +24,15 @@ from nmpcbench.controllers.cacc.defaults import (
     T_P_MAX,
     band_sensitivity,
     control_horizon,
-    integrating,
     noise_spread,
     window_rank,
 )
-from nmpcbench.controllers.linearization import linearize, operating_point, plant_horizon
+from nmpcbench.controllers.linearization import (
+    integrating,
+    linearize,
+    operating_point,
+    plant_horizon,
+)
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop, make_problem
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -219,7 +223,7 @@ def test_cacc_derives_a_long_horizon_where_the_plant_integrates_and_says_where_i
     cart = create_plant("cart_pole", "stabilize")  # the cart: a double integrator
     assert integrating(cart) and not any(integrating(make()) for make in TESTONLY.values())
     st = resolve(CaccConfig(), cart)
-    assert st.T_p == T_P_INTEGRATING == 40 > plant_horizon(cart, cart.dt) == 26
+    assert st.T_p == T_P_INTEGRATING == plant_horizon(cart, cart.dt) == 40
     assert "the plant integrates" in st.defaults_source
     hot = resolve(CaccConfig(), hot_process())  # a 39-step plant horizon, capped at 16
     assert hot.T_p == T_P_MAX and (f"capped at {T_P_MAX} of the plant's 39-step horizon"

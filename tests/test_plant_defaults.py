@@ -22,8 +22,10 @@ from nmpcbench.controllers.cacc.config import Config as CaccConfig
 from nmpcbench.controllers.cacc.config import resolve
 from nmpcbench.controllers.cacc.defaults import band_sensitivity
 from nmpcbench.controllers.linearization import (
+    HORIZON_MAX_STEPS,
     default_horizon,
     dominant_time_constant,
+    integrating,
     linearize,
     operating_point,
     plant_horizon,
@@ -93,6 +95,18 @@ def test_horizon_from_the_plant_and_table2_on_the_papers_problems():
     nmpc = create_controller("nmpc")
     nmpc.build(make_problem(tank))
     assert nmpc.describe()["horizon_used"] == 20
+
+
+def test_an_integrating_plant_gets_the_longest_horizon_but_table2_keeps_its_own():
+    cart, quad = create_plant("cart_pole", "stabilize"), create_plant("quadrotor", "case1")
+    assert integrating(cart) and integrating(quad)  # the cart's and the attitude's integrators
+    assert not integrating(readme_tank()) and not integrating(pendulum())
+    assert plant_horizon(cart, cart.dt) == HORIZON_MAX_STEPS == plant_horizon(quad, quad.dt)
+    assert default_horizon(make_problem(quad)) == table2_horizon(quad.problem_id) == 8
+    for name in ("nmpc", "mppi", "pfmpc"):  # the predictive controllers read default_horizon
+        ctrl = create_controller(name, {"estimator": "true"})
+        ctrl.build(make_problem(cart))
+        assert ctrl.describe()["horizon_used"] == HORIZON_MAX_STEPS, name
 
 
 def test_pid_rule_places_the_poles_of_the_tank():

@@ -7,7 +7,8 @@ On any other plant, every Table 2 parameter left at ``None`` follows from the pl
   (:func:`nmpcbench.controllers.linearization.plant_horizon`: about two dominant time
   constants of the linearization, 10 to 40 steps, 10 where the linearization has no time
   scale), capped at :data:`T_P_MAX` steps (each step costs a rollout step of every ant); where
-  the linearization has an integrator (an eigenvalue at 0, :func:`integrating`), whose return
+  the linearization has an integrator (an eigenvalue at 0,
+  :func:`~nmpcbench.controllers.linearization.integrating`), whose return
   no time constant measures, :data:`T_P_INTEGRATING` = 40 steps, uncapped. Measured (held-out
   seeds 10000-10002, robust_blocked): the cart-pole (a double integrator beside the pendulum's
   +-4.0 /s) fails in 3 of 3 runs at T_p = 16, 26 (its plant horizon) and 30 by leaving the
@@ -126,8 +127,7 @@ import numpy as np
 
 from nmpcbench.controllers.linearization import (
     HORIZON_MAX_STEPS,
-    design_point,
-    linearize,
+    integrating,
     plant_horizon,
 )
 from nmpcbench.core.model import Plant
@@ -180,20 +180,10 @@ def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, objec
     }
 
 
-def integrating(plant: Plant) -> bool:
-    """Whether the plant's linearization at its design point has an eigenvalue at 0 (an
-    integrator: a mode without a time scale of its own), |lambda| <= 1e-9 |A|."""
-    A = linearize(plant, *design_point(plant))[0]
-    lam = np.abs(np.linalg.eigvals(np.atleast_2d(A)))
-    return bool(np.any(lam <= 1e-9 * max(float(np.linalg.norm(A, 2)), 1e-300)))
-
-
 def derived_horizon(plant: Plant, dt: float) -> int:
     """T_p on a plant without a Table 2 row: :data:`T_P_INTEGRATING` where the plant
     integrates, else the plant horizon capped at :data:`T_P_MAX` (module docstring)."""
-    if integrating(plant):
-        return T_P_INTEGRATING
-    return min(plant_horizon(plant, dt), T_P_MAX)
+    return T_P_INTEGRATING if integrating(plant) else min(plant_horizon(plant, dt), T_P_MAX)
 
 
 def derivation_note(plant: Plant, dt: float) -> str:
