@@ -47,13 +47,18 @@ cart and spring 16 s (1)   3       0 -> 0           0 -> 0   (paper plant: uncha
 cart-pole swing-up (0)     3       0 -> 0           0 -> 0
 =========================  ======  ===============  ===============
 
-The goal (>= 80 % of NMPC's successes) is met on every cell but the cart-pole stabilize case,
-whose failures are the default horizon's: 26 steps (0.52 s, ``linearization.default_horizon``);
-with ``studies/benchmarks.toml``'s 50 both new defaults succeed in 3/3 on seeds 20000-20002
-(the old MPPI 0/3), and ``nmpcbench run`` warns for such a cell
-(``nmpcbench/study/default_check.py``). The paper's plants keep the plain algorithms
-(``feedback = "auto"``), so their rows do not move. The JSON goes to the committed
-``benchmarks/results/`` only with ``--record``.
+The goal (>= 80 % of NMPC's successes) was met on every cell but the cart-pole stabilize
+case, whose failures were the default horizon's: 26 steps (0.52 s, from the pendulum's time
+constant; with ``studies/benchmarks.toml``'s 50 both new defaults succeeded in 3/3 on seeds
+20000-20002, the old MPPI 0/3). Since then ``linearization.plant_horizon`` gives an
+integrating plant the longest horizon, 40 steps (chosen on seeds 10000-10004: NMPC+EKF 4/5 ->
+5/5, MPPI 1/5 -> 5/5, PF-MPC 0/5 -> 5/5), and the cart-pole row, re-run on seeds 20000-20004
+(``--first-seed 20000 --shipped-seeds 5 --plants cart_pole:stabilize --workers 1 --out
+benchmarks/results/defaults_sampling_adaptive_integrating.json``), is NMPC+EKF 5/5, MPPI 5/5
+(``mppi/old`` at the same horizon 3/5), PF-MPC 5/5 (old 0/5). ``nmpcbench run`` warns for a
+cell whose defaults fail half their runs (``nmpcbench/study/default_check.py``). The paper's
+plants keep the plain algorithms (``feedback = "auto"``), so their rows do not move. The JSON
+goes to the committed ``benchmarks/results/`` only with ``--record``.
 """
 
 from __future__ import annotations
