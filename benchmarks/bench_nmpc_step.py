@@ -1,9 +1,14 @@
-"""Where an NMPC+EKF step's time goes on the CSTR, now and at an earlier commit, interleaved.
+"""Where an NMPC step's time goes, per shipped case, now and at an earlier commit, interleaved.
 
-    python benchmarks/bench_nmpc_step.py [--before REF] [--rounds 5] [--seeds 4]
-        [--solvers ipopt,sqp-qrqp,...] [--out PATH | --record]
+    python benchmarks/bench_nmpc_step.py [--before REF] [--rounds 3] [--seeds 2]
+        [--cases cstr-6.5,quad-1,...] [--solvers default,ipopt,sqp-qrqp,...]
+        [--out PATH | --record]
 
-Each round runs the closed loop (CSTR 6.5 min, EKF, ``--seeds`` seeds) once with this checkout
+Cases: those of ``bench_nmpc_cases.py`` (:data:`bench_nmpc_cases.CASES`: the plant, its case,
+the estimator -- the EKF, or the true state on quadrotor case 1 -- and the study's NMPC
+parameters), on held-out seeds 10000.. (the studies evaluate seeds 0..~6000). Solvers
+(``--solvers``, :data:`SOLVERS`): ``default`` is the controller's defaults, the others
+override them. Each round runs the closed loop (``--seeds`` seeds) once with this checkout
 and, if ``--before`` is given, once with the code of that git commit (exported with ``git
 archive`` into a temporary directory and imported through ``PYTHONPATH`` in a subprocess), in
 alternating order, so both see the same machine load. Per step, the controller's ``step`` is
@@ -18,8 +23,9 @@ split into:
 
 Medians per part over all steps but the first of every run, in microseconds, and the total's
 median; the median of each part is not additive, so ``rest`` is the median of the per-step
-remainders. Run on a quiet machine for absolute numbers; the before/after ratio is measured
-side by side either way.
+remainders. ``share``: the solver's share of the step, the median over steps of ``solver /
+total`` (robust to the preemption of a loaded machine, which inflates single steps). Run on a
+quiet machine for absolute numbers; the before/after ratio is measured side by side either way.
 """
 
 from __future__ import annotations
@@ -36,11 +42,15 @@ from pathlib import Path
 
 import numpy as np
 from _results import add_output_args, output_path, write_results
+from bench_nmpc_cases import CASES
 
 HERE = Path(__file__).parent
 ROOT = HERE.parent
 PARTS = ("estimator", "solver", "stats", "rest", "total")
-SOLVERS = {"ipopt": {"solver": "ipopt"}, "sqp-qrqp": {"solver": "sqp", "qp_solver": "qrqp"},
+COLUMNS = (*PARTS, "share")
+FIRST_SEED = 10000
+SOLVERS = {"default": {}, "ipopt": {"solver": "ipopt"},
+           "sqp-qrqp": {"solver": "sqp", "qp_solver": "qrqp"},
            "sqp-hpipm": {"solver": "sqp", "qp_solver": "hpipm"},
            "rti-qrqp": {"solver": "rti", "qp_solver": "qrqp"}}
 
@@ -98,26 +108,28 @@ def _instrument(ctrl, clock: dict) -> None:
     est.update = timed_update
     if hasattr(ctrl, "chain"):  # this version: the solver chain holds the buffers
         chain = ctrl.chain
-        bounds = [chain.primary, chain.retry, getattr(getattr(chain, "screen", None), "bound",
-                                                      None)]
-        for b in bounds:  # primary, IPOPT retry and the screening solve (where present)
+        retries = getattr(chain, "retries", None) or [chain.retry]
+        bounds = [chain.primary, *retries,
+                  getattr(getattr(chain, "screen", None), "bound", None)]
+        for b in bounds:  # primary, the retries and the screening solve (where present)
             if b is not None:
                 b.buffered = _Timed(b.buffered, clock)
     else:  # before the chain: the controller called its Buffered solver itself
         ctrl._solve = _Timed(ctrl._solve, clock)
 
 
-def measure(solver: str, seeds: int) -> dict[str, list[float]]:
-    """Per-step parts (us) of NMPC+EKF on the CSTR 6.5 min for ``seeds`` runs."""
+def measure(case: str, solver: str, seeds: int) -> dict[str, list[float]]:
+    """Per-step parts (us) of NMPC on ``case`` (a label of ``CASES``) for ``seeds`` runs."""
     from nmpcbench.core.simulate import controller_rng, make_problem, noise_realization
     from nmpcbench.plugins.registry import create_controller, create_plant
 
-    plant = create_plant("cstr", "6.5min")
+    plant_name, plant_case, estimator, params = CASES[case]
+    plant = create_plant(plant_name, plant_case)
     problem = make_problem(plant)
     model = problem.model
-    parts: dict[str, list[float]] = {p: [] for p in PARTS}
-    for seed in range(seeds):
-        ctrl = create_controller("nmpc", {**SOLVERS[solver], "estimator": "ekf"})
+    parts: dict[str, list[float]] = {p: [] for p in COLUMNS}
+    for seed in range(FIRST_SEED, FIRST_SEED + seeds):
+        ctrl = create_controller("nmpc", {**params, **SOLVERS[solver], "estimator": estimator})
         _start(ctrl, problem, controller_rng(seed))
         clock = dict.fromkeys(PARTS, 0.0)
         _instrument(ctrl, clock)
@@ -134,6 +146,7 @@ def measure(solver: str, seeds: int) -> dict[str, list[float]]:
             if k:
                 for p in PARTS:
                     parts[p].append(clock[p] * 1e6)
+                parts["share"].append(clock["solver"] / clock["total"])
             x = np.asarray(model.F(x, st.u, W[k])).ravel()
     return parts
 
@@ -154,12 +167,13 @@ def _export(ref: str, into: Path) -> Path:
     return pkg
 
 
-def _child(pkg: Path | None, solver: str, seeds: int) -> dict[str, list[float]]:
+def _child(pkg: Path | None, case: str, solver: str, seeds: int) -> dict[str, list[float]]:
     env = dict(os.environ)
     if pkg is not None:
         env["PYTHONPATH"] = str(pkg)
-    out = subprocess.run([sys.executable, __file__, "--child", solver, "--seeds", str(seeds)],
-                         check=True, capture_output=True, text=True, env=env).stdout
+    out = subprocess.run([sys.executable, __file__, "--child", f"{case}:{solver}", "--seeds",
+                          str(seeds)], check=True, capture_output=True, text=True,
+                         env=env).stdout
     return json.loads(out.splitlines()[-1])
 
 
@@ -167,46 +181,70 @@ def _summary(parts: dict[str, list[float]]) -> dict[str, float]:
     return {p: float(np.median(v)) for p, v in parts.items()}
 
 
+def _row(name: str, row: dict[str, float | None], fmt: str) -> str:
+    """One table line: the parts in ``fmt``, the share (a fraction) with two decimals."""
+    return "  " + f"{name:8s}" + "".join(
+        f"{'-':>9s}" if row[p] is None else f"{row[p]:9.2f}" if p == "share"
+        else f"{row[p]:{fmt}}" for p in COLUMNS)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", help="git commit to compare with (e.g. the merge base)")
-    ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--solvers", default="ipopt,sqp-qrqp,sqp-hpipm,rti-qrqp")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--cases", default=",".join(CASES),
+                    help=f"labels of bench_nmpc_cases.CASES (default: all: {','.join(CASES)})")
+    ap.add_argument("--solvers", default="default",
+                    help=f"configurations of SOLVERS ({','.join(SOLVERS)}; default: default)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     add_output_args(ap, "bench_nmpc_step.json")
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(measure(args.child, args.seeds)))
+        case, solver = args.child.split(":")
+        print(json.dumps(measure(case, solver, args.seeds)))
         return 0
+    cases, solvers = args.cases.split(","), args.solvers.split(",")
+    for name, known in ((cases, CASES), (solvers, SOLVERS)):
+        unknown = sorted(set(name) - set(known))
+        if unknown:
+            ap.error(f"unknown {', '.join(unknown)}; known: {', '.join(known)}")
     versions = ["now"] + (["before"] if args.before else [])
     result = {"machine": platform.platform(), "python": sys.version.split()[0],
-              "case": "cstr 6.5min, estimator ekf", "before": args.before,
-              "rounds": args.rounds, "seeds": args.seeds, "unit": "us per step (median)",
-              "solvers": {}}
+              "before": args.before, "rounds": args.rounds, "seeds": args.seeds,
+              "first_seed": FIRST_SEED, "unit": "us per step (median); share: median over "
+              "steps of solver / total", "cases": {}}
+    summary = []
     with tempfile.TemporaryDirectory() as tmp:
         pkg = {"now": None, "before": _export(args.before, Path(tmp)) if args.before else None}
-        for solver in args.solvers.split(","):
-            pooled: dict[str, dict[str, list[float]]] = {v: {p: [] for p in PARTS}
-                                                          for v in versions}
-            for r in range(args.rounds):
-                for v in versions if r % 2 == 0 else versions[::-1]:
-                    for p, vals in _child(pkg[v], solver, args.seeds).items():
-                        pooled[v][p] += vals
-            rows = {v: _summary(pooled[v]) for v in versions}
-            if args.before:
-                rows["ratio_before_over_now"] = {
-                    p: rows["before"][p] / rows["now"][p] if rows["now"][p] > 0 else None
-                    for p in PARTS}
-            result["solvers"][solver] = rows
-            print(f"\n{solver}: median us per step ({args.rounds} rounds x {args.seeds} runs)")
-            print("  " + f"{'':8s}" + "".join(f"{p:>11s}" for p in PARTS))
-            for v in versions:
-                print("  " + f"{v:8s}" + "".join(f"{rows[v][p]:11.1f}" for p in PARTS))
-            if args.before:
-                print("  " + f"{'ratio':8s}" + "".join(
-                    f"{r:11.2f}" if r is not None else f"{'-':>11s}"
-                    for r in rows["ratio_before_over_now"].values()), flush=True)
+        for case in cases:
+            for solver in solvers:
+                pooled = {v: {p: [] for p in COLUMNS} for v in versions}
+                for r in range(args.rounds):
+                    for v in versions if r % 2 == 0 else versions[::-1]:
+                        for p, vals in _child(pkg[v], case, solver, args.seeds).items():
+                            pooled[v][p] += vals
+                rows: dict[str, dict[str, float | None]] = {
+                    v: _summary(pooled[v]) for v in versions}
+                if args.before:
+                    rows["ratio_before_over_now"] = {
+                        p: rows["before"][p] / rows["now"][p] if rows["now"][p] else None
+                        for p in COLUMNS}
+                result["cases"].setdefault(case, {})[solver] = rows
+                print(f"\n{case}, {solver}: median us per step ({args.rounds} rounds x "
+                      f"{args.seeds} runs)")
+                print("  " + f"{'':8s}" + "".join(f"{p:>9s}" for p in COLUMNS))
+                for v in versions:
+                    print(_row(v, rows[v], "9.1f"))
+                if args.before:
+                    print(_row("ratio", rows["ratio_before_over_now"], "9.2f"), flush=True)
+                summary.append((case, solver, rows))
+    print("\nsolver share of the step and the step's median (us)")
+    head = "".join(f"{f'share {v}':>14s}{f'step {v}':>12s}" for v in versions)
+    print(f"  {'case':16s}{'solver':10s}{head}")
+    for case, solver, rows in summary:
+        cells = "".join(f"{rows[v]['share']:14.2f}{rows[v]['total']:12.1f}" for v in versions)
+        print(f"  {case:16s}{solver:10s}{cells}")
     result["command"] = "python benchmarks/bench_nmpc_step.py " + " ".join(
         argv if argv is not None else sys.argv[1:])
     write_results(output_path(args), result)

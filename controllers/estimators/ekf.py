@@ -15,8 +15,11 @@ measurement update in filterpy's ``ExtendedKalmanFilter.update`` form:
 
 with ``C = dh/dx`` at the prediction and G the Kalman gain; k = 0 updates the initial estimate
 without a prediction. The filter's state stays in the compiled Function's buffers, so a step is one
-dispatch and a few copies instead of filterpy's dozens of small numpy calls
-(``tests/test_estimators.py`` checks that both give the same estimates).
+dispatch and three copies (u, y in, x_hat out) instead of filterpy's dozens of small numpy calls
+(``tests/test_estimators.py`` checks that both give the same estimates). The state ping-pongs
+between two pairs of arrays ``(x, P)``: the step Function is bound twice
+(:meth:`~nmpcbench.core.buffers.BufferedFunction.bound_to`), reading one pair and writing the
+other, and the next update reads what the last one wrote, so nothing is copied back.
 ``reset`` only sets the initial estimate (x_hat0, P0).
 """
 
@@ -72,21 +75,29 @@ class EKF:
         x_pred = model.F(x, u, w0)
         P_pred = A @ P @ A.T + Gw @ Sw @ Gw.T + np.eye(n) * c.q_floor
         # (x, P, u, y) -> (x(k|k), P(k|k)) with the prediction; (x, P, y) for k = 0 without
-        self._step = Buffered(ca.Function("ekf_predict_correct", [x, P, u, y],
-                                          list(_correct(model, x_pred, P_pred, y, R, v0))))
-        self._first = Buffered(ca.Function("ekf_correct", [x, P, y],
-                                           list(_correct(model, x, P, y, R, v0))))
-        # the filter's state lives in the step Function's input buffers (CasADi's layout)
-        self._x_in, self._P_in, self._u_in, self._y_in = (a.reshape(-1)
-                                                          for a in self._step.inputs)
-        self._x_out, self._P_out = (a.reshape(-1) for a in self._step.outputs)
+        step = Buffered(ca.Function("ekf_predict_correct", [x, P, u, y],
+                                    list(_correct(model, x_pred, P_pred, y, R, v0))))
+        first = Buffered(ca.Function("ekf_correct", [x, P, y],
+                                     list(_correct(model, x, P, y, R, v0))))
+        # the filter's state (x, P) lives in two pairs of arrays, a and b: step[0] reads a and
+        # writes b, step[1] reads b and writes a; the first update (x_hat0, P0) writes a
+        a, b = step.inputs[:2], step.outputs
+        u_in, y_in = step.inputs[2:]
+        self._step = (step, step.bound_to([*b, u_in, y_in], a))
+        self._first = first.bound_to([*first.inputs[:2], y_in], a)
+        self._state = ([arr.reshape(-1) for arr in a], [arr.reshape(-1) for arr in b])
+        self._u_in, self._y_in = u_in.reshape(-1), y_in.reshape(-1)
+        self._side = 0  # self._state[self._side] holds the last update's (x, P)
         self.n, self.m = n, m
         self._x0, self._P0 = plant.x_hat0.copy(), plant.P0.copy()
 
     def reset(self, rng: np.random.Generator) -> None:
-        for f in (self._step, self._first):
-            f.inputs[0].reshape(-1)[:] = self._x0
-            f.inputs[1][...] = self._P0.T  # CasADi's column-major layout
+        # the first update's inputs, and pair a for a run that starts at k > 0
+        for x_arr, P_arr in ((self._first.inputs[0], self._first.inputs[1]),
+                             self._step[0].inputs[:2]):
+            x_arr.reshape(-1)[:] = self._x0
+            P_arr[...] = self._P0.T  # CasADi's column-major layout
+        self._side = 0
         self._started = False
 
     @property
@@ -94,23 +105,19 @@ class EKF:
         """P(k|k) of the last update (state units^2); None before the first."""
         if not self._started:
             return None
-        return self._P_out.reshape(self.n, self.n).T.copy()
+        return self._state[self._side][1].reshape(self.n, self.n).T.copy()
 
     def update(self, k: int, y: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
-        y = check_measurement(y, self.m, k, "EKF")
+        self._y_in[:] = check_measurement(y, self.m, k, "EKF")
         if k > 0:  # predict x(k|k-1), P(k|k-1) with the input applied over the step; correct
             self._u_in[:] = u_prev
-            self._y_in[:] = y
-            self._step()
+            self._step[self._side]()
+            self._side = 1 - self._side
         else:
-            self._first.inputs[2].reshape(-1)[:] = y
             self._first()
-            self._x_out[:] = self._first.outputs[0].reshape(-1)
-            self._P_out[:] = self._first.outputs[1].reshape(-1)
-        self._x_in[:] = self._x_out  # the next step starts from this estimate
-        self._P_in[:] = self._P_out
+            self._side = 0
         self._started = True
-        return self._x_out.copy()
+        return self._state[self._side][0].copy()
 
 
 def _correct(model, x: ca.SX, P: ca.SX, y: ca.SX, R: np.ndarray,

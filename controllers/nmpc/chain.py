@@ -343,11 +343,12 @@ class SolverChain:
     def _shift(self, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
         """Next warm start = ``x`` (and multipliers) shifted by one stage."""
         ocp, inp = self.ocp, self.primary.inp
-        np.take(x, ocp.shift_idx, out=inp[_X0])
+        # (the array methods: np.take's Python wrapper costs as much as the gather itself)
+        x.take(ocp.shift_idx, out=inp[_X0])
         inp[_X0] *= ocp.shift_keep
-        np.take(lam_x, ocp.shift_idx, out=inp[_LAM_X0])
+        lam_x.take(ocp.shift_idx, out=inp[_LAM_X0])
         inp[_LAM_X0] *= ocp.shift_keep
-        np.take(lam_g, ocp.shift_g_idx, out=inp[_LAM_G0])
+        lam_g.take(ocp.shift_g_idx, out=inp[_LAM_G0])
 
 
 class _Screening:

@@ -293,6 +293,8 @@ class NMPC:
         x_hat = self.estimating.update(k, y, self.u_prev)  # 1. estimate
         ref = self.problem.reference_window(k + 1, self.N, now=k).ravel()  # 2. reference
         u, info = self.chain.solve(x_hat, self.u_prev, ref)  # 3.-4. solve or fall back
-        u = np.clip(u, self.u_min, self.u_max)  # 5. apply (IPOPT may overshoot by ~1e-9)
+        # 5. apply, in the bounds (IPOPT may overshoot by ~1e-9): np.clip's operation without
+        # its Python wrapper, which costs more than the operation on a vector this short
+        u = np.minimum(np.maximum(u, self.u_min), self.u_max)
         self.u_prev = u
         return Step(u=u, x_hat=x_hat, info=info)

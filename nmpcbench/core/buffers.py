@@ -39,12 +39,21 @@ class BufferedFunction:
     ``b.call(*args)`` is the convenience form: it copies ``args`` (CasADi shapes ``(rows,
     cols)`` or vectors) into the inputs, evaluates, and returns the outputs as views in CasADi
     shapes (vectors flat); they are overwritten by the next call, so copy what you keep.
+
+    ``inputs`` / ``outputs`` (optional, per argument, None for a fresh zero array) bind given
+    arrays instead: C-contiguous float64 of the shape above, for example another Function's
+    buffers, so that one Function writes where the next reads and no copy is needed between
+    them. An input and an output of the same call must not share memory.
     """
 
-    def __init__(self, fn: ca.Function) -> None:
+    def __init__(self, fn: ca.Function,
+                 inputs: list[np.ndarray | None] | None = None,
+                 outputs: list[np.ndarray | None] | None = None) -> None:
         self.fn = fn
-        self.inputs = [np.zeros((fn.size2_in(i), fn.size1_in(i))) for i in range(fn.n_in())]
-        self.outputs = [np.zeros((fn.size2_out(i), fn.size1_out(i)))
+        self.inputs = [_array(fn.name_in(i), (fn.size2_in(i), fn.size1_in(i)),
+                              None if inputs is None else inputs[i]) for i in range(fn.n_in())]
+        self.outputs = [_array(fn.name_out(i), (fn.size2_out(i), fn.size1_out(i)),
+                               None if outputs is None else outputs[i])
                         for i in range(fn.n_out())]
         self._buf, self._eval = fn.buffer()
         # (casadi's stubs ask for a size argument the Python binding does not take)
@@ -59,6 +68,12 @@ class BufferedFunction:
     def __call__(self) -> None:
         self._eval()
 
+    def bound_to(self, inputs: list[np.ndarray | None] | None = None,
+                 outputs: list[np.ndarray | None] | None = None) -> BufferedFunction:
+        """The same Function (compiled or not) bound to other arrays (see the class
+        docstring; None: fresh zeros)."""
+        return BufferedFunction(self.fn, inputs, outputs)
+
     def call(self, *args: np.ndarray) -> list[np.ndarray]:
         for view, a in zip(self._in_views, args, strict=True):
             view[...] = np.reshape(a, view.shape)
@@ -68,3 +83,14 @@ class BufferedFunction:
     def stats(self) -> dict:
         """The Function's statistics after the last call (solvers: status, iterations)."""
         return self._buf.stats()
+
+
+def _array(name: str, shape: tuple[int, int], given: np.ndarray | None) -> np.ndarray:
+    """``given`` checked for binding (dtype, layout, shape), or zeros of ``shape``."""
+    if given is None:
+        return np.zeros(shape)
+    if (given.dtype != np.float64 or not given.flags.c_contiguous or given.shape != shape
+            or not given.flags.writeable):
+        raise ValueError(f"buffer {name!r}: need a writeable C-contiguous float64 array of "
+                         f"shape {shape}, got {given.dtype} {given.shape}")
+    return given
