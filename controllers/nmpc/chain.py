@@ -39,11 +39,11 @@ info dict, the applied input and what numpy's small operations allocate.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 
 from nmpcbench.compute.codegen import Buffered
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
@@ -61,6 +61,13 @@ _X, _F, _G, _LAM_X, _LAM_G = range(5)
 def _flat(arrays: list[np.ndarray]) -> list[np.ndarray]:
     """Flat views of a Buffered's vector buffers (they are (1, n) arrays)."""
     return [a.reshape(-1) for a in arrays]
+
+
+def _finite(x: np.ndarray) -> bool:
+    """Is every entry of ``x`` finite? ``x . 0`` is NaN exactly where an entry is inf or NaN
+    (and 0 otherwise: no overflow), one BLAS call where ``np.isfinite(x).all()`` costs a few
+    numpy dispatches (7 % of the CSTR's step, measured)."""
+    return not math.isnan(x.dot(np.zeros_like(x)))
 
 
 class _Bound:
@@ -82,13 +89,13 @@ class _Bound:
                 return self._stalled_ok(status), status, iters
             return False, f"exception: {str(exc).splitlines()[0][:80]}", -1
         if self.solver.raises_on_failure:  # it returned: it succeeded
-            return bool(np.isfinite(self.out[_X]).all()), "Solve_Succeeded", -1
+            return _finite(self.out[_X]), "Solve_Succeeded", -1
         try:
             stats = self.buffered.stats()
         except RuntimeError:  # CasADi could not name the return status
             return False, "unknown (no stats)", -1
         status = str(stats.get("return_status", "unknown"))
-        ok = ((self.solver.accepted(stats) and bool(np.isfinite(self.out[_X]).all()))
+        ok = ((self.solver.accepted(stats) and _finite(self.out[_X]))
               or self._stalled_ok(status))
         return ok, status, int(stats.get("iter_count", -1))
 
@@ -150,12 +157,16 @@ class SolverChain:
         self._tmp_g = np.empty(ocp.shift_g_idx.size)
         self._tmp_lx = np.empty(n_var)
         self._plan_w = np.empty(n_var)  # last accepted solution (scaled)
-        # strided views of the warm start: the inputs u-part of z_0..z_N (N + 1, s) and the
-        # rates w_0..w_{N-1} (N, s)
-        x0, stride, step = self.primary.inp[_X0], ocp.nz + ocp.n_stage, self._tmp_x.itemsize
-        if ocp.rates is None:
-            self._u_parts = as_strided(x0[self._n:], (ocp.N + 1, s), (stride * step, step))
-            self._rates = as_strided(x0[ocp.nz:], (ocp.N, s), (stride * step, step))
+        # the warm start's rates and the inputs they difference, flat index arrays (a scenario
+        # tree's from ocp.rates); gathers on them cost less than ufuncs on strided 2-d views
+        self._rates_idx = ocp.rates if ocp.rates is not None else (
+            ocp.w_idx.ravel(), ocp.up_idx[1:].ravel(), ocp.up_idx[:-1].ravel())
+        # views of the initial stage z_0 in the primary's inputs (written every step)
+        inp, nz, n = self.primary.inp, ocp.nz, self._n
+        self._z0, self._ubx0, self._x00 = inp[_LBX][:nz], inp[_UBX][:nz], inp[_X0][:nz]
+        self._z0_x, self._z0_u = self._z0[:n], self._z0[n:]
+        self._off_x, self._off_u = ocp.z_offset[:n], ocp.z_offset[n:nz]
+        self._z0_scale = ocp.z_scale[:nz]
         self.reset()
 
     def reset(self) -> None:
@@ -211,14 +222,9 @@ class SolverChain:
     def _make_consistent(self) -> None:
         """Rates of the warm start = differences of its inputs (as Ocp.make_consistent: the
         rate is scaled by twice the input scale; a scenario tree's by its index arrays)."""
-        if self.ocp.rates is not None:
-            w, to, frm = self.ocp.rates
-            x0 = self.primary.inp[_X0]
-            x0[w] = 0.5 * (x0[to] - x0[frm])
-            return
-        up = self._u_parts
-        np.subtract(up[1:], up[:-1], out=self._rates)
-        self._rates *= 0.5
+        w, to, frm = self._rates_idx
+        x0 = self.primary.inp[_X0]
+        x0[w] = 0.5 * (x0[to] - x0[frm])
 
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray,
               ref: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
@@ -241,17 +247,15 @@ class SolverChain:
     def _prepare(self, x_hat: np.ndarray, u_prev: np.ndarray, ref: np.ndarray) -> None:
         """Step 1: the initial stage (scaled) into the bounds and the warm start, the
         reference into the parameters, the warm start's rates consistent with its inputs."""
-        ocp, inp = self.ocp, self.primary.inp
         if not self.warm:
             self._start_cold()
-        nz, n = ocp.nz, self._n
-        z0 = inp[_LBX][:nz]
-        np.subtract(x_hat, ocp.z_offset[:n], out=z0[:n])
-        np.subtract(u_prev, ocp.z_offset[n:], out=z0[n:])
-        z0 /= ocp.z_scale
-        inp[_UBX][:nz] = z0
-        inp[_X0][:nz] = z0
-        inp[_P][:] = ref
+        z0 = self._z0  # (views of the primary's inputs, built once)
+        np.subtract(x_hat, self._off_x, out=self._z0_x)
+        np.subtract(u_prev, self._off_u, out=self._z0_u)
+        z0 /= self._z0_scale
+        self._ubx0[:] = z0
+        self._x00[:] = z0
+        self.primary.inp[_P][:] = ref
         self._make_consistent()
 
     def _screen(self, info: dict[str, Any]) -> bool:
@@ -379,9 +383,9 @@ class _Screening:
         ``"kept"`` the lifted plan and multipliers are in ``x``, ``lam_x``, ``lam_g``."""
         sc, inp = self.sc, self.bound.inp
         nz = sc.ocp.nz
-        np.take(full[_X0], sc.var_idx, out=inp[_X0])
-        np.take(full[_LAM_X0], sc.var_idx, out=inp[_LAM_X0])
-        np.take(full[_LAM_G0], sc.g_idx, out=inp[_LAM_G0])
+        full[_X0].take(sc.var_idx, out=inp[_X0])  # (np.take's wrapper costs more)
+        full[_LAM_X0].take(sc.var_idx, out=inp[_LAM_X0])
+        full[_LAM_G0].take(sc.g_idx, out=inp[_LAM_G0])
         inp[_P][:] = full[_P]
         inp[_LBX][:nz] = full[_LBX][:nz]
         inp[_UBX][:nz] = full[_UBX][:nz]
@@ -400,6 +404,6 @@ class _Screening:
 
     def inactive(self, x: np.ndarray) -> bool:
         """Does the full plan ``x``, slacks zeroed, keep every constraint by more than tol?"""
-        np.take(x, self.sc.var_idx, out=self._v_in)
+        x.take(self.sc.var_idx, out=self._v_in)
         self.violation()
         return bool(self._v_out[0] < -self.tol)
