@@ -63,11 +63,11 @@ def _flat(arrays: list[np.ndarray]) -> list[np.ndarray]:
     return [a.reshape(-1) for a in arrays]
 
 
-def _finite(x: np.ndarray) -> bool:
-    """Is every entry of ``x`` finite? ``x . 0`` is NaN exactly where an entry is inf or NaN
-    (and 0 otherwise: no overflow), one BLAS call where ``np.isfinite(x).all()`` costs a few
-    numpy dispatches (7 % of the CSTR's step, measured)."""
-    return not math.isnan(x.dot(np.zeros_like(x)))
+def _finite(x: np.ndarray, zeros: np.ndarray) -> bool:
+    """Is every entry of ``x`` finite? ``x . zeros`` is NaN exactly where an entry is inf or
+    NaN (and 0 otherwise: no overflow), one BLAS call where ``np.isfinite(x).all()`` costs a
+    few numpy dispatches (7 % of the CSTR's step, measured)."""
+    return not math.isnan(x.dot(zeros))
 
 
 class _Bound:
@@ -78,6 +78,7 @@ class _Bound:
         self.buffered = Buffered(solver.fn, "interpreted")
         self.inp = _flat(self.buffered.inputs)
         self.out = _flat(self.buffered.outputs)
+        self._zeros = np.zeros(self.out[_X].size)  # for _finite
 
     def run(self) -> tuple[bool, str, int]:
         """Evaluate in place; (accepted, status, iterations)."""
@@ -89,13 +90,13 @@ class _Bound:
                 return self._stalled_ok(status), status, iters
             return False, f"exception: {str(exc).splitlines()[0][:80]}", -1
         if self.solver.raises_on_failure:  # it returned: it succeeded
-            return _finite(self.out[_X]), "Solve_Succeeded", -1
+            return _finite(self.out[_X], self._zeros), "Solve_Succeeded", -1
         try:
             stats = self.buffered.stats()
         except RuntimeError:  # CasADi could not name the return status
             return False, "unknown (no stats)", -1
         status = str(stats.get("return_status", "unknown"))
-        ok = ((self.solver.accepted(stats) and _finite(self.out[_X]))
+        ok = ((self.solver.accepted(stats) and _finite(self.out[_X], self._zeros))
               or self._stalled_ok(status))
         return ok, status, int(stats.get("iter_count", -1))
 
