@@ -66,7 +66,9 @@ def _flat(arrays: list[np.ndarray]) -> list[np.ndarray]:
 def _finite(x: np.ndarray, zeros: np.ndarray) -> bool:
     """Is every entry of ``x`` finite? ``x . zeros`` is NaN exactly where an entry is inf or
     NaN (and 0 otherwise: no overflow), one BLAS call where ``np.isfinite(x).all()`` costs a
-    few numpy dispatches (7 % of the CSTR's step, measured)."""
+    few numpy dispatches (7 % of the CSTR's step, measured). Only checked after a solver
+    reported success; where ``x`` has an inf there (never seen), numpy warns of an invalid
+    value in ``dot``."""
     return not math.isnan(x.dot(zeros))
 
 
