@@ -33,8 +33,12 @@ Per call of :meth:`SolverChain.solve` (steps 2-4 of the controller's step):
 status). Study tables count these values per run.
 
 Speed: every array the solvers read is a preallocated buffer (``Function.buffer``), written in
-place; shifting is ``np.take`` into those buffers. Nothing is allocated per step but the
-info dict, the applied input and what numpy's small operations allocate.
+place; shifting is a gather (``ndarray.take``) into those buffers. Nothing is allocated per
+step but the info dict, the applied input and what numpy's small operations allocate. On the
+small cases (a solve of ~30-50 us) each numpy call of the bookkeeping costs about 1-3 % of the
+step, so the hot path uses the array methods and ufuncs directly rather than the ``np.take`` /
+``np.clip`` / ``.all()`` wrappers, and 1-d gathers rather than strided 2-d views
+(``benchmarks/bench_nmpc_step.py``; ``nmpc_notes.md``).
 """
 
 from __future__ import annotations
