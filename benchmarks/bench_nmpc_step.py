@@ -1,14 +1,16 @@
 """Where an NMPC step's time goes, per shipped case, now and at an earlier commit, interleaved.
 
     python benchmarks/bench_nmpc_step.py [--before REF] [--rounds 3] [--seeds 2]
-        [--cases cstr-6.5,quad-1,...] [--solvers default,ipopt,sqp-qrqp,...]
+        [--cases cstr-6.5,quad-1,...] [--solvers default,ipopt,sqp-qrqp,...] [--clock cpu]
         [--out PATH | --record]
 
 Cases: those of ``bench_nmpc_cases.py`` (:data:`bench_nmpc_cases.CASES`: the plant, its case,
 the estimator -- the EKF, or the true state on quadrotor case 1 -- and the study's NMPC
 parameters), on held-out seeds 10000.. (the studies evaluate seeds 0..~6000). Solvers
-(``--solvers``, :data:`SOLVERS`): ``default`` is the controller's defaults, the others
-override them. Each round runs the closed loop (``--seeds`` seeds) once with this checkout
+(``--solvers``, :data:`SOLVERS`): ``default`` is the controller's defaults, ``study`` those
+and the solver ``studies/benchmarks.toml`` sets (:data:`bench_nmpc_cases.STUDY_PARAMS`: fatrop
+on the swing-up, the non-minimum-phase tank and the unstable bioreactor), the others override
+the defaults. Each round runs the closed loop (``--seeds`` seeds) once with this checkout
 and, if ``--before`` is given, once with the code of that git commit (exported with ``git
 archive`` into a temporary directory and imported through ``PYTHONPATH`` in a subprocess), in
 alternating order, so both see the same machine load. Per step, the controller's ``step`` is
@@ -42,14 +44,17 @@ from pathlib import Path
 
 import numpy as np
 from _results import add_output_args, output_path, write_results
-from bench_nmpc_cases import CASES
+from bench_nmpc_cases import CASES, STUDY_PARAMS
 
 HERE = Path(__file__).parent
 ROOT = HERE.parent
 PARTS = ("estimator", "solver", "stats", "rest", "total")
 COLUMNS = (*PARTS, "share")
 FIRST_SEED = 10000
-SOLVERS = {"default": {}, "ipopt": {"solver": "ipopt"},
+CLOCKS = {"wall": time.perf_counter, "cpu": time.thread_time}
+_now = time.perf_counter  # the child's clock (--clock)
+SOLVERS = {"default": {}, "study": {},  # study: the defaults and STUDY_PARAMS (fatrop on three)
+           "ipopt": {"solver": "ipopt"},
            "sqp-qrqp": {"solver": "sqp", "qp_solver": "qrqp"},
            "sqp-hpipm": {"solver": "sqp", "qp_solver": "hpipm"},
            "rti-qrqp": {"solver": "rti", "qp_solver": "qrqp"}}
@@ -65,11 +70,11 @@ class _Timed:
         return getattr(self._b, name)
 
     def __call__(self) -> None:
-        t = time.perf_counter()
+        t = _now()
         try:
             self._b()
         finally:
-            self._clock["solver"] += time.perf_counter() - t
+            self._clock["solver"] += _now() - t
 
     def call(self, *args):  # the older controller: copy the arguments (rest), then evaluate
         for view, a in zip(self._b._in_views, args, strict=True):
@@ -78,11 +83,11 @@ class _Timed:
         return self._b._out_views
 
     def stats(self) -> dict:
-        t = time.perf_counter()
+        t = _now()
         try:
             return self._b.stats()
         finally:
-            self._clock["stats"] += time.perf_counter() - t
+            self._clock["stats"] += _now() - t
 
 
 def _start(ctrl, problem, rng) -> None:
@@ -99,11 +104,11 @@ def _instrument(ctrl, clock: dict) -> None:
     update = est.update
 
     def timed_update(*args):
-        t = time.perf_counter()
+        t = _now()
         try:
             return update(*args)
         finally:
-            clock["estimator"] += time.perf_counter() - t
+            clock["estimator"] += _now() - t
 
     est.update = timed_update
     if hasattr(ctrl, "chain"):  # this version: the solver chain holds the buffers
@@ -129,7 +134,9 @@ def measure(case: str, solver: str, seeds: int) -> dict[str, list[float]]:
     model = problem.model
     parts: dict[str, list[float]] = {p: [] for p in COLUMNS}
     for seed in range(FIRST_SEED, FIRST_SEED + seeds):
-        ctrl = create_controller("nmpc", {**params, **SOLVERS[solver], "estimator": estimator})
+        study = STUDY_PARAMS.get(case, {}) if solver == "study" else {}
+        ctrl = create_controller("nmpc", {**params, **SOLVERS[solver], **study,
+                                          "estimator": estimator})
         _start(ctrl, problem, controller_rng(seed))
         clock = dict.fromkeys(PARTS, 0.0)
         _instrument(ctrl, clock)
@@ -139,9 +146,9 @@ def measure(case: str, solver: str, seeds: int) -> dict[str, list[float]]:
             y = np.asarray(model.H(x, V[k])).ravel()
             for p in PARTS:
                 clock[p] = 0.0
-            t = time.perf_counter()
+            t = _now()
             st = ctrl.step(k, y)
-            clock["total"] = time.perf_counter() - t
+            clock["total"] = _now() - t
             clock["rest"] = clock["total"] - clock["estimator"] - clock["solver"] - clock["stats"]
             if k:
                 for p in PARTS:
@@ -167,12 +174,13 @@ def _export(ref: str, into: Path) -> Path:
     return pkg
 
 
-def _child(pkg: Path | None, case: str, solver: str, seeds: int) -> dict[str, list[float]]:
+def _child(pkg: Path | None, case: str, solver: str, seeds: int,
+           clock: str) -> dict[str, list[float]]:
     env = dict(os.environ)
     if pkg is not None:
         env["PYTHONPATH"] = str(pkg)
     out = subprocess.run([sys.executable, __file__, "--child", f"{case}:{solver}", "--seeds",
-                          str(seeds)], check=True, capture_output=True, text=True,
+                          str(seeds), "--clock", clock], check=True, capture_output=True, text=True,
                          env=env).stdout
     return json.loads(out.splitlines()[-1])
 
@@ -197,11 +205,17 @@ def main(argv: list[str] | None = None) -> int:
                     help=f"labels of bench_nmpc_cases.CASES (default: all: {','.join(CASES)})")
     ap.add_argument("--solvers", default="default",
                     help=f"configurations of SOLVERS ({','.join(SOLVERS)}; default: default)")
+    ap.add_argument("--clock", choices=CLOCKS, default="wall",
+                    help="wall: time.perf_counter; cpu: the thread's CPU time "
+                         "(time.thread_time), which a loaded machine's preemption does not "
+                         "inflate (its calls cost ~0.5 us each, charged to the step)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     add_output_args(ap, "bench_nmpc_step.json")
     args = ap.parse_args(argv)
     if args.child:
         case, solver = args.child.split(":")
+        global _now
+        _now = CLOCKS[args.clock]
         print(json.dumps(measure(case, solver, args.seeds)))
         return 0
     cases, solvers = args.cases.split(","), args.solvers.split(",")
@@ -212,8 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     versions = ["now"] + (["before"] if args.before else [])
     result = {"machine": platform.platform(), "python": sys.version.split()[0],
               "before": args.before, "rounds": args.rounds, "seeds": args.seeds,
-              "first_seed": FIRST_SEED, "unit": "us per step (median); share: median over "
-              "steps of solver / total", "cases": {}}
+              "first_seed": FIRST_SEED, "clock": args.clock,
+              "unit": "us per step (median); share: median over steps of solver / total",
+              "cases": {}}
     summary = []
     with tempfile.TemporaryDirectory() as tmp:
         pkg = {"now": None, "before": _export(args.before, Path(tmp)) if args.before else None}
@@ -222,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
                 pooled = {v: {p: [] for p in COLUMNS} for v in versions}
                 for r in range(args.rounds):
                     for v in versions if r % 2 == 0 else versions[::-1]:
-                        for p, vals in _child(pkg[v], case, solver, args.seeds).items():
+                        for p, vals in _child(pkg[v], case, solver, args.seeds, args.clock).items():
                             pooled[v][p] += vals
                 rows: dict[str, dict[str, float | None]] = {
                     v: _summary(pooled[v]) for v in versions}
