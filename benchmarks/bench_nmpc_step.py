@@ -116,7 +116,8 @@ def _instrument(ctrl, clock: dict) -> None:
         retries = getattr(chain, "retries", None) or [chain.retry]
         bounds = [chain.primary, *retries,
                   getattr(getattr(chain, "screen", None), "bound", None)]
-        for b in bounds:  # primary, the retries and the screening solve (where present)
+        bounds += [getattr(b, "then", None) for b in bounds]  # their continuations
+        for b in bounds:  # primary, the retries, the screening solve (where present)
             if b is not None:
                 b.buffered = _Timed(b.buffered, clock)
     else:  # before the chain: the controller called its Buffered solver itself
