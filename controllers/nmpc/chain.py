@@ -39,17 +39,21 @@ Per call of :meth:`SolverChain.solve` (steps 2-4 of the controller's step):
 status). Study tables count these values per run.
 
 Speed: every array the solvers read is a preallocated buffer (``Function.buffer``), written in
-place; shifting is ``np.take`` into those buffers. Nothing is allocated per step but the
-info dict, the applied input and what numpy's small operations allocate.
+place; shifting is a gather (``ndarray.take``) into those buffers. Nothing is allocated per
+step but the info dict, the applied input and what numpy's small operations allocate. On the
+small cases (a solve of ~30-50 us) each numpy call of the bookkeeping costs about 1-3 % of the
+step, so the hot path uses the array methods and ufuncs directly rather than the ``np.take`` /
+``np.clip`` / ``.all()`` wrappers, and 1-d gathers rather than strided 2-d views
+(``benchmarks/bench_nmpc_step.py``; ``nmpc_notes.md``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 
 from nmpcbench.compute.codegen import Buffered
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
@@ -69,6 +73,15 @@ def _flat(arrays: list[np.ndarray]) -> list[np.ndarray]:
     return [a.reshape(-1) for a in arrays]
 
 
+def _finite(x: np.ndarray, zeros: np.ndarray) -> bool:
+    """Is every entry of ``x`` finite? ``x . zeros`` is NaN exactly where an entry is inf or
+    NaN (and 0 otherwise: no overflow), one BLAS call where ``np.isfinite(x).all()`` costs a
+    few numpy dispatches (7 % of the CSTR's step, measured). Only checked after a solver
+    reported success; where ``x`` has an inf there (never seen), numpy warns of an invalid
+    value in ``dot``."""
+    return not math.isnan(x.dot(zeros))
+
+
 class _Bound:
     """A solver bound to its buffers, and optionally the solver that continues from its
     unconverged iterate.
@@ -85,6 +98,7 @@ class _Bound:
         self.buffered = Buffered(first.fn, "interpreted")
         self.inp = _flat(self.buffered.inputs)
         self.out = _flat(self.buffered.outputs)
+        self._zeros = np.zeros(self.out[_X].size)  # for _finite
         self.then = None if then is None else _Bound(then)
         #: solves that ``then`` continued, and those of them it finished (accepted)
         self.n_continued = self.n_continued_ok = 0
@@ -122,13 +136,13 @@ class _Bound:
                 return self._stalled_ok(status), status, iters
             return False, f"exception: {str(exc).splitlines()[0][:80]}", -1
         if self.solver.raises_on_failure:  # it returned: it succeeded
-            return bool(np.isfinite(self.out[_X]).all()), "Solve_Succeeded", -1
+            return _finite(self.out[_X], self._zeros), "Solve_Succeeded", -1
         try:
             stats = self.buffered.stats()
         except RuntimeError:  # CasADi could not name the return status
             return False, "unknown (no stats)", -1
         status = str(stats.get("return_status", "unknown"))
-        ok = ((self.solver.accepted(stats) and bool(np.isfinite(self.out[_X]).all()))
+        ok = ((self.solver.accepted(stats) and _finite(self.out[_X], self._zeros))
               or self._stalled_ok(status))
         return ok, status, int(stats.get("iter_count", -1))
 
@@ -207,12 +221,10 @@ class SolverChain:
         self._tmp_g = np.empty(ocp.shift_g_idx.size)
         self._tmp_lx = np.empty(n_var)
         self._plan_w = np.empty(n_var)  # last accepted solution (scaled)
-        # strided views of the warm start: the inputs u-part of z_0..z_N (N + 1, s) and the
-        # rates w_0..w_{N-1} (N, s)
-        x0, stride, step = self.primary.inp[_X0], ocp.nz + ocp.n_stage, self._tmp_x.itemsize
-        if ocp.rates is None:
-            self._u_parts = as_strided(x0[self._n:], (ocp.N + 1, s), (stride * step, step))
-            self._rates = as_strided(x0[ocp.nz:], (ocp.N, s), (stride * step, step))
+        # the warm start's rates and the inputs they difference, flat index arrays (a scenario
+        # tree's from ocp.rates); gathers on them cost less than ufuncs on strided 2-d views
+        self._rates_idx = ocp.rates if ocp.rates is not None else (
+            ocp.w_idx.ravel(), ocp.up_idx[1:].ravel(), ocp.up_idx[:-1].ravel())
         self._z0_views = _Z0Views(ocp, self.primary.inp)
         self.reset()
 
@@ -269,14 +281,9 @@ class SolverChain:
     def _make_consistent(self) -> None:
         """Rates of the warm start = differences of its inputs (as Ocp.make_consistent: the
         rate is scaled by twice the input scale; a scenario tree's by its index arrays)."""
-        if self.ocp.rates is not None:
-            w, to, frm = self.ocp.rates
-            x0 = self.primary.inp[_X0]
-            x0[w] = 0.5 * (x0[to] - x0[frm])
-            return
-        up = self._u_parts
-        np.subtract(up[1:], up[:-1], out=self._rates)
-        self._rates *= 0.5
+        w, to, frm = self._rates_idx
+        x0 = self.primary.inp[_X0]
+        x0[w] = 0.5 * (x0[to] - x0[frm])
 
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray,
               ref: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
@@ -419,11 +426,12 @@ class SolverChain:
     def _shift(self, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
         """Next warm start = ``x`` (and multipliers) shifted by one stage."""
         ocp, inp = self.ocp, self.primary.inp
-        np.take(x, ocp.shift_idx, out=inp[_X0])
+        # (the array methods: np.take's Python wrapper costs as much as the gather itself)
+        x.take(ocp.shift_idx, out=inp[_X0])
         inp[_X0] *= ocp.shift_keep
-        np.take(lam_x, ocp.shift_idx, out=inp[_LAM_X0])
+        lam_x.take(ocp.shift_idx, out=inp[_LAM_X0])
         inp[_LAM_X0] *= ocp.shift_keep
-        np.take(lam_g, ocp.shift_g_idx, out=inp[_LAM_G0])
+        lam_g.take(ocp.shift_g_idx, out=inp[_LAM_G0])
 
 
 class _Screening:
@@ -478,6 +486,6 @@ class _Screening:
 
     def inactive(self, x: np.ndarray) -> bool:
         """Does the full plan ``x``, slacks zeroed, keep every constraint by more than tol?"""
-        np.take(x, self.sc.var_idx, out=self._v_in)
+        x.take(self.sc.var_idx, out=self._v_in)
         self.violation()
         return bool(self._v_out[0] < -self.tol)
