@@ -274,3 +274,44 @@ def test_a_tuned_toml_of_another_start_point_or_tuner_is_tuned_again(tmp_path, m
     tune_study(study, out, workers=1, progress=True)
     assert len(calls) == 2
     assert "tuned with a different tuner (version before 2, now 2)" in capsys.readouterr().err
+
+
+def test_a_cell_tuned_by_other_code_is_refused_rerun_or_accepted_as_other_code_says(
+        tmp_path, monkeypatch, capsys):
+    """tuned.toml records the evaluation path (source hash, compiler, ...) that tuned each
+    cell; reusing a cell tuned by other code follows ``other_code`` as a run's record does."""
+    import tomllib
+
+    from nmpcbench.core.errors import ConfigError
+    from nmpcbench.study.provenance import EVALUATION_PATH, provenance
+
+    study = _tiny(tmp_path, "sobol")
+    out = tmp_path / "out"
+    tune_study(study, out, workers=1, progress=False)
+    path = out / TUNED_FILE
+    (cell,) = tomllib.loads(path.read_text())["cell"]
+    here = provenance(study.imports)
+    assert cell["path"] == {k: here[k] for k in EVALUATION_PATH}
+    # as if tuned by an older checkout: only the source hash differs
+    path.write_text(path.read_text().replace(here["source_hash"], "0123456789abcdef"))
+    calls = []
+    real = tuning_mod.tune_cell
+    monkeypatch.setattr(tuning_mod, "tune_cell",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    with pytest.raises(ConfigError, match="'PID' on 'cart' was tuned by other code .*"
+                       "source_hash '0123456789abcdef' -> .*--other-code rerun"):
+        nb.run_study(study, out, workers=1, progress=False)
+    assert calls == [] and not (out / "runs").exists()  # refused before anything ran
+    accepted = tune_study(study, out, workers=1, progress=False, other_code="accept")
+    assert calls == [] and accepted.tuned[0].params == cell["params"]
+    assert "0123456789abcdef" in path.read_text()  # kept as it was recorded
+    again = tune_study(study, out, workers=1, progress=True, other_code="rerun")
+    assert calls == [1] and "tuned by other code: source_hash" in capsys.readouterr().err
+    assert tomllib.loads(path.read_text())["cell"][0]["path"]["source_hash"] == here[
+        "source_hash"]
+    assert again.tuned[0].params == cell["params"]  # the same code tunes the same
+    # a file without the path (written before it was recorded) is not compared: reused
+    text = path.read_text()
+    path.write_text("\n".join(ln for ln in text.splitlines() if not ln.startswith("path =")))
+    tune_study(study, out, workers=1, progress=False)
+    assert calls == [1]

@@ -481,7 +481,7 @@ def run_study(
             folder.discard(out)
         if study.tuning is not None:  # the tuning phase first (nmpcbench.study.tuning)
             study = _tuned(study, out, workers=workers, scheduler=scheduler,
-                           progress=progress)
+                           progress=progress, other_code=other_code)
         plan = preflight(study, out, other_code=other_code, repair=repair)
         _write_study_json(out, study)
         total = count_runs(study)
@@ -490,13 +490,15 @@ def run_study(
                             workers=workers, scheduler=scheduler, progress=progress)
 
 
-def _tuned(study: Study, out: Path, *, workers: int, scheduler: str | None, progress: bool
-           ) -> Study:
-    """The study with its ``tune`` cells tuned (or their ``out/tuned.toml`` reused)."""
+def _tuned(study: Study, out: Path, *, workers: int, scheduler: str | None, progress: bool,
+           other_code: str) -> Study:
+    """The study with its ``tune`` cells tuned (or their ``out/tuned.toml`` reused, as
+    ``other_code`` says where other code tuned them)."""
     from nmpcbench.study.tuning import tune_study
 
     folder.claim(out, study.name)
-    return tune_study(study, out, workers=workers, scheduler=scheduler, progress=progress)
+    return tune_study(study, out, workers=workers, scheduler=scheduler, progress=progress,
+                      other_code=other_code)
 
 
 def _write_study_json(out: Path, study: Study) -> None:

@@ -41,6 +41,7 @@ from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import described
 from nmpcbench.plugins.space import Dimension
 from nmpcbench.study import runner
+from nmpcbench.study.provenance import EVALUATION_PATH, path_differences, provenance
 from nmpcbench.study.samplers import Params, search
 from nmpcbench.study.spec import Study, Tuned, Tuning, Variant
 from nmpcbench.study.tuning_metric import band_edge, candidate_score
@@ -203,35 +204,77 @@ def tuned_cells(study: Study) -> list[tuple[Variant, str]]:
 
 
 def tune_study(study: Study, out: str | Path | None, *, workers: int = 1,
-               scheduler: str | None = None, progress: bool = True) -> Study:
+               scheduler: str | None = None, progress: bool = True,
+               other_code: str = "refuse") -> Study:
     """``study`` with its tuned cells' parameters chosen (or reused from ``out``'s
-    ``tuned.toml``) and merged into the variants; unchanged without tuning."""
+    ``tuned.toml``) and merged into the variants; unchanged without tuning.
+
+    A recorded cell whose hash is unchanged but which other code tuned (another source hash
+    or evaluation path, :data:`nmpcbench.study.provenance.EVALUATION_PATH`, as for a run's
+    record) is handled by ``other_code``: ``"refuse"`` (ConfigError before anything runs),
+    ``"rerun"`` (tuned again) or ``"accept"`` (its parameters kept)."""
     cells = tuned_cells(study)
     if study.tuning is None or not cells or study.tuned:
         return study
     path = Path(out) / TUNED_FILE if out is not None else None
     kept = read_tuned(path) if path is not None else {}
+    here = {k: v for k, v in provenance(study.imports).items() if k in EVALUATION_PATH}
+    starts = {(v.label, label): untuned_point(study, v, label, cell_dims(study, label))
+              for v, label in cells}
+    bases = {(v.label, label): cell_basis(study, v, label, starts[(v.label, label)])
+             for v, label in cells}
+    if other_code == "refuse":
+        _refuse_other_code(path, kept, bases, here)
     done: dict[tuple[str, str], tuple[dict[str, Any], Tuned]] = {}
+    paths: dict[tuple[str, str], dict[str, Any]] = {}
     t = study.tuning
     with evaluator(workers, scheduler) as evaluate:
         for v, label in cells:
-            start = untuned_point(study, v, label, cell_dims(study, label))
-            basis = cell_basis(study, v, label, start)
+            start, basis = starts[(v.label, label)], bases[(v.label, label)]
             old = kept.get((v.label, label))
-            if old is not None and old[0] == cell_hash(basis):
+            differs = [] if old is None else path_differences(old[2].get("path", {}), here)
+            if (old is not None and old[0] == cell_hash(basis)
+                    and (not differs or other_code == "accept")):
                 done[(v.label, label)] = (basis, old[1])
+                paths[(v.label, label)] = old[2].get("path", {})
                 continue
             if progress:
-                why = ("" if old is None else
-                       f" again ({path}: tuned with a different {_changed(old[2], basis)})")
+                why = "" if old is None else f" again ({path}: {_why_again(old, basis, differs)})"
                 print(f"tuning {label!r} on {v.label!r}{why}: {plan(t)} ({t.sampler})",
                       file=sys.stderr, flush=True)
             done[(v.label, label)] = (basis, tune_cell(study, v, label, evaluate,
                                                        start=start))
+            paths[(v.label, label)] = here
             if path is not None:
-                write_tuned(path, study, list(done.values()))
+                write_tuned(path, study, list(done.values()), paths=paths)
     tuned = tuple(done[(v.label, lab)][1] for v, lab in cells)
     return apply_tuned(study, tuned)
+
+
+def _why_again(old: tuple[str, Tuned, dict[str, Any]], basis: dict[str, Any],
+               differs: list[str]) -> str:
+    """Why a recorded cell is tuned again: other code tuned it, or its basis changed."""
+    if old[0] == cell_hash(basis):
+        return "tuned by other code: " + "; ".join(differs)
+    return f"tuned with a different {_changed(old[2], basis)}"
+
+
+def _refuse_other_code(path: Path | None, kept: dict[tuple[str, str], Any],
+                       bases: dict[tuple[str, str], dict[str, Any]], here: dict[str, Any]
+                       ) -> None:
+    """ConfigError where a recorded cell that would be reused (its hash unchanged) was tuned
+    by other code: its parameters were chosen by closed loops this code may not reproduce."""
+    for (variant, label), basis in bases.items():
+        old = kept.get((variant, label))
+        if old is None or old[0] != cell_hash(basis):
+            continue  # tuned again in any case
+        differs = path_differences(old[2].get("path", {}), here)
+        if differs:
+            raise ConfigError(
+                f"{path}: {label!r} on {variant!r} was tuned by other code or on another "
+                f"evaluation path ({'; '.join(differs[:3])}): rerun with --other-code rerun "
+                "to tune it again, --other-code accept to keep its parameters, --overwrite to "
+                "start the folder afresh, or give a new --out")
 
 
 def plan(t: Tuning) -> str:
@@ -298,10 +341,11 @@ def _space_toml(space: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
              if x is not None and x != () and x != []} for d in space]
 
 
-def write_tuned(path: Path, study: Study, cells: Sequence[tuple[dict[str, Any], Tuned]]
-                ) -> None:
+def write_tuned(path: Path, study: Study, cells: Sequence[tuple[dict[str, Any], Tuned]],
+                paths: dict[tuple[str, str], dict[str, Any]] | None = None) -> None:
     """``tuned.toml``: the tuning settings and one ``[[cell]]`` per tuned cell, with what
-    its tuning depended on (:func:`cell_basis`: its hash, start point and space)."""
+    its tuning depended on (:func:`cell_basis`: its hash, start point and space) and, where
+    ``paths`` gives it, the evaluation path that tuned it (compared on resume)."""
     t = study.tuning
     assert t is not None
     lines = [f"# Tuned parameters of study {study.name!r} (nmpcbench.study.tuning): a cell is "
@@ -319,7 +363,9 @@ def write_tuned(path: Path, study: Study, cells: Sequence[tuple[dict[str, Any], 
                   f"runs = {x.runs}", f"pruned = {x.pruned}",
                   f"pruned_runs = {x.pruned_runs}", f"params = {_toml(x.params)}",
                   "start = " + ('"none"' if start is None else _toml(start)),
-                  f"space = {_toml(_space_toml(basis['space']))}", ""]
+                  f"space = {_toml(_space_toml(basis['space']))}"]
+        code = (paths or {}).get((x.variant, x.controller))
+        lines += ([f"path = {_toml(code)}"] if code else []) + [""]
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     tmp.write_text("\n".join(lines))
@@ -342,7 +388,7 @@ def read_tuned(path: Path) -> dict[tuple[str, str], tuple[str, Tuned, dict[str, 
                              float(c["value"]), int(c["candidates"]),
                              runs=int(c.get("runs", 0)), pruned=int(c.get("pruned", 0)),
                              pruned_runs=int(c.get("pruned_runs", 0))),
-            {**head, **{k: c[k] for k in ("start", "space") if k in c}})
+            {**head, **{k: c[k] for k in ("start", "space", "path") if k in c}})
             for c in data.get("cell", [])}
     except (tomllib.TOMLDecodeError, KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{path}: cannot read the tuned parameters ({exc}); delete the "
