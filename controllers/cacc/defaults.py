@@ -108,7 +108,10 @@ plant: w_CS = 1 (w_TE / w_CS = 10) gave 3 of 3 on the Van de Vusse reactor in ev
 (robust_blocked jitter 0.27 -> 0.13 bands) and 4-5 of 5 or 3 of 3 on every other plant, but
 lost the cart-pole in every variant (0 of 3: it needs fast input moves); w_CS = 0.3 gave the
 Van de Vusse reactor 3, 2, 3 of 3 (paper, minimal, robust) and the cart-pole 2 of 3 in each
-(held-out seeds; w_CS = 0.1, Table 2's, stays).
+(held-out seeds; w_CS = 0.1, Table 2's, stays). Ten more evaluation seeds (20003-20012,
+``ClosedLoop`` with each default, the lead's check) give robust and robust_blocked 10 of 10 and
+NMPC+EKF 10 of 10 on the Van de Vusse reactor: 12 and 12 of 13 over both ranges, so the two
+robust variants meet the goal there; paper and minimal were not re-run.
 ``describe()["defaults_source"]`` says which values were derived and where the horizon's cap
 binds, and ``nmpcbench run`` warns for a defaults cell that fails in half of its runs.
 
