@@ -1,5 +1,7 @@
 """Results as pandas DataFrames: runs, cells and trajectories of a results folder."""
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -113,3 +115,39 @@ def test_trajectories_are_named_with_units_and_indexed_by_time(results):
 def test_loading_an_empty_folder_says_what_to_do(tmp_path):
     with pytest.raises(nb.ConfigError, match="no study.json here"):
         nb.load_results(tmp_path)
+
+
+def test_the_automatic_settings_as_resolved_reach_the_cells_and_the_caption(results):
+    """What a controller resolved from its automatic settings (``K_used`` where ``K`` is
+    "auto" or None) is a cell field, a DataFrame column and a caption line."""
+    from nmpcbench.report.tables import render
+    from nmpcbench.study.summary import Summary
+
+    recs = [r for r in results.records if (r["variant"], r["controller"]) == ("CSTR", "PID")]
+    config = recs[0]["meta"]["controller_config"]
+    auto = {k[:-5]: v for k, v in config.items() if k.endswith("_used")
+            and config.get(k[:-5], "auto") in ("auto", None) and k != "eval_path_used"}
+    assert auto  # the PID resolves its gains and estimator
+    cell = results.summary.comparison("CSTR").cells[0]
+    assert cell.controller == "PID" and cell.resolved == dict(sorted(auto.items()))
+    cells = results.cells.set_index(["variant", "controller"])
+    for k, v in auto.items():
+        assert cells.loc[("CSTR", "PID"), f"resolved_{k}"] == v
+    line = "PID: " + ", ".join(f"{k} {v}" for k, v in sorted(auto.items()))
+    assert f"Automatic settings as resolved: {line}" in render(results.summary, "md")
+    assert Summary.from_json(json.loads(json.dumps(results.summary.to_json()))) == (
+        results.summary)
+
+
+def test_resolved_settings_keep_automatic_scalar_choices_only():
+    from nmpcbench.study.summary import resolved_settings
+
+    def rec(**config):
+        return {"meta": {"controller_config": config}}
+
+    recs = [rec(feedback="auto", feedback_used="lqr", horizon=None, horizon_used=22,
+                estimator="ekf", estimator_used="ekf", eval_path="auto",
+                eval_path_used="compiled", law=None, law_used={"K": [1.0]}),
+            rec(feedback="auto", feedback_used="lqr", horizon=None, horizon_used=30)]
+    assert resolved_settings(recs) == {"feedback": "lqr", "horizon": "varies"}
+    assert resolved_settings([{"meta": {}}, {}]) == {}  # records without the configuration

@@ -167,7 +167,18 @@ def caption(s: Summary, comp: Comparison) -> str:
             "Mean ± std (ddof 1) over the finite runs; — where undefined (no finite run, or a "
             f"std from one). {_success_text(s, comp)} {_criteria_text(s, comp)} Time: per "
             "control step, median and p95 over all steps, ms (this machine)."
-            + tuning_caption(s, comp))
+            + resolved_caption(comp) + tuning_caption(s, comp))
+
+
+def resolved_caption(comp: Comparison) -> str:
+    """`` Automatic settings as resolved: MPPI: feedback lqr, horizon 22; ...`` (empty where
+    no cell resolved one): what ran where a label does not say it."""
+    def fmt(v: object) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    cells = [f"{c.controller}: " + ", ".join(f"{k} {fmt(v)}" for k, v in c.resolved.items())
+             for c in comp.cells if c.resolved]
+    return f" Automatic settings as resolved: {'; '.join(cells)}." if cells else ""
 
 
 def tuning_caption(s: Summary, comp: Comparison) -> str:

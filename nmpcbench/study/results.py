@@ -156,6 +156,8 @@ def _cell_rows(summary: Summary) -> list[dict[str, Any]]:
             row.update(stepped=c.stepped, unsettled=c.unsettled)
             for k, v in c.tuned.items():  # tuned studies: the tuned parameters
                 row[f"tuned_{k}"] = v
+            for k, v in c.resolved.items():  # the automatic settings as resolved
+                row[f"resolved_{k}"] = v
             if c.tuned_value is not None:
                 row["tuned_value"] = c.tuned_value
                 row["tuned_candidates"] = c.tuned_candidates

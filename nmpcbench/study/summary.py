@@ -119,6 +119,9 @@ class Cell:
     tuned_value: float | None = None  # their mean tuning criterion on the tuning seeds
     tuned_candidates: int | None = None  # candidates the tuning tried
     tuned_pruned_runs: int | None = None  # runs racing did not make (0 without racing)
+    #: what the controller resolved its automatic settings to, as its runs recorded them
+    #: (:func:`resolved_settings`): e.g. ``{"feedback": "lqr", "horizon": 22}``
+    resolved: dict[str, Any] = field(default_factory=dict)
 
     @property
     def success_rate(self) -> float:
@@ -303,7 +306,33 @@ def _cell(study: Study, label: str, recs: list[dict], names: Sequence[str],
         sweep=Sweep(c.base_label, c.sweep_key, c.sweep_value) if c.sweep_key else None,
         violations=_violations(recs),
         **_tuning_of(study, variant, label),
+        resolved=resolved_settings(recs),
     )
+
+
+#: ``*_used`` keys left out of :func:`resolved_settings`: how the numbers are computed
+#: (interpreted or compiled CasADi), not what the controller does
+NOT_AN_ALGORITHM = ("eval_path",)
+
+
+def resolved_settings(recs: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The automatic settings the cell's controller resolved, as its records' controller
+    configuration reports them (``meta.controller_config``): every key ``K`` set to
+    ``"auto"`` or left None whose resolved value ``K_used`` is a scalar, the same in every
+    record (``"varies"`` where the records differ); empty for records without it. So a table
+    names what ran where a label does not (MPPI on an LQR law, the horizon derived from the
+    plant, the estimator chosen)."""
+    seen: dict[str, set[Any]] = {}
+    for rec in recs:
+        config = rec.get("meta", {}).get("controller_config") or {}
+        for key, used in config.items():
+            base = key[:-len("_used")]
+            if (not key.endswith("_used") or base in NOT_AN_ALGORITHM
+                    or config.get(base, "auto") not in ("auto", None)
+                    or not isinstance(used, str | int | float | bool)):
+                continue
+            seen.setdefault(base, set()).add(used)
+    return {k: next(iter(v)) if len(v) == 1 else "varies" for k, v in sorted(seen.items())}
 
 
 def _violations(recs: list[dict]) -> tuple[Violation, ...]:
