@@ -254,8 +254,9 @@ class PFMPC:
     def step(self, k: int, y: np.ndarray) -> Step:
         c, ro = self.config, self.ro
         x_hat = self.estimating.update(k, y, self.u_applied)             # state filter
-        if k == 0:                                                       # 1. time update
-            self._diffuse(np.broadcast_to(self.plant.u0 - self._u_law(x_hat), self.U.shape))
+        if k == 0:  # 1. time update; u0 as a decision: the correction on top of the law
+            self.u_dec = self.plant.u0 - self._u_law(x_hat)
+            self._diffuse(np.broadcast_to(self.u_dec, self.U.shape))
         else:
             self._diffuse(shift(self.U, axis=1, out=self._start))
         if not c.carry_weights:

@@ -127,3 +127,19 @@ def test_deterministic_on_the_law(name):
     a, b, c = (simulate(plant, create_controller(name), seed, duration=1.0)
                for seed in (SEEDS[0], SEEDS[0], SEEDS[1]))
     assert np.array_equal(a.u, b.u) and not np.array_equal(a.u, c.u)
+
+
+def test_pfmpc_first_rate_term_is_in_the_corrections_space():
+    """With the law the particles are corrections, so the rollout's previous decision at k = 0
+    is the correction that reproduces u0 at the estimate, u0 - u_law(x_hat), as the particles'
+    start (and MPPI's ``u_dec``): not the input u0 itself, which the rate term would compare
+    to a correction."""
+    plant = oscillator()
+    ctrl = create_controller("pfmpc")
+    problem = make_problem(plant)
+    ctrl.build(problem)
+    ctrl.reset(np.random.default_rng(SEEDS[0]))
+    step = ctrl.step(0, problem.model.measure(plant.x0, np.zeros(problem.model.ny)))
+    u_law = np.asarray(ctrl.law.function(step.x_hat, plant.u0)).ravel()
+    assert np.abs(u_law).max() > 0.1  # the check below can tell the two apart
+    np.testing.assert_allclose(ctrl.ro.u_prev, plant.u0 - u_law, rtol=1e-12, atol=1e-12)
