@@ -231,6 +231,19 @@ def test_cacc_derives_a_long_horizon_where_the_plant_integrates_and_says_where_i
     assert "capped" not in resolve(CaccConfig(), inverted_pendulum()).defaults_source
 
 
+def test_cacc_defaults_source_names_only_what_was_derived():
+    """Given T_p, T_c and sigma_v, the note does not claim the derived ones (16 steps, the cap,
+    'auto') that the settings do not use; what is left out is still named."""
+    st = resolve(CaccConfig(T_p=30, T_c=3, sigma_v=0.5), hot_process())
+    assert (st.T_p, st.T_c) == (30, 3)
+    note = st.defaults_source
+    assert note.startswith("derived from the plant")
+    assert "T_p = " not in note and "capped" not in note and "T_c = " not in note
+    assert "sigma_v" not in note and f"l_max = {L_MAX}" in note
+    full = resolve(CaccConfig(), hot_process()).defaults_source
+    assert f"T_p = {T_P_MAX} steps" in full and "T_c = 'auto'" in full and "sigma_v" in full
+
+
 def test_cacc_drops_the_prediction_noise_where_it_alone_spreads_the_state_over_the_band(plant):
     st = resolve(CaccConfig(variant="paper"), plant)
     spread = noise_spread(plant, plant.dt, st.T_p)

@@ -302,7 +302,8 @@ def _defaults_source(values: dict[str, Any], plant: Plant, dt: float) -> str:
         return "given"
     if has_paper_row(plant.problem_id):
         return "Table 2 (the paper's problem)"
-    return derivation_note(plant, dt)
+    derived = [k for k in TABLE2 if values[k] is None]
+    return derivation_note(plant, dt, derived + ["T_c"] * (values["T_c"] is None))
 
 
 def _plant_presets(values: dict[str, Any], variant: str, plant: Plant, dt: float

@@ -122,6 +122,7 @@ prediction, 1.1 bands there, ranks the ants by their draws.
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 
 import numpy as np
 
@@ -186,10 +187,12 @@ def derived_horizon(plant: Plant, dt: float) -> int:
     return T_P_INTEGRATING if integrating(plant) else min(plant_horizon(plant, dt), T_P_MAX)
 
 
-def derivation_note(plant: Plant, dt: float) -> str:
+def derivation_note(plant: Plant, dt: float,
+                    derived: Collection[str] = ("T_p", "sigma_v", "T_c", "l_max")) -> str:
     """One line for ``describe()["defaults_source"]`` on a plant without a Table 2 row: where
-    the derived values come from, and the horizon's cap where it binds (a plant needing a
-    longer horizon fails by it, module docstring)."""
+    the ``derived`` values (the names left out) come from, and the horizon's cap where it binds
+    (a plant needing a longer horizon fails by it, module docstring). A value the user gave is
+    not described."""
     h, T_p = plant_horizon(plant, dt), derived_horizon(plant, dt)
     if integrating(plant):
         why = " (the plant integrates: the longest plant horizon)"
@@ -198,9 +201,13 @@ def derivation_note(plant: Plant, dt: float) -> str:
                "the longer horizon may fail with these defaults (set T_p or tune)")
     else:
         why = ""
-    return (f"derived from the plant (controllers/cacc/defaults.py): T_p = {T_p} "
-            f"steps{why}; sigma_v moves a controlled state at most {SIGMA_V_BANDS:g} success "
-            f"band over T_p; T_c = {PLANT_T_C!r}; l_max = {L_MAX}")
+    parts = {"T_p": f"T_p = {T_p} steps{why}",
+             "sigma_v": f"sigma_v moves a controlled state at most {SIGMA_V_BANDS:g} success "
+                        "band over " + ("T_p" if "T_p" in derived
+                                        else f"{T_p} steps (the derived T_p, not the given)"),
+             "T_c": f"T_c = {PLANT_T_C!r}", "l_max": f"l_max = {L_MAX}"}
+    said = [parts[k] for k in parts if k in derived] or [", ".join(derived)]
+    return "derived from the plant (controllers/cacc/defaults.py): " + "; ".join(said)
 
 
 def band_sensitivity(plant: Plant, dt: float, T_p: int) -> np.ndarray:
