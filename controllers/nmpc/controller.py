@@ -135,7 +135,10 @@ from nmpcbench.plugins.weights import per_component
 #: the Table 5 study (10 seeds each, quadrotor case 2 also with the particle filter) every
 #: converged solve took at most 17 iterations, cold starts included, and every other one ran
 #: to the old limit of 100 without converging: 30 hands those steps to the IPOPT retry after
-#: a third of the work.
+#: a third of the work. With the default ``continuation = "exact"`` the limit bounds the
+#: pair, which stops first: 10 Gauss-Newton (``continuation_after``) and at most 8 exact-Hessian
+#: (``continuation_max_iter``) iterations, 18 in all; a larger ``max_iter`` alone does not
+#: raise that (raise ``continuation_after`` / ``continuation_max_iter``).
 MAX_ITER = {"sqp": 30, "rti": 1, "ipopt": 100, "fatrop": 100}
 
 
