@@ -234,6 +234,10 @@ class MPPI:
         du = plant.u_max - plant.u_min
         self._sig_lo, self._sig_hi = c.sigma_bounds[0] * du, c.sigma_bounds[1] * du
         self.law_sample = self.law is not None if c.law_sample is None else c.law_sample
+        if self.law_sample and self.law is None and self.stab is not None:
+            raise ConfigError("mppi: law_sample = true with stabilizer = true: the samples are "
+                              "corrections on top of the plant's stabilizer, which has no law "
+                              "sample; set law_sample = false (or leave it out)")
         self._u_ss = None  # the law sample's source without feedback: u_ss of each set point
         if self.law_sample and self.law is None and self.stab is None:
             self._u_ss = SteadyInputs.of(plant)

@@ -143,3 +143,16 @@ def test_pfmpc_first_rate_term_is_in_the_corrections_space():
     u_law = np.asarray(ctrl.law.function(step.x_hat, plant.u0)).ravel()
     assert np.abs(u_law).max() > 0.1  # the check below can tell the two apart
     np.testing.assert_allclose(ctrl.ro.u_prev, plant.u0 - u_law, rtol=1e-12, atol=1e-12)
+
+
+def test_mppi_law_sample_on_the_plants_stabilizer_is_refused():
+    """With the plant's own stabilizer (and so no LQR law) the samples are corrections on top
+    of it and no law sample is made: an explicit ``law_sample = true`` says so at build instead
+    of being recorded as used."""
+    plant = create_plant("quadrotor", "case2")  # the plant with a stabilizer (Appendix A)
+    ctrl = create_controller("mppi", {"stabilizer": True, "law_sample": True})
+    with pytest.raises(ConfigError, match="law_sample"):
+        ctrl.build(make_problem(plant))
+    default = create_controller("mppi", {"stabilizer": True})
+    default.build(make_problem(plant))
+    assert default.describe()["law_sample_used"] is False
