@@ -483,7 +483,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="search range of a parameter; repeatable (default: the controller's "
                         "tune_space)")
     p.add_argument("--metric", default="ISE", choices=TUNING_METRICS,
-                   help="the mean criterion minimized, or success+C: failed seeds first, then C")
+                   help="the mean criterion minimized, or success+C: failed seeds first, then C "
+                        "(raced: a candidate stops once its failed seeds exceed the best score, "
+                        "nmpcbench.study.tuning_race)")
     p.add_argument("--seeds", type=_count, default=3, help="seeds averaged per evaluation")
     p.add_argument("--first-seed", type=_seed, help="first evaluation seed: the runs use seeds "
                    "FIRST .. FIRST+SEEDS-1 (default 10000, apart from every shipped study's "
