@@ -219,36 +219,54 @@ def tune_study(study: Study, out: str | Path | None, *, workers: int = 1,
     path = Path(out) / TUNED_FILE if out is not None else None
     kept = read_tuned(path) if path is not None else {}
     here = {k: v for k, v in provenance(study.imports).items() if k in EVALUATION_PATH}
-    starts = {(v.label, label): untuned_point(study, v, label, cell_dims(study, label))
-              for v, label in cells}
-    bases = {(v.label, label): cell_basis(study, v, label, starts[(v.label, label)])
-             for v, label in cells}
+    bases = _bases(study, cells)
     if other_code == "refuse":
-        _refuse_other_code(path, kept, bases, here)
+        _refuse_other_code(path, kept, {k: b for k, (_, b) in bases.items()}, here)
     done: dict[tuple[str, str], tuple[dict[str, Any], Tuned]] = {}
     paths: dict[tuple[str, str], dict[str, Any]] = {}
-    t = study.tuning
     with evaluator(workers, scheduler) as evaluate:
         for v, label in cells:
-            start, basis = starts[(v.label, label)], bases[(v.label, label)]
-            old = kept.get((v.label, label))
+            key, (start, basis) = (v.label, label), bases[(v.label, label)]
+            old = kept.get(key)
             differs = [] if old is None else path_differences(old[2].get("path", {}), here)
-            if (old is not None and old[0] == cell_hash(basis)
-                    and (not differs or other_code == "accept")):
-                done[(v.label, label)] = (basis, old[1])
-                paths[(v.label, label)] = old[2].get("path", {})
+            if old is not None and _reusable(old, basis, differs, other_code):
+                done[key], paths[key] = (basis, old[1]), old[2].get("path", {})
                 continue
             if progress:
-                why = "" if old is None else f" again ({path}: {_why_again(old, basis, differs)})"
-                print(f"tuning {label!r} on {v.label!r}{why}: {plan(t)} ({t.sampler})",
-                      file=sys.stderr, flush=True)
-            done[(v.label, label)] = (basis, tune_cell(study, v, label, evaluate,
-                                                       start=start))
-            paths[(v.label, label)] = here
+                _announce(study, v, label, path, old, basis, differs)
+            done[key] = (basis, tune_cell(study, v, label, evaluate, start=start))
+            paths[key] = here
             if path is not None:
                 write_tuned(path, study, list(done.values()), paths=paths)
-    tuned = tuple(done[(v.label, lab)][1] for v, lab in cells)
-    return apply_tuned(study, tuned)
+    return apply_tuned(study, tuple(done[(v.label, lab)][1] for v, lab in cells))
+
+
+def _reusable(old: tuple[str, Tuned, dict[str, Any]], basis: dict[str, Any],
+              differs: list[str], other_code: str) -> bool:
+    """Whether a recorded cell is reused: its hash unchanged, and the same code tuned it (or
+    ``other_code = "accept"``)."""
+    return old[0] == cell_hash(basis) and (not differs or other_code == "accept")
+
+
+def _bases(study: Study, cells: Sequence[tuple[Variant, str]]
+           ) -> dict[tuple[str, str], tuple[Params | None, dict[str, Any]]]:
+    """Per cell its untuned start point and :func:`cell_basis` (what its hash covers)."""
+    out = {}
+    for v, label in cells:
+        start = untuned_point(study, v, label, cell_dims(study, label))
+        out[(v.label, label)] = (start, cell_basis(study, v, label, start))
+    return out
+
+
+def _announce(study: Study, v: Variant, label: str, path: Path | None,
+              old: tuple[str, Tuned, dict[str, Any]] | None, basis: dict[str, Any],
+              differs: list[str]) -> None:
+    """The progress line of a cell about to be tuned (and why again, where it was)."""
+    t = study.tuning
+    assert t is not None
+    why = "" if old is None else f" again ({path}: {_why_again(old, basis, differs)})"
+    print(f"tuning {label!r} on {v.label!r}{why}: {plan(t)} ({t.sampler})", file=sys.stderr,
+          flush=True)
 
 
 def _why_again(old: tuple[str, Tuned, dict[str, Any]], basis: dict[str, Any],
