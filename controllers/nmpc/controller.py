@@ -122,8 +122,8 @@ from nmpcbench.controllers.nmpc.multistage import (
     cold_guess,
     scenario_models,
 )
-from nmpcbench.controllers.nmpc.ocp import OcpSpec, build_ocp, build_screen
-from nmpcbench.controllers.nmpc.solvers import make_solver
+from nmpcbench.controllers.nmpc.ocp import Ocp, OcpSpec, build_ocp, build_screen
+from nmpcbench.controllers.nmpc.solvers import NlpSolver, make_solver
 from nmpcbench.core.interfaces import Problem, Step
 from nmpcbench.core.objective import Objective, objective_entries, resolve
 from nmpcbench.plugins.estimating import Estimating
@@ -239,21 +239,10 @@ class NMPC:
     # construction ---------------------------------------------------------------------------
     def build(self, problem: Problem) -> None:
         c, plant, model = self.config, problem.plant, problem.model
-        s, nc = model.nu, len(problem.controlled)
         horizon = default_horizon(problem) if c.horizon is None else c.horizon
         check_horizon("nmpc", "horizon", horizon, problem,
                       bytes_per_instruction=NLP_BYTES_PER_INSTRUCTION, what="its OCP")
-        spec = OcpSpec(
-            horizon=horizon, q=per_component(c.q, nc, "nmpc: q"),
-            r=per_component(c.r, s, "nmpc: r"),
-            s_effort=per_component(c.effort, s, "nmpc: effort"),
-            u_ref=plant.u0.copy() if c.effort_ref == "u0" else np.zeros(s),
-            box_weight=float(c.box_weight), bound_margin=float(c.bound_margin),
-            du_max=None if c.du_max is None else per_component(c.du_max, s, "nmpc: du_max"),
-            constraints=c.constraints, constraint_weight=float(c.constraint_weight),
-            constraint_weight_sq=float(c.constraint_weight_sq), scaling=c.scaling,
-            objective=resolve(plant, c.objective, "nmpc"),
-        )
+        spec = _ocp_spec(c, problem, horizon)
         warm = c.warm_start == "shift"
         self.objective = spec.objective
         if c.robust is None:
@@ -288,14 +277,7 @@ class NMPC:
                                       jacobian=c.jacobian)
 
         primary = sqp(ocp, qp_solver)
-        retry = []
-        if c.retry == "exact-ipopt" and solver == "sqp" and self.hessian != "exact":
-            retry.append(make_solver(ocp, "sqp", qp_solver, max_iter, c.tol, warm,
-                                     c.solver_options, "always", "exact", c.dual_tol,
-                                     jacobian=c.jacobian))
-        if c.retry != "none" and solver != "ipopt":
-            retry.append(make_solver(ocp, "ipopt", qp_solver, c.max_iter or MAX_ITER["ipopt"],
-                                     c.tol, warm))
+        retry = _retry_solvers(c, ocp, solver, qp_solver, self.hessian, max_iter, warm)
         red = build_screen(model, problem, spec, ocp) if screening == "on" else None
         screen_qp = qp_solver if c.screen_qp_solver == "same" else c.screen_qp_solver
         screen = None if red is None else (red, sqp(red.ocp, screen_qp))
@@ -344,3 +326,34 @@ class NMPC:
         u = np.minimum(np.maximum(u, self.u_min), self.u_max)
         self.u_prev = u
         return Step(u=u, x_hat=x_hat, info=info)
+
+
+def _ocp_spec(c: NMPC.Config, problem: Problem, horizon: int) -> OcpSpec:
+    """The OCP's specification from the configuration (module docstring)."""
+    plant, s, nc = problem.plant, problem.model.nu, len(problem.controlled)
+    return OcpSpec(
+        horizon=horizon, q=per_component(c.q, nc, "nmpc: q"),
+        r=per_component(c.r, s, "nmpc: r"),
+        s_effort=per_component(c.effort, s, "nmpc: effort"),
+        u_ref=plant.u0.copy() if c.effort_ref == "u0" else np.zeros(s),
+        box_weight=float(c.box_weight), bound_margin=float(c.bound_margin),
+        du_max=None if c.du_max is None else per_component(c.du_max, s, "nmpc: du_max"),
+        constraints=c.constraints, constraint_weight=float(c.constraint_weight),
+        constraint_weight_sq=float(c.constraint_weight_sq), scaling=c.scaling,
+        objective=resolve(plant, c.objective, "nmpc"),
+    )
+
+
+def _retry_solvers(c: NMPC.Config, ocp: Ocp, solver: str, qp_solver: str, hessian: str,
+                   max_iter: int, warm: bool) -> list[NlpSolver]:
+    """The retries from the same warm start: the exact-Hessian SQP (``retry =
+    "exact-ipopt"`` after a Gauss-Newton SQP), then IPOPT (unless ``retry = "none"``)."""
+    retry = []
+    if c.retry == "exact-ipopt" and solver == "sqp" and hessian != "exact":
+        retry.append(make_solver(ocp, "sqp", qp_solver, max_iter, c.tol, warm,
+                                 c.solver_options, "always", "exact", c.dual_tol,
+                                 jacobian=c.jacobian))
+    if c.retry != "none" and solver != "ipopt":
+        retry.append(make_solver(ocp, "ipopt", qp_solver, c.max_iter or MAX_ITER["ipopt"],
+                                 c.tol, warm))
+    return retry
