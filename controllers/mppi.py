@@ -87,6 +87,7 @@ from nmpcbench.controllers.sampling import (
 )
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import Problem, Step
+from nmpcbench.core.model import Plant
 from nmpcbench.core.objective import Objective, objective_entries, resolve
 from nmpcbench.core.steady import SteadyInputs
 from nmpcbench.plugins.estimating import Estimating
@@ -202,16 +203,7 @@ class MPPI:
                       what="its batched rollout")
         self.sigma = per_component(c.sigma, model.nu, "mppi: sigma") * (plant.u_max - plant.u_min)
         Q, R, S = physical_weights(plant, c.q, c.r, c.effort, "mppi")
-        self.stab = plant.stabilizer if c.stabilizer else None
-        self.law, self.feedback_used = None, "plant stabilizer" if c.stabilizer else "none"
-        if not c.stabilizer and self._wants_feedback(plant):
-            self.law, why = lqr_law(problem, "mppi")
-            if self.law is not None:
-                self.stab, self.feedback_used = self.law.function, "lqr"
-            elif c.feedback == "lqr":
-                raise ConfigError(f"{why}; set feedback = 'none' (or 'auto')")
-            else:
-                self.feedback_used = f"none ({why})"
+        self._build_feedback(problem)
         self.objective = resolve(plant, c.objective, "mppi")
         self.rollout = Rollout(model, self.Tp, self.n_samples, shared_x0=True, stabilizer=self.stab,
                                path=c.eval_path, objective=self.objective)
@@ -233,6 +225,33 @@ class MPPI:
                                                                            self.hi))
         du = plant.u_max - plant.u_min
         self._sig_lo, self._sig_hi = c.sigma_bounds[0] * du, c.sigma_bounds[1] * du
+        self._build_law_sample(plant)
+        self._lfilter = None
+        if c.correlation > 0:  # here: scipy.signal takes ~1 s to import
+            from scipy.signal import lfilter
+
+            self._lfilter = lfilter
+
+    def _build_feedback(self, problem: Problem) -> None:
+        """What the samples are corrections to: the plant's stabilizer, the LQR law
+        (``feedback``), or nothing (``stab`` None); ``feedback_used`` says which, and why."""
+        c, plant = self.config, problem.plant
+        self.stab = plant.stabilizer if c.stabilizer else None
+        self.law, self.feedback_used = None, "plant stabilizer" if c.stabilizer else "none"
+        if c.stabilizer or not self._wants_feedback(plant):
+            return
+        self.law, why = lqr_law(problem, "mppi")
+        if self.law is not None:
+            self.stab, self.feedback_used = self.law.function, "lqr"
+        elif c.feedback == "lqr":
+            raise ConfigError(f"{why}; set feedback = 'none' (or 'auto')")
+        else:
+            self.feedback_used = f"none ({why})"
+
+    def _build_law_sample(self, plant: Plant) -> None:
+        """Whether the batch holds the law sample (``law_sample``), and its source without
+        a law: the steady input of each set point."""
+        c = self.config
         self.law_sample = self.law is not None if c.law_sample is None else c.law_sample
         if self.law_sample and self.law is None and self.stab is not None:
             raise ConfigError("mppi: law_sample = true with stabilizer = true: the samples are "
@@ -241,11 +260,6 @@ class MPPI:
         self._u_ss = None  # the law sample's source without feedback: u_ss of each set point
         if self.law_sample and self.law is None and self.stab is None:
             self._u_ss = SteadyInputs.of(plant)
-        self._lfilter = None
-        if c.correlation > 0:  # here: scipy.signal takes ~1 s to import
-            from scipy.signal import lfilter
-
-            self._lfilter = lfilter
 
     def reset(self, rng: np.random.Generator) -> None:
         plant = self.plant
