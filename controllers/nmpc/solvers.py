@@ -62,6 +62,7 @@ only) and RTI (whose single iteration always ends at the iteration limit) read t
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -151,7 +152,8 @@ def make_solver(
             module docstring, :func:`jacobian_mode`).
     """
     extra = dict(extra or {})
-    nlp = shared_nlp(ocp.nlp)
+    derived = _derived(ocp)
+    nlp = derived["nlp"]
     raises = stats == "on_failure" and solver in ("sqp", "fatrop")
     base: dict[str, Any] = {"print_time": False, "error_on_fail": raises}
     if hessian == "gauss-newton" and solver in ("sqp", "rti"):  # fatrop takes no hess_lag
@@ -185,7 +187,7 @@ def make_solver(
         "tol_du": tol * ocp.cost_scale if dual_tol == "scaled" else tol,
         "print_header": False, "print_iteration": False, "print_status": False,
         "convexify_strategy": "none",
-        **_jacobian_options(jacobian_mode(nlp, jacobian)),
+        **_jacobian_options(_mode(derived, jacobian)),
         **extra,
     }
     if solver == "rti":
@@ -194,6 +196,28 @@ def make_solver(
     if solver == "rti":
         return NlpSolver("rti", fn, lambda st: st.get("return_status") in _RTI_OK)
     return NlpSolver("sqp", fn, lambda st: bool(st.get("success")), raises, stall_tol=tol)
+
+
+#: per built OCP, what every solver on it shares: the NLP with its subexpressions shared
+#: (:func:`shared_nlp`) and the Jacobian modes chosen (:func:`jacobian_mode`); an NMPC builds
+#: several solvers on one OCP (the continuation, the retries), each would derive them again
+_PER_OCP: weakref.WeakKeyDictionary[Ocp, dict[str, Any]] = weakref.WeakKeyDictionary()
+
+
+def _derived(ocp: Ocp) -> dict[str, Any]:
+    """``ocp``'s entry of :data:`_PER_OCP` (made on first use)."""
+    d = _PER_OCP.get(ocp)
+    if d is None:
+        d = _PER_OCP[ocp] = {"nlp": shared_nlp(ocp.nlp), "modes": {}}
+    return d
+
+
+def _mode(derived: dict[str, Any], jacobian: str) -> str:
+    """:func:`jacobian_mode` of the shared NLP, once per OCP and requested mode."""
+    modes = derived["modes"]
+    if jacobian not in modes:
+        modes[jacobian] = jacobian_mode(derived["nlp"], jacobian)
+    return modes[jacobian]
 
 
 def jacobian_mode(nlp: dict[str, Any], mode: str = "auto") -> str:
