@@ -212,8 +212,8 @@ CLAIMS: tuple[Claim, ...] = tuple(
     + _r(T5T, "CSTR 15 min", "MPPI", "PF-MPC", "CACC (minimal)")
     + _r(T5, "quadrotor case 2 (10 s)", "NMPC+PF")
     + _r(T5T, "quadrotor case 2 (10 s)", "NMPC+PF")
-    # the benchmarks: benchmarks.md untuned (re-recorded with the LQR-law defaults), the
-    # screening (old defaults, not re-recorded), the success-first study (re-recorded)
+    # the benchmarks: benchmarks.md untuned (re-recorded with the LQR-law defaults) and the
+    # screening (old defaults, not re-recorded)
     + _r("benchmarks", "cart-pole stabilize", "CACC (robust)", "PF-MPC")
     + _r("benchmarks", "cart-pole swing-up", "CACC (robust)")
     + _r("benchmarks", "Van de Vusse set point", "MPPI")
@@ -221,13 +221,17 @@ CLAIMS: tuple[Claim, ...] = tuple(
     + _r("benchmarks", "quadruple tank non-minimum phase", "PID")
     + _r("benchmarks_tuned", "cart-pole stabilize", "CACC (robust)")
     + _r("benchmarks_tuned", "Van de Vusse set point", "MPPI")
+    + _r("benchmarks", "cart-pole swing-up", "CACC")
+    # the success-first study: every cell below 80 % untuned in benchmarks.md, tuned
     + _r("benchmarks_tuned_success", "cart-pole stabilize", "CACC (robust)", "MPPI", "PF-MPC")
-    + _r("benchmarks_tuned_success", "cart-pole swing-up", "CACC (robust)")
-    + _r("benchmarks_tuned_success", "Van de Vusse set point", "CACC (robust)", "MPPI", "PF-MPC",
+    + _r("benchmarks_tuned_success", "cart-pole swing-up", "CACC", "CACC (robust)", "MPPI",
+         "PF-MPC", "LQR")
+    + _r("benchmarks_tuned_success", "Van de Vusse set point", "CACC", "CACC (robust)", "MPPI",
+         "PF-MPC", "PID")
+    + _r("benchmarks_tuned_success", "quadruple tank minimum phase", "CACC", "CACC (robust)",
+         "MPPI", "PF-MPC")
+    + _r("benchmarks_tuned_success", "quadruple tank non-minimum phase", "CACC", "CACC (robust)",
          "PID")
-    + _r("benchmarks_tuned_success", "quadruple tank minimum phase", "CACC (robust)", "MPPI",
-         "PF-MPC")
-    + _r("benchmarks_tuned_success", "quadruple tank non-minimum phase", "PID")
     + [Claim(ABL, "CSTR 6.5 min", "robust w/o control_init walk", "ISE"),
        Claim(ABL, "CSTR 6.5 min", "robust", "ISE"),
        Claim("cstr_montecarlo", "CSTR 6.5 min", "CACC", "rmse_C")]
