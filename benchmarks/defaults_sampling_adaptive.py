@@ -1,7 +1,7 @@
 """MPPI's and PF-MPC's defaults, old against new, on the three test-only plants
 (``tests/plants_testonly.py``) and the shipped cases (``studies/benchmarks.toml``'s seven, the
-quick study's two): successes among the runs in which NMPC+EKF succeeds (issue 17's goal:
->= 80 %), with the old defaults spelled out so the comparison survives the change.
+quick study's two): successes among the runs in which NMPC+EKF succeeds (the goal of a default:
+>= 80 % of those), with the old defaults spelled out so the comparison survives the change.
 
     python benchmarks/defaults_sampling_adaptive.py [--first-seed 20000] [--seeds 10]
         [--shipped-seeds 3] [--cells old,new] [--plants oscillator,cstr:6.5min]

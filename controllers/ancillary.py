@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from nmpcbench.core.errors import NmpcbenchError
+from nmpcbench.controllers.paper import has_paper_row
+from nmpcbench.core.errors import ConfigError, NmpcbenchError
 from nmpcbench.core.interfaces import Problem
 from nmpcbench.core.steady import operating_point
 
@@ -91,3 +92,20 @@ def lqr_law(problem: Problem, who: str) -> tuple[LqrLaw | None, str]:
     function = ca.Function(f"{who}_lqr_law", [x, u], [ca.DM(u1) - ca.DM(K1) @ (x - ca.DM(x1))])
     gains = np.array([K for _, _, K in designs])
     return LqrLaw(function, tuple(rows), offsets, gains), ""
+
+
+def resolve_feedback(feedback: str, problem: Problem, who: str) -> tuple[LqrLaw | None, str]:
+    """The law a sampling controller's ``feedback`` option asks for, and what to record as
+    ``feedback_used``: ``"lqr"`` always, ``"auto"`` on plants the paper's tables do not cover,
+    ``"none"`` never. Where no law exists, ``"auto"`` runs without one (the reason recorded)
+    and ``"lqr"`` is a ConfigError."""
+    wants = feedback == "lqr" or (feedback == "auto"
+                                  and not has_paper_row(problem.plant.problem_id))
+    if not wants:
+        return None, "none"
+    law, why = lqr_law(problem, who)
+    if law is not None:
+        return law, "lqr"
+    if feedback == "lqr":
+        raise ConfigError(f"{why}; set feedback = 'none' (or 'auto')")
+    return None, f"none ({why})"

@@ -27,7 +27,8 @@ and to about two dominant time constants of the linearization elsewhere
 along the horizon, smoother samples that search fewer effective dimensions), ``iterations``
 (several sample-weight-update passes per step) and ``adapt`` (below); all off by default.
 
-Plants the paper's tables do not cover (``feedback = "auto"``, the default; issue 17, goal 5):
+Plants the paper's tables do not cover (``feedback = "auto"``, the default, so that the defaults
+work on a plant nobody tuned them for):
 the samples are corrections rolled out under an ancillary LQR law
 (:mod:`nmpcbench.controllers.ancillary`: LQR's design at each set point, Williams et al. 2018's
 MPPI with an ancillary controller), ``u = u_law(x) + U``, and one sample of every batch (the
@@ -75,9 +76,8 @@ import numpy as np
 from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.compute.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.compute.rollout import Rollout
-from nmpcbench.controllers.ancillary import lqr_law
+from nmpcbench.controllers.ancillary import resolve_feedback
 from nmpcbench.controllers.linearization import default_horizon
-from nmpcbench.controllers.paper import has_paper_row
 from nmpcbench.controllers.sampling import (
     effective_sample_size,
     full_shape,
@@ -237,16 +237,12 @@ class MPPI:
         (``feedback``), or nothing (``stab`` None); ``feedback_used`` says which, and why."""
         c, plant = self.config, problem.plant
         self.stab = plant.stabilizer if c.stabilizer else None
-        self.law, self.feedback_used = None, "plant stabilizer" if c.stabilizer else "none"
-        if c.stabilizer or not self._wants_feedback(plant):
+        if c.stabilizer:
+            self.law, self.feedback_used = None, "plant stabilizer"
             return
-        self.law, why = lqr_law(problem, "mppi")
+        self.law, self.feedback_used = resolve_feedback(c.feedback, problem, "mppi")
         if self.law is not None:
-            self.stab, self.feedback_used = self.law.function, "lqr"
-        elif c.feedback == "lqr":
-            raise ConfigError(f"{why}; set feedback = 'none' (or 'auto')")
-        else:
-            self.feedback_used = f"none ({why})"
+            self.stab = self.law.function
 
     def _build_law_sample(self, plant: Plant) -> None:
         """Whether the batch holds the law sample (``law_sample``), and its source without
@@ -270,10 +266,6 @@ class MPPI:
         self.plan = np.tile(self.u_dec, (self.Tp, 1))
         self.sig = np.tile(self.sigma, (self.Tp, 1))  # (Tp, s): adapted with ``adapt``
         self._sigma = full_shape(self.sig, self._eps.shape)
-
-    def _wants_feedback(self, plant) -> bool:
-        f = self.config.feedback
-        return f == "lqr" or (f == "auto" and not has_paper_row(plant.problem_id))
 
     def _law_sample(self, out: np.ndarray, r: np.ndarray) -> None:
         """The batch's law sample into ``out`` (Tp, s): with the LQR law, the correction that

@@ -29,8 +29,9 @@ Choices the source leaves open (documented, overridable):
   ``particles = 200`` (the same sample budget as MPPI's K and CACC's N x l_max on the CSTR);
   horizon: the paper's Table 2 T_p on its problems, about two dominant time constants of the
   linearization elsewhere (:func:`nmpcbench.controllers.linearization.default_horizon`).
-- Plants the paper's tables do not cover (``feedback = "auto"``, the default; issue 17, goal
-  5): as MPPI's (``controllers/mppi.py``), the particles are corrections rolled out under the
+- Plants the paper's tables do not cover (``feedback = "auto"``, the default, so that the
+  defaults work on a plant nobody tuned them for): as MPPI's (``controllers/mppi.py``),
+  the particles are corrections rolled out under the
   ancillary LQR law of :mod:`nmpcbench.controllers.ancillary`, ``u = u_law(x_hat) + U``, one
   particle of every step (the last, ``law_particle``, with the mean prior weight) is the law
   itself, and the rollouts start from ``x_hat`` (``x0 = "auto"`` -> ``"mean"``; ``"particles"``
@@ -67,9 +68,8 @@ import numpy as np
 from nmpcbench.compute.codegen import EvalPath
 from nmpcbench.compute.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.compute.rollout import Rollout
-from nmpcbench.controllers.ancillary import lqr_law
+from nmpcbench.controllers.ancillary import resolve_feedback
 from nmpcbench.controllers.linearization import default_horizon
-from nmpcbench.controllers.paper import has_paper_row
 from nmpcbench.controllers.sampling import (
     effective_sample_size,
     full_shape,
@@ -79,7 +79,6 @@ from nmpcbench.controllers.sampling import (
     weighted_indices,
     weighted_mean,
 )
-from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.interfaces import ParticleEstimator, Problem, Step
 from nmpcbench.core.objective import Objective, objective_entries, resolve
 from nmpcbench.core.steady import SteadyInputs
@@ -181,12 +180,7 @@ class PFMPC:
         est = self.estimating.estimator
         self.cloud_of = est if isinstance(est, ParticleEstimator) else None
         self.objective = resolve(plant, c.objective, "pfmpc")
-        self.law, self.feedback_used = None, "none"
-        if c.feedback == "lqr" or (c.feedback == "auto" and not has_paper_row(plant.problem_id)):
-            self.law, why = lqr_law(problem, "pfmpc")
-            if self.law is None and c.feedback == "lqr":
-                raise ConfigError(f"{why}; set feedback = 'none' (or 'auto')")
-            self.feedback_used = "lqr" if self.law is not None else f"none ({why})"
+        self.law, self.feedback_used = resolve_feedback(c.feedback, problem, "pfmpc")
         self.law_particle = (self.law is not None if c.law_particle is None
                              else c.law_particle)
         x0 = c.x0 if c.x0 != "auto" else ("mean" if self.law is not None else "particles")

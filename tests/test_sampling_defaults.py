@@ -1,4 +1,5 @@
-"""MPPI's and PF-MPC's defaults on plants without a paper row (issue 17, goal 5): the ancillary
+"""MPPI's and PF-MPC's defaults on plants without a paper row (defaults that must work on any
+plant): the ancillary
 LQR law (controllers/ancillary.py), the law sample / particle in every batch, the fallback
 where no law exists, and the paper's problems left as they were.
 
