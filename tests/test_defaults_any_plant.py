@@ -7,8 +7,11 @@ Closed-loop checks run few seeds of the test-only plants (held-out seeds 10000..
 counts over more seeds are benchmarks/defaults_any_plant.py's.
 """
 
+import textwrap
+
 import numpy as np
 import pytest
+from bad_input_helpers import assert_refused_at_load
 from plant_helpers import readme_tank
 from plants_testonly import TESTONLY, hot_process, inverted_pendulum, oscillator
 
@@ -33,6 +36,7 @@ from nmpcbench.controllers.linearization import (
     operating_point,
     plant_horizon,
 )
+from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.outcome import classify
 from nmpcbench.core.simulate import ClosedLoop, make_problem
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -242,6 +246,59 @@ def test_cacc_defaults_source_names_only_what_was_derived():
     assert "sigma_v" not in note and f"l_max = {L_MAX}" in note
     full = resolve(CaccConfig(), hot_process()).defaults_source
     assert f"T_p = {T_P_MAX} steps" in full and "T_c = 'auto'" in full and "sigma_v" in full
+
+
+def test_cacc_derived_walk_and_colony_follow_the_given_horizon(plant):
+    """With T_p given and sigma_v, N left out, the walk moves a controlled state one band over
+    the T_p that runs (not the derived one), the colony counts that T_p's inputs, and the note
+    says so."""
+    derived = resolve(CaccConfig(), plant)
+    T_p = 2 * derived.T_p + 3  # longer than every derived horizon, within every run
+    st = resolve(CaccConfig(T_p=T_p), plant)
+    assert st.T_p == T_p and st.mode == "control_only"  # the EKF fallback on every test plant
+    sigma = np.asarray(st.sigma_v, dtype=float)
+    assert np.allclose(sigma * band_sensitivity(plant, plant.dt, T_p), SIGMA_V_BANDS,
+                       rtol=1e-9)  # the derived T_p's walk differs where the response grows
+    assert st.N == min(max(2 * T_p * plant.nu, 20), 100) != derived.N
+    note = st.defaults_source
+    assert f"over T_p (the given T_p, {T_p} steps)" in note and "T_p = " not in note
+    assert f"{derived.T_p} steps" not in note and "N = 2 (n + T_p s) ants" in note
+
+
+def test_cacc_refuses_a_horizon_over_the_build_budget_before_deriving_from_it(monkeypatch):
+    import nmpcbench.controllers.cacc.config as config
+
+    tank = create_plant("quadruple_tank", "minphase")
+    # T_p = 1e9 would loop 1e9 steps in the walk's and the noise's rules if they ran first
+    for name in ("plant_parameters", "prediction_noise", "derivation_note"):
+        monkeypatch.setattr(config, name, lambda *a, **k: pytest.fail("derived before checked"))
+    with pytest.raises(ConfigError, match=r"^cacc: T_p = 1000000000 would build its colony's "
+                       r"rollout in about .* GB .*build budget; give a horizon of at most \d+ "
+                       r"steps$"):
+        resolve(CaccConfig(variant="minimal", T_p=10**9), tank)
+    monkeypatch.undo()
+    # the budget is the model's the colony is built with: 10000 Euler steps fit, not 4 x RK4
+    long = CaccConfig(T_p=10_000, eval_path="interpreted", N=20, sigma_v=0.1)
+    assert resolve(long, tank).T_p == 10_000
+    with pytest.raises(ConfigError, match="build budget; give a horizon of at most 4504 steps"):
+        resolve(long, tank, problem=make_problem(tank, model=tank.discretize(None, "rk4", 4)))
+
+
+def test_a_study_with_a_cacc_horizon_over_the_build_budget_is_refused_at_load(tmp_path,
+                                                                              capsys):
+    path = tmp_path / "long.toml"
+    path.write_text(textwrap.dedent("""
+        [study]
+        runs = 1
+        [[variant]]
+        plant = "quadruple_tank"
+        case = "minphase"
+        [[controller]]
+        name = "cacc"
+        params = { variant = "minimal", T_p = 100000000 }
+    """))
+    assert_refused_at_load(path, tmp_path / "out", capsys,
+                           r"T_p = 100000000 would build its colony's rollout .* build budget")
 
 
 def test_cacc_drops_the_prediction_noise_where_it_alone_spreads_the_state_over_the_band(plant):

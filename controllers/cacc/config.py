@@ -18,6 +18,7 @@ from typing import Any, Literal
 import numpy as np
 
 from nmpcbench.compute.codegen import EvalPath
+from nmpcbench.compute.limits import check_horizon, rollout_bytes_per_instruction
 from nmpcbench.controllers.cacc.defaults import (
     PLANT_T_C,
     colony_estimator,
@@ -28,7 +29,9 @@ from nmpcbench.controllers.cacc.defaults import (
 )
 from nmpcbench.controllers.paper import has_paper_row, paper_parameters
 from nmpcbench.core.errors import ConfigError
+from nmpcbench.core.interfaces import Problem
 from nmpcbench.core.model import Plant
+from nmpcbench.core.simulate import make_problem
 from nmpcbench.plugins.validation import check_choices, integer, nonnegative, positive
 from nmpcbench.plugins.weights import per_component
 
@@ -246,12 +249,16 @@ class Settings(Config):
         return out
 
 
-def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
+def resolve(config: Config, plant: Plant, dt: float | None = None,
+            problem: Problem | None = None) -> Settings:
     """Fill the ``None`` fields of ``config`` for ``plant`` (sampled every ``dt``, default the
-    plant's) and check the values: Table 2 on the paper's problems, the rules of
-    :mod:`nmpcbench.controllers.cacc.defaults` on every other plant, then the variant's presets
+    plant's) and check the values: a given T_p first, against the build budget of ``problem``
+    (the problem the colony is built for; default the plant's own, sampled every ``dt``),
+    then Table 2 on the paper's problems, the rules of
+    :mod:`nmpcbench.controllers.cacc.defaults` on every other plant, the variant's presets
     and the values derived from the others."""
     dt = plant.dt if dt is None else dt
+    _check_given_horizon(config, plant, dt, problem)
     values = {f.name: getattr(config, f.name) for f in fields(config)}
     values["estimator"], values["estimator_choice"] = _estimator(config, plant, dt)
     values["mode"] = _mode(config, values["estimator"], plant)
@@ -267,6 +274,21 @@ def resolve(config: Config, plant: Plant, dt: float | None = None) -> Settings:
     _check_inner_loop(values["inner_loop"])
     values["stabilizer"] = _stabilizer(values["stabilizer"], plant)
     return Settings(**values)
+
+
+def _check_given_horizon(config: Config, plant: Plant, dt: float,
+                         problem: Problem | None) -> None:
+    """Refuse a given T_p (an integer >= 1: :class:`Config` checks that) whose colony could not
+    be built within the build budget (:func:`nmpcbench.compute.limits.check_horizon`, the
+    rollout alone: the colony's buffers only add to it), before anything is derived from it:
+    the walk, the colony and the prediction noise each loop over the horizon."""
+    if config.T_p is None:
+        return
+    if problem is None:
+        problem = make_problem(plant, model=plant.discretize(dt))
+    check_horizon("cacc", "T_p", int(config.T_p), problem,
+                  bytes_per_instruction=rollout_bytes_per_instruction(config.eval_path),
+                  what="its colony's rollout")
 
 
 def _estimator(config: Config, plant: Plant, dt: float) -> tuple[str, str]:
@@ -303,7 +325,8 @@ def _defaults_source(values: dict[str, Any], plant: Plant, dt: float) -> str:
     if has_paper_row(plant.problem_id):
         return "Table 2 (the paper's problem)"
     derived = [k for k in TABLE2 if values[k] is None]
-    return derivation_note(plant, dt, derived + ["T_c"] * (values["T_c"] is None))
+    return derivation_note(plant, dt, derived + ["T_c"] * (values["T_c"] is None),
+                           T_p=values["T_p"])
 
 
 def _plant_presets(values: dict[str, Any], variant: str, plant: Plant, dt: float
@@ -330,7 +353,8 @@ def _table2(values: dict[str, Any], plant: Plant, dt: float) -> dict[str, Any]:
     if has_paper_row(plant.problem_id):
         row = paper_parameters(plant.problem_id)
     else:
-        row = plant_parameters(plant, dt, estimate=values["mode"] == "joint")
+        row = plant_parameters(plant, dt, estimate=values["mode"] == "joint",
+                               T_p=values["T_p"])
     return {k: row[k] for k in missing}
 
 

@@ -55,7 +55,7 @@ class CACC:
     # construction ---------------------------------------------------------------------------
     def build(self, problem: Problem) -> None:
         plant, model = problem.plant, problem.model
-        st = self.settings = resolve(self.config, plant, problem.dt)
+        st = self.settings = resolve(self.config, plant, problem.dt, problem)
         self.model, self.problem, self.plant = model, problem, plant
         self.estimate = st.mode == "joint"  # the colony estimates the state
         self.sequential = self.estimate and st.coupling == "sequential"

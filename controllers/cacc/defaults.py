@@ -163,10 +163,12 @@ COLONY_WINDOW = 1
 FALLBACK_ESTIMATOR = "ekf"
 
 
-def plant_parameters(plant: Plant, dt: float, estimate: bool) -> dict[str, object]:
+def plant_parameters(plant: Plant, dt: float, estimate: bool,
+                     T_p: int | None = None) -> dict[str, object]:
     """The Table 2 parameters for ``plant`` sampled every ``dt`` (module docstring);
-    ``estimate``: whether the colony estimates the state (joint mode)."""
-    T_p = derived_horizon(plant, dt)
+    ``estimate``: whether the colony estimates the state (joint mode); ``T_p``: the horizon
+    that runs, steps (None: :func:`derived_horizon`), which ``N`` and ``sigma_v`` follow."""
+    T_p = derived_horizon(plant, dt) if T_p is None else int(T_p)
     D = (plant.n if estimate else 0) + T_p * plant.nu
     per_band = band_sensitivity(plant, dt, T_p)
     with np.errstate(divide="ignore"):
@@ -191,23 +193,30 @@ def derived_horizon(plant: Plant, dt: float) -> int:
 
 
 def derivation_note(plant: Plant, dt: float,
-                    derived: Collection[str] = ("T_p", "sigma_v", "T_c", "l_max")) -> str:
+                    derived: Collection[str] = ("T_p", "sigma_v", "T_c", "l_max"),
+                    T_p: int | None = None) -> str:
     """One line for ``describe()["defaults_source"]`` on a plant without a Table 2 row: where
     the ``derived`` values (the names left out) come from, and the horizon's cap where it binds
     (a plant needing a longer horizon fails by it, module docstring). A value the user gave is
-    not described."""
-    h, T_p = plant_horizon(plant, dt), derived_horizon(plant, dt)
-    if integrating(plant):
-        why = " (the plant integrates: the longest plant horizon)"
-    elif h > T_P_MAX:
-        why = (f", capped at {T_P_MAX} of the plant's {h}-step horizon: a plant that needs "
-               "the longer horizon may fail with these defaults (set T_p or tune)")
+    not described; ``T_p``: the given horizon, which the derived ``N`` and ``sigma_v`` follow
+    (None: derived)."""
+    if "T_p" in derived or T_p is None:
+        given = ""
+        h, T_p = plant_horizon(plant, dt), derived_horizon(plant, dt)
+        if integrating(plant):
+            why = " (the plant integrates: the longest plant horizon)"
+        elif h > T_P_MAX:
+            why = (f", capped at {T_P_MAX} of the plant's {h}-step horizon: a plant that needs "
+                   "the longer horizon may fail with these defaults (set T_p or tune)")
+        else:
+            why = ""
     else:
-        why = ""
+        given, why = f" (the given T_p, {T_p} steps)", ""
     parts = {"T_p": f"T_p = {T_p} steps{why}",
              "sigma_v": f"sigma_v moves a controlled state at most {SIGMA_V_BANDS:g} success "
-                        "band over " + ("T_p" if "T_p" in derived
-                                        else f"{T_p} steps (the derived T_p, not the given)"),
+                        f"band over T_p{given}",
+             "N": f"N = 2 (n + T_p s) ants (2 T_p s given the state), within {N_RANGE[0]}.."
+                  f"{N_RANGE[1]}{given}",
              "T_c": f"T_c = {PLANT_T_C!r}", "l_max": f"l_max = {L_MAX}"}
     said = [parts[k] for k in parts if k in derived] or [", ".join(derived)]
     return "derived from the plant (controllers/cacc/defaults.py): " + "; ".join(said)
