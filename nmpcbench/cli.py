@@ -156,7 +156,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from nmpcbench.plugins.space import declared_space, parse_space
     from nmpcbench.study.spec import ControllerSpec, Study, Tuning, Variant
     from nmpcbench.study.tuning import evaluator, plan, tune_cell, untuned_point
-    from nmpcbench.study.tuning_metric import success_aware
+    from nmpcbench.study.tuning_metric import racing_for
     from nmpcbench.tune import TUNING_FIRST_SEED
 
     fixed, plant_over = _split_sets(args.set)
@@ -177,7 +177,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     budget = args.budget or len(seeds) * args.popsize * len(dims) * (args.maxiter + 1)
     tuning = Tuning(budget=budget, seeds=seeds, metric=args.metric, sampler=args.sampler,
                     sampler_seed=args.seed, batch=8, penalty=1e9,
-                    racing=success_aware(args.metric))
+                    racing=racing_for(args.metric, args.racing, "tune --racing",
+                                      f"use --metric success+{args.metric} or drop --racing"))
     variant = Variant(f"{plant.name} {plant.case}", args.plant, args.case, args.noise,
                       plant_over, None, (args.controller,), {}, None)
     study = Study(name="tune", path=where, description="", runs=1, seed=0, convention="sum",
@@ -484,8 +485,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "tune_space)")
     p.add_argument("--metric", default="ISE", choices=TUNING_METRICS,
                    help="the mean criterion minimized, or success+C: failed seeds first, then C "
-                        "(raced: a candidate stops once its failed seeds exceed the best score, "
-                        "nmpcbench.study.tuning_race)")
+                        "(raced by default, --racing)")
+    p.add_argument("--racing", action=argparse.BooleanOptionalAction, default=None,
+                   help="race the candidates' seeds: a candidate stops once its failed seeds "
+                        "exceed the best score, and the runs saved buy more candidates "
+                        "(nmpcbench.study.tuning_race; [study.tuning] racing). Default: on "
+                        "for a success+ metric, the only kind it accepts; --no-racing runs "
+                        "every seed of every candidate")
     p.add_argument("--seeds", type=_count, default=3, help="seeds averaged per evaluation")
     p.add_argument("--first-seed", type=_seed, help="first evaluation seed: the runs use seeds "
                    "FIRST .. FIRST+SEEDS-1 (default 10000, apart from every shipped study's "

@@ -41,6 +41,43 @@ def test_cli_tune_takes_a_success_aware_metric(capsys):
     assert "best success+ISE" in out and "kp=" in out
 
 
+TUNE_PID = ["tune", "pid", "--plant", "cart_spring", "--case", "6s", "--budget", "4",
+            "--seeds", "2", "--set", "plant.duration=1.2"]
+
+
+def test_cli_tune_races_a_success_metric_unless_told_not_to(monkeypatch, capsys):
+    import nmpcbench.study.tuning as tuning_mod
+
+    seen = []
+    real = tuning_mod.score_run
+    monkeypatch.setattr(tuning_mod, "score_run", lambda spec: seen.append(spec.seed) or real(
+        spec))
+    assert main([*TUNE_PID, "--metric", "success+ISE"]) == 0
+    assert ">= 2 candidates x 2 seeds, raced (budget 4 runs)" in capsys.readouterr().out
+    seen.clear()
+    assert main([*TUNE_PID, "--metric", "success+ISE", "--no-racing"]) == 0
+    out = capsys.readouterr().out
+    assert "2 candidates x 2 seeds (tpe)" in out and "raced" not in out
+    assert sorted(seen) == [10000, 10000, 10001, 10001]  # every seed of every candidate
+
+
+def test_cli_tune_refuses_racing_a_plain_metric_before_any_run(monkeypatch, capsys):
+    import nmpcbench.study.tuning as tuning_mod
+
+    monkeypatch.setattr(tuning_mod, "score_run", lambda spec: pytest.fail("a run was made"))
+    assert main([*TUNE_PID, "--racing"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: tune --racing: racing needs a success+ metric (it stops a candidate "
+                   "once its failed seeds exceed the best score), not 'ISE'; use --metric "
+                   "success+ISE or drop --racing"]
+
+
+def test_cli_tune_help_names_the_racing_switch(capsys):
+    with pytest.raises(SystemExit):
+        main(["tune", "--help"])
+    assert "--racing, --no-racing" in capsys.readouterr().out
+
+
 def test_cli_tune_evaluates_on_the_seeds_it_is_given(monkeypatch, capsys):
     # the command is a one-cell study's tuning phase: its runs are the study runner's
     import nmpcbench.study.tuning as tuning_mod

@@ -19,7 +19,7 @@ from nmpcbench.plugins.params import build, suggest
 from nmpcbench.plugins.space import declared_space, parse_space
 from nmpcbench.study.schema import TuningTable
 from nmpcbench.study.spec import Tuning
-from nmpcbench.study.tuning_metric import METRICS, success_aware
+from nmpcbench.study.tuning_metric import METRICS, racing_for
 
 
 def read_tuning(path: str, raw: Any, seed: int, runs: int) -> Tuning:
@@ -32,11 +32,8 @@ def read_tuning(path: str, raw: Any, seed: int, runs: int) -> Tuning:
     if t.metric not in METRICS:
         raise ConfigError(f"{where}.metric = {t.metric!r}: not a tuning metric"
                           f"{suggest(t.metric, list(METRICS))}; use one of {list(METRICS)}")
-    racing = success_aware(t.metric) if t.racing is None else t.racing
-    if racing and not success_aware(t.metric):
-        raise ConfigError(f"{where}.racing = true: racing needs a success+ metric (it stops a "
-                          "candidate once its failed seeds exceed the best score), not "
-                          f"{t.metric!r}; use metric = \"success+{t.metric}\" or drop racing")
+    racing = racing_for(t.metric, t.racing, f"{where}.racing = true",
+                        f"use metric = \"success+{t.metric}\" or drop racing")
     seeds = t.seed_list
     last = seed + runs - 1
     clash = sorted(s for s in seeds if seed <= s <= last)

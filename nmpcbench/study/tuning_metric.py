@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.metrics import CRITERIA, criteria
 from nmpcbench.core.plant_info import PlantInfo
 
@@ -45,6 +46,18 @@ def criterion_of(metric: str) -> str:
 def success_aware(metric: str) -> bool:
     """Whether ``metric`` counts failed runs first (``success+...``)."""
     return metric.startswith(SUCCESS)
+
+
+def racing_for(metric: str, racing: bool | None, where: str, fix: str) -> bool:
+    """Whether a tuning with ``metric`` races its candidates (:mod:`nmpcbench.study.tuning_race`):
+    ``racing`` as given, None = on for a ``success+`` metric and off otherwise. Racing on a
+    plain criterion is a ConfigError naming ``where`` and ``fix``: it stops a candidate by its
+    failed seeds, which only a ``success+`` score counts."""
+    on = success_aware(metric) if racing is None else bool(racing)
+    if on and not success_aware(metric):
+        raise ConfigError(f"{where}: racing needs a success+ metric (it stops a candidate once "
+                          f"its failed seeds exceed the best score), not {metric!r}; {fix}")
+    return on
 
 
 def describe(metric: str) -> str:
