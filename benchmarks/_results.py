@@ -1,8 +1,8 @@
 """Shared by the benchmark scripts (run as ``python benchmarks/NAME.py``, so this folder is on
 ``sys.path``): where and how a benchmark's results are written.
 
-``benchmarks/results/`` is committed (the numbers quoted in issue notes and the README): a
-script writes there only with ``--record``. Without it, its results go to ``--out`` if given,
+``benchmarks/results/`` is committed (the numbers the README and the notes cite): a script
+writes there only with ``--record``. Without it, its results go to ``--out`` if given,
 else to ``results/benchmarks/NAME`` (``results/`` is not tracked). Every write is atomic (a
 temporary file in the same folder, then ``os.replace``), so an interrupted script never leaves
 a half-written or a rewritten committed file.

@@ -4,7 +4,7 @@ which every controller's defaults must work or say they don't.
 Each is open-loop unstable or lightly damped, has an unmeasured state and a saturating input:
 
 - :func:`oscillator`: a lightly damped mass and spring, position measured, velocity not,
-  |u| <= 2 (the issue's example);
+  |u| <= 2 (so small that LQR's unfitted gain saturates into a limit cycle);
 - :func:`inverted_pendulum`: a pendulum held near upright, angle measured, |u| <= 4 N m against
   a gravity torque of 2.9 N m at the start;
 - :func:`hot_process`: an open-loop unstable temperature around 1000 K cooled through an

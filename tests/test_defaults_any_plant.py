@@ -104,7 +104,7 @@ def test_lqr_on_the_oscillator_no_longer_limit_cycles():
             run = loop.run(seed)
             assert classify(run, osc) == expected, (params, seed)
             sat = saturation(run.u, osc.u_min, osc.u_max)
-            # r = 1 saturates in nearly every step (the limit cycle); the fit does not
+            # r = 1 saturates in nearly every step (a limit cycle at the bounds); the fit does not
             assert (sat["steps"] / sat["of"] > 0.5) == ("r_fit" in params)
 
 

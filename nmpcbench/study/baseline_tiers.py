@@ -43,7 +43,9 @@ from nmpcbench.study.baseline_runs import (
 EXACT_FLOOR = 1e-9
 REPEAT_MARGIN = 100.0
 FAMILY = 0.01
-GOAL = 0.02  # the goal: a 2 % shift of a cell's median ISE
+#: the shift of a cell's median ISE that its paired test should detect with >= 95 %
+#: probability; a cell that misses it is named, with the reason, in the baseline's header
+GOAL = 0.02
 SIM_SEED = 18
 
 
