@@ -17,16 +17,10 @@ on any other plant the controllers start from what the plant declares, through t
 - :func:`plant_horizon`: ``ceil(HORIZON_TIME_CONSTANTS * tau / dt)`` steps, clipped to
   ``[HORIZON_MIN_STEPS, HORIZON_MAX_STEPS]``, or ``HORIZON_FALLBACK_STEPS`` when tau is None:
   the prediction then spans about two dominant time constants, the time a well-tuned loop needs
-  to settle. On the paper's cart and spring (tau = 1.8 s, dt = 0.4 s) this gives 10 steps
-  against Table 2's 4; the table stays the default there. Where the linearization has an
-  integrator (:func:`integrating`: an eigenvalue at
-  0, a mode whose return no time constant measures) the horizon is ``HORIZON_MAX_STEPS``.
-  Measured on the cart-pole stabilize case (a double integrator beside the pendulum's
-  +-4.0 /s; plant horizon 26 steps from the pendulum's time constant; held-out seeds
-  10000-10004, each controller's defaults but the horizon): NMPC+EKF 4/5 at 26 and 5/5 at 40,
-  MPPI 1/5 and 5/5, PF-MPC 0/5 and 5/5 (CACC's derived T_p: 0/3 at 16, 26 and 30, 3/3 at 34
-  and 40, :mod:`nmpcbench.controllers.cacc.defaults`). Of the shipped plants only the
-  cart-pole and the quadrotor integrate; the quadrotor keeps Table 2's horizon.
+  to settle. Where the linearization has an integrator (:func:`integrating`: an eigenvalue at
+  0) the horizon is ``HORIZON_MAX_STEPS``: the other modes' time constants say nothing of how
+  long the integrator's return takes (measured on the cart-pole, where the pendulum's gave too
+  short a horizon: ``benchmarks/results/defaults_notes.md``).
 - :func:`default_horizon`: Table 2's T_p where the paper has a row for the plant's problem,
   :func:`plant_horizon` elsewhere (NMPC, MPPI and PF-MPC use it for ``horizon = None``).
 """

@@ -28,35 +28,33 @@ along the horizon, smoother samples that search fewer effective dimensions), ``i
 (several sample-weight-update passes per step) and ``adapt`` (below); all off by default.
 
 Plants the paper's tables do not cover (``feedback = "auto"``, the default, so that the defaults
-work on a plant nobody tuned them for):
-the samples are corrections rolled out under an ancillary LQR law
-(:mod:`nmpcbench.controllers.ancillary`: LQR's design at each set point, Williams et al. 2018's
-MPPI with an ancillary controller), ``u = u_law(x) + U``, and one sample of every batch (the
-last, ``law_sample``) is the law itself: the correction that reproduces LQR at each step's set
-point. So the batch always holds the previous plan (sample 0), the law, and K - 2 perturbations
-of the plan. Why (``benchmarks/defaults_sampling_adaptive.py``, held-out seeds 10000-10009 on
-the three test-only plants of ``tests/plants_testonly.py``): the plain algorithm failed there
-on control, not estimation (with the true state as well: oscillator 5/5, inverted pendulum 3/5,
-hot process 0/5 on seeds 10000-10004), by bias and jitter of the error together; the weighted
-mean of open-loop samples of an unstable plant moves slowly in the directions the cost barely
-sees and carries sampling noise in the others. No fixed ``sigma`` fixes both (a smaller one
-wins the hot process and loses the others: ``benchmarks/defaults_sampling_noise.py``); with the
-law and its sample, 10/10 on each. Where no LQR law exists (no steady state reaches a set
-point, or the linearization is not stabilizable) ``auto`` falls back to the plain algorithm
-and ``describe()["feedback_used"]`` says why; ``feedback = "lqr"`` then refuses to build.
-On the paper's problems ``auto`` keeps the plain algorithm (as LQR's input-bound fit does), so
-their tables are unchanged. ``law_sample = None`` (default) means "with the law"; ``True``
-without the law makes the sample u_ss of each step's set point. The plant's own stabilizer
-(``stabilizer = true``) takes precedence over the law. Cost: the law is designed once at build
-(one steady-state solve and one ``dlqr`` per set point); a step took 1.5x the plain one's
-median time (0.53 against 0.35 ms on the test-only plants, K = 200, loaded machine), the
-rollout evaluating the law at every predicted step.
+work on a plant nobody tuned them for): the samples are corrections rolled out under an
+ancillary LQR law (:mod:`nmpcbench.controllers.ancillary`: LQR's design at each set point,
+Williams et al. 2018's MPPI with an ancillary controller), ``u = u_law(x) + U``, and one sample
+of every batch (the last, ``law_sample``) is the law itself: the correction that reproduces LQR
+at each step's set point. So the batch always holds the previous plan (sample 0), the law, and
+K - 2 perturbations of the plan. Why: on an open-loop unstable or lightly damped plant the
+weighted mean of open-loop samples moves slowly in the directions the cost barely sees and
+carries sampling noise in the others, and no fixed ``sigma`` fixes both; under the law the
+samples correct a loop that LQR already stabilizes near the set point. Where no LQR law exists
+(no steady state reaches a set point, or the linearization is not stabilizable) ``auto`` falls
+back to the plain algorithm and ``describe()["feedback_used"]`` says why; ``feedback = "lqr"``
+then refuses to build. On the paper's problems ``auto`` keeps the plain algorithm (as LQR's
+input-bound fit does), so their tables are unchanged. ``law_sample = None`` (default) means
+"with the law"; ``True`` without the law makes the sample u_ss of each step's set point. The
+plant's own stabilizer (``stabilizer = true``) takes precedence over the law. Cost: the law is
+designed once at build (one steady-state solve and one ``dlqr`` per set point), and the rollout
+evaluates it at every predicted step.
 
 ``adapt`` (off by default): ``sigma`` per horizon step and input follows the weighted spread
 of the batch about its proposal, ``sigma <- (1 - adapt) sigma + adapt * spread``, bounded by
 ``sigma_bounds`` (fractions of the input range), the covariance adaptation of CEM-style MPPI.
-Measured on the same seeds it did not add to the law (10/10 either way) and alone it fell short
-(hot process 5/10, inverted pendulum 8/10), so it stays an option.
+It stays an option: it added nothing to the law, and alone it fell short of it.
+
+What was measured for these choices (held-out seeds, the test-only plants of
+``tests/plants_testonly.py``, the cost of the law per step) is in
+``benchmarks/results/defaults_notes.md``; the old-against-new evaluation is
+``benchmarks/defaults_sampling_adaptive.py``'s.
 
 Constraints: the plant's state and output constraints (hard and soft alike) enter the cost
 through the shared engine's constraint term, linear in each predicted violation

@@ -30,20 +30,17 @@ Choices the source leaves open (documented, overridable):
   horizon: the paper's Table 2 T_p on its problems, about two dominant time constants of the
   linearization elsewhere (:func:`nmpcbench.controllers.linearization.default_horizon`).
 - Plants the paper's tables do not cover (``feedback = "auto"``, the default, so that the
-  defaults work on a plant nobody tuned them for): as MPPI's (``controllers/mppi.py``),
-  the particles are corrections rolled out under the
-  ancillary LQR law of :mod:`nmpcbench.controllers.ancillary`, ``u = u_law(x_hat) + U``, one
-  particle of every step (the last, ``law_particle``, with the mean prior weight) is the law
-  itself, and the rollouts start from ``x_hat`` (``x0 = "auto"`` -> ``"mean"``; ``"particles"``
-  without the law). Chosen on held-out seeds 10000-10009 of the test-only plants
-  (``benchmarks/defaults_sampling_adaptive.py``): the plain filter succeeded in 1/10
-  (oscillator), 0/10 (inverted pendulum, every run diverged) and 0/10 (hot process, ESS ~1:
-  the input is one particle's, jitter 2.8 bands); the law with its particle in 10/10, 10/10
-  and, rolled out from ``x_hat`` (from the state particles: 0/10, their spread through the
-  unstable mode dominates the cost), 10/10; on the cart-pole (stabilize, seeds 10000-10002)
-  the rollouts from ``x_hat`` fell short (0/3 against 3/3 from the particles). Where no LQR
-  law exists ``auto`` keeps the plain filter and ``describe()["feedback_used"]`` says why; on
-  the paper's problems ``auto`` keeps it too, so their tables are unchanged.
+  defaults work on a plant nobody tuned them for): as MPPI's (``controllers/mppi.py``), the
+  particles are corrections rolled out under the ancillary LQR law of
+  :mod:`nmpcbench.controllers.ancillary`, ``u = u_law(x_hat) + U``, one particle of every step
+  (the last, ``law_particle``, with the mean prior weight) is the law itself, and the rollouts
+  start from ``x_hat`` (``x0 = "auto"`` -> ``"mean"``; ``"particles"`` without the law): from
+  the state particles, their spread through an unstable mode dominates the cost. Without the
+  law, on an unstable plant, the control particles' weights collapsed onto one. Where no
+  LQR law exists ``auto`` keeps the plain filter and ``describe()["feedback_used"]`` says why;
+  on the paper's problems ``auto`` keeps it too, so their tables are unchanged. What was
+  measured for these choices is in ``benchmarks/results/defaults_notes.md``; the
+  old-against-new evaluation is ``benchmarks/defaults_sampling_adaptive.py``'s.
 - Weights carry over between steps (sequential importance sampling); the shift changes what a
   particle means, so carrying them is a choice: ``carry_weights = False`` restarts from equal
   weights every step.

@@ -1,39 +1,25 @@
 """Table 2 parameters for a plant the paper does not cover, derived from what the plant declares.
 
 The paper's Table 2 (``controllers/data/parameters.csv``) stays the default on its own problems.
-On any other plant, every Table 2 parameter left at ``None`` follows from the plant:
+On any other plant, every Table 2 parameter left at ``None`` follows from the plant, and each
+derived value follows the horizon that runs (a given T_p, else the derived one):
 
 - ``T_p``: the prediction horizon of the other predictive controllers
-  (:func:`nmpcbench.controllers.linearization.plant_horizon`: about two dominant time
-  constants of the linearization, 10 to 40 steps, 10 where the linearization has no time
-  scale), capped at :data:`T_P_MAX` steps (each step costs a rollout step of every ant); where
-  the linearization has an integrator (an eigenvalue at 0,
-  :func:`~nmpcbench.controllers.linearization.integrating`), whose return
-  no time constant measures, :data:`T_P_INTEGRATING` = 40 steps, uncapped. Measured (held-out
-  seeds 10000-10002, robust_blocked): the cart-pole (a double integrator beside the pendulum's
-  +-4.0 /s) fails in 3 of 3 runs at T_p = 16, 26 (its plant horizon) and 30 by leaving the
-  track or settling off it (at 16 and 26 with the true state too), and succeeds in 3 of 3 at
-  34 and 40; the inverted pendulum (no integrator) does worse at 28 than at its 14 (3 and 4 of
-  5 with l_max 10 and 20, against 5 of 5).
+  (:func:`nmpcbench.controllers.linearization.plant_horizon`), capped at :data:`T_P_MAX` steps
+  (each step costs a rollout step of every ant); :data:`T_P_INTEGRATING` steps, uncapped, where
+  the linearization has an integrator
+  (:func:`~nmpcbench.controllers.linearization.integrating`), whose return no time constant
+  measures.
 - ``sigma_v``: the control random walk's std per step, per input: the input that, held as a
   step over ``T_p`` samples of the linearization (x_hat0, u0), moves some controlled state by
   :data:`SIGMA_V_BANDS` success band (:func:`band_sensitivity`), at most
   :data:`SIGMA_V_FRACTION` of the input's range (``u_max - u_min``; the bound alone where an
   input moves no controlled state). A walk that is wide against the band makes the plan, and
-  the applied input, jump by more than the band allows: with 5 % of the range (the rule before)
-  the applied input moved 10-36 % of its range per step (rms) on the hot process (0-4 of 5,
-  error jitter 0.3-2.8 bands) and 6-7 % on the quadruple tank (1 of 3, jitter 0.4-0.6), where
-  the band rule gives 1.2 kW instead of 20 kW and 0.05 instead of 0.5 (quadruple tank: 3 of 3,
-  jitter 0.11-0.14, input steps 1.4-4.4 %). Twice the band scored the same on five of the
-  seven plants (cart-pole 0 of 3 either way at T_p = 16) and 0 against 1 of 3 on the Van de
-  Vusse reactor (robust_blocked, l_max 10, seeds 10000-10002). (The paper's values are far
-  smaller, 2.5e-4 of the range on the CSTR, and freeze the first random input there.)
+  the applied input, jump by more than the band allows.
 - ``N``: ants, twice the dimension of the search space ``D = n + T_p s`` (``T_p s`` when the
   state is given), within :data:`N_RANGE`; ``l_max``: :data:`L_MAX` iterations (Table 2: 20 to
-  30 ants, 10 to 20 iterations, for D = 6 to 24). 20 rather than 10 iterations: on the Van de
-  Vusse reactor the search's own noise (error jitter 0.3-0.5 bands, 0 of 3 with the true state
-  too) left 1 of 3 runs in the band at 10 and 3 of 3 at 20 (robust_blocked, seeds
-  10000-10002), at twice the time per step.
+  30 ants, 10 to 20 iterations, for D = 6 to 24): 20 rather than 10, since more iterations
+  per step damp the search's own noise, at twice the time per step.
 - Weights (eq. 13; each term is normalized by the worst ant's, so only their ratios matter):
   ``w_TE = 10``; ``w_CS = 0.1`` (Table 2's value on every problem); ``w_CE = 0``: eq. 16
   penalizes |u|^2, which pulls the input towards zero and biases the set point wherever the
@@ -51,21 +37,16 @@ variants). A window of one sample sees every state only where the measurement Ja
 x_hat0) has rank n: the rank test of the window's observability matrix ``[C; C A; ...]`` with
 one block row (columns scaled by the plausible box). Where it has not (an unmeasured velocity,
 heat flow or level), the unmeasured states are fixed by the arrival cost's fixed prior weight
-and the search's spread alone, and the colony's estimate drifts: measured on the test-only
-plants (``tests/plants_testonly.py``, held-out seeds 10000-10004,
-``benchmarks/defaults_any_plant.py``), the colony's estimate gave 0 to 1 of 5 successes on the
-oscillator, 0 of 5 on the inverted pendulum and 0 of 5 on the hot process in each variant,
-against 5 of 5 for NMPC+EKF. There the default falls back to :data:`FALLBACK_ESTIMATOR`
-(control-only search from its estimate), and ``describe()["estimator_choice"]`` says why.
-``estimator = "colony"`` keeps the colony's own estimate on any plant.
+and the search's spread alone, and the colony's estimate drifts; there the default falls back
+to :data:`FALLBACK_ESTIMATOR` (control-only search from its estimate), and
+``describe()["estimator_choice"]`` says why. ``estimator = "colony"`` keeps the colony's own
+estimate on any plant.
 
 Not a Table 2 parameter, on a plant without a Table 2 row: the process noise of the ants'
 predictions (eqs. 9 and 11, the paper and minimal variants): dropped
 (:func:`prediction_noise`) where the noise alone spreads a controlled state by more than
 :data:`NOISE_SPREAD_BANDS` bands over the horizon (:func:`noise_spread`, the linearization's
-noise covariance): then each ant's cost ranks its noise draw more than its inputs. On the
-seven newer plants the spread is 0.92 (cart-pole) and 1.06 (hot process) bands, 0.21 at most
-elsewhere; 1.5e-4 on the CSTR, whose Table 2 row keeps the preset anyway.
+noise covariance): then each ant's cost ranks its noise draw more than its inputs.
 
 Not a Table 2 parameter, on every plant: the control horizon ``T_c = "auto"``
 (:func:`control_horizon`), at most :data:`CONTROL_DIMS` searched inputs, i.e. about a quarter
@@ -73,53 +54,14 @@ of Table 2's smallest colony (20 ants); the ``robust_blocked`` variant uses it o
 and every variant on a plant without a Table 2 row (:data:`PLANT_T_C`; the paper's problems
 keep the variants' presets, so their numbers do not move). With every input of the horizon
 free, the late inputs reach few tracked samples, only the weak smoothness term ranks them, and
-the plan they leave behind moves the next applied input: on the hot process the robust
-variant's error jittered 0.75-0.96 bands with T_c = T_p = 16 (0 of 5) and 0.30-0.48 with
-T_c = 6 (4 of 5).
+the plan they leave behind moves the next applied input.
 
-Measured with all of the above (``benchmarks/defaults_any_plant.py``; chosen on seeds
-10000-10004, evaluated on seeds 20000-20004 for the test-only plants and 20000-20002 for the
-shipped ones, old and new defaults side by side; results ``defaults_any_plant_cacc_eval_*``),
-successes where NMPC+EKF succeeds, old -> new:
-
-========================  =======  =======  =======  ==============
-plant                     paper    minimal  robust   robust_blocked
-========================  =======  =======  =======  ==============
-oscillator (5 runs)       4 -> 5   5 -> 5   5 -> 5   5 -> 5
-inverted pendulum (5)     1 -> 4   2 -> 5   5 -> 5   5 -> 5
-hot process (5)           0 -> 5   0 -> 5   0 -> 5   3 -> 5
-cart-pole stabilize (3)   0 -> 3   0 -> 3   0 -> 3   0 -> 3
-Van de Vusse (3)          0 -> 0   0 -> 2   0 -> 2   0 -> 2
-quadruple tank min (3)    0 -> 3   0 -> 3   0 -> 3   0 -> 3
-bioreactor setpoint (3)   2 -> 3   3 -> 3   3 -> 3   3 -> 3
-bioreactor unstable (3)   2 -> 3   3 -> 3   3 -> 3   3 -> 3
-========================  =======  =======  =======  ==============
-
-What fails, and why (measured on seeds 10000..): the Van de Vusse reactor only (NMPC+EKF 3 of
-3 on both seed ranges). Held out, robust and robust_blocked succeeded in 3 of 3, paper in 2 and
-minimal in 1; on the evaluation seeds robust, robust_blocked and minimal in 2, paper in 0. The
-error jitters 0.3-0.7 bands, with the true state too (paper and minimal: 0 of 3 given the true
-state); the prediction noise is on and innocent (0.14 bands over T_p; off: paper 2, minimal 1
-of 3, as on); l_max = 40, N = 100 and half the walk give paper 0, 3 and 1 of 3 and minimal 1, 0
-and 2: no setting helps both, every one jitters 0.3-0.6 bands. The colony's own search noise
-against a band of 0.01 mol/l on C_B, not the estimate, the walk or the horizon; three runs per
-cell do not separate more. A stronger smoothness weight damps it but is no rule for every
-plant: w_CS = 1 (w_TE / w_CS = 10) gave 3 of 3 on the Van de Vusse reactor in every variant
-(robust_blocked jitter 0.27 -> 0.13 bands) and 4-5 of 5 or 3 of 3 on every other plant, but
-lost the cart-pole in every variant (0 of 3: it needs fast input moves); w_CS = 0.3 gave the
-Van de Vusse reactor 3, 2, 3 of 3 (paper, minimal, robust) and the cart-pole 2 of 3 in each
-(held-out seeds; w_CS = 0.1, Table 2's, stays). Ten more evaluation seeds (20003-20012,
-``ClosedLoop`` with each default, the lead's check) give robust and robust_blocked 10 of 10 and
-NMPC+EKF 10 of 10 on the Van de Vusse reactor: 12 and 12 of 13 over both ranges, so the two
-robust variants meet the goal there; paper and minimal were not re-run.
-``describe()["defaults_source"]`` says which values were derived and where the horizon's cap
-binds, and ``nmpcbench run`` warns for a defaults cell that fails in half of its runs.
-
-Before the prediction-noise rule (above) the paper and minimal variants failed on the hot
-process (0 and 3 of 5 held out) and the cart-pole (0 and 0 of 3); with the noise off 5 and 5
-of 5 on the hot process, 3 and 3 of 3 on the cart-pole, while the true state instead of the
-EKF left the minimal variant at 0 of 5 on the hot process: the noise drawn in each ant's
-prediction, 1.1 bands there, ranks the ants by their draws.
+``describe()["defaults_source"]`` says which values were derived, over which horizon, and
+where the horizon's cap binds; ``nmpcbench run`` warns for a defaults cell that fails in half
+of its runs. What was measured for each rule, and where the defaults stay short (the Van de
+Vusse reactor: the colony's own search noise against its band), is in
+``benchmarks/results/defaults_notes.md``; the old-against-new evaluation is
+``benchmarks/defaults_any_plant.py``'s.
 """
 
 from __future__ import annotations
@@ -197,7 +139,7 @@ def derivation_note(plant: Plant, dt: float,
                     T_p: int | None = None) -> str:
     """One line for ``describe()["defaults_source"]`` on a plant without a Table 2 row: where
     the ``derived`` values (the names left out) come from, and the horizon's cap where it binds
-    (a plant needing a longer horizon fails by it, module docstring). A value the user gave is
+    (a plant needing a longer horizon may fail by it). A value the user gave is
     not described; ``T_p``: the given horizon, which the derived ``N`` and ``sigma_v`` follow
     (None: derived)."""
     if "T_p" in derived or T_p is None:
