@@ -96,9 +96,10 @@ class Config:
             each in its constraint's scale (``nmpcbench.core.constraints``). Default per
             variant (``W_CON``): 0 in ``paper`` and ``minimal`` (the paper has no constraint
             term), w_TE + w_CE + w_CS in ``robust`` and ``robust_blocked``.
-        T_p: prediction horizon, steps. sigma_v: std of the control random walk (eq. 7), in
-            input units (a number, or one per input). N: ants. l_max: inner iterations per time
-            step.
+        T_p: prediction horizon, steps (where the plant has no Table 2 row, a derived N and
+            sigma_v follow the T_p that runs). sigma_v: std of the control random walk (eq. 7),
+            in input units (a number, or one per input). N: ants. l_max: inner iterations per
+            time step.
         T_c: control horizon, steps (1..T_p; not in the paper): the ants carry the first T_c
             inputs of the horizon, and the prediction holds the last of them for the remaining
             T_p - T_c steps (move blocking). ``"full"`` = T_p, every input of the horizon free
