@@ -1,7 +1,7 @@
 """A study's first run on a new machine (empty compile cache) against the warm run.
 
 Usage: ``python benchmarks/bench_cold_start.py [--study quick] [--runs N] [--workers 2]
-[--compare NMPCBENCH] [--out PATH | --record]``
+[--rounds R] [--compare NMPCBENCH] [--out PATH | --record]``
 
 For each command (this checkout's ``nmpcbench``, and with ``--compare`` another installation's,
 e.g. ``/work/main/.venv/bin/nmpcbench``, measured in the same session, its cold run right after
@@ -13,6 +13,14 @@ this one's, so both see the same load), ``nmpcbench run STUDY --no-plots --quiet
    with the same numbers);
 3. **warm**: the same study again on the now full cache, twice (the faster counts: load on a
    shared machine only adds).
+
+4. with ``--rounds R`` (R > 1), R - 1 more rounds of one cold run (a new empty cache, its
+   background builds waited for and the cache removed) and one warm run (the full cache),
+   alternating which goes first, so that a load that drifts over minutes hits both alike:
+   the ratio of each round, and their median and spread, are what a shared machine can
+   tell. Each run's CPU seconds (the command, its workers and the gcc builds they waited for;
+   a background build a worker happened to reap as well, so an upper bound) and the load
+   average at its start are recorded too: CPU seconds do not stretch with the load.
 
 Every gcc call goes through a logging wrapper (``$CC``): the number of builds, their flags and
 seconds, and the libraries built twice (by two processes). The cold and the warm records are
@@ -29,6 +37,7 @@ import json
 import os
 import platform
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -85,15 +94,28 @@ def _builds(log: Path) -> list[dict]:
     return rows
 
 
-def _run(cmd: str, study: str, out: Path, cache: Path, cc: Path, args) -> float:
+def _cpu_children() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _load() -> float:
+    return os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+
+
+def _run(cmd: str, study: str, out: Path, cache: Path, cc: Path, args,
+         cpu: list[float] | None = None) -> float:
+    """Wall seconds of one ``nmpcbench run``; its CPU seconds appended to ``cpu``."""
     env = dict(os.environ, NMPCBENCH_CACHE_DIR=str(cache), CC=str(cc))
     argv = [cmd, "run", study, "--no-plots", "--quiet", "--workers", str(args.workers),
             "--out", str(out), "--overwrite"]
     if args.runs:
         argv += ["--runs", str(args.runs)]
-    t0 = time.perf_counter()
+    cpu0, t0 = _cpu_children(), time.perf_counter()
     res = subprocess.run(argv, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    if cpu is not None:
+        cpu.append(_cpu_children() - cpu0)
     if res.returncode != 0:
         sys.exit(f"bench_cold_start: {' '.join(argv)} failed:\n{res.stderr[-2000:]}")
     return wall
@@ -125,16 +147,41 @@ def _same_numbers(a: Path, b: Path) -> dict:
             "moved": [list(map(str, k)) for k in moved[:10]]}
 
 
+def _rounds(cmd: str, args, work: Path, cache: Path, cc: Path) -> list[dict]:
+    """``args.rounds - 1`` more rounds of a cold run (a fresh cache) and a warm run (``cache``,
+    full), alternating which goes first."""
+    rows = []
+    for r in range(1, args.rounds):
+        fresh, row = work / f"cache_round{r}", {}
+        for kind in ("warm", "cold") if r % 2 else ("cold", "warm"):
+            cpu: list[float] = []
+            row[f"{kind}_load"] = _load()
+            row[f"{kind}_s"] = _run(cmd, args.study, work / f"round_{kind}", fresh
+                                    if kind == "cold" else cache, cc, args, cpu)
+            row[f"{kind}_cpu_s"] = cpu[0]
+            if kind == "cold":
+                row["background_wait_s"] = _wait_background(fresh)
+                shutil.rmtree(fresh, ignore_errors=True)
+        row["ratio"] = row["cold_s"] / row["warm_s"]
+        row["cpu_ratio"] = row["cold_cpu_s"] / row["warm_cpu_s"]
+        rows.append(row)
+    return rows
+
+
 def measure(cmd: str, args, work: Path) -> dict:
     cache, folders = work / "cache", work / "folders"
     cc, log = _wrapper(work)
-    cold = _run(cmd, args.study, folders / "cold", cache, cc, args)
+    cpu: list[float] = []
+    load_cold = _load()
+    cold = _run(cmd, args.study, folders / "cold", cache, cc, args, cpu)
     during = len(_builds(log))
     background = _wait_background(cache)
     all_builds = _builds(log)
     cold_builds = [b for b in all_builds if not b["background"]]
     later = [b for b in all_builds if b["background"]]
-    warm = [_run(cmd, args.study, folders / f"warm{i}", cache, cc, args) for i in range(2)]
+    load_warm = _load()
+    warm = [_run(cmd, args.study, folders / f"warm{i}", cache, cc, args, cpu)
+            for i in range(2)]
     twice = [k for k, n in Counter((b["source"], b["level"]) for b in all_builds).items()
              if n > 1]
     levels = Counter(b["level"] for b in cold_builds)
@@ -154,6 +201,14 @@ def measure(cmd: str, args, work: Path) -> dict:
         "libraries_built_twice": len(twice),
         "cold_vs_warm": _same_numbers(folders / "cold", folders / "warm0"),
     }
+    first = {"cold_s": cold, "warm_s": min(warm), "ratio": cold / min(warm),
+             "cold_cpu_s": cpu[0], "warm_cpu_s": min(cpu[1:]), "cpu_ratio": cpu[0] / min(cpu[1:]),
+             "cold_load": load_cold, "warm_load": load_warm, "background_wait_s": background}
+    res["rounds"] = [first, *_rounds(cmd, args, work, cache, cc)]
+    ratios = [r["ratio"] for r in res["rounds"]]
+    res["median_ratio"] = float(np.median(ratios))
+    res["ratio_range"] = [min(ratios), max(ratios)]
+    res["median_cpu_ratio"] = float(np.median([r["cpu_ratio"] for r in res["rounds"]]))
     return res
 
 
@@ -175,6 +230,13 @@ def _print(label: str, r: dict) -> None:
           f"{r['background_wait_s']:.1f} s after it\n"
           f"  cold vs warm numbers: {same['runs']} runs, {same['runs_moved']} moved, "
           f"{same['trajectory_files_moved']} trajectory files moved")
+    for i, row in enumerate(r["rounds"]):
+        print(f"  round {i + 1}: cold {row['cold_s']:.1f} s ({row['cold_cpu_s']:.1f} s CPU, "
+              f"load {row['cold_load']:.1f}), warm {row['warm_s']:.1f} s "
+              f"({row['warm_cpu_s']:.1f} s CPU, load {row['warm_load']:.1f}): ratio "
+              f"{row['ratio']:.2f}, CPU ratio {row['cpu_ratio']:.2f}")
+    print(f"  median ratio {r['median_ratio']:.2f} (range {r['ratio_range'][0]:.2f}-"
+          f"{r['ratio_range'][1]:.2f}), median CPU ratio {r['median_cpu_ratio']:.2f}")
 
 
 def main() -> None:
@@ -182,10 +244,14 @@ def main() -> None:
     ap.add_argument("--study", default="quick", help="a study file or shipped name")
     ap.add_argument("--runs", type=int, default=None, help="runs per cell (default: the study's)")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=1, help="rounds of a cold and a warm run "
+                    "(the first as described above; default 1)")
     ap.add_argument("--compare", metavar="NMPCBENCH", help="another installation's nmpcbench "
                     "command, measured the same way right after this one (e.g. main's)")
     add_output_args(ap, "bench_cold_start.json")
     args = ap.parse_args()
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
     here = shutil.which("nmpcbench", path=str(Path(sys.executable).parent)) or "nmpcbench"
     cmds = [("this checkout", here)] + ([("compared", args.compare)] if args.compare else [])
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -200,7 +266,7 @@ def main() -> None:
     print(f"load average {out['load_at_start']:.1f} at the start, {out['load_at_end']:.1f} at "
           f"the end ({out['cores']} cores)")
     write_results(output_path(args), out)
-    print(json.dumps({k: round(v["ratio"], 2) for k, v in out["results"].items()}))
+    print(json.dumps({k: round(v["median_ratio"], 2) for k, v in out["results"].items()}))
 
 
 if __name__ == "__main__":

@@ -63,8 +63,10 @@ def cache(tmp_path, monkeypatch):
 def test_first_flags_lower_only_the_optimization_level():
     assert libcache.first_flags(("-O3", "-fno-semantic-interposition", "-ffp-contract=off",
                                  "-fPIC", "-shared")) == (
-        "-O1", "-fno-semantic-interposition", "-ffp-contract=off", "-fPIC", "-shared")
+        "-Og", "-fno-semantic-interposition", "-ffp-contract=off", "-fPIC", "-shared")
+    assert libcache.first_flags(("-O1", "-fPIC")) == ("-O1", "-fPIC")
     assert libcache.first_flags(("-O0", "-fPIC")) == ("-O0", "-fPIC")
+    assert libcache.first_flags(("-Og", "-fPIC")) == ("-Og", "-fPIC")
 
 
 def test_processes_building_one_library_compile_it_once(tmp_path, cache, monkeypatch):
@@ -93,13 +95,13 @@ def test_quick_build_first_then_the_optimized_one_with_the_same_numbers(tmp_path
     monkeypatch.setenv("NMPCBENCH_FINAL_BUILD", "background")
     fn = _function()
     first = codegen.compile_function(fn, "compiled")
-    assert first.path == "compiled" and _builds(log)[0] == "-O1"
+    assert first.path == "compiled" and _builds(log)[0] == "-Og"
     deadline = time.monotonic() + 300
     while libcache.pending_builds(cache) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not libcache.pending_builds(cache)
     final = codegen.compile_function(fn, "compiled")
-    assert final.library != first.library and sorted(_builds(log)) == ["-O1", "-O2"]
+    assert final.library != first.library and sorted(_builds(log)) == ["-O2", "-Og"]
     again = codegen.compile_function(fn, "compiled")  # the optimized one, nothing scheduled
     assert again.library == final.library and len(_builds(log)) == 2
     for a, b, c in zip(_evaluate(first.fn), _evaluate(final.fn), _evaluate(fn), strict=True):
@@ -112,14 +114,14 @@ def test_modes_now_never_and_explicit_flags(tmp_path, cache, monkeypatch):
     monkeypatch.setenv("CC", str(cc))
     monkeypatch.setenv("NMPCBENCH_FINAL_BUILD", "never")
     codegen.compile_function(_function("lc_never"), "compiled")
-    assert _builds(log) == ["-O1"] and not libcache.pending_builds(cache)
+    assert _builds(log) == ["-Og"] and not libcache.pending_builds(cache)
     monkeypatch.setenv("NMPCBENCH_FINAL_BUILD", "now")
     codegen.compile_function(_function("lc_now"), "compiled")
-    assert _builds(log) == ["-O1", "-O2"]
+    assert _builds(log) == ["-Og", "-O2"]
     monkeypatch.setenv("NMPCBENCH_FINAL_BUILD", "background")
     monkeypatch.setenv("NMPCBENCH_CFLAGS", "-O3")  # built as given, at once
     codegen.compile_function(_function("lc_flags"), "compiled")
-    assert _builds(log) == ["-O1", "-O2", "-O3"] and not libcache.pending_builds(cache)
+    assert _builds(log) == ["-Og", "-O2", "-O3"] and not libcache.pending_builds(cache)
     monkeypatch.setenv("NMPCBENCH_FINAL_BUILD", "later")
     with pytest.raises(ConfigError, match="NMPCBENCH_FINAL_BUILD"):
         codegen.compile_function(_function("lc_bad"), "compiled")
@@ -144,7 +146,7 @@ def test_a_lost_background_build_is_scheduled_again(tmp_path, cache):
 @pytest.mark.slow
 def test_a_closed_loop_on_the_quick_builds_equals_it_on_the_optimized_ones(cache, monkeypatch,
                                                                             cstr):
-    """The first run on a new machine (quick -O1 builds) and the next (the optimized builds
+    """The first run on a new machine (quick -Og builds) and the next (the optimized builds
     of the background) give the same run bit for bit: CACC (the fused loop at -O3) fed by
     the EKF."""
     from nmpcbench.core.simulate import simulate

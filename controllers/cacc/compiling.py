@@ -7,7 +7,7 @@ the PLT instead of inlining it. With the flag it inlines them, and ``-O3`` unrol
 element loops of the fused graph. Neither flag permits reassociation, contraction into fused
 multiply-adds or any other change of the floating-point operations, so results are those of
 the default flags bit for bit (``-ffp-contract=off``: nor FMA contraction on targets that have
-it, as in the defaults). The first build on a machine is at ``-O1``
+it, as in the defaults). The first build on a machine is at ``-Og``
 (:mod:`nmpcbench.compute.libcache`). ``NMPCBENCH_CFLAGS``, where set, replaces these flags as it
 replaces the defaults (:func:`nmpcbench.compute.codegen.compile_function`).
 """

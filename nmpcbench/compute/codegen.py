@@ -10,7 +10,7 @@ Two remedies, used together by :class:`Buffered`:
 - :func:`compile_function`: ``Function.generate`` to C, ``gcc -O2 -shared``, load the library
   with ``casadi.external`` (another ~4x). Libraries are cached on disk, keyed by a hash of the
   generated source and the compiler flags, so each distinct Function is compiled once per
-  machine, by one process at a time; where the optimized library is missing, a quick ``-O1``
+  machine, by one process at a time; where the optimized library is missing, a quick ``-Og``
   build serves first and the optimized one is compiled in the background
   (:mod:`nmpcbench.compute.libcache`, which says why the numbers are the same). Cache
   directory: ``$NMPCBENCH_CACHE_DIR``, else ``$XDG_CACHE_HOME/nmpcbench/casadi``, else

@@ -11,14 +11,18 @@ temporary file, then renamed), so a reader never sees a partial one.
 
 **A quick first build, the optimized one later** (``NMPCBENCH_FINAL_BUILD``). A first run on a
 new machine would spend most of its time in ``gcc -O2/-O3`` (CACC's fused loops are ~100 kB of
-C each). Where the optimized library is missing, the build is first done at ``-O1``
-(:func:`first_flags`, several times cheaper to compile; the code runs ~25 % slower) and the
+C each). Where the optimized library is missing, the build is first done at ``-Og``
+(:func:`first_flags`; on the quick study's 17 generated sources 3.5x less gcc CPU time than
+``-O2`` and 1.6x less than ``-O1``, the code 14 % slower than ``-O2``'s and 7 % slower than
+``-O1``'s in the geometric mean, CACC's fused loops 13-35 % slower than at ``-O1``,
+``benchmarks/bench_quick_build.py``; the quick study's first run then takes 1.45x the CPU
+time of the warm one, against 1.50x with ``-O1``, ``benchmarks/bench_cold_start.py``) and the
 optimized library is compiled by a detached, low-priority (``nice 19``) process
 (``compute/_final_build.py``) that outlives the run; the next Function of that key loads it
 (on a loaded machine the background builds wait for idle cores, so the optimized library may
 come a few runs later).
 ``"background"`` (default) does this, ``"now"`` builds the optimized library at once (the
-first run waits for it), ``"never"`` keeps the ``-O1`` build (the tests: no process outlives
+first run waits for it), ``"never"`` keeps the ``-Og`` build (the tests: no process outlives
 them). A run's numbers do not depend on which of the two builds it loaded: the two differ only
 in the optimization level, which gcc applies without changing any floating-point operation (no
 ``-ffast-math``, no reassociation), and ``-ffp-contract=off`` in both keeps gcc from fusing a
@@ -50,13 +54,16 @@ except ImportError:  # pragma: no cover - Windows
 FINAL_BUILDS = ("background", "now", "never")
 #: a scheduled optimized build older than this is taken as lost (its process was killed)
 PENDING_STALE_S = 3600.0
+#: the optimization level of the quick first build (module docstring)
+QUICK_LEVEL = "-Og"
 _OPTIMIZED = ("-O2", "-O3", "-Os")
 
 
 def first_flags(flags: tuple[str, ...]) -> tuple[str, ...]:
     """The flags of the quick first build: ``flags`` with ``-O2``/``-O3``/``-Os`` replaced by
-    ``-O1`` (``flags`` itself when they optimize less already)."""
-    return tuple("-O1" if f in _OPTIMIZED else f for f in flags)
+    :data:`QUICK_LEVEL` (``flags`` itself when they optimize less already: ``-O1`` too, which
+    is built once, as asked; NMPC's NLP libraries ask for it)."""
+    return tuple(QUICK_LEVEL if f in _OPTIMIZED else f for f in flags)
 
 
 def final_build_mode() -> str:
