@@ -170,7 +170,7 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
                                           "stats": "always"})
         loops[c] = ClosedLoop(plant, ctrl)
     per = {c: {"iter": [], "fail": 0, "retry": 0, "ipopt": 0, "exact": 0, "unrec": 0,
-               "status": Counter(),
+               "status": Counter(), "continued": 0, "continued_ok": 0,
                "step": [], "solver": [], "cpu": [], "ise": []} for c in configs}
     timer = _Timer()
     for seed in seeds:
@@ -210,11 +210,12 @@ def run_case(case: str, configs: list[str], seeds: list[int]) -> dict[str, dict]
             acc["solver"] += solver_t[1:]
             acc["cpu"] += cpu[1:]
             acc["ise"].append(evaluate(run, "sum")["ISE"] if run.status == "ok" else np.nan)
-    for c in configs:  # solves the exact-Hessian continuation took over, and finished
-        ch = loops[c].controller.chain
-        bounds = [ch.primary] + ([ch.screen.bound] if ch.screen is not None else [])
-        per[c]["continued"] = sum(b.n_continued for b in bounds)
-        per[c]["continued_ok"] = sum(b.n_continued_ok for b in bounds)
+            # solves the exact-Hessian continuation took over, and finished, in this run
+            # (the counters start at zero with every reset)
+            ch = ctrl.chain
+            bounds = [ch.primary] + ([ch.screen.bound] if ch.screen is not None else [])
+            acc["continued"] += sum(b.n_continued for b in bounds)
+            acc["continued_ok"] += sum(b.n_continued_ok for b in bounds)
     out = {}
     first = configs[0]
     for c in configs:

@@ -102,6 +102,21 @@ def test_continuation_starts_from_the_gauss_newton_iterate(cstr):
         assert not np.array_equal(start, warm)
 
 
+def test_reset_starts_the_continuation_counts_of_an_episode_at_zero(cstr):
+    ctrl = create_controller("nmpc", {"continuation_after": 1})  # screening on (default)
+    ctrl.build(make_problem(cstr))
+    bounds = (ctrl.chain.primary, ctrl.chain.screen.bound)
+    counts = []
+    for _ in range(2):
+        ctrl.reset(controller_rng(0))
+        assert [(b.n_continued, b.n_continued_ok) for b in bounds] == [(0, 0), (0, 0)]
+        for k in range(3):
+            ctrl.step(k, Y)
+        counts.append([(b.n_continued, b.n_continued_ok) for b in bounds])
+    assert sum(n for n, _ in counts[0]) >= 1
+    assert counts[1] == counts[0]  # the second episode's alone, not both episodes'
+
+
 def test_a_failed_continuation_hands_the_warm_start_to_the_retry(cstr):
     ctrl = _reset(cstr, {"continuation": "exact", "continuation_after": 1,
                          "continuation_max_iter": 1, "warm_start": "none"})

@@ -100,7 +100,12 @@ class _Bound:
         self.out = _flat(self.buffered.outputs)
         self._zeros = np.zeros(self.out[_X].size)  # for _finite
         self.then = None if then is None else _Bound(then)
-        #: solves that ``then`` continued, and those of them it finished (accepted)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: the counters of continued solves back to zero."""
+        #: solves that ``then`` continued, and those of them it finished (accepted), since
+        #: the last reset (the episode's)
         self.n_continued = self.n_continued_ok = 0
 
     def run(self) -> tuple[bool, str, int]:
@@ -232,6 +237,7 @@ class SolverChain:
         """A new episode: the cold guess, zero multipliers, no accepted plan yet."""
         ocp = self.ocp
         for b in (self.primary, *self.retries):
+            b.reset()
             b.inp[_LBX][:] = ocp.lbx
             b.inp[_UBX][:] = ocp.ubx
             b.inp[_LBG][:] = ocp.lbg
@@ -455,6 +461,7 @@ class _Screening:
 
     def reset(self) -> None:
         red, inp = self.sc.ocp, self.bound.inp
+        self.bound.reset()
         inp[_LBX][:] = red.lbx
         inp[_UBX][:] = red.ubx
         inp[_LBG][:] = red.lbg
