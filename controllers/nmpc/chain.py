@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 
 from nmpcbench.compute.codegen import Buffered
+from nmpcbench.controllers.nmpc.bookkeeping import Commit, Prepare, worth_fusing
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
 from nmpcbench.controllers.nmpc.solvers import NlpSolver
 
@@ -202,13 +203,17 @@ class SolverChain:
         complementary: zero an accepted full solution's multipliers of the bounds and rows
             it keeps by more than ``tol`` before the warm start (:meth:`_complementary`);
             False: the multipliers as the solver returned them.
+        fused: do steps 1 and 4 after a screening solve in the two buffered Functions of
+            :mod:`.bookkeeping` (the same numbers, fewer dispatches); None: where
+            :func:`.bookkeeping.worth_fusing` says so for the problem's size; False: numpy.
     """
 
     def __init__(self, ocp: Ocp, primary: NlpSolver | tuple[NlpSolver, NlpSolver],
                  retry: NlpSolver | Sequence[NlpSolver] | None, fallback: str,
                  warm: bool, cold_guess: np.ndarray,
                  screen: tuple[Screen, NlpSolver | tuple[NlpSolver, NlpSolver]] | None = None,
-                 tol: float = 1e-6, complementary: bool = True) -> None:
+                 tol: float = 1e-6, complementary: bool = True,
+                 fused: bool | None = None) -> None:
         self.ocp, self.fallback, self.warm = ocp, fallback, warm
         self.complementary = complementary
         self.primary = _Bound(primary)
@@ -225,12 +230,31 @@ class SolverChain:
         self._tmp_x = np.empty(n_var)
         self._tmp_g = np.empty(ocp.shift_g_idx.size)
         self._tmp_lx = np.empty(n_var)
-        self._plan_w = np.empty(n_var)  # last accepted solution (scaled)
+        # the last accepted solution (scaled) is _plans[_side]: the fused commit writes a
+        # screening plan into the other one (bookkeeping's module docstring)
+        self._plans = (np.empty(n_var), np.empty(n_var))
+        self._side = 0
+        self._plan_w = self._plans[0]
         # the warm start's rates and the inputs they difference, flat index arrays (a scenario
         # tree's from ocp.rates); gathers on them cost less than ufuncs on strided 2-d views
         self._rates_idx = ocp.rates if ocp.rates is not None else (
             ocp.w_idx.ravel(), ocp.up_idx[1:].ravel(), ocp.up_idx[:-1].ravel())
         self._z0_views = _Z0Views(ocp, self.primary.inp)
+        self.fused = worth_fusing(n_var) if fused is None else fused
+        inp = self.primary.inp
+        self._prep: Prepare | None = None
+        self._commit: Commit | None = None
+        if self.fused:  # the next warm start apart from the solver's inputs, which _prep writes
+            self._next = (np.zeros(n_var), np.zeros(n_var), np.zeros(ocp.lbg.size))
+            sc_bound = None if screen is None else self.screen.bound.buffered
+            self._prep = Prepare(ocp, None if screen is None else screen[0], self._next,
+                                 self.primary.buffered.inputs,
+                                 None if sc_bound is None else sc_bound.inputs)
+            if sc_bound is not None:
+                self._commit = Commit(ocp, screen[0], self.screen.violation.fn,
+                                      sc_bound.outputs, self._plans, self._next)
+        else:  # the shift writes the next warm start into the solver's inputs, _prepare edits it
+            self._next = (inp[_X0], inp[_LAM_X0], inp[_LAM_G0])
         self.reset()
 
     def reset(self) -> None:
@@ -245,6 +269,8 @@ class SolverChain:
         if self.screen is not None:
             self.screen.reset()
         self._start_cold()
+        self._side = 0
+        self._plan_w = self._plans[0]
         self._plan_w[:] = self._cold
         self._plan_pos = ocp.N  # no accepted plan: the fallback holds the input
         self.n_fallbacks = 0
@@ -279,10 +305,10 @@ class SolverChain:
         return self._plan_pos
 
     def _start_cold(self) -> None:
-        inp = self.primary.inp
-        inp[_X0][:] = self._cold
-        inp[_LAM_X0][:] = 0.0
-        inp[_LAM_G0][:] = 0.0
+        x, lam_x, lam_g = self._next
+        x[:] = self._cold
+        lam_x[:] = 0.0
+        lam_g[:] = 0.0
 
     def _make_consistent(self) -> None:
         """Rates of the warm start = differences of its inputs (as Ocp.make_consistent: the
@@ -314,6 +340,13 @@ class SolverChain:
         reference into the parameters, the warm start's rates consistent with its inputs."""
         if not self.warm:
             self._start_cold()
+        prep = self._prep
+        if prep is not None:  # the same operations in one dispatch (bookkeeping.Prepare)
+            prep.x_hat[:] = x_hat
+            prep.u_prev[:] = u_prev
+            prep.ref[:] = ref
+            prep()
+            return
         v = self._z0_views
         z0 = v.lb
         np.subtract(x_hat, v.x_off, out=v.lb_x)
@@ -333,12 +366,21 @@ class SolverChain:
         if not sc.next:
             info["screen"] = "skipped"
             return False
-        info["screen"] = sc.run(self.primary.inp)
+        commit = self._commit
+        if commit is None:
+            info["screen"] = sc.run(self.primary.inp)
+        else:  # the inputs are prepared; the commit writes the plan into the unused side
+            info["screen"] = sc.run_fused(commit[1 - self._side], commit.violation)
         if info["screen"] != "kept":
             return False
         info.update(status="Solve_Succeeded", success=True, iter=sc.iters, fallback=False,
                     source="primary")
-        self._accept(sc.x, sc.lam_x, sc.lam_g)
+        if commit is None:
+            self._accept(sc.x, sc.lam_x, sc.lam_g)
+        else:  # the commit wrote the plan and the next warm start
+            self._side = 1 - self._side
+            self._plan_w = self._plans[self._side]
+            self._plan_pos = 0
         return True
 
     def _solve_full(self, info: dict[str, Any]) -> _Bound | None:
@@ -406,6 +448,9 @@ class SolverChain:
             self.screen.next = True
         self.n_fallbacks += 1
         self._plan_pos += 1
+        if self.fused:  # the next warm start is not the solver's input
+            self._shift(inp[_X0], inp[_LAM_X0], inp[_LAM_G0])
+            return
         np.copyto(self._tmp_x, inp[_X0])
         np.copyto(self._tmp_lx, inp[_LAM_X0])
         np.copyto(self._tmp_g, inp[_LAM_G0])
@@ -431,13 +476,14 @@ class SolverChain:
 
     def _shift(self, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
         """Next warm start = ``x`` (and multipliers) shifted by one stage."""
-        ocp, inp = self.ocp, self.primary.inp
+        ocp = self.ocp
+        nx, nlx, nlg = self._next
         # (the array methods: np.take's Python wrapper costs as much as the gather itself)
-        x.take(ocp.shift_idx, out=inp[_X0])
-        inp[_X0] *= ocp.shift_keep
-        lam_x.take(ocp.shift_idx, out=inp[_LAM_X0])
-        inp[_LAM_X0] *= ocp.shift_keep
-        lam_g.take(ocp.shift_g_idx, out=inp[_LAM_G0])
+        x.take(ocp.shift_idx, out=nx)
+        nx *= ocp.shift_keep
+        lam_x.take(ocp.shift_idx, out=nlx)
+        nlx *= ocp.shift_keep
+        lam_g.take(ocp.shift_g_idx, out=nlg)
 
 
 class _Screening:
@@ -490,6 +536,16 @@ class _Screening:
         self.lam_x[sc.var_idx] = out[_LAM_X]  # the slacks' multipliers: -rho (set once)
         self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
         return "kept"
+
+    def run_fused(self, commit, violation: np.ndarray) -> str:
+        """:meth:`run` on inputs that :class:`.bookkeeping.Prepare` wrote: ``commit`` (a bound
+        :class:`.bookkeeping.Commit`) writes the violation into ``violation``, the lifted plan
+        and the next warm start."""
+        ok, _, self.iters = self.bound.run()
+        if not ok:
+            return "failed"
+        commit()
+        return "violates" if violation[0] > 0.0 else "kept"
 
     def inactive(self, x: np.ndarray) -> bool:
         """Does the full plan ``x``, slacks zeroed, keep every constraint by more than tol?"""

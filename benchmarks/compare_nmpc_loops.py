@@ -1,0 +1,128 @@
+"""NMPC closed loops of this checkout and of an earlier commit: are they bit-identical?
+
+    python benchmarks/compare_nmpc_loops.py --before REF [--seeds 2] [--cases ...]
+        [--settings default,screen-off,...] [--steps N]
+
+For every case of ``bench_nmpc_cases.CASES`` (or ``--cases``), every setting of
+:data:`SETTINGS` that applies to it, and seeds 10000.. (held out), runs the closed loop with
+this checkout and with commit ``REF`` (exported with ``git archive``, imported through
+``PYTHONPATH`` in a subprocess, as ``bench_nmpc_step.py`` does) and compares the applied input
+``u``, the estimate ``x_hat`` and the ``info`` dict of every step exactly (the bytes of the
+float arrays, ``==`` of the info). Prints one line per case and setting, and exits 1 where
+any step differs. A refactoring of the step's bookkeeping must pass this on every case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from bench_nmpc_cases import CASES
+from bench_nmpc_step import FIRST_SEED, _export
+
+#: label: (NMPC parameters, the cases it runs on: None for every case)
+SETTINGS = {
+    "default": ({}, None),
+    "screen-off": ({"screening": "off"}, None),
+    "ipopt": ({"solver": "ipopt"}, ("cstr-6.5", "bio-unst", "quad-2")),
+    "fatrop": ({"solver": "fatrop"}, ("cstr-6.5", "bio-unst", "quad-2")),
+    "rti": ({"solver": "rti"}, ("cstr-6.5", "bio-unst", "quad-2")),
+    "cold": ({"warm_start": "none"}, ("cstr-6.5", "bio-unst", "quad-2")),
+    "iter3-plan": ({"max_iter": 3, "fallback": "plan"}, ("cstr-6.5", "bio-unst", "quad-2")),
+    "iter3-hold": ({"max_iter": 3, "fallback": "hold"}, ("cstr-6.5", "bio-unst", "quad-2")),
+    "exact-retry": ({"retry": "exact-ipopt", "max_iter": 5},
+                    ("cstr-6.5", "bio-unst", "quad-2")),
+    "robust": ({"robust": {"parameters": {"alpha": [1.0, 1.05, 0.95]}}}, ("vdv",)),
+}
+
+
+def trace(case: str, setting: str, seeds: int, steps: int | None) -> list[tuple]:
+    """(u, x_hat, info) of every step of ``seeds`` closed loops (this import's nmpcbench)."""
+    from nmpcbench.core.simulate import controller_rng, make_problem, noise_realization
+    from nmpcbench.plugins.registry import create_controller, create_plant
+
+    plant_name, plant_case, estimator, params = CASES[case]
+    plant = create_plant(plant_name, plant_case)
+    problem = make_problem(plant)
+    model = problem.model
+    out = []
+    ctrl = create_controller("nmpc", {**params, **SETTINGS[setting][0], "estimator": estimator})
+    ctrl.build(problem)
+    for seed in range(FIRST_SEED, FIRST_SEED + seeds):
+        ctrl.reset(controller_rng(seed))
+        W, V = noise_realization(plant, seed, problem.n_steps)
+        x = plant.x0.copy()
+        for k in range(problem.n_steps if steps is None else min(steps, problem.n_steps)):
+            y = np.asarray(model.H(x, V[k])).ravel()
+            st = ctrl.step(k, y)
+            out.append((np.asarray(st.u, float).tobytes(), np.asarray(st.x_hat, float).tobytes(),
+                        json.dumps(st.info, sort_keys=True, default=str)))
+            x = np.asarray(model.F(x, st.u, W[k])).ravel()
+    return out
+
+
+def _child(pkg: Path | None, case: str, setting: str, seeds: int, steps: int | None,
+           into: Path) -> list[tuple]:
+    env = dict(os.environ)
+    if pkg is not None:
+        env["PYTHONPATH"] = str(pkg)
+    path = into / f"{case}-{setting}-{'before' if pkg else 'now'}.pkl"
+    cmd = [sys.executable, __file__, "--child", f"{case}:{setting}", "--seeds", str(seeds),
+           "--to", str(path)] + ([] if steps is None else ["--steps", str(steps)])
+    subprocess.run(cmd, check=True, env=env)
+    return pickle.loads(path.read_bytes())
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--before", help="git commit to compare with (e.g. main)")
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=None, help="steps per run (default: all)")
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--settings", default=",".join(SETTINGS))
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--to", type=Path, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        case, setting = args.child.split(":")
+        args.to.write_bytes(pickle.dumps(trace(case, setting, args.seeds, args.steps)))
+        return 0
+    if not args.before:
+        ap.error("give --before REF")
+    cases, settings = args.cases.split(","), args.settings.split(",")
+    for names, known in ((cases, CASES), (settings, SETTINGS)):
+        unknown = sorted(set(names) - set(known))
+        if unknown:
+            ap.error(f"unknown {', '.join(unknown)}; known: {', '.join(known)}")
+    bad = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        pkg = _export(args.before, Path(tmp))
+        for setting in settings:
+            only = SETTINGS[setting][1]
+            for case in cases:
+                if only is not None and case not in only:
+                    continue
+                now = _child(None, case, setting, args.seeds, args.steps, Path(tmp))
+                before = _child(pkg, case, setting, args.seeds, args.steps, Path(tmp))
+                diff = [i for i, (a, b) in enumerate(zip(now, before, strict=False)) if a != b]
+                same = not diff and len(now) == len(before)
+                bad += not same
+                digest = hashlib.sha256(pickle.dumps(now)).hexdigest()[:10]
+                sources = sorted({json.loads(s[2]).get("source") for s in now})
+                print(f"{setting:12s} {case:15s} steps {len(now):5d}  "
+                      f"{'identical' if same else f'DIFFERS at step {diff[:1]}'}  "
+                      f"{digest}  sources {','.join(sources)}", flush=True)
+    print("all identical" if not bad else f"{bad} differ")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
