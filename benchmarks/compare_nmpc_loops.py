@@ -8,8 +8,9 @@ For every case of ``bench_nmpc_cases.CASES`` (or ``--cases``), every setting of
 this checkout and with commit ``REF`` (exported with ``git archive``, imported through
 ``PYTHONPATH`` in a subprocess, as ``bench_nmpc_step.py`` does) and compares the applied input
 ``u``, the estimate ``x_hat`` and the ``info`` dict of every step exactly (the bytes of the
-float arrays, ``==`` of the info). Prints one line per case and setting, and exits 1 where
-any step differs. A refactoring of the step's bookkeeping must pass this on every case.
+float arrays, ``==`` of the info). Prints one line per case and setting (with the counts of
+``source`` and ``screen`` over its steps: which paths it ran), and exits 1 where any step
+differs. A refactoring of the step's bookkeeping must pass this on every case.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import pickle
 import subprocess
 import sys
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -116,10 +118,12 @@ def main(argv: list[str] | None = None) -> int:
                 same = not diff and len(now) == len(before)
                 bad += not same
                 digest = hashlib.sha256(pickle.dumps(now)).hexdigest()[:10]
-                sources = sorted({json.loads(s[2]).get("source") for s in now})
+                infos = [json.loads(s[2]) for s in now]
+                seen = Counter(i["source"] for i in infos) + Counter(
+                    f"screen={i['screen']}" for i in infos if "screen" in i)
                 print(f"{setting:12s} {case:15s} steps {len(now):5d}  "
                       f"{'identical' if same else f'DIFFERS at step {diff[:1]}'}  "
-                      f"{digest}  sources {','.join(sources)}", flush=True)
+                      f"{digest}  {dict(sorted(seen.items()))}", flush=True)
     print("all identical" if not bad else f"{bad} differ")
     return 1 if bad else 0
 

@@ -327,6 +327,8 @@ class SolverChain:
         self._prepare(x_hat, u_prev, ref)
         info: dict[str, Any] = {}
         if self._screen(info):
+            if self._commit is not None:  # the commit wrote the plan's first input
+                return self._commit.u.copy(), info
             return self._apply(True, info, u_prev)
         used = self._solve_full(info)
         if used is not None:
