@@ -99,21 +99,29 @@ def _with_z0(z0: ca.MX, bounds: np.ndarray) -> ca.MX:
 
 
 def commit_function(ocp, screen, violation: ca.Function | None = None) -> ca.Function:
-    """``(x, lam_x, lam_g, keep, u_offset, u_scale) -> (violation, plan, warm_x, warm_lam_x,
-    warm_lam_g, u)``: the screening solution ``(x, lam_x, lam_g)`` lifted into the full
-    problem's layout (slacks zero, their multipliers ``screen.slack_lam``, the other rows'
-    zero), its largest violation, shifted by one stage (``keep``: ``ocp.shift_keep``) the next
-    warm start (module docstring), and the plan's first input in input units (``u_offset +
-    u_scale * plan[u_idx[0]]``; offset and scale are inputs, as ``keep``, so that no product
-    with a constant one or sum with a constant zero is folded). ``violation``: the Function
-    that evaluates ``screen.violation`` (the chain's compiled one: interpreted, it is most of
-    the commit's time on the longer horizons), None for ``screen.violation`` itself."""
+    """``(x, lam_x, lam_g, keep, u_offset, u_scale, zeros) -> (violation, plan, warm_x,
+    warm_lam_x, warm_lam_g, u, finite)`` (module docstring):
+
+    - ``plan``: the screening solution ``x`` lifted into the full problem's layout (slacks
+      zero); ``violation``: its largest violation of the full problem's constraints;
+    - ``warm_*``: the next warm start, the lifted plan and multipliers (the slacks'
+      ``screen.slack_lam``, the other rows' zero) shifted by one stage (``keep``:
+      ``ocp.shift_keep``);
+    - ``u``: the plan's first input in input units, ``u_offset + u_scale * plan[u_idx[0]]``;
+    - ``finite``: ``x . zeros``, NaN exactly where ``x`` has an inf or a NaN (as
+      :func:`.chain._finite`).
+
+    ``keep``, ``u_offset``, ``u_scale`` and ``zeros`` are inputs, not constants, so that no
+    product with a constant zero or one, or sum with a constant zero, is folded. ``violation``:
+    the Function that evaluates ``screen.violation`` (the chain's compiled one: interpreted, it
+    is most of the commit's time on the longer horizons), None for ``screen.violation``."""
     n_var, n_g = ocp.n_var, ocp.lbg.size
     red = screen.ocp
     xr, lxr = ca.MX.sym("x", red.n_var), ca.MX.sym("lam_x", red.n_var)
     lgr, keep = ca.MX.sym("lam_g", red.lbg.size), ca.MX.sym("keep", n_var)
     s = ocp.u_idx.shape[1]
     u_off, u_scale = ca.MX.sym("u_offset", s), ca.MX.sym("u_scale", s)
+    zeros = ca.MX.sym("zeros", red.n_var)
     var, rows = _idx(screen.var_idx), _idx(screen.g_idx)
     plan = ca.MX(ca.DM.zeros(n_var))
     plan[var] = xr
@@ -126,10 +134,11 @@ def commit_function(ocp, screen, violation: ca.Function | None = None) -> ca.Fun
     shift, shift_g = _idx(ocp.shift_idx), _idx(ocp.shift_g_idx)
     viol = (screen.violation if violation is None else violation)(xr)
     outs = [viol, plan, plan[shift] * keep, lam_x[shift] * keep, lam_g[shift_g],
-            u_off + u_scale * plan[_idx(ocp.u_idx[0])]]
-    return ca.Function("nmpc_commit", [xr, lxr, lgr, keep, u_off, u_scale], outs,
-                       ["x", "lam_x", "lam_g", "keep", "u_offset", "u_scale"],
-                       ["violation", "plan", "warm_x", "warm_lam_x", "warm_lam_g", "u"])
+            u_off + u_scale * plan[_idx(ocp.u_idx[0])], ca.dot(xr, zeros)]
+    return ca.Function("nmpc_commit", [xr, lxr, lgr, keep, u_off, u_scale, zeros], outs,
+                       ["x", "lam_x", "lam_g", "keep", "u_offset", "u_scale", "zeros"],
+                       ["violation", "plan", "warm_x", "warm_lam_x", "warm_lam_g", "u",
+                        "finite"])
 
 
 class Prepare:
@@ -161,7 +170,8 @@ class Prepare:
 class Commit:
     """:func:`commit_function` bound twice (module docstring): ``self[side]`` reads the
     screening solver's outputs and writes ``plans[side]``, the next warm start ``warm``,
-    ``violation`` (a flat 1-array) and ``u`` (the plan's first input, input units).
+    ``violation`` and ``finite`` (flat 1-arrays) and ``u`` (the plan's first input, input
+    units).
 
     Args:
         ocp, screen, violation: as :func:`commit_function`.
@@ -174,15 +184,15 @@ class Commit:
                  plans: tuple[np.ndarray, np.ndarray], warm: tuple[np.ndarray, ...]) -> None:
         fn = commit_function(ocp, screen, violation)
         first = BufferedFunction(
-            fn, [solution[_X], solution[_LAM_X], solution[_LAM_G], None, None, None],
-            [None, plans[0].reshape(1, -1), *(a.reshape(1, -1) for a in warm), None])
-        for arr, value in zip(first.inputs[3:], (ocp.shift_keep, ocp.u_offset, ocp.u_scale),
+            fn, [solution[_X], solution[_LAM_X], solution[_LAM_G], None, None, None, None],
+            [None, plans[0].reshape(1, -1), *(a.reshape(1, -1) for a in warm), None, None])
+        for arr, value in zip(first.inputs[3:6], (ocp.shift_keep, ocp.u_offset, ocp.u_scale),
                               strict=True):
             arr[...] = value
         outs = list(first.outputs)
         outs[1] = plans[1].reshape(1, -1)
         self._sides = (first, first.bound_to(first.inputs, outs))
-        self.violation, self.u = first.outputs[0].reshape(-1), first.outputs[5].reshape(-1)
+        self.violation, self.u, self.finite = (first.outputs[i].reshape(-1) for i in (0, 5, 6))
 
     def __getitem__(self, side: int) -> BufferedFunction:
         return self._sides[side]

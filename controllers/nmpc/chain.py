@@ -100,6 +100,9 @@ class _Bound:
         self.inp = _flat(self.buffered.inputs)
         self.out = _flat(self.buffered.outputs)
         self._zeros = np.zeros(self.out[_X].size)  # for _finite
+        #: check that an accepted solution is finite (False: the caller does, as the fused
+        #: commit of a screening solve, bookkeeping.Commit's ``finite``)
+        self.check_finite = True
         self.then = None if then is None else _Bound(then)
         self.reset()
 
@@ -142,15 +145,18 @@ class _Bound:
                 return self._stalled_ok(status), status, iters
             return False, f"exception: {str(exc).splitlines()[0][:80]}", -1
         if self.solver.raises_on_failure:  # it returned: it succeeded
-            return _finite(self.out[_X], self._zeros), "Solve_Succeeded", -1
+            return self._finite(), "Solve_Succeeded", -1
         try:
             stats = self.buffered.stats()
         except RuntimeError:  # CasADi could not name the return status
             return False, "unknown (no stats)", -1
         status = str(stats.get("return_status", "unknown"))
-        ok = ((self.solver.accepted(stats) and _finite(self.out[_X], self._zeros))
+        ok = ((self.solver.accepted(stats) and self._finite())
               or self._stalled_ok(status))
         return ok, status, int(stats.get("iter_count", -1))
+
+    def _finite(self) -> bool:
+        return not self.check_finite or _finite(self.out[_X], self._zeros)
 
     def _stalled_ok(self, status: str) -> bool:
         """A stalled SQP at a primal-feasible, finite point (see ``NlpSolver.stall_tol``)."""
@@ -251,6 +257,7 @@ class SolverChain:
                                  self.primary.buffered.inputs,
                                  None if sc_bound is None else sc_bound.inputs)
             if sc_bound is not None:
+                self.screen.bound.check_finite = False  # the commit checks (run_fused)
                 self._commit = Commit(ocp, screen[0], self.screen.violation.fn,
                                       sc_bound.outputs, self._plans, self._next)
         else:  # the shift writes the next warm start into the solver's inputs, _prepare edits it
@@ -372,7 +379,8 @@ class SolverChain:
         if commit is None:
             info["screen"] = sc.run(self.primary.inp)
         else:  # the inputs are prepared; the commit writes the plan into the unused side
-            info["screen"] = sc.run_fused(commit[1 - self._side], commit.violation)
+            info["screen"] = sc.run_fused(commit[1 - self._side], commit.violation,
+                                           commit.finite)
         if info["screen"] != "kept":
             return False
         info.update(status="Solve_Succeeded", success=True, iter=sc.iters, fallback=False,
@@ -519,6 +527,31 @@ class _Screening:
     def run(self, full: list[np.ndarray]) -> str:
         """Solve the reduced problem from the full problem's prepared inputs ``full``; on
         ``"kept"`` the lifted plan and multipliers are in ``x``, ``lam_x``, ``lam_g``."""
+        self.gather(full)
+        ok, _, self.iters = self.bound.run()
+        if not ok:
+            return "failed"
+        if self.violates():
+            return "violates"
+        self.lift()
+        return "kept"
+
+    def violates(self) -> bool:
+        """Does the reduced solution violate a constraint of the full problem?"""
+        self._v_in[:] = self.bound.out[_X]
+        self.violation()
+        return bool(self._v_out[0] > 0.0)
+
+    def lift(self) -> None:
+        """The reduced solution in the full layout: ``x``, ``lam_x``, ``lam_g``."""
+        sc, out = self.sc, self.bound.out
+        self.x[sc.var_idx] = out[_X]  # the slacks stay 0
+        self.lam_x[sc.var_idx] = out[_LAM_X]  # the slacks' multipliers: -rho (set once)
+        self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
+
+    def gather(self, full: list[np.ndarray]) -> None:
+        """The reduced problem's warm start, parameters and z_0 bounds from the full
+        problem's prepared inputs ``full``."""
         sc, inp, nz = self.sc, self.bound.inp, self._nz
         full[_X0].take(sc.var_idx, out=inp[_X0])
         full[_LAM_X0].take(sc.var_idx, out=inp[_LAM_X0])
@@ -526,27 +559,19 @@ class _Screening:
         inp[_P][:] = full[_P]
         self._z0_lb[:] = full[_LBX][:nz]
         self._z0_ub[:] = full[_UBX][:nz]
-        ok, _, self.iters = self.bound.run()
-        if not ok:
-            return "failed"
-        out = self.bound.out
-        self._v_in[:] = out[_X]
-        self.violation()
-        if self._v_out[0] > 0.0:
-            return "violates"
-        self.x[sc.var_idx] = out[_X]  # the slacks stay 0
-        self.lam_x[sc.var_idx] = out[_LAM_X]  # the slacks' multipliers: -rho (set once)
-        self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
-        return "kept"
 
-    def run_fused(self, commit, violation: np.ndarray) -> str:
+    def run_fused(self, commit, violation: np.ndarray, finite: np.ndarray) -> str:
         """:meth:`run` on inputs that :class:`.bookkeeping.Prepare` wrote: ``commit`` (a bound
-        :class:`.bookkeeping.Commit`) writes the violation into ``violation``, the lifted plan
-        and the next warm start."""
-        ok, _, self.iters = self.bound.run()
+        :class:`.bookkeeping.Commit`) writes the violation into ``violation``, ``x . 0`` into
+        ``finite`` (NaN where ``x`` is not finite), the lifted plan and the next warm start.
+        (The finiteness is the commit's: a numpy call right after the solver costs several
+        times its cost in a tight loop, measured.)"""
+        ok, _, self.iters = self.bound.run()  # (the bound does not check finiteness)
         if not ok:
             return "failed"
         commit()
+        if math.isnan(finite[0]):  # as _Bound's check: a non-finite solution failed
+            return "failed"
         return "violates" if violation[0] > 0.0 else "kept"
 
     def inactive(self, x: np.ndarray) -> bool:
