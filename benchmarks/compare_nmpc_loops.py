@@ -1,11 +1,12 @@
 """NMPC closed loops of this checkout and of an earlier commit: are they bit-identical?
 
-    python benchmarks/compare_nmpc_loops.py --before REF [--seeds 2] [--cases ...]
-        [--settings default,screen-off,...] [--steps N]
+    python benchmarks/compare_nmpc_loops.py --before REF [--after REF] [--seeds 2]
+        [--cases ...] [--settings default,screen-off,...] [--steps N]
 
 For every case of ``bench_nmpc_cases.CASES`` (or ``--cases``), every setting of
 :data:`SETTINGS` that applies to it, and seeds 10000.. (held out), runs the closed loop with
-this checkout and with commit ``REF`` (exported with ``git archive``, imported through
+this checkout (or commit ``--after``, which leaves the checkout free to change while it runs)
+and with commit ``REF`` (exported with ``git archive``, imported through
 ``PYTHONPATH`` in a subprocess, as ``bench_nmpc_step.py`` does) and compares the applied input
 ``u``, the estimate ``x_hat`` and the ``info`` dict of every step exactly (the bytes of the
 float arrays, ``==`` of the info). Prints one line per case and setting (with the counts of
@@ -76,7 +77,7 @@ def _child(pkg: Path | None, case: str, setting: str, seeds: int, steps: int | N
     env = dict(os.environ)
     if pkg is not None:
         env["PYTHONPATH"] = str(pkg)
-    path = into / f"{case}-{setting}-{'before' if pkg else 'now'}.pkl"
+    path = into / f"{case}-{setting}-{pkg.parent.name if pkg else 'now'}.pkl"
     cmd = [sys.executable, __file__, "--child", f"{case}:{setting}", "--seeds", str(seeds),
            "--to", str(path)] + ([] if steps is None else ["--steps", str(steps)])
     subprocess.run(cmd, check=True, env=env)
@@ -86,6 +87,7 @@ def _child(pkg: Path | None, case: str, setting: str, seeds: int, steps: int | N
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--before", help="git commit to compare with (e.g. main)")
+    ap.add_argument("--after", help="git commit to compare (default: this checkout)")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--steps", type=int, default=None, help="steps per run (default: all)")
     ap.add_argument("--cases", default=",".join(CASES))
@@ -106,13 +108,18 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"unknown {', '.join(unknown)}; known: {', '.join(known)}")
     bad = 0
     with tempfile.TemporaryDirectory() as tmp:
-        pkg = _export(args.before, Path(tmp))
+        (Path(tmp) / "before").mkdir()
+        pkg = _export(args.before, Path(tmp) / "before")
+        after = None
+        if args.after:
+            (Path(tmp) / "after").mkdir()
+            after = _export(args.after, Path(tmp) / "after")
         for setting in settings:
             only = SETTINGS[setting][1]
             for case in cases:
                 if only is not None and case not in only:
                     continue
-                now = _child(None, case, setting, args.seeds, args.steps, Path(tmp))
+                now = _child(after, case, setting, args.seeds, args.steps, Path(tmp))
                 before = _child(pkg, case, setting, args.seeds, args.steps, Path(tmp))
                 diff = [i for i, (a, b) in enumerate(zip(now, before, strict=False)) if a != b]
                 same = not diff and len(now) == len(before)
