@@ -42,9 +42,14 @@ Speed: every array the solvers read is a preallocated buffer (``Function.buffer`
 place; shifting is a gather (``ndarray.take``) into those buffers. Nothing is allocated per
 step but the info dict, the applied input and what numpy's small operations allocate. On the
 small cases (a solve of ~30-50 us) each numpy call of the bookkeeping costs about 1-3 % of the
-step, so the hot path uses the array methods and ufuncs directly rather than the ``np.take`` /
-``np.clip`` / ``.all()`` wrappers, and 1-d gathers rather than strided 2-d views
-(``benchmarks/bench_nmpc_step.py``; ``nmpc_notes.md``).
+step (more right after the solver, whose run evicts numpy's code and data from the caches), so
+step 1 and, after a screening solve, step 4 are two dispatches of buffered CasADi Functions
+(:mod:`.bookkeeping`, ``fused``: the next warm start is then an array of its own, which step 1
+reads and a kept screening plan, a full solution's shift or the fallback's writes); above
+:data:`.bookkeeping.MAX_FUSED_VARS` variables, where numpy costs less, the numpy path (the
+array methods and ufuncs directly rather than the ``np.take`` / ``np.clip`` / ``.all()``
+wrappers, and 1-d gathers rather than strided 2-d views; ``benchmarks/bench_nmpc_step.py``,
+``nmpc_notes.md``). Both paths give the same bits.
 """
 
 from __future__ import annotations
