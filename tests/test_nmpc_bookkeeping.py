@@ -5,9 +5,11 @@ screening plan leaves the accepted plan for the fallback."""
 import numpy as np
 import pytest
 
+from nmpcbench.controllers.nmpc import chain as chain_mod
 from nmpcbench.controllers.nmpc.bookkeeping import PREPARED, worth_fusing
 from nmpcbench.controllers.nmpc.chain import _LAM_G, _LAM_X, _X, SolverChain
-from nmpcbench.core.simulate import ClosedLoop
+from nmpcbench.core.constraints import Constraint
+from nmpcbench.core.simulate import ClosedLoop, simulate
 from nmpcbench.plugins.registry import create_controller, create_plant
 
 
@@ -141,3 +143,24 @@ def test_commit_finite_is_nan_exactly_where_the_solution_is_not_finite():
         assert np.isnan(commit.finite[0]) == (bad is not None)
     assert not fused.screen.bound.check_finite  # the chain asks the commit instead
     assert fused.primary.check_finite
+
+
+@pytest.mark.parametrize("params", [{}, {"max_iter": 2, "retry": "none", "fallback": "plan"}])
+def test_closed_loops_where_a_constraint_binds_are_the_numpy_paths(monkeypatch, params):
+    """Screening rejects plans (``violates``) and, with two iterations and no retry, the
+    plan fallback runs: the fused chain's closed loop is the numpy chain's, bit for bit."""
+    from test_constraints import twin
+
+    plant = twin((Constraint("p", upper=0.8, kind="soft", unit="m"),), ref=1.0)
+    runs = []
+    for fuse in (True, False):
+        monkeypatch.setattr(chain_mod, "worth_fusing", lambda n, f=fuse: f)
+        ctrl = create_controller("nmpc", {"horizon": 20, "estimator": "true", **params})
+        runs.append(simulate(plant, ctrl, 0))
+        assert ctrl.chain.fused is fuse
+    fused, plain = runs
+    assert _same(fused.u, plain.u) and _same(fused.x_hat, plain.x_hat)
+    assert fused.info == plain.info
+    assert "violates" in {i["screen"] for i in fused.info}
+    if params:
+        assert "plan_fallback" in {i["source"] for i in fused.info}

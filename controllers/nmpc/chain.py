@@ -568,9 +568,8 @@ class _Screening:
     def run_fused(self, commit, violation: np.ndarray, finite: np.ndarray) -> str:
         """:meth:`run` on inputs that :class:`.bookkeeping.Prepare` wrote: ``commit`` (a bound
         :class:`.bookkeeping.Commit`) writes the violation into ``violation``, ``x . 0`` into
-        ``finite`` (NaN where ``x`` is not finite), the lifted plan and the next warm start.
-        (The finiteness is the commit's: a numpy call right after the solver costs several
-        times its cost in a tight loop, measured.)"""
+        ``finite`` (NaN where ``x`` is not finite: the check of ``_Bound`` in the same
+        dispatch), the lifted plan and the next warm start."""
         ok, _, self.iters = self.bound.run()  # (the bound does not check finiteness)
         if not ok:
             return "failed"
