@@ -48,8 +48,8 @@ PREPARED = (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0)
 #: the largest decision vector (entries) for which :func:`worth_fusing` fuses. Measured
 #: (``nmpc_notes.md``, "The step's bookkeeping"; ``benchmarks/bench_nmpc_bookkeeping.py``):
 #: the two Functions cost 0.3-0.7 of the numpy path's time from 23 to 1286 variables (every
-#: shipped case), 0.85 at 3206 (the non-minimum-phase tank with horizon 200) and 1.1 at 6406
-#: (horizon 400)
+#: shipped case), 0.91 at 3206 (the non-minimum-phase tank with horizon 200), 1.09 at 4806
+#: (horizon 300) and 1.18 at 6406 (horizon 400), in a tight loop
 MAX_FUSED_VARS = 4000
 
 
