@@ -1,7 +1,7 @@
 """NMPC closed loops of this checkout and of an earlier commit: are they bit-identical?
 
     python benchmarks/compare_nmpc_loops.py --before REF [--after REF] [--seeds 2]
-        [--cases ...] [--settings default,screen-off,...] [--steps N]
+        [--cases ...] [--settings default,screen-off,...] [--steps N] [--out PATH | --record]
 
 For every case of ``bench_nmpc_cases.CASES`` (or ``--cases``), every setting of
 :data:`SETTINGS` that applies to it, and seeds 10000.. (held out), runs the closed loop with
@@ -11,7 +11,9 @@ and with commit ``REF`` (exported with ``git archive``, imported through
 ``u``, the estimate ``x_hat`` and the ``info`` dict of every step exactly (the bytes of the
 float arrays, ``==`` of the info). Prints one line per case and setting (with the counts of
 ``source`` and ``screen`` over its steps: which paths it ran), and exits 1 where any step
-differs. A refactoring of the step's bookkeeping must pass this on every case.
+differs; the JSON result (per case and setting: identical, steps, the digest of the trace,
+the counts) goes to ``benchmarks/results/compare_nmpc_loops.json`` only with ``--record``. A
+refactoring of the step's bookkeeping must pass this on every case.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+from _results import add_output_args, output_path, write_results
 from bench_nmpc_cases import CASES
 from bench_nmpc_step import FIRST_SEED, _export
 
@@ -94,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--settings", default=",".join(SETTINGS))
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--to", type=Path, help=argparse.SUPPRESS)
+    add_output_args(ap, "compare_nmpc_loops.json")
     args = ap.parse_args(argv)
     if args.child:
         case, setting = args.child.split(":")
@@ -107,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             ap.error(f"unknown {', '.join(unknown)}; known: {', '.join(known)}")
     bad = 0
+    result: dict = {"before": args.before, "after": args.after or "checkout",
+                    "seeds": args.seeds, "first_seed": FIRST_SEED, "steps": args.steps,
+                    "runs": []}
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / "before").mkdir()
         pkg = _export(args.before, Path(tmp) / "before")
@@ -131,7 +138,15 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{setting:12s} {case:15s} steps {len(now):5d}  "
                       f"{'identical' if same else f'DIFFERS at step {diff[:1]}'}  "
                       f"{digest}  {dict(sorted(seen.items()))}", flush=True)
+                result["runs"].append({"setting": setting, "case": case, "identical": same,
+                                       "steps": len(now), "digest": digest,
+                                       "first_difference": diff[0] if diff else None,
+                                       "counts": dict(sorted(seen.items()))})
     print("all identical" if not bad else f"{bad} differ")
+    result["identical"] = not bad
+    result["command"] = "python benchmarks/compare_nmpc_loops.py " + " ".join(
+        argv if argv is not None else sys.argv[1:])
+    write_results(output_path(args), result)
     return 1 if bad else 0
 
 
