@@ -37,6 +37,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
 from nmpcbench.core.buffers import BufferedFunction
 
 # nlpsol's input and output order (as chain's)
@@ -62,10 +63,10 @@ def _idx(a: np.ndarray) -> list[int]:
     return [int(i) for i in np.asarray(a).ravel()]
 
 
-def prepare_function(ocp, screen=None) -> ca.Function:
+def prepare_function(ocp: Ocp, screen: Screen | None = None) -> ca.Function:
     """``(warm_x, warm_lam_x, warm_lam_g, x_hat, u_prev, ref) -> (x0, p, lbx, ubx, lam_x0,
     lam_g0)`` of the primary solver, and the same six of the screening solver where ``screen``
-    (a :class:`~.ocp.Screen`) is given (module docstring; ``ocp`` an :class:`~.ocp.Ocp`)."""
+    is given (module docstring)."""
     n_var, n_g = ocp.n_var, ocp.lbg.size
     nz, s = ocp.nz, ocp.u_idx.shape[1]
     n = nz - s
@@ -98,7 +99,8 @@ def _with_z0(z0: ca.MX, bounds: np.ndarray) -> ca.MX:
     return ca.vertcat(z0, ca.DM(bounds[z0.numel():]))
 
 
-def commit_function(ocp, screen, violation: ca.Function | None = None) -> ca.Function:
+def commit_function(ocp: Ocp, screen: Screen,
+                    violation: ca.Function | None = None) -> ca.Function:
     """``(x, lam_x, lam_g, keep, u_offset, u_scale, zeros) -> (violation, plan, warm_x,
     warm_lam_x, warm_lam_g, u, finite)`` (module docstring):
 
@@ -153,7 +155,7 @@ class Prepare:
             for no screening.
     """
 
-    def __init__(self, ocp, screen, warm: tuple[np.ndarray, ...],
+    def __init__(self, ocp: Ocp, screen: Screen | None, warm: tuple[np.ndarray, ...],
                  primary: list[np.ndarray], screening: list[np.ndarray] | None) -> None:
         fn = prepare_function(ocp, screen if screening is not None else None)
         outs = [primary[i] for i in PREPARED]
@@ -180,7 +182,8 @@ class Commit:
         warm: the next warm start's ``(x, lam_x, lam_g)``, flat.
     """
 
-    def __init__(self, ocp, screen, violation: ca.Function | None, solution: list[np.ndarray],
+    def __init__(self, ocp: Ocp, screen: Screen, violation: ca.Function | None,
+                 solution: list[np.ndarray],
                  plans: tuple[np.ndarray, np.ndarray], warm: tuple[np.ndarray, ...]) -> None:
         fn = commit_function(ocp, screen, violation)
         first = BufferedFunction(

@@ -64,6 +64,7 @@ from nmpcbench.compute.codegen import Buffered
 from nmpcbench.controllers.nmpc.bookkeeping import Commit, Prepare, worth_fusing
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
 from nmpcbench.controllers.nmpc.solvers import NlpSolver
+from nmpcbench.core.buffers import BufferedFunction
 
 SOURCES = ("primary", "exact_fallback", "ipopt_fallback", "plan_fallback", "hold")
 #: ``source`` of a step whose input a retry solver made, by the solver's name
@@ -565,7 +566,8 @@ class _Screening:
         self._z0_lb[:] = full[_LBX][:nz]
         self._z0_ub[:] = full[_UBX][:nz]
 
-    def run_fused(self, commit, violation: np.ndarray, finite: np.ndarray) -> str:
+    def run_fused(self, commit: BufferedFunction, violation: np.ndarray,
+                  finite: np.ndarray) -> str:
         """:meth:`run` on inputs that :class:`.bookkeeping.Prepare` wrote: ``commit`` (a bound
         :class:`.bookkeeping.Commit`) writes the violation into ``violation``, ``x . 0`` into
         ``finite`` (NaN where ``x`` is not finite: the check of ``_Bound`` in the same
