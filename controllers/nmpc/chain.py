@@ -42,9 +42,14 @@ Speed: every array the solvers read is a preallocated buffer (``Function.buffer`
 place; shifting is a gather (``ndarray.take``) into those buffers. Nothing is allocated per
 step but the info dict, the applied input and what numpy's small operations allocate. On the
 small cases (a solve of ~30-50 us) each numpy call of the bookkeeping costs about 1-3 % of the
-step, so the hot path uses the array methods and ufuncs directly rather than the ``np.take`` /
-``np.clip`` / ``.all()`` wrappers, and 1-d gathers rather than strided 2-d views
-(``benchmarks/bench_nmpc_step.py``; ``nmpc_notes.md``).
+step (more right after the solver, whose run evicts numpy's code and data from the caches), so
+step 1 and, after a screening solve, step 4 are two dispatches of buffered CasADi Functions
+(:mod:`.bookkeeping`, ``fused``: the next warm start is then an array of its own, which step 1
+reads and a kept screening plan, a full solution's shift or the fallback's writes); above
+:data:`.bookkeeping.MAX_FUSED_VARS` variables, where numpy costs less, the numpy path (the
+array methods and ufuncs directly rather than the ``np.take`` / ``np.clip`` / ``.all()``
+wrappers, and 1-d gathers rather than strided 2-d views; ``benchmarks/bench_nmpc_step.py``,
+``nmpc_notes.md``). Both paths give the same bits.
 """
 
 from __future__ import annotations
@@ -56,8 +61,10 @@ from typing import Any
 import numpy as np
 
 from nmpcbench.compute.codegen import Buffered
+from nmpcbench.controllers.nmpc.bookkeeping import Commit, Prepare, worth_fusing
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
 from nmpcbench.controllers.nmpc.solvers import NlpSolver
+from nmpcbench.core.buffers import BufferedFunction
 
 SOURCES = ("primary", "exact_fallback", "ipopt_fallback", "plan_fallback", "hold")
 #: ``source`` of a step whose input a retry solver made, by the solver's name
@@ -99,8 +106,16 @@ class _Bound:
         self.inp = _flat(self.buffered.inputs)
         self.out = _flat(self.buffered.outputs)
         self._zeros = np.zeros(self.out[_X].size)  # for _finite
+        #: check that an accepted solution is finite (False: the caller does, as the fused
+        #: commit of a screening solve, bookkeeping.Commit's ``finite``)
+        self.check_finite = True
         self.then = None if then is None else _Bound(then)
-        #: solves that ``then`` continued, and those of them it finished (accepted)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: the counters of continued solves back to zero."""
+        #: solves that ``then`` continued, and those of them it finished (accepted), since
+        #: the last reset (the episode's)
         self.n_continued = self.n_continued_ok = 0
 
     def run(self) -> tuple[bool, str, int]:
@@ -136,15 +151,18 @@ class _Bound:
                 return self._stalled_ok(status), status, iters
             return False, f"exception: {str(exc).splitlines()[0][:80]}", -1
         if self.solver.raises_on_failure:  # it returned: it succeeded
-            return _finite(self.out[_X], self._zeros), "Solve_Succeeded", -1
+            return self._finite(), "Solve_Succeeded", -1
         try:
             stats = self.buffered.stats()
         except RuntimeError:  # CasADi could not name the return status
             return False, "unknown (no stats)", -1
         status = str(stats.get("return_status", "unknown"))
-        ok = ((self.solver.accepted(stats) and _finite(self.out[_X], self._zeros))
+        ok = ((self.solver.accepted(stats) and self._finite())
               or self._stalled_ok(status))
         return ok, status, int(stats.get("iter_count", -1))
+
+    def _finite(self) -> bool:
+        return not self.check_finite or _finite(self.out[_X], self._zeros)
 
     def _stalled_ok(self, status: str) -> bool:
         """A stalled SQP at a primal-feasible, finite point (see ``NlpSolver.stall_tol``)."""
@@ -197,13 +215,17 @@ class SolverChain:
         complementary: zero an accepted full solution's multipliers of the bounds and rows
             it keeps by more than ``tol`` before the warm start (:meth:`_complementary`);
             False: the multipliers as the solver returned them.
+        fused: do steps 1 and 4 after a screening solve in the two buffered Functions of
+            :mod:`.bookkeeping` (the same numbers, fewer dispatches); None: where
+            :func:`.bookkeeping.worth_fusing` says so for the problem's size; False: numpy.
     """
 
     def __init__(self, ocp: Ocp, primary: NlpSolver | tuple[NlpSolver, NlpSolver],
                  retry: NlpSolver | Sequence[NlpSolver] | None, fallback: str,
                  warm: bool, cold_guess: np.ndarray,
                  screen: tuple[Screen, NlpSolver | tuple[NlpSolver, NlpSolver]] | None = None,
-                 tol: float = 1e-6, complementary: bool = True) -> None:
+                 tol: float = 1e-6, complementary: bool = True,
+                 fused: bool | None = None) -> None:
         self.ocp, self.fallback, self.warm = ocp, fallback, warm
         self.complementary = complementary
         self.primary = _Bound(primary)
@@ -220,18 +242,39 @@ class SolverChain:
         self._tmp_x = np.empty(n_var)
         self._tmp_g = np.empty(ocp.shift_g_idx.size)
         self._tmp_lx = np.empty(n_var)
-        self._plan_w = np.empty(n_var)  # last accepted solution (scaled)
+        # the last accepted solution (scaled) is _plans[_side]: the fused commit writes a
+        # screening plan into the other one (bookkeeping's module docstring)
+        self._plans = (np.empty(n_var), np.empty(n_var))
+        self._side = 0
+        self._plan_w = self._plans[0]
         # the warm start's rates and the inputs they difference, flat index arrays (a scenario
         # tree's from ocp.rates); gathers on them cost less than ufuncs on strided 2-d views
         self._rates_idx = ocp.rates if ocp.rates is not None else (
             ocp.w_idx.ravel(), ocp.up_idx[1:].ravel(), ocp.up_idx[:-1].ravel())
         self._z0_views = _Z0Views(ocp, self.primary.inp)
+        self.fused = worth_fusing(n_var) if fused is None else fused
+        inp = self.primary.inp
+        self._prep: Prepare | None = None
+        self._commit: Commit | None = None
+        if self.fused:  # the next warm start apart from the solver's inputs, which _prep writes
+            self._next = (np.zeros(n_var), np.zeros(n_var), np.zeros(ocp.lbg.size))
+            sc_bound = None if screen is None else self.screen.bound.buffered
+            self._prep = Prepare(ocp, None if screen is None else screen[0], self._next,
+                                 self.primary.buffered.inputs,
+                                 None if sc_bound is None else sc_bound.inputs)
+            if sc_bound is not None:
+                self.screen.bound.check_finite = False  # the commit checks (run_fused)
+                self._commit = Commit(ocp, screen[0], self.screen.violation.fn,
+                                      sc_bound.outputs, self._plans, self._next)
+        else:  # the shift writes the next warm start into the solver's inputs, _prepare edits it
+            self._next = (inp[_X0], inp[_LAM_X0], inp[_LAM_G0])
         self.reset()
 
     def reset(self) -> None:
         """A new episode: the cold guess, zero multipliers, no accepted plan yet."""
         ocp = self.ocp
         for b in (self.primary, *self.retries):
+            b.reset()
             b.inp[_LBX][:] = ocp.lbx
             b.inp[_UBX][:] = ocp.ubx
             b.inp[_LBG][:] = ocp.lbg
@@ -239,6 +282,8 @@ class SolverChain:
         if self.screen is not None:
             self.screen.reset()
         self._start_cold()
+        self._side = 0
+        self._plan_w = self._plans[0]
         self._plan_w[:] = self._cold
         self._plan_pos = ocp.N  # no accepted plan: the fallback holds the input
         self.n_fallbacks = 0
@@ -273,10 +318,10 @@ class SolverChain:
         return self._plan_pos
 
     def _start_cold(self) -> None:
-        inp = self.primary.inp
-        inp[_X0][:] = self._cold
-        inp[_LAM_X0][:] = 0.0
-        inp[_LAM_G0][:] = 0.0
+        x, lam_x, lam_g = self._next
+        x[:] = self._cold
+        lam_x[:] = 0.0
+        lam_g[:] = 0.0
 
     def _make_consistent(self) -> None:
         """Rates of the warm start = differences of its inputs (as Ocp.make_consistent: the
@@ -295,6 +340,8 @@ class SolverChain:
         self._prepare(x_hat, u_prev, ref)
         info: dict[str, Any] = {}
         if self._screen(info):
+            if self._commit is not None:  # the commit wrote the plan's first input
+                return self._commit.u.copy(), info
             return self._apply(True, info, u_prev)
         used = self._solve_full(info)
         if used is not None:
@@ -308,6 +355,13 @@ class SolverChain:
         reference into the parameters, the warm start's rates consistent with its inputs."""
         if not self.warm:
             self._start_cold()
+        prep = self._prep
+        if prep is not None:  # the same operations in one dispatch (bookkeeping.Prepare)
+            prep.x_hat[:] = x_hat
+            prep.u_prev[:] = u_prev
+            prep.ref[:] = ref
+            prep()
+            return
         v = self._z0_views
         z0 = v.lb
         np.subtract(x_hat, v.x_off, out=v.lb_x)
@@ -327,12 +381,22 @@ class SolverChain:
         if not sc.next:
             info["screen"] = "skipped"
             return False
-        info["screen"] = sc.run(self.primary.inp)
+        commit = self._commit
+        if commit is None:
+            info["screen"] = sc.run(self.primary.inp)
+        else:  # the inputs are prepared; the commit writes the plan into the unused side
+            info["screen"] = sc.run_fused(commit[1 - self._side], commit.violation,
+                                           commit.finite)
         if info["screen"] != "kept":
             return False
         info.update(status="Solve_Succeeded", success=True, iter=sc.iters, fallback=False,
                     source="primary")
-        self._accept(sc.x, sc.lam_x, sc.lam_g)
+        if commit is None:
+            self._accept(sc.x, sc.lam_x, sc.lam_g)
+        else:  # the commit wrote the plan and the next warm start
+            self._side = 1 - self._side
+            self._plan_w = self._plans[self._side]
+            self._plan_pos = 0
         return True
 
     def _solve_full(self, info: dict[str, Any]) -> _Bound | None:
@@ -400,6 +464,9 @@ class SolverChain:
             self.screen.next = True
         self.n_fallbacks += 1
         self._plan_pos += 1
+        if self.fused:  # the next warm start is not the solver's input
+            self._shift(inp[_X0], inp[_LAM_X0], inp[_LAM_G0])
+            return
         np.copyto(self._tmp_x, inp[_X0])
         np.copyto(self._tmp_lx, inp[_LAM_X0])
         np.copyto(self._tmp_g, inp[_LAM_G0])
@@ -425,13 +492,14 @@ class SolverChain:
 
     def _shift(self, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
         """Next warm start = ``x`` (and multipliers) shifted by one stage."""
-        ocp, inp = self.ocp, self.primary.inp
+        ocp = self.ocp
+        nx, nlx, nlg = self._next
         # (the array methods: np.take's Python wrapper costs as much as the gather itself)
-        x.take(ocp.shift_idx, out=inp[_X0])
-        inp[_X0] *= ocp.shift_keep
-        lam_x.take(ocp.shift_idx, out=inp[_LAM_X0])
-        inp[_LAM_X0] *= ocp.shift_keep
-        lam_g.take(ocp.shift_g_idx, out=inp[_LAM_G0])
+        x.take(ocp.shift_idx, out=nx)
+        nx *= ocp.shift_keep
+        lam_x.take(ocp.shift_idx, out=nlx)
+        nlx *= ocp.shift_keep
+        lam_g.take(ocp.shift_g_idx, out=nlg)
 
 
 class _Screening:
@@ -455,6 +523,7 @@ class _Screening:
 
     def reset(self) -> None:
         red, inp = self.sc.ocp, self.bound.inp
+        self.bound.reset()
         inp[_LBX][:] = red.lbx
         inp[_UBX][:] = red.ubx
         inp[_LBG][:] = red.lbg
@@ -464,6 +533,31 @@ class _Screening:
     def run(self, full: list[np.ndarray]) -> str:
         """Solve the reduced problem from the full problem's prepared inputs ``full``; on
         ``"kept"`` the lifted plan and multipliers are in ``x``, ``lam_x``, ``lam_g``."""
+        self.gather(full)
+        ok, _, self.iters = self.bound.run()
+        if not ok:
+            return "failed"
+        if self.violates():
+            return "violates"
+        self.lift()
+        return "kept"
+
+    def violates(self) -> bool:
+        """Does the reduced solution violate a constraint of the full problem?"""
+        self._v_in[:] = self.bound.out[_X]
+        self.violation()
+        return bool(self._v_out[0] > 0.0)
+
+    def lift(self) -> None:
+        """The reduced solution in the full layout: ``x``, ``lam_x``, ``lam_g``."""
+        sc, out = self.sc, self.bound.out
+        self.x[sc.var_idx] = out[_X]  # the slacks stay 0
+        self.lam_x[sc.var_idx] = out[_LAM_X]  # the slacks' multipliers: -rho (set once)
+        self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
+
+    def gather(self, full: list[np.ndarray]) -> None:
+        """The reduced problem's warm start, parameters and z_0 bounds from the full
+        problem's prepared inputs ``full``."""
         sc, inp, nz = self.sc, self.bound.inp, self._nz
         full[_X0].take(sc.var_idx, out=inp[_X0])
         full[_LAM_X0].take(sc.var_idx, out=inp[_LAM_X0])
@@ -471,18 +565,20 @@ class _Screening:
         inp[_P][:] = full[_P]
         self._z0_lb[:] = full[_LBX][:nz]
         self._z0_ub[:] = full[_UBX][:nz]
-        ok, _, self.iters = self.bound.run()
+
+    def run_fused(self, commit: BufferedFunction, violation: np.ndarray,
+                  finite: np.ndarray) -> str:
+        """:meth:`run` on inputs that :class:`.bookkeeping.Prepare` wrote: ``commit`` (a bound
+        :class:`.bookkeeping.Commit`) writes the violation into ``violation``, ``x . 0`` into
+        ``finite`` (NaN where ``x`` is not finite: the check of ``_Bound`` in the same
+        dispatch), the lifted plan and the next warm start."""
+        ok, _, self.iters = self.bound.run()  # (the bound does not check finiteness)
         if not ok:
             return "failed"
-        out = self.bound.out
-        self._v_in[:] = out[_X]
-        self.violation()
-        if self._v_out[0] > 0.0:
-            return "violates"
-        self.x[sc.var_idx] = out[_X]  # the slacks stay 0
-        self.lam_x[sc.var_idx] = out[_LAM_X]  # the slacks' multipliers: -rho (set once)
-        self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
-        return "kept"
+        commit()
+        if math.isnan(finite[0]):  # as _Bound's check: a non-finite solution failed
+            return "failed"
+        return "violates" if violation[0] > 0.0 else "kept"
 
     def inactive(self, x: np.ndarray) -> bool:
         """Does the full plan ``x``, slacks zeroed, keep every constraint by more than tol?"""
