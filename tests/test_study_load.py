@@ -57,3 +57,30 @@ def test_a_study_built_in_python_is_dry_run_unless_asked_not_to(tmp_path):
     with pytest.raises(ConfigError, match="variant 'CSTR', controller 'N': nmpc: horizon"):
         nb.Study.build(*tables, base=tmp_path)
     assert nb.Study.build(*tables, base=tmp_path, build=False).name == "py"
+
+
+def test_the_dry_run_leaves_the_jacobian_choice_to_the_runs_and_still_refuses_bad_options(
+        tmp_path, monkeypatch):
+    """What no configuration can make fail and only the runs need (NMPC's choice between the
+    forward- and reverse-mode Jacobian, made by building both) is left out of the dry run;
+    the controller is built all the same (a solver option CasADi does not know is refused),
+    and a build outside the dry run makes the choice."""
+    from nmpcbench.controllers.nmpc import solvers
+    from nmpcbench.core.simulate import ClosedLoop
+    from nmpcbench.plugins.registry import create_controller, create_plant
+
+    chosen = []
+    real = solvers.jacobian_mode
+    monkeypatch.setattr(solvers, "jacobian_mode",
+                        lambda nlp, mode="auto": chosen.append(mode) or real(nlp, mode))
+    text = UNBUILDABLE.replace("horizon = 100000", 'horizon = 5, solver = "sqp"')
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    load_study(path)
+    assert chosen == []
+    path.write_text(text.replace('solver = "sqp"',
+                                 'solver = "sqp", solver_options = { no_such_option = 1 }'))
+    with pytest.raises(ConfigError, match="controller 'N'.*no_such_option"):
+        load_study(path)
+    ClosedLoop(create_plant("cstr"), create_controller("nmpc", {"horizon": 5, "solver": "sqp"}))
+    assert chosen and set(chosen) == {"auto"}

@@ -70,6 +70,7 @@ from typing import Any
 import casadi as ca
 
 from nmpcbench.compute.codegen import compile_library
+from nmpcbench.core import checking
 from nmpcbench.controllers.nmpc.ocp import Ocp, gauss_newton_hessian
 
 SOLVERS = ("ipopt", "sqp", "rti", "fatrop")
@@ -213,7 +214,11 @@ def _derived(ocp: Ocp) -> dict[str, Any]:
 
 
 def _mode(derived: dict[str, Any], jacobian: str) -> str:
-    """:func:`jacobian_mode` of the shared NLP, once per OCP and requested mode."""
+    """:func:`jacobian_mode` of the shared NLP, once per OCP and requested mode; CasADi's
+    choice, unmade, in a study's dry run (:mod:`nmpcbench.core.checking`: no configuration
+    makes the choice fail, and the runs make it)."""
+    if jacobian == "auto" and checking.active():
+        return "casadi"
     modes = derived["modes"]
     if jacobian not in modes:
         modes[jacobian] = jacobian_mode(derived["nlp"], jacobian)
