@@ -70,8 +70,8 @@ from typing import Any
 import casadi as ca
 
 from nmpcbench.compute.codegen import compile_library
-from nmpcbench.core import checking
 from nmpcbench.controllers.nmpc.ocp import Ocp, gauss_newton_hessian
+from nmpcbench.core import checking
 
 SOLVERS = ("ipopt", "sqp", "rti", "fatrop")
 QP_SOLVERS = ("qrqp", "osqp", "qpoases", "hpipm")
