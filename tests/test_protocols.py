@@ -276,3 +276,36 @@ def test_the_particle_filter_exposes_its_cloud(cstr):
     assert cloud.X.shape == (50, cstr.n) and cloud.w.shape == (50,)
     assert np.isclose(cloud.w.sum(), 1.0) and np.all(cloud.w >= 0)
     np.testing.assert_allclose(cloud.w @ cloud.X, x_hat, rtol=1e-12)
+
+
+def _install(folder, dist: str, plant: str) -> None:
+    """A distribution's metadata as pip writes it: one plant entry point (``plant``, the
+    shipped CSTR's entry under another name)."""
+    info = folder / f"{dist}-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text(
+        f"[nmpcbench.plants]\n{plant} = nmpcbench.plants.cstr:ENTRY\n")
+
+
+def test_installed_entry_points_are_read_once_until_an_install_changes_the_path(
+        tmp_path, monkeypatch):
+    """The installed plugins are scanned once, not at every lookup (a study's dry run looks
+    up a plant and a controller per cell); a distribution installed while the process runs,
+    into a new folder on sys.path or one already on it, is seen at the next lookup."""
+    import time
+
+    scans = []
+    real = registry.entry_points
+    monkeypatch.setattr(registry, "entry_points", lambda **kw: scans.append(kw) or real(**kw))
+    registry._installed.cache_clear()
+    for _ in range(3):
+        registry.create_plant("cstr")
+    assert len(scans) == 1
+    _install(tmp_path, "first_plugin", "cstr_again")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "cstr_again" in registry.names("plant") and len(scans) == 2
+    time.sleep(0.05)  # past the file system's clock tick: the folder's time moves
+    _install(tmp_path, "second_plugin", "cstr_third")
+    assert registry.create_plant("cstr_third").name == registry.create_plant("cstr").name
+    assert len(scans) == 3

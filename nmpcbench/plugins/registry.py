@@ -16,7 +16,10 @@ a class that does not follow it, naming what is missing.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
+import os
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -58,9 +61,31 @@ _extra: dict[str, dict[str, Any]] = {"plant": {}, "controller": {}, "estimator":
 
 
 def _available(kind: str) -> dict[str, Any]:
-    found = {ep.name: ep for ep in entry_points(group=GROUPS[kind])}
+    found = dict(_installed(GROUPS[kind], _path_stamp()))
     found.update(_extra[kind])
     return found
+
+
+def _path_stamp() -> tuple[tuple[str, int | None], ...]:
+    """Each folder of ``sys.path`` (absolute) with its modification time (ns; None where it
+    does not exist): installing a distribution adds its metadata folder to one of them."""
+    out: list[tuple[str, int | None]] = []
+    for p in sys.path:
+        p = os.path.abspath(p or ".")
+        try:
+            out.append((p, os.stat(p).st_mtime_ns))
+        except OSError:
+            out.append((p, None))
+    return tuple(out)
+
+
+@functools.lru_cache(maxsize=16)
+def _installed(group: str, stamp: tuple[tuple[str, int | None], ...]) -> dict[str, Any]:
+    """The entry points of ``group`` by name, read once per :func:`_path_stamp` (``stamp``):
+    reading them scans every installed distribution's metadata (~5 ms), and a study's load
+    asks for a plant and a controller per cell (a 256-cell dry run: 512 times). The caller
+    copies the dict."""
+    return {ep.name: ep for ep in entry_points(group=group)}
 
 
 class UnknownNameError(ConfigError):
