@@ -25,7 +25,9 @@ TABLE5_CONTROLLERS = ("CACC", "CACC (robust)")
 
 
 def tiny(name: str):
-    study = load_study(STUDIES / f"{name}.toml", runs=RUNS[name])
+    # read, not dry-run: the runs build the cells kept, and every shipped study's dry run is
+    # test_config.test_shipped_studies_load's (here it built all of Table 5's 100 cells)
+    study = load_study(STUDIES / f"{name}.toml", runs=RUNS[name], build=False)
     used = {f.variant for f in pf.FIGURES if f.study == name}
     keep = TABLE5_CONTROLLERS if name == "paper_table5" else None
     variants = tuple(
