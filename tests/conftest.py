@@ -1,9 +1,17 @@
 import os
 
-import numpy as np
-import pytest
+#: one BLAS thread in the test process (unless the environment sets it), set before numpy is
+#: imported, as the study workers get (``nmpcbench.study.workers``): the tests' matrices are
+#: far too small to gain from a pool, whose threads wait spinning after each call and take
+#: the cores from the workers and compilers the tests start (on a loaded machine a 4 x 4
+#: ``solve_triangular`` took 1.5 ms with the pool, 0.04 ms without)
+for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_name, "1")
 
-from nmpcbench.plugins.registry import create_plant
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from nmpcbench.plugins.registry import create_plant  # noqa: E402
 
 #: ``NMPCBENCH_EVAL_PATH`` as the session started: when set (``auto``, ``compiled``,
 #: ``interpreted``), every test uses it, e.g. ``NMPCBENCH_EVAL_PATH=auto pytest`` compiles
