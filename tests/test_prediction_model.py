@@ -4,6 +4,7 @@ the scenario's, the run records it, and a study without it keeps its run digests
 
 import json
 import textwrap
+from dataclasses import replace
 
 import pytest
 
@@ -80,10 +81,14 @@ def test_a_collocation_model_runs_and_is_recorded(tmp_path, capsys):
     text = textwrap.dedent(STUDY).replace('model = { method = "rk4", substeps = 2 }',
                                           'model = { method = "collocation", degree = 3 }')
     (tmp_path / "s.toml").write_text(text)
-    study = nb.load_study(tmp_path / "s.toml")
+    # read, not dry-run (the run builds the cell), and only the collocation cell run: the
+    # Euler one is test_the_study_file_chooses_the_prediction_model's
+    study = nb.load_study(tmp_path / "s.toml", build=False)
     spec = {s.controller: s for s in expand(study)}["NMPC rk4"]
     assert spec.model_choice() == {"method": "collocation", "substeps": 1, "degree": 3,
                                    "scheme": "radau"}
+    study = replace(study, variants=tuple(replace(v, controllers=("NMPC rk4",))
+                                          for v in study.variants))
     res = nb.run_study(study, tmp_path / "out", workers=1, plots=False)
     rec = {r["controller"]: r for r in res.records}["NMPC rk4"]
     assert rec["status"] == "ok"
