@@ -45,7 +45,8 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     real = nb.run_study
 
     def small(study, out, **kw):
-        s = nb.load_study(study, runs=1)
+        # read, not dry-run: the run builds every cell (test_config dry-runs the quick study)
+        s = nb.load_study(study, runs=1, build=False)
         short = tmp_path / "quick"
         return real(s, short, **{**kw, "workers": 1, "progress": False})
 
