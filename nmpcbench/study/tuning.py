@@ -165,12 +165,14 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
     range (unequal per-channel gains, a resolved horizon outside the searched range): then
     the search starts without it."""
     from nmpcbench.compute import codegen
+    from nmpcbench.core.checking import checking
     from nmpcbench.core.simulate import ClosedLoop
 
     spec = runner.cell_run(study, v, label, 0, 0)
     params = spec.controller_params()
     try:
-        with codegen.interpreted():  # construction only: nothing to compile for this
+        # construction only: nothing to compile, no choice only the runs need
+        with codegen.interpreted(), checking():
             from nmpcbench.plugins import registry
 
             loop = ClosedLoop(runner.plant_of(spec),
