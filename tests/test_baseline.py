@@ -243,7 +243,7 @@ def test_baseline_arguments_fail_early(tmp_path, capsys):
 
 
 def test_shipped_baseline_covers_the_quick_study():
-    study = load_study(QUICK)
+    study = load_study(QUICK, build=False)  # its cells, read (test_config dry-runs it)
     data = baseline.load(SHIPPED)
     assert (data.study, data.runs, data.seed, data.convention) == (
         study.name, study.runs, study.seed, study.convention)
