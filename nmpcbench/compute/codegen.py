@@ -41,15 +41,12 @@ Memory layout: CasADi stores matrices column-major, numpy C-order arrays row-maj
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import os
 import shlex
 import shutil
 import subprocess
 import tempfile
 import typing
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -57,6 +54,7 @@ from typing import Literal
 import casadi as ca
 
 from nmpcbench.compute import libcache
+from nmpcbench.core import checking
 from nmpcbench.core.buffers import BufferedFunction, densified
 from nmpcbench.core.errors import ConfigError
 
@@ -81,21 +79,6 @@ class CompiledFunction:
     path: str
     reason: str = ""
     library: str = ""
-
-
-_INTERPRETED: contextvars.ContextVar[bool] = contextvars.ContextVar("interpreted", default=False)
-
-
-@contextlib.contextmanager
-def interpreted() -> Iterator[None]:
-    """Within this block (this thread or task), ``"auto"`` means ``"interpreted"``: for
-    construction that is only a check (a study's load builds every cell to find bad settings
-    before any run) and should not wait for gcc; the runs compile."""
-    token = _INTERPRETED.set(True)
-    try:
-        yield
-    finally:
-        _INTERPRETED.reset(token)
 
 
 def cache_dir() -> Path:
@@ -147,7 +130,7 @@ def compile_library(
     (``casadi.external``, or ``nlpsol`` given the library, which finds the solver's
     functions in it by name)."""
     first = fns[0]
-    if path == "auto" and _INTERPRETED.get():
+    if path == "auto" and checking.active():  # construction that is only a check
         path = "interpreted"
     if path == "auto":
         path = os.environ.get("NMPCBENCH_EVAL_PATH") or "auto"

@@ -4,7 +4,9 @@ be built (a bad option, a shape, an unknown name) before any run starts, then dr
 Within :func:`checking` (this thread or task) a plugin may leave out of its ``build`` what
 cannot fail on its configuration and only serves the runs (a choice between equivalent
 derivative graphs made by building both, say); the runs build the same cells again, outside
-it, and make those choices there. What a check must see is built as always.
+it, and make those choices there. What a check must see is built as always. Within it, too,
+evaluation path ``"auto"`` means ``"interpreted"`` (:mod:`nmpcbench.compute.codegen`): a check
+does not wait for gcc; the runs compile.
 """
 
 from __future__ import annotations

@@ -5,9 +5,8 @@ parameters validated by the controllers' Config). :func:`dry_run` then builds ev
 against every variant's plant, construction only, so that what only a build can see (a
 plant-dependent default, a missing table row, a horizon too long for the plant) is refused with
 one line before any run starts or anything is written. The runs build the same cells again, in
-their workers; nothing is compiled here (:func:`nmpcbench.compute.codegen.interpreted`), and
-what only the runs need and no configuration can make fail is left to them
-(:func:`nmpcbench.core.checking.checking`).
+their workers; within :func:`nmpcbench.core.checking.checking` nothing is compiled here, and
+what only the runs need and no configuration can make fail is left to them.
 
 :func:`load_study` (``nb.load_study``) and :func:`study_from_tables` (``nb.Study.build``) are
 the two together; ``build=False`` skips the dry run (reading a study whose cells need not run).
@@ -19,7 +18,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from nmpcbench.compute import codegen
 from nmpcbench.core.checking import checking
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.simulate import ClosedLoop, prediction_model
@@ -49,7 +47,7 @@ def _build_cell(study: Study, v: Variant, label: str) -> None:
 def dry_run(study: Study) -> None:
     """Build every (variant, controller) cell of ``study`` once, without running it (module
     docstring); the first that cannot be built raises a ConfigError."""
-    with codegen.interpreted(), checking():
+    with checking():
         for v in study.variants:
             for label in v.controllers:
                 _build_cell(study, v, label)

@@ -164,7 +164,6 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
     resolved, reported as ``KEY_used``). None where a key has no single value inside its
     range (unequal per-channel gains, a resolved horizon outside the searched range): then
     the search starts without it."""
-    from nmpcbench.compute import codegen
     from nmpcbench.core.checking import checking
     from nmpcbench.core.simulate import ClosedLoop
 
@@ -172,7 +171,7 @@ def untuned_point(study: Study, v: Variant, label: str, dims: Sequence[Dimension
     params = spec.controller_params()
     try:
         # construction only: nothing to compile, no choice only the runs need
-        with codegen.interpreted(), checking():
+        with checking():
             from nmpcbench.plugins import registry
 
             loop = ClosedLoop(runner.plant_of(spec),

@@ -46,12 +46,12 @@ def tuner1_hash(study, v, label: str) -> str:
 def automatic_keys(study, v, label: str) -> list[str]:
     """Searched keys that neither the cell nor the built controller's ``describe()`` gives a
     value (automatic, None): the keys tuner 1 could not start from."""
-    from nmpcbench.compute import codegen
+    from nmpcbench.core.checking import checking
     from nmpcbench.core.simulate import ClosedLoop
 
     spec = runner.cell_run(study, v, label, 0, 0)
     params = spec.controller_params()
-    with codegen.interpreted():
+    with checking():
         loop = ClosedLoop(runner.plant_of(spec),
                           registry.create_controller(spec.controller_name, params))
     described = dict(loop.controller.describe())
