@@ -309,3 +309,21 @@ def test_installed_entry_points_are_read_once_until_an_install_changes_the_path(
     _install(tmp_path, "second_plugin", "cstr_third")
     assert registry.create_plant("cstr_third").name == registry.create_plant("cstr").name
     assert len(scans) == 3
+
+
+def test_an_install_that_rewrites_metadata_in_place_is_seen_after_rescan(tmp_path, monkeypatch):
+    """Rewriting an existing distribution's entry points in place leaves sys.path's folders
+    alone, so the cached scan stands until registry.rescan()."""
+    import os
+
+    _install(tmp_path, "inplace_plugin", "cstr_before")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registry.rescan()
+    assert "cstr_before" in registry.names("plant")
+    stamp = os.stat(tmp_path).st_mtime_ns
+    entry_file = tmp_path / "inplace_plugin-1.0.dist-info" / "entry_points.txt"
+    entry_file.write_text("[nmpcbench.plants]\ncstr_after = nmpcbench.plants.cstr:ENTRY\n")
+    os.utime(tmp_path, ns=(stamp, stamp))  # as a coarse clock or an in-place rewrite leaves it
+    assert "cstr_after" not in registry.names("plant")
+    registry.rescan()
+    assert "cstr_after" in registry.names("plant") and "cstr_before" not in registry.names("plant")

@@ -50,7 +50,10 @@ PREPARED = (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0)
 #: (``nmpc_notes.md``, "The step's bookkeeping"; ``benchmarks/bench_nmpc_bookkeeping.py``):
 #: the two Functions cost 0.3-0.7 of the numpy path's time from 23 to 1286 variables (every
 #: shipped case), 0.91 at 3206 (the non-minimum-phase tank with horizon 200), 1.09 at 4806
-#: (horizon 300) and 1.18 at 6406 (horizon 400), in a tight loop
+#: (horizon 300) and 1.18 at 6406 (horizon 400), in a tight loop. The rule weighs prepare and
+#: commit together; a step without a screening solve pays prepare alone, which crosses numpy's
+#: cost near 2700 variables (0.99 at 2726): there, up to 4000, such a step pays ~1 us more on a
+#: solve of several ms. No shipped case is in that range.
 MAX_FUSED_VARS = 4000
 
 

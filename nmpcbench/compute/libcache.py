@@ -14,8 +14,8 @@ new machine would spend most of its time in ``gcc -O2/-O3`` (CACC's fused loops 
 C each). Where the optimized library is missing, the build is first done at ``-Og``
 (:func:`first_flags`; on the quick study's 17 generated sources 3.5x less gcc CPU time than
 ``-O2`` and 1.6x less than ``-O1``, the code 14 % slower than ``-O2``'s and 7 % slower than
-``-O1``'s in the geometric mean, CACC's fused loops 13-35 % slower than at ``-O1``,
-``benchmarks/bench_quick_build.py``; the quick study's first run then takes 1.45x the CPU
+``-O1``'s in the geometric mean; slowest, CACC's fused loops 13-35 % and MPPI's and PF-MPC's
+10-step rollouts 33-71 % slower than at ``-O1``, ``benchmarks/bench_quick_build.py``; the quick study's first run then takes 1.45x the CPU
 time of the warm one, against 1.50x with ``-O1``, ``benchmarks/bench_cold_start.py``) and the
 optimized library is compiled by a detached, low-priority (``nice 19``) process
 (``compute/_final_build.py``) that outlives the run; the next Function of that key loads it

@@ -11,6 +11,12 @@ methods of its protocol (:mod:`nmpcbench.core.interfaces`): ``build(problem)``, 
 and ``step(k, y)`` for a controller, ``update(k, y, u_prev)`` instead of ``step`` for an
 estimator. Registration and loading an entry point check this (:func:`check_plugin`) and refuse
 a class that does not follow it, naming what is missing.
+
+Installed entry points are read once per state of ``sys.path`` (its folders and their
+modification times): an install by pip, uv or conda adds a metadata folder and so is seen by
+the next lookup. An install that only rewrites an existing distribution's metadata in place
+(``setup.py develop`` re-run in a source tree) leaves the folders' times alone; call
+:func:`rescan` after it.
 """
 
 from __future__ import annotations
@@ -86,6 +92,11 @@ def _installed(group: str, stamp: tuple[tuple[str, int | None], ...]) -> dict[st
     asks for a plant and a controller per cell (a 256-cell dry run: 512 times). The caller
     copies the dict."""
     return {ep.name: ep for ep in entry_points(group=group)}
+
+
+def rescan() -> None:
+    """Read the installed entry points again at the next lookup (module docstring)."""
+    _installed.cache_clear()
 
 
 class UnknownNameError(ConfigError):
