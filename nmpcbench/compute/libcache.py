@@ -10,28 +10,27 @@ the others wait and then load its result. Libraries appear atomically (compiled 
 temporary file, then renamed), so a reader never sees a partial one.
 
 **A quick first build, the optimized one later** (``NMPCBENCH_FINAL_BUILD``). A first run on a
-new machine would spend most of its time in ``gcc -O2/-O3`` (CACC's fused loops are ~100 kB of
-C each). Where the optimized library is missing, the build is first done at ``-Og``
+new machine would spend most of its time in ``gcc -O2/-O3`` (CACC's fused loops are ~100 kB of C
+each). Where the optimized library is missing, the build is first done at ``-Og``
 (:func:`first_flags`; on the quick study's 17 generated sources 3.5x less gcc CPU time than
 ``-O2`` and 1.6x less than ``-O1``, the code 14 % slower than ``-O2``'s and 7 % slower than
 ``-O1``'s in the geometric mean; slowest, CACC's fused loops 13-35 % and MPPI's and PF-MPC's
-10-step rollouts 33-71 % slower than at ``-O1``, ``benchmarks/bench_quick_build.py``; the quick study's first run then takes 1.45x the CPU
-time of the warm one, against 1.50x with ``-O1``, ``benchmarks/bench_cold_start.py``) and the
-optimized library is compiled by a detached, low-priority (``nice 19``) process
-(``compute/_final_build.py``) that outlives the run; the next Function of that key loads it
-(on a loaded machine the background builds wait for idle cores, so the optimized library may
-come a few runs later).
-``"background"`` (default) does this, ``"now"`` builds the optimized library at once (the
-first run waits for it), ``"never"`` keeps the ``-Og`` build (the tests: no process outlives
-them). A run's numbers do not depend on which of the two builds it loaded: the two differ only
-in the optimization level, which gcc applies without changing any floating-point operation (no
-``-ffast-math``, no reassociation), and ``-ffp-contract=off`` in both keeps gcc from fusing a
-multiply and an add into one FMA instruction where the target has one (aarch64; x86-64 without
-``-march`` has none, so the flag changes no result there). That is why the records' evaluation
-path (:mod:`nmpcbench.study.provenance`) need not say which build ran, and why flags given in
+10-step rollouts 33-71 % slower than at ``-O1``, ``benchmarks/bench_quick_build.py``; the quick
+study's first run then takes 1.45x the CPU time of the warm one, against 1.50x with ``-O1``,
+``benchmarks/bench_cold_start.py``) and the optimized library is compiled by a detached,
+low-priority (``nice 19``) process (``compute/_final_build.py``) that outlives the run; the next
+Function of that key loads it (on a loaded machine the background builds wait for idle cores, so
+the optimized library may come a few runs later). ``"background"`` (default) does this,
+``"now"`` builds the optimized library at once (the first run waits for it), ``"never"`` keeps
+the ``-Og`` build (the tests: no process outlives them). A run's numbers do not depend on which
+of the two builds it loaded: the two differ only in the optimization level, which gcc applies
+without changing any floating-point operation (no ``-ffast-math``, no reassociation), and
+``-ffp-contract=off`` in both keeps gcc from fusing a multiply and an add into one FMA
+instruction where the target has one (aarch64; x86-64 without ``-march`` has none, so the flag
+changes no result there). That is why the records' evaluation path
+(:mod:`nmpcbench.study.provenance`) need not say which build ran, and why flags given in
 ``NMPCBENCH_CFLAGS`` (which may change the arithmetic, e.g. ``-mfma``) are always built as
-given, at once.
-"""
+given, at once. """
 
 from __future__ import annotations
 
