@@ -9,7 +9,7 @@ process and alternating, the two halves of the bookkeeping around a screening so
 paths of :class:`~nmpcbench.controllers.nmpc.chain.SolverChain`:
 
 - ``prepare``: step 1, the initial stage, rates and parameters of the primary solver and the
-  screening solver's gathers (numpy: ``_prepare`` and ``_Screening.gather``; fused:
+  screening solver's gathers (numpy: ``_prepare`` and ``Screening.gather``; fused:
   :class:`~nmpcbench.controllers.nmpc.bookkeeping.Prepare`);
 - ``commit``: the violation, the lifted plan, the next warm start and the plan's first input
   (numpy: ``violates``, ``lift``, ``_accept``, ``_apply``; fused: a

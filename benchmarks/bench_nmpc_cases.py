@@ -119,13 +119,13 @@ CONFIGS = {  # label: NMPC parameters (stats always: iterations of every solve)
 
 
 class _Timer:
-    """Wraps ``chain._Bound.run``: time inside the solvers and the SQP iterations per step."""
+    """Wraps ``chain.Bound.run``: time inside the solvers and the SQP iterations per step."""
 
     def __init__(self) -> None:
         self.solver_s = 0.0
         self.iters = 0
         self.ipopt_runs = 0
-        self._orig = chain._Bound.run
+        self._orig = chain.Bound.run
         timer = self
 
         def run(bound):
@@ -142,11 +142,11 @@ class _Timer:
         self._primary_is_sqp = True
 
     def __enter__(self) -> _Timer:
-        chain._Bound.run = self._run
+        chain.Bound.run = self._run
         return self
 
     def __exit__(self, *exc: object) -> None:
-        chain._Bound.run = self._orig
+        chain.Bound.run = self._orig
 
     def take(self) -> tuple[float, int]:
         out = (self.solver_s, self.iters)

@@ -165,7 +165,7 @@ def test_nmpc_stalled_sqp_steps_are_ipopt_optima():
                                    "stats": "always"})
     loop = ClosedLoop(plant, c)
     checked = []
-    original = chain._Bound.run
+    original = chain.Bound.run
 
     def run(self):
         ok, status, iters = original(self)
@@ -178,11 +178,11 @@ def test_nmpc_stalled_sqp_steps_are_ipopt_optima():
             checked.append(np.max(np.abs(np.asarray(sol["x"]).ravel() - self.out[0])))
         return ok, status, iters
 
-    chain._Bound.run = run
+    chain.Bound.run = run
     try:
         loop.run(0)
     finally:
-        chain._Bound.run = original
+        chain.Bound.run = original
     assert checked and max(checked) < 1e-6  # the solvers' tolerance
 
 

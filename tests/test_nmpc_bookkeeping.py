@@ -7,7 +7,8 @@ import pytest
 
 from nmpcbench.controllers.nmpc import chain as chain_mod
 from nmpcbench.controllers.nmpc.bookkeeping import PREPARED, worth_fusing
-from nmpcbench.controllers.nmpc.chain import _LAM_G, _LAM_X, _X, SolverChain
+from nmpcbench.controllers.nmpc.bound import LAM_G, LAM_X, X
+from nmpcbench.controllers.nmpc.chain import SolverChain
 from nmpcbench.core.constraints import Constraint
 from nmpcbench.core.simulate import ClosedLoop, simulate
 from nmpcbench.plugins.registry import create_controller, create_plant
@@ -84,7 +85,7 @@ def test_commit_writes_what_the_numpy_path_writes(plant, case):
     negative_zero = False
     for _ in range(3):
         # a screening solution (random, so half its entries are negative: x * 0 = -0.0)
-        for i in (_X, _LAM_X, _LAM_G):
+        for i in (X, LAM_X, LAM_G):
             v = rng.normal(size=fused.screen.bound.out[i].size)
             fused.screen.bound.out[i][:] = v
             plain.screen.bound.out[i][:] = v
@@ -116,7 +117,7 @@ def test_a_rejected_screening_plan_leaves_the_accepted_plan_for_the_fallback(cst
     np.testing.assert_array_equal(u0, plan[0])
     # a later screening solve whose plan is rejected: its commit writes the other side
     out = chain.screen.bound.out
-    out[_X][:] = 1e3
+    out[X][:] = 1e3
     chain._commit[1 - chain._side]()
     assert chain._commit.violation[0] > 0.0
     chain._fall_back()
@@ -134,7 +135,7 @@ def test_fusing_is_chosen_by_the_problems_size():
 @pytest.mark.filterwarnings("ignore:invalid value encountered")
 def test_commit_finite_is_nan_exactly_where_the_solution_is_not_finite():
     fused, _ = _chains("cstr", "6.5min", {})
-    out, commit = fused.screen.bound.out[_X], fused._commit
+    out, commit = fused.screen.bound.out[X], fused._commit
     for bad in (None, np.inf, -np.inf, np.nan):
         out[:] = np.linspace(-1e300, 1e300, out.size)
         if bad is not None:

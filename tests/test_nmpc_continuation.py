@@ -15,13 +15,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from nmpcbench.controllers.nmpc import bound
 from nmpcbench.controllers.nmpc import chain as chain_mod
 from nmpcbench.core.errors import ConfigError
 from nmpcbench.core.simulate import controller_rng, make_problem
 from nmpcbench.plugins.registry import create_controller
 
-_X0, _LAM_X0, _LAM_G0 = chain_mod._X0, chain_mod._LAM_X0, chain_mod._LAM_G0
-_X, _G, _LAM_X, _LAM_G = chain_mod._X, chain_mod._G, chain_mod._LAM_X, chain_mod._LAM_G
+_X0, _LAM_X0, _LAM_G0 = bound.X0, bound.LAM_X0, bound.LAM_G0
+_X, _G, _LAM_X, _LAM_G = bound.X, bound.G, bound.LAM_X, bound.LAM_G
 Y = np.array([449.0])  # a CSTR measurement away from the set point: the plan moves
 
 

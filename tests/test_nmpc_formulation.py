@@ -50,7 +50,7 @@ def _first_failed_solve(plant, params, seed):
     ctrl = create_controller("nmpc", {"solver": "sqp", "stats": "always", **params})
     loop = ClosedLoop(plant, ctrl)
     caught = []
-    orig = chain._Bound.run
+    orig = chain.Bound.run
 
     def run(bound):
         inputs = [a.copy() for a in bound.inp]
@@ -59,11 +59,11 @@ def _first_failed_solve(plant, params, seed):
             caught.append((bound, inputs, out))
         return out
 
-    chain._Bound.run = run
+    chain.Bound.run = run
     try:
         loop.run(seed)
     finally:
-        chain._Bound.run = orig
+        chain.Bound.run = orig
     return ctrl, caught
 
 

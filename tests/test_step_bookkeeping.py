@@ -5,7 +5,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nmpcbench.controllers.nmpc.chain import _X0, _finite
+from nmpcbench.controllers.nmpc.bound import X0 as _X0
+from nmpcbench.controllers.nmpc.bound import finite as _finite
 from nmpcbench.core.buffers import BufferedFunction
 from nmpcbench.core.simulate import ClosedLoop, controller_rng, make_problem, noise_realization
 from nmpcbench.plugins.registry import create_controller, create_estimator, create_plant

@@ -37,14 +37,12 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from nmpcbench.controllers.nmpc.bound import LAM_G, LAM_G0, LAM_X, LAM_X0, LBX, UBX, X0, P, X
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
 from nmpcbench.core.buffers import BufferedFunction
 
-# nlpsol's input and output order (as chain's)
-_X0, _P, _LBX, _UBX, _LBG, _UBG, _LAM_X0, _LAM_G0 = range(8)
-_X, _F, _G, _LAM_X, _LAM_G = range(5)
 #: the solver inputs :class:`Prepare` writes, in its output order (per solver)
-PREPARED = (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0)
+PREPARED = (X0, P, LBX, UBX, LAM_X0, LAM_G0)
 
 #: the largest decision vector (entries) for which :func:`worth_fusing` fuses. Measured
 #: (``nmpc_notes.md``, "The step's bookkeeping"; ``benchmarks/bench_nmpc_bookkeeping.py``):
@@ -80,8 +78,7 @@ def prepare_function(ocp: Ocp, screen: Screen | None = None) -> ca.Function:
     off, scale = ocp.z_offset, ocp.z_scale
     z0 = ca.vertcat(x_hat - ca.DM(off[:n]), u_prev - ca.DM(off[n:])) / ca.DM(scale)
     x0 = ca.vertcat(z0, wx[nz:])
-    w, to, frm = ocp.rates if ocp.rates is not None else (
-        ocp.w_idx.ravel(), ocp.up_idx[1:].ravel(), ocp.up_idx[:-1].ravel())
+    w, to, frm = ocp.rate_indices()
     x0[_idx(w)] = 0.5 * (x0[_idx(to)] - x0[_idx(frm)])
     outs = [x0, ref, _with_z0(z0, ocp.lbx), _with_z0(z0, ocp.ubx), wlx, wlg]
     names = ["x0", "p", "lbx", "ubx", "lam_x0", "lam_g0"]
@@ -114,7 +111,7 @@ def commit_function(ocp: Ocp, screen: Screen,
       ``ocp.shift_keep``);
     - ``u``: the plan's first input in input units, ``u_offset + u_scale * plan[u_idx[0]]``;
     - ``finite``: ``x . zeros``, NaN exactly where ``x`` has an inf or a NaN (as
-      :func:`.chain._finite`).
+      :func:`.bound.finite`).
 
     ``keep``, ``u_offset``, ``u_scale`` and ``zeros`` are inputs, not constants, so that no
     product with a constant zero or one, or sum with a constant zero, is folded. ``violation``:
@@ -190,7 +187,7 @@ class Commit:
                  plans: tuple[np.ndarray, np.ndarray], warm: tuple[np.ndarray, ...]) -> None:
         fn = commit_function(ocp, screen, violation)
         first = BufferedFunction(
-            fn, [solution[_X], solution[_LAM_X], solution[_LAM_G], None, None, None, None],
+            fn, [solution[X], solution[LAM_X], solution[LAM_G], None, None, None, None],
             [None, plans[0].reshape(1, -1), *(a.reshape(1, -1) for a in warm), None, None])
         for arr, value in zip(first.inputs[3:6], (ocp.shift_keep, ocp.u_offset, ocp.u_scale),
                               strict=True):

@@ -19,7 +19,7 @@ Per call of :meth:`SolverChain.solve` (steps 2-4 of the controller's step):
    filter; the primary's ``status`` is then ``"screen_failed"``), ``"skipped"``;
    then run the primary solver from the warm start (the previous solution and multipliers
    shifted by one stage, or the cold guess with ``warm_start = "none"``). The screening and
-   the primary solver may each be a pair (:class:`_Bound`): the Gauss-Newton SQP, and the
+   the primary solver may each be a pair (:class:`~.bound.Bound`): the Gauss-Newton SQP, and the
    exact-Hessian SQP that continues from its iterate and multipliers where it stops
    unconverged (``continuation = "exact"``: Gauss-Newton converges linearly where the
    residuals are large, Newton quadratically once close; the pair's iterations add up);
@@ -54,137 +54,34 @@ wrappers, and 1-d gathers rather than strided 2-d views; ``benchmarks/bench_nmpc
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from nmpcbench.compute.codegen import Buffered
 from nmpcbench.controllers.nmpc.bookkeeping import Commit, Prepare, worth_fusing
+from nmpcbench.controllers.nmpc.bound import (
+    LAM_G,
+    LAM_G0,
+    LAM_X,
+    LAM_X0,
+    LBG,
+    LBX,
+    UBG,
+    UBX,
+    X0,
+    Bound,
+    G,
+    P,
+    X,
+)
 from nmpcbench.controllers.nmpc.ocp import Ocp, Screen
+from nmpcbench.controllers.nmpc.screening import Screening
 from nmpcbench.controllers.nmpc.solvers import NlpSolver
-from nmpcbench.core.buffers import BufferedFunction
 
 SOURCES = ("primary", "exact_fallback", "ipopt_fallback", "plan_fallback", "hold")
 #: ``source`` of a step whose input a retry solver made, by the solver's name
 _RETRY_SOURCE = {"sqp": "exact_fallback", "ipopt": "ipopt_fallback"}
-
-# nlpsol's input and output order
-_X0, _P, _LBX, _UBX, _LBG, _UBG, _LAM_X0, _LAM_G0 = range(8)
-_X, _F, _G, _LAM_X, _LAM_G = range(5)
-
-
-def _flat(arrays: list[np.ndarray]) -> list[np.ndarray]:
-    """Flat views of a Buffered's vector buffers (they are (1, n) arrays)."""
-    return [a.reshape(-1) for a in arrays]
-
-
-def _finite(x: np.ndarray, zeros: np.ndarray) -> bool:
-    """Is every entry of ``x`` finite? ``x . zeros`` is NaN exactly where an entry is inf or
-    NaN (and 0 otherwise: no overflow), one BLAS call where ``np.isfinite(x).all()`` costs a
-    few numpy dispatches (7 % of the CSTR's step, measured). Only checked after a solver
-    reported success; where ``x`` has an inf there (never seen), numpy warns of an invalid
-    value in ``dot``."""
-    return not math.isnan(x.dot(zeros))
-
-
-class _Bound:
-    """A solver bound to its buffers, and optionally the solver that continues from its
-    unconverged iterate.
-
-    ``solver`` may be a pair ``(first, then)``: where ``first`` fails with a finite iterate
-    (the Gauss-Newton SQP at its iteration limit), ``then`` (the exact-Hessian SQP) starts
-    from that iterate and its multipliers, with the same bounds and parameters; its result,
-    where accepted, replaces ``first``'s in ``out`` (module docstring, step 2).
-    """
-
-    def __init__(self, solver: NlpSolver | tuple[NlpSolver, NlpSolver]) -> None:
-        first, then = solver if isinstance(solver, tuple) else (solver, None)
-        self.solver = first
-        self.buffered = Buffered(first.fn, "interpreted")
-        self.inp = _flat(self.buffered.inputs)
-        self.out = _flat(self.buffered.outputs)
-        self._zeros = np.zeros(self.out[_X].size)  # for _finite
-        #: check that an accepted solution is finite (False: the caller does, as the fused
-        #: commit of a screening solve, bookkeeping.Commit's ``finite``)
-        self.check_finite = True
-        self.then = None if then is None else _Bound(then)
-        self.reset()
-
-    def reset(self) -> None:
-        """A new episode: the counters of continued solves back to zero."""
-        #: solves that ``then`` continued, and those of them it finished (accepted), since
-        #: the last reset (the episode's)
-        self.n_continued = self.n_continued_ok = 0
-
-    def run(self) -> tuple[bool, str, int]:
-        """Evaluate in place, continued by ``then`` where given and needed; (accepted,
-        status, iterations of both)."""
-        ok, status, iters = self._evaluate()
-        then = self.then
-        if ok or then is None or status.startswith("exception"):
-            return ok, status, iters
-        out = self.out
-        if not (np.isfinite(out[_X]).all() and np.isfinite(out[_LAM_G]).all()):
-            return ok, status, iters
-        self.n_continued += 1
-        for i in (_P, _LBX, _UBX, _LBG, _UBG):
-            np.copyto(then.inp[i], self.inp[i])
-        np.copyto(then.inp[_X0], out[_X])
-        np.copyto(then.inp[_LAM_X0], out[_LAM_X])
-        np.copyto(then.inp[_LAM_G0], out[_LAM_G])
-        ok, status, more = then._evaluate()
-        if ok:
-            self.n_continued_ok += 1
-            for i in (_X, _F, _G, _LAM_X, _LAM_G):
-                np.copyto(out[i], then.out[i])
-        return ok, status, max(iters, 0) + max(more, 0)
-
-    def _evaluate(self) -> tuple[bool, str, int]:
-        """Evaluate ``solver`` in place; (accepted, status, iterations)."""
-        try:
-            self.buffered()
-        except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN in the model)
-            if self.solver.raises_on_failure and "process failed" in str(exc):
-                status, iters = self._status()  # error_on_fail: the solver's own failure
-                return self._stalled_ok(status), status, iters
-            return False, f"exception: {str(exc).splitlines()[0][:80]}", -1
-        if self.solver.raises_on_failure:  # it returned: it succeeded
-            return self._finite(), "Solve_Succeeded", -1
-        try:
-            stats = self.buffered.stats()
-        except RuntimeError:  # CasADi could not name the return status
-            return False, "unknown (no stats)", -1
-        status = str(stats.get("return_status", "unknown"))
-        ok = ((self.solver.accepted(stats) and self._finite())
-              or self._stalled_ok(status))
-        return ok, status, int(stats.get("iter_count", -1))
-
-    def _finite(self) -> bool:
-        return not self.check_finite or _finite(self.out[_X], self._zeros)
-
-    def _stalled_ok(self, status: str) -> bool:
-        """A stalled SQP at a primal-feasible, finite point (see ``NlpSolver.stall_tol``)."""
-        tol = self.solver.stall_tol
-        if tol is None or status != "Search_Direction_Becomes_Too_Small":
-            return False
-        x, g, inp = self.out[_X], self.out[_G], self.inp
-        if not (np.isfinite(x).all() and np.isfinite(g).all()):
-            return False
-        viol = max(float(np.max(inp[_LBX] - x, initial=0.0)),
-                   float(np.max(x - inp[_UBX], initial=0.0)),
-                   float(np.max(inp[_LBG] - g, initial=0.0)),
-                   float(np.max(g - inp[_UBG], initial=0.0)))
-        return viol <= tol
-
-    def _status(self) -> tuple[str, int]:
-        try:
-            stats = self.buffered.stats()
-        except RuntimeError:
-            return "unknown (no stats)", -1
-        return str(stats.get("return_status", "unknown")), int(stats.get("iter_count", -1))
-
 
 class _Z0Views:
     """Views of z_0 in the primary solver's bounds and warm start, of the parameters, and
@@ -192,7 +89,7 @@ class _Z0Views:
 
     def __init__(self, ocp: Ocp, inp: list[np.ndarray]) -> None:
         nz, n = ocp.nz, ocp.nz - ocp.u_idx.shape[1]
-        self.lb, self.ub, self.x0, self.p = inp[_LBX][:nz], inp[_UBX][:nz], inp[_X0][:nz], inp[_P]
+        self.lb, self.ub, self.x0, self.p = inp[LBX][:nz], inp[UBX][:nz], inp[X0][:nz], inp[P]
         self.lb_x, self.lb_u = self.lb[:n], self.lb[n:]
         self.x_off, self.u_off, self.scale = ocp.z_offset[:n], ocp.z_offset[n:], ocp.z_scale
 
@@ -228,13 +125,13 @@ class SolverChain:
                  fused: bool | None = None) -> None:
         self.ocp, self.fallback, self.warm = ocp, fallback, warm
         self.complementary = complementary
-        self.primary = _Bound(primary)
+        self.primary = Bound(primary)
         solvers = () if retry is None else (retry,) if isinstance(retry, NlpSolver) else retry
-        self.retries = tuple(_Bound(r) for r in solvers)
+        self.retries = tuple(Bound(r) for r in solvers)
         #: the last resort (IPOPT by default), or None
         self.retry = self.retries[-1] if self.retries else None
-        self.screen: _Screening | None = (
-            _Screening(ocp, screen[0], screen[1], tol) if screen is not None else None)
+        self.screen: Screening | None = (
+            Screening(ocp, screen[0], screen[1], tol) if screen is not None else None)
         self.tol = tol
         self._cold = cold_guess.copy()
         n_var, s = ocp.n_var, ocp.u_idx.shape[1]
@@ -247,10 +144,8 @@ class SolverChain:
         self._plans = (np.empty(n_var), np.empty(n_var))
         self._side = 0
         self._plan_w = self._plans[0]
-        # the warm start's rates and the inputs they difference, flat index arrays (a scenario
-        # tree's from ocp.rates); gathers on them cost less than ufuncs on strided 2-d views
-        self._rates_idx = ocp.rates if ocp.rates is not None else (
-            ocp.w_idx.ravel(), ocp.up_idx[1:].ravel(), ocp.up_idx[:-1].ravel())
+        # gathers on the rates' flat indices cost less than ufuncs on strided 2-d views
+        self._rates_idx = ocp.rate_indices()
         self._z0_views = _Z0Views(ocp, self.primary.inp)
         self.fused = worth_fusing(n_var) if fused is None else fused
         inp = self.primary.inp
@@ -267,7 +162,7 @@ class SolverChain:
                 self._commit = Commit(ocp, screen[0], self.screen.violation.fn,
                                       sc_bound.outputs, self._plans, self._next)
         else:  # the shift writes the next warm start into the solver's inputs, _prepare edits it
-            self._next = (inp[_X0], inp[_LAM_X0], inp[_LAM_G0])
+            self._next = (inp[X0], inp[LAM_X0], inp[LAM_G0])
         self.reset()
 
     def reset(self) -> None:
@@ -275,10 +170,10 @@ class SolverChain:
         ocp = self.ocp
         for b in (self.primary, *self.retries):
             b.reset()
-            b.inp[_LBX][:] = ocp.lbx
-            b.inp[_UBX][:] = ocp.ubx
-            b.inp[_LBG][:] = ocp.lbg
-            b.inp[_UBG][:] = ocp.ubg
+            b.inp[LBX][:] = ocp.lbx
+            b.inp[UBX][:] = ocp.ubx
+            b.inp[LBG][:] = ocp.lbg
+            b.inp[UBG][:] = ocp.ubg
         if self.screen is not None:
             self.screen.reset()
         self._start_cold()
@@ -327,7 +222,7 @@ class SolverChain:
         """Rates of the warm start = differences of its inputs (as Ocp.make_consistent: the
         rate is scaled by twice the input scale; a scenario tree's by its index arrays)."""
         w, to, frm = self._rates_idx
-        x0 = self.primary.inp[_X0]
+        x0 = self.primary.inp[X0]
         x0[w] = 0.5 * (x0[to] - x0[frm])
 
     def solve(self, x_hat: np.ndarray, u_prev: np.ndarray,
@@ -399,7 +294,7 @@ class SolverChain:
             self._plan_pos = 0
         return True
 
-    def _solve_full(self, info: dict[str, Any]) -> _Bound | None:
+    def _solve_full(self, info: dict[str, Any]) -> Bound | None:
         """Steps 2-3 on the full problem: the primary solver, and where it fails the retry
         from the same warm start; the solver whose solution is accepted, or None."""
         sc = self.screen
@@ -414,32 +309,32 @@ class SolverChain:
             return self.primary
         return self._retry(info)
 
-    def _retry(self, info: dict[str, Any]) -> _Bound | None:
+    def _retry(self, info: dict[str, Any]) -> Bound | None:
         """Step 3: the retry solvers in turn from the primary's inputs; the first that
         succeeds, or None."""
         inp = self.primary.inp
         for retry in self.retries:
             rin = retry.inp
-            for i in (_X0, _P, _LBX, _UBX, _LAM_X0, _LAM_G0):
+            for i in (X0, P, LBX, UBX, LAM_X0, LAM_G0):
                 rin[i][:] = inp[i]
             ok, info["retry_status"], _ = retry.run()
             if ok:
                 return retry
         return None
 
-    def _accept_full(self, used: _Bound, info: dict[str, Any]) -> None:
+    def _accept_full(self, used: Bound, info: dict[str, Any]) -> None:
         """Step 4, accepted: ``used``'s solution is the plan and, shifted, the next warm
         start; screening runs next step where no constraint of the plan is active."""
         out = used.out
         if self.screen is not None:
-            self.screen.next = self.screen.inactive(out[_X])
+            self.screen.next = self.screen.inactive(out[X])
         if self.complementary:
             self._complementary(used)
-        self._accept(out[_X], out[_LAM_X], out[_LAM_G])
+        self._accept(out[X], out[LAM_X], out[LAM_G])
         info["source"] = ("primary" if used is self.primary
                           else _RETRY_SOURCE[used.solver.name])
 
-    def _complementary(self, used: _Bound) -> None:
+    def _complementary(self, used: Bound) -> None:
         """Zero ``used``'s multipliers of the bounds and inequality rows that its solution
         keeps by more than ``tol``, in place, before they become the next warm start.
 
@@ -450,11 +345,11 @@ class SolverChain:
         active bounds and drops them one per iteration: 400 ms per QP against ~1 ms
         (``nmpc_notes.md``). Equality rows and fixed variables keep theirs."""
         out, inp, tol = used.out, used.inp, self.tol
-        x, g = out[_X], out[_G]
-        free_x = (x - inp[_LBX] > tol) & (inp[_UBX] - x > tol)
-        out[_LAM_X][free_x] = 0.0
-        free_g = (g - inp[_LBG] > tol) & (inp[_UBG] - g > tol)
-        out[_LAM_G][free_g] = 0.0
+        x, g = out[X], out[G]
+        free_x = (x - inp[LBX] > tol) & (inp[UBX] - x > tol)
+        out[LAM_X][free_x] = 0.0
+        free_g = (g - inp[LBG] > tol) & (inp[UBG] - g > tol)
+        out[LAM_G][free_g] = 0.0
 
     def _fall_back(self) -> None:
         """Step 4, every solver failed: the old warm start shifted by one stage, the plan one
@@ -465,11 +360,11 @@ class SolverChain:
         self.n_fallbacks += 1
         self._plan_pos += 1
         if self.fused:  # the next warm start is not the solver's input
-            self._shift(inp[_X0], inp[_LAM_X0], inp[_LAM_G0])
+            self._shift(inp[X0], inp[LAM_X0], inp[LAM_G0])
             return
-        np.copyto(self._tmp_x, inp[_X0])
-        np.copyto(self._tmp_lx, inp[_LAM_X0])
-        np.copyto(self._tmp_g, inp[_LAM_G0])
+        np.copyto(self._tmp_x, inp[X0])
+        np.copyto(self._tmp_lx, inp[LAM_X0])
+        np.copyto(self._tmp_g, inp[LAM_G0])
         self._shift(self._tmp_x, self._tmp_lx, self._tmp_g)
 
     def _accept(self, x: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray) -> None:
@@ -500,88 +395,3 @@ class SolverChain:
         lam_x.take(ocp.shift_idx, out=nlx)
         nlx *= ocp.shift_keep
         lam_g.take(ocp.shift_g_idx, out=nlg)
-
-
-class _Screening:
-    """The reduced problem's solver, its buffers and the lifted plan (module docstring)."""
-
-    def __init__(self, ocp: Ocp, screen: Screen,
-                 solver: NlpSolver | tuple[NlpSolver, NlpSolver], tol: float) -> None:
-        self.sc, self.tol = screen, tol
-        self.bound = _Bound(solver)
-        self.violation = Buffered(screen.violation)
-        self._v_in = self.violation.inputs[0].reshape(-1)
-        self._v_out = self.violation.outputs[0].reshape(-1)
-        self.x = np.zeros(ocp.n_var)
-        self.lam_x = np.zeros(ocp.n_var)
-        self.lam_x[screen.slack_idx] = screen.slack_lam  # never overwritten: set once
-        self.lam_g = np.zeros(ocp.lbg.size)
-        self.iters, self.next = -1, True
-        # views of z_0's bounds in the reduced problem's inputs (run writes them every step)
-        self._nz = nz = screen.ocp.nz
-        self._z0_lb, self._z0_ub = self.bound.inp[_LBX][:nz], self.bound.inp[_UBX][:nz]
-
-    def reset(self) -> None:
-        red, inp = self.sc.ocp, self.bound.inp
-        self.bound.reset()
-        inp[_LBX][:] = red.lbx
-        inp[_UBX][:] = red.ubx
-        inp[_LBG][:] = red.lbg
-        inp[_UBG][:] = red.ubg
-        self.next = True
-
-    def run(self, full: list[np.ndarray]) -> str:
-        """Solve the reduced problem from the full problem's prepared inputs ``full``; on
-        ``"kept"`` the lifted plan and multipliers are in ``x``, ``lam_x``, ``lam_g``."""
-        self.gather(full)
-        ok, _, self.iters = self.bound.run()
-        if not ok:
-            return "failed"
-        if self.violates():
-            return "violates"
-        self.lift()
-        return "kept"
-
-    def violates(self) -> bool:
-        """Does the reduced solution violate a constraint of the full problem?"""
-        self._v_in[:] = self.bound.out[_X]
-        self.violation()
-        return bool(self._v_out[0] > 0.0)
-
-    def lift(self) -> None:
-        """The reduced solution in the full layout: ``x``, ``lam_x``, ``lam_g``."""
-        sc, out = self.sc, self.bound.out
-        self.x[sc.var_idx] = out[_X]  # the slacks stay 0
-        self.lam_x[sc.var_idx] = out[_LAM_X]  # the slacks' multipliers: -rho (set once)
-        self.lam_g[sc.g_idx] = out[_LAM_G]  # the rows' multipliers stay 0
-
-    def gather(self, full: list[np.ndarray]) -> None:
-        """The reduced problem's warm start, parameters and z_0 bounds from the full
-        problem's prepared inputs ``full``."""
-        sc, inp, nz = self.sc, self.bound.inp, self._nz
-        full[_X0].take(sc.var_idx, out=inp[_X0])
-        full[_LAM_X0].take(sc.var_idx, out=inp[_LAM_X0])
-        full[_LAM_G0].take(sc.g_idx, out=inp[_LAM_G0])
-        inp[_P][:] = full[_P]
-        self._z0_lb[:] = full[_LBX][:nz]
-        self._z0_ub[:] = full[_UBX][:nz]
-
-    def run_fused(self, commit: BufferedFunction, violation: np.ndarray,
-                  finite: np.ndarray) -> str:
-        """:meth:`run` on inputs that :class:`.bookkeeping.Prepare` wrote: ``commit`` (a bound
-        :class:`.bookkeeping.Commit`) writes the violation into ``violation``, ``x . 0`` into
-        ``finite`` (NaN where ``x`` is not finite: the check of ``_Bound`` in the same
-        dispatch), the lifted plan and the next warm start."""
-        ok, _, self.iters = self.bound.run()  # (the bound does not check finiteness)
-        if not ok:
-            return "failed"
-        commit()
-        if math.isnan(finite[0]):  # as _Bound's check: a non-finite solution failed
-            return "failed"
-        return "violates" if violation[0] > 0.0 else "kept"
-
-    def inactive(self, x: np.ndarray) -> bool:
-        """Does the full plan ``x``, slacks zeroed, keep every constraint by more than tol?"""
-        x.take(self.sc.var_idx, out=self._v_in)
-        self.violation()
-        return bool(self._v_out[0] < -self.tol)

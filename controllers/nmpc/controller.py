@@ -258,7 +258,7 @@ class NMPC:
         # a custom cost is no sum of squares: its Hessian is not Gauss-Newton's
         self.hessian = c.hessian if ocp.least_squares else "exact"
         max_iter = MAX_ITER[solver] if c.max_iter is None else c.max_iter
-        # the exact-Hessian SQP continues an unconverged Gauss-Newton SQP (chain._Bound)
+        # the exact-Hessian SQP continues an unconverged Gauss-Newton SQP (chain.Bound)
         # (max_iter bounds both together: the Gauss-Newton SQP's and the continuation's)
         first_iter = min(max_iter, c.continuation_after)
         cont_iter = min(c.continuation_max_iter, max_iter - first_iter)

@@ -219,6 +219,14 @@ class Ocp:
         up = v[self.up_idx]
         v[self.w_idx] = (up[1:] - up[:-1]) / 2  # w is scaled by 2 u_scale, z's u by u_scale
 
+    def rate_indices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(w, to, from)``: flat indices of every rate and of the two inputs it differences
+        (``v[w] = (v[to] - v[from]) / 2`` is :meth:`make_consistent`); a scenario tree's
+        :attr:`rates`, else the chain's from ``w_idx`` and ``up_idx``."""
+        if self.rates is not None:
+            return self.rates
+        return self.w_idx.ravel(), self.up_idx[1:].ravel(), self.up_idx[:-1].ravel()
+
     def scale_z(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Scaled z from a physical state and input."""
         return (np.concatenate([x, u]) - self.z_offset) / self.z_scale
