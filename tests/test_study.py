@@ -179,3 +179,50 @@ def test_records_carry_what_the_tables_need(tmp_path):
     assert rec["info_counts"]["status"]["ok"] > 0 and rec["info_counts"]["status"]["slow"] > 0
     assert rec["plant"]["unmeasured"] in ([0], [])
     assert len(rec["step_time_ms"]) > 0 and rec["meta"]["seed"] == rec["seed"]
+
+
+BLAS_STUDY = """
+[study]
+runs = 2
+seed = 5
+
+[[variant]]
+label = "CSTR"
+plant = "cstr"
+duration = 1.0
+
+[[controller]]
+label = "NMPC+UKF"
+name = "nmpc"
+params = { estimator = "ukf" }
+
+[[controller]]
+label = "NMPC+PF"
+name = "nmpc"
+params = { estimator = "pf" }
+
+[[controller]]
+label = "MPPI"
+name = "mppi"
+"""
+
+
+def test_a_serial_run_on_the_default_blas_pool_gives_the_workers_numbers(tmp_path):
+    """The workers (and this test process) run BLAS on one thread; a serial run in a user's
+    process runs it on the default pool. The UKF's and the particle filter's linear algebra
+    and MPPI's weights then give the same bits either way."""
+    import os
+    import subprocess
+    import sys
+
+    path = study_file(tmp_path, BLAS_STUDY)
+    study = load_study(path)
+    run_study(study, tmp_path / "procs", workers=2, progress=False)
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    code = ("import sys; from nmpcbench.study.load import load_study; "
+            "from nmpcbench.study.runner import run_study; "
+            "run_study(load_study(sys.argv[1]), sys.argv[2], workers=1, progress=False)")
+    subprocess.run([sys.executable, "-c", code, str(path), str(tmp_path / "serial")],
+                   env=env, check=True, cwd=tmp_path, timeout=600)
+    assert_same(numbers(tmp_path / "procs", study), numbers(tmp_path / "serial", study))
