@@ -2,6 +2,9 @@
 kept and counted, config errors stop the study."""
 
 import json
+import os
+import subprocess
+import sys
 import textwrap
 
 import numpy as np
@@ -211,10 +214,6 @@ def test_a_serial_run_on_the_default_blas_pool_gives_the_workers_numbers(tmp_pat
     """The workers (and this test process) run BLAS on one thread; a serial run in a user's
     process runs it on the default pool. The UKF's and the particle filter's linear algebra
     and MPPI's weights then give the same bits either way."""
-    import os
-    import subprocess
-    import sys
-
     path = study_file(tmp_path, BLAS_STUDY)
     study = load_study(path)
     run_study(study, tmp_path / "procs", workers=2, progress=False)
